@@ -1,0 +1,350 @@
+"""A LIBERO task as an episode-level environment with exact snapshots and explicit rendering.
+
+Built once per task and reused across episodes. Episodes start the way openpi and LeRobot start them:
+``env.seed(seed)``, ``env.reset()`` THEN ``env.set_init_state(official_state)`` (the reverse order loses the
+initial state), then ``settle_steps`` no-op steps with the gripper open; step ``t = 0`` is the first
+observation after settling, and an episode may take at most ``max_steps`` steps (LIBERO-Goal: 300).
+
+Images follow the convention of openpi and LeRobot's LIBERO integration: MuJoCo renders bottom-up
+(OpenGL), and the policy sees that buffer rotated by 180 degrees (``raw[::-1, ::-1]``), i.e. upright and
+mirrored left-right. Only the configured cameras are rendered, and only when asked: robosuite's own
+observables are disabled, so physics-only steps (simulator branches) cost no rendering at all.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from .snapshot import Snapshot, capture_attrs, restore_attrs
+from .tasks import TaskSpec, get_task, init_states
+
+NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
+ACTION_DIM = 7
+
+
+class EpisodeOverError(RuntimeError):
+    """Stepping past the episode cap, or before the first reset."""
+
+
+def quat_xyzw_to_axisangle(q: np.ndarray) -> np.ndarray:
+    """Axis-angle (3,) of an xyzw quaternion, as robosuite, openpi and LeRobot compute the LIBERO state."""
+    q = np.asarray(q, dtype=np.float64)
+    w = float(np.clip(q[3], -1.0, 1.0))
+    den = np.sqrt(1.0 - w * w)
+    if den < 1e-10:
+        return np.zeros(3)
+    return q[:3] * 2.0 * np.arccos(w) / den
+
+
+class SceneView:
+    """Privileged, read-only access to the live scene by MuJoCo name (for scripted experts and oracles)."""
+
+    def __init__(self, env: "LiberoEnv"):
+        self._env = env
+
+    @property
+    def _sim(self):
+        return self._env.sim
+
+    def _id(self, kind: str, name: str) -> int:
+        m = self._sim.model
+        try:
+            return getattr(m, f"{kind}_name2id")(name)
+        except Exception as exc:  # robosuite raises ValueError with an unhelpful message
+            names = getattr(m, f"{kind}_names")
+            near = [n for n in names if n and name.split("_")[0] in n][:12]
+            raise KeyError(f"no {kind} named {name!r} in this scene; similar: {near}") from exc
+
+    def body_pos(self, name: str) -> np.ndarray:
+        return self._sim.data.body_xpos[self._id("body", name)].copy()
+
+    def body_mat(self, name: str) -> np.ndarray:
+        return self._sim.data.body_xmat[self._id("body", name)].reshape(3, 3).copy()
+
+    def site_pos(self, name: str) -> np.ndarray:
+        return self._sim.data.site_xpos[self._id("site", name)].copy()
+
+    def site_mat(self, name: str) -> np.ndarray:
+        return self._sim.data.site_xmat[self._id("site", name)].reshape(3, 3).copy()
+
+    def geom_pos(self, name: str) -> np.ndarray:
+        return self._sim.data.geom_xpos[self._id("geom", name)].copy()
+
+    def joint_qpos(self, name: str) -> float:
+        m = self._sim.model
+        return float(self._sim.data.qpos[m.jnt_qposadr[self._id("joint", name)]])
+
+
+class LiberoEnv:
+    """One LIBERO task; see the module docstring for the episode, image and snapshot conventions."""
+
+    def __init__(
+        self,
+        spec: TaskSpec,
+        cameras: Sequence[str] = ("agentview",),
+        height: int = 128,
+        width: int = 128,
+        max_steps: int | None = None,
+        settle_steps: int = 10,
+    ):
+        from libero.libero.envs.env_wrapper import ControlEnv, OffScreenRenderEnv
+
+        if height <= 0 or width <= 0:
+            raise ValueError(f"image size must be positive, got {height}x{width}")
+        self.spec = spec
+        self.cameras = tuple(cameras)
+        self.height, self.width = int(height), int(width)
+        self.max_steps = int(max_steps if max_steps is not None else spec.max_steps)
+        self.settle_steps = int(settle_steps)
+        kwargs = dict(
+            bddl_file_name=spec.bddl_file,
+            camera_heights=self.height,
+            camera_widths=self.width,
+            use_camera_obs=False,  # we render the configured cameras ourselves, only when asked
+            ignore_done=True,  # the episode cap is ours; a successful branch never ends the episode
+        )
+        if self.cameras:
+            self._env = OffScreenRenderEnv(camera_names=list(self.cameras), **kwargs)
+        else:
+            self._env = ControlEnv(has_offscreen_renderer=False, **kwargs)
+        self._init_states = init_states(spec.suite, spec.name)
+        for observable in self.raw._observables.values():
+            observable.set_enabled(False)
+        self.scene = SceneView(self)
+        self._t = -1
+        self._token = 0
+        self._success = False
+        self._validate_cameras()
+
+    # ------------------------------------------------------------------ handles
+    @property
+    def raw(self):
+        """The LIBERO/robosuite environment underneath (``ControlEnv.env``)."""
+        return self._env.env
+
+    @property
+    def sim(self):
+        """The live MjSim; ``reset`` rebuilds it, so never keep it across episodes."""
+        return self._env.env.sim
+
+    @property
+    def instruction(self) -> str:
+        return self.spec.instruction
+
+    @property
+    def t(self) -> int:
+        return self._t
+
+    @property
+    def n_init_states(self) -> int:
+        return len(self._init_states)
+
+    def _validate_cameras(self) -> None:
+        names = set(self.sim.model.camera_names)
+        bad = [c for c in self.cameras if c not in names]
+        if bad:
+            raise ValueError(f"unknown camera(s) {bad}; this scene has: {sorted(n for n in names if n)}")
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, init_index: int, seed: int) -> dict[str, Any]:
+        """Start an episode from official initial state ``init_index``; returns the observation at t=0."""
+        if not 0 <= init_index < len(self._init_states):
+            raise ValueError(
+                f"init_index {init_index} out of range: {self.spec.name} has {len(self._init_states)} "
+                f"initial states (0..{len(self._init_states) - 1})"
+            )
+        self._env.seed(int(seed) % (2**32))
+        self._env.reset()
+        self._env.set_init_state(self._init_states[init_index])
+        for _ in range(self.settle_steps):
+            self._env.step(NOOP_ACTION)
+        self._index_scene()
+        self._t = 0
+        self._token += 1
+        self._success = bool(self.raw._check_success())
+        return self.observe(render=True)
+
+    def step(self, action: np.ndarray, render: bool = True) -> tuple[dict[str, Any], float, bool, dict]:
+        """Apply one 7-d action in [-1, 1]; returns (obs, reward, success, info). Success never ends it."""
+        if self._t < 0:
+            raise EpisodeOverError("step() before reset()")
+        if self._t >= self.max_steps:
+            raise EpisodeOverError(f"episode cap reached: {self.max_steps} steps")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be 7 finite numbers, got {np.asarray(action).tolist()}")
+        t0 = time.perf_counter()
+        _, reward, done, _ = self._env.step(np.clip(a, -1.0, 1.0))
+        step_s = time.perf_counter() - t0
+        self._t += 1
+        self._success = bool(done)
+        obs = self.observe(render=render)
+        info = {"step_s": step_s, "render_s": obs.pop("_render_s")}
+        return obs, float(reward), self._success, info
+
+    @property
+    def success(self) -> bool:
+        """LIBERO's success predicate at the current state."""
+        return self._success
+
+    # ------------------------------------------------------------------ observation
+    def _index_scene(self) -> None:
+        sim = self.sim
+        m = sim.model
+        robot = self.raw.robots[0]
+        self._eef_site = robot.eef_site_id
+        self._eef_body = m.body_name2id(robot.robot_model.eef_name)
+        self._gripper_q = np.asarray(robot._ref_gripper_joint_pos_indexes)
+        self._arm_q = np.asarray(robot._ref_joint_pos_indexes)
+        bodies, joints, names = [], [], []
+        for name, obj in self.raw.objects_dict.items():
+            bodies.append(m.body_name2id(obj.root_body))
+            names += [f"{name}/{k}" for k in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+        for name, obj in self.raw.fixtures_dict.items():
+            for j in getattr(obj, "joints", []):
+                jid = m.joint_name2id(j)
+                if m.jnt_type[jid] in (2, 3):  # slide, hinge: articulated fixtures (drawers, knobs)
+                    joints.append(m.jnt_qposadr[jid])
+                    names.append(f"{name}/{j}")
+        self._obj_bodies = np.asarray(bodies, dtype=int)
+        self._fixture_q = np.asarray(joints, dtype=int)
+        self.object_state_names = names
+
+    def render(self) -> dict[str, np.ndarray]:
+        """Render the configured cameras now, in the policy's image convention (see module docstring)."""
+        return {
+            cam: np.ascontiguousarray(
+                self.sim.render(camera_name=cam, width=self.width, height=self.height)[::-1, ::-1]
+            )
+            for cam in self.cameras
+        }
+
+    def observe(self, render: bool = True) -> dict[str, Any]:
+        """The observation at the current step (images only if ``render``)."""
+        d = self.sim.data
+        eef_pos = d.site_xpos[self._eef_site].copy()
+        wxyz = d.body_xquat[self._eef_body]
+        eef_quat = np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]])
+        gripper_qpos = d.qpos[self._gripper_q].copy()
+        joint_pos = d.qpos[self._arm_q].copy()
+        state = np.concatenate([eef_pos, quat_xyzw_to_axisangle(eef_quat), gripper_qpos]).astype(np.float32)
+        quats = d.xquat[self._obj_bodies][:, [1, 2, 3, 0]]
+        object_state = np.concatenate(
+            [np.concatenate([d.xpos[self._obj_bodies], quats], axis=1).reshape(-1), d.qpos[self._fixture_q]]
+        ).astype(np.float32)
+        t0 = time.perf_counter()
+        images = self.render() if render else {}
+        return {
+            "t": self._t,
+            "instruction": self.spec.instruction,
+            "images": images,
+            "state": state,  # 8-d: eef pos, eef axis-angle, 2 gripper joints (openpi/LeRobot LIBERO state)
+            "proprio": np.concatenate([state, joint_pos.astype(np.float32)]),
+            "eef_pos": eef_pos,
+            "eef_quat": eef_quat,
+            "gripper_qpos": gripper_qpos,
+            "object_state": object_state,
+            "success": self._success,
+            "_render_s": time.perf_counter() - t0,
+        }
+
+    # ------------------------------------------------------------------ state
+    def sim_state(self) -> np.ndarray:
+        """MuJoCo's full integration state (float64): enough to re-render a frame (``render_state``)."""
+        import mujoco
+
+        m, d = self.sim.model._model, self.sim.data._data
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        out = np.empty(mujoco.mj_stateSize(m, spec), dtype=np.float64)
+        mujoco.mj_getState(m, d, out, spec)
+        return out
+
+    def render_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """Re-render a stored ``sim_state`` of this episode's scene, leaving the live episode untouched."""
+        import mujoco
+
+        snap = self.snapshot()
+        m, d = self.sim.model._model, self.sim.data._data
+        mujoco.mj_setState(m, d, np.asarray(state, dtype=np.float64), mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(m, d)
+        self.raw._post_process()  # object flags and the colours that depend on them (stove burner)
+        images = self.render()
+        self.restore(snap, render=False)
+        return images
+
+    def _python_objects(self) -> list[Any]:
+        from robosuite.utils.buffers import Buffer
+
+        objs: list[Any] = [self.raw]
+        for robot in self.raw.robots:
+            objs += [robot, robot.controller, robot.gripper]
+            objs += [v for v in vars(robot).values() if isinstance(v, Buffer)]
+        return objs
+
+    def snapshot(self) -> Snapshot:
+        """Capture the complete episode state (physics, model colours, clocks, controller, object flags)."""
+        import mujoco
+
+        if self._t < 0:
+            raise EpisodeOverError("snapshot() before reset()")
+        m, d = self.sim.model._model, self.sim.data._data
+        data = copy.copy(d)  # MjData.__copy__ is mj_copyData: every array, derived quantities included
+        objects = [(o, capture_attrs(o)) for o in self._python_objects()]
+        props = {
+            name: copy.deepcopy(obj.object_properties)
+            for name, obj in {**self.raw.objects_dict, **self.raw.fixtures_dict}.items()
+            if hasattr(obj, "object_properties")
+        }
+        return Snapshot(
+            episode_token=self._token,
+            t=self._t,
+            data=data,
+            site_rgba=m.site_rgba.copy(),
+            geom_rgba=m.geom_rgba.copy(),
+            python_state=objects,
+            wrapper_state={"success": self._success, "object_properties": props},
+        )
+
+    def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
+        """Return the episode to ``snap`` exactly; returns the observation there."""
+        import mujoco
+
+        if snap.episode_token != self._token:
+            raise ValueError("snapshot belongs to another episode (reset() rebuilds the simulator)")
+        m, d = self.sim.model._model, self.sim.data._data
+        # The Python bindings expose no in-place mj_copyData, so the live MjData is replaced by a fresh copy.
+        # robosuite reaches it only through the ``sim.data`` wrapper (render contexts and controllers too),
+        # so swapping the wrapper's ``_data`` is seen everywhere.
+        self.sim.data._data = copy.copy(snap.data)
+        m.site_rgba[:] = snap.site_rgba
+        m.geom_rgba[:] = snap.geom_rgba
+        for obj, state in snap.python_state:
+            restore_attrs(obj, state)
+        everything = {**self.raw.objects_dict, **self.raw.fixtures_dict}
+        for name, props in snap.wrapper_state["object_properties"].items():
+            everything[name].object_properties = copy.deepcopy(props)
+        self._t = snap.t
+        self._success = snap.wrapper_state["success"]
+        obs = self.observe(render=render)
+        obs.pop("_render_s")
+        return obs
+
+    def close(self) -> None:
+        self._env.close()
+
+
+def make_env(
+    suite: str,
+    task: str,
+    cameras: Sequence[str] = ("agentview",),
+    height: int = 128,
+    width: int = 128,
+    max_steps: int | None = None,
+    settle_steps: int = 10,
+) -> LiberoEnv:
+    """Build the env of ``task`` in ``suite`` (names as LIBERO spells them, e.g. ``libero_goal``)."""
+    return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps)
