@@ -231,6 +231,11 @@ class LiberoEnv:
         eef_quat = np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]])
         gripper_qpos = d.qpos[self._gripper_q].copy()
         joint_pos = d.qpos[self._arm_q].copy()
+        import mujoco
+
+        twist = np.empty(6)
+        mujoco.mj_objectVelocity(self.sim.model._model, d._data, mujoco.mjtObj.mjOBJ_SITE, self._eef_site, twist, 0)
+        eef_vel = np.concatenate([twist[3:], twist[:3]])  # (linear, angular), world frame, per second
         state = np.concatenate([eef_pos, quat_xyzw_to_axisangle(eef_quat), gripper_qpos]).astype(np.float32)
         quats = d.xquat[self._obj_bodies][:, [1, 2, 3, 0]]
         object_state = np.concatenate(
@@ -246,6 +251,7 @@ class LiberoEnv:
             "proprio": np.concatenate([state, joint_pos.astype(np.float32)]),
             "eef_pos": eef_pos,
             "eef_quat": eef_quat,
+            "eef_vel": eef_vel,
             "gripper_qpos": gripper_qpos,
             "object_state": object_state,
             "success": self._success,

@@ -1,0 +1,44 @@
+"""The Policy protocol that every policy of the online stage implements (scripted experts, VLAs)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EpisodeContext:
+    """What a policy may know about the episode it starts: the task, the seed, and the env itself.
+
+    ``env`` is there for privileged policies (scripted experts read object poses from the scene); learned
+    policies must use only the observations.
+    """
+
+    suite: str
+    task: str
+    instruction: str
+    init_index: int
+    episode_seed: int
+    env: Any = field(default=None, repr=False, compare=False)
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """A chunking policy: each call returns an (H, 7) action chunk for the current observation.
+
+    ``greedy_chunk`` is the policy's standard decode; ``sample_chunk`` draws a chunk with all its randomness
+    from ``rng``, so that the same generator state always gives the same chunk. Neither call may depend on
+    how many times it was called before for the same observation: the online selector samples K
+    candidates from one observation.
+    """
+
+    name: str
+    chunk_size: int
+
+    def reset(self, episode: EpisodeContext) -> None: ...
+
+    def greedy_chunk(self, obs: dict[str, Any]) -> np.ndarray: ...
+
+    def sample_chunk(self, obs: dict[str, Any], rng: np.random.Generator) -> np.ndarray: ...

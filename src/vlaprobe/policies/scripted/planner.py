@@ -1,0 +1,259 @@
+"""Waypoint recipes turned into action chunks: the engine under the scripted experts.
+
+A recipe is a list of :class:`Phase` objects (move to a target, close the gripper, wait, ...). The expert
+keeps a committed phase pointer that advances only on real observations (``sync``), so that calling it
+many times on one observation is harmless. A chunk is planned by rolling a model of the OSC controller's
+response forward from the observation for H steps, advancing phases inside the plan where the model says a
+target is reached. The model is two first-order velocity modes fitted to measured step responses (a fast
+one, 70% of the steady speed, rate 0.6 per step; a slow one, 30%, rate 0.12), steady speed
+``pos_gain * 0.05 m * a`` per step: it reproduces the rise and the ~2.7x-steady-speed coast after a stop
+that make open-loop five-step prefixes overshoot under a naive model.
+
+Action convention (LIBERO OSC_POSE, world frame): ``a[:3] * 0.05 m`` delta position, ``a[3:6] * 0.5 rad``
+delta axis-angle, ``a[6]`` gripper (-1 open, +1 close).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+Vec = np.ndarray
+
+
+def rotx(th: float) -> np.ndarray:
+    c, s = np.cos(th), np.sin(th)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rotz(th: float) -> np.ndarray:
+    c, s = np.cos(th), np.sin(th)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def rot_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """World-frame axis-angle that takes orientation ``R`` to ``R_target``."""
+    return Rotation.from_matrix(R_target @ R.T).as_rotvec()
+
+
+class Perceived:
+    """The scene as the expert perceives it: true poses plus a fixed per-object error for the episode."""
+
+    def __init__(self, scene: Any, error: Callable[[str], np.ndarray]):
+        self._scene = scene
+        self._error = error
+
+    def body(self, name: str) -> Vec:
+        return self._scene.body_pos(name) + self._error(name)
+
+    def site(self, name: str) -> Vec:
+        return self._scene.site_pos(name) + self._error(name)
+
+    def geom(self, name: str) -> Vec:
+        return self._scene.geom_pos(name) + self._error(name)
+
+    def site_mat(self, name: str) -> np.ndarray:
+        return self._scene.site_mat(name)
+
+    def qpos(self, joint: str) -> float:
+        return self._scene.joint_qpos(joint)
+
+
+@dataclass
+class Ctx:
+    """What a phase's callables see: perceived scene, (predicted) eef pose, time, and recipe anchors."""
+
+    scene: Perceived
+    eef: Vec
+    R: np.ndarray
+    t: int
+    R0: np.ndarray
+    anchor: dict[str, Any]
+    vel: Vec = field(default_factory=lambda: np.zeros(6))  # eef twist (lin, ang), world frame, per step
+
+    def body(self, name: str) -> Vec:
+        return self.scene.body(name)
+
+    def site(self, name: str) -> Vec:
+        return self.scene.site(name)
+
+    def geom(self, name: str) -> Vec:
+        return self.scene.geom(name)
+
+    def qpos(self, joint: str) -> float:
+        return self.scene.qpos(joint)
+
+
+Target = Callable[[Ctx], Vec]
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One step of a recipe.
+
+    A phase with ``steps`` is timed (hold still, e.g. while the gripper closes); one with ``until`` ends
+    when that predicate holds; otherwise it ends when the eef is within ``tol`` of ``target`` (and within
+    ``rot_tol`` of the orientation target). Every phase gives up after ``max_steps``. ``enter`` computes
+    anchors (values frozen when the phase starts, e.g. an object's offset in the hand); ``rot`` sets the
+    orientation target at entry; ``grip`` sets the gripper command from this phase on. ``jitter`` scales
+    the chunk-level perturbation in this phase: high where the outcome is decided (grasp points), low in
+    committed motions (pulling a grasped handle), zero while holding still.
+    """
+
+    name: str
+    target: Target | None = None
+    rot: Callable[[Ctx], np.ndarray] | None = None
+    grip: float | None = None
+    tol: float = 0.01
+    rot_tol: float | None = None
+    vmax: float = 1.0
+    steps: int | None = None
+    until: Callable[[Ctx], bool] | None = None
+    enter: Callable[[Ctx], dict[str, Any]] | None = None
+    max_steps: int = 60
+    jitter: float = 1.0
+
+
+@dataclass
+class PlanState:
+    """The committed (or, during planning, predicted) progress through a recipe."""
+
+    index: int = -1
+    start_t: int = 0
+    grip: float = -1.0
+    R_target: np.ndarray | None = None
+    hold: Vec | None = None
+    anchor: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Action law and the kinematic model used to predict within a chunk."""
+
+    kp: float = 25.0
+    kr: float = 2.0
+    pos_gain: float = 0.24
+    rot_gain: float = 0.22
+    fast_share: float = 0.7
+    fast_rate: float = 0.6
+    slow_rate: float = 0.12
+
+
+class _Response:
+    """Two-mode velocity model of one 3-d channel (position or rotation), per control step."""
+
+    def __init__(self, v0: Vec, g: Gains):
+        self.g = g
+        self.fast = g.fast_share * v0
+        self.slow = (1.0 - g.fast_share) * v0
+
+    def step(self, u: Vec) -> Vec:
+        g = self.g
+        self.fast = self.fast + g.fast_rate * (g.fast_share * u - self.fast)
+        self.slow = self.slow + g.slow_rate * ((1.0 - g.fast_share) * u - self.slow)
+        return self.fast + self.slow
+
+
+class RecipeRunner:
+    """Runs one recipe: commits progress on real observations and plans chunks from them."""
+
+    def __init__(self, phases: list[Phase], gains: Gains = Gains()):
+        if not phases:
+            raise ValueError("a recipe needs at least one phase")
+        self.phases = phases
+        self.gains = gains
+        self.state = PlanState()
+
+    @property
+    def finished(self) -> bool:
+        return self.state.index >= len(self.phases)
+
+    @property
+    def phase_name(self) -> str:
+        i = self.state.index
+        return self.phases[i].name if 0 <= i < len(self.phases) else ("start" if i < 0 else "done")
+
+    def _enter(self, st: PlanState, ctx: Ctx) -> None:
+        st.index += 1
+        st.start_t = ctx.t
+        st.hold = ctx.eef.copy()
+        if st.R_target is None:
+            st.R_target = ctx.R0.copy()
+        if st.index >= len(self.phases):
+            return
+        ph = self.phases[st.index]
+        if ph.grip is not None:
+            st.grip = ph.grip
+        if ph.enter is not None:
+            st.anchor.update(ph.enter(ctx))
+        if ph.rot is not None:
+            st.R_target = ph.rot(ctx)
+
+    def _target(self, st: PlanState, ctx: Ctx) -> Vec:
+        ph = self.phases[st.index]
+        return ph.target(ctx) if ph.target is not None else st.hold
+
+    def _done(self, st: PlanState, ctx: Ctx) -> bool:
+        ph = self.phases[st.index]
+        elapsed = ctx.t - st.start_t
+        if elapsed >= ph.max_steps:
+            return True
+        if ph.steps is not None:
+            return elapsed >= ph.steps
+        if ph.until is not None:
+            return bool(ph.until(ctx))
+        if np.linalg.norm(self._target(st, ctx) - ctx.eef) >= ph.tol:
+            return False
+        return ph.rot_tol is None or np.linalg.norm(rot_error(st.R_target, ctx.R)) < ph.rot_tol
+
+    def _settle(self, st: PlanState, ctx: Ctx) -> None:
+        if st.index < 0:
+            self._enter(st, ctx)
+        while st.index < len(self.phases) and self._done(st, ctx):
+            self._enter(st, ctx)
+
+    def sync(self, ctx: Ctx) -> None:
+        """Advance the committed phase on a real observation (idempotent for the same observation)."""
+        self._settle(self.state, ctx)
+
+    def plan(
+        self,
+        ctx: Ctx,
+        horizon: int,
+        offset: Vec | None = None,
+        action_noise: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """An (horizon, 7) chunk from ``ctx``.
+
+        ``offset`` (3,) shifts every target of the chunk and ``action_noise`` (horizon, 6) is added to the arm
+        actions, both scaled by each phase's ``jitter``: the chunk-level perturbation of ``sample_chunk``.
+        """
+        g = self.gains
+        st = copy.deepcopy(self.state)
+        eef, R, t = ctx.eef.copy(), ctx.R.copy(), ctx.t
+        lin, ang = _Response(ctx.vel[:3], g), _Response(ctx.vel[3:], g)
+        out = np.zeros((horizon, 7))
+        for k in range(horizon):
+            c = Ctx(ctx.scene, eef, R, t, ctx.R0, st.anchor)
+            self._settle(st, c)
+            if st.index >= len(self.phases):
+                a_pos, a_rot = np.clip(g.kp * (st.hold - eef), -1, 1), np.zeros(3)
+            else:
+                ph = self.phases[st.index]
+                tgt = self._target(st, c)
+                if offset is not None:
+                    tgt = tgt + ph.jitter * offset
+                a_pos = np.clip(g.kp * (tgt - eef), -ph.vmax, ph.vmax)
+                a_rot = np.clip(g.kr * rot_error(st.R_target, R), -1, 1)
+                if action_noise is not None:
+                    a_pos = a_pos + ph.jitter * action_noise[k, :3]
+                    a_rot = a_rot + ph.jitter * action_noise[k, 3:]
+            out[k, :3], out[k, 3:6], out[k, 6] = a_pos, a_rot, st.grip
+            eef = eef + lin.step(g.pos_gain * 0.05 * a_pos)
+            R = Rotation.from_rotvec(ang.step(g.rot_gain * 0.5 * a_rot)).as_matrix() @ R
+            t += 1
+        return np.clip(out, -1.0, 1.0)

@@ -1,0 +1,114 @@
+"""Task recipes for LIBERO-Goal: each task is a short list of phases over perceived object and site poses.
+
+Adding a task is adding one function here and one line in ``RECIPES``. Geometry facts (measured, see
+FIELD-NOTES): the gripper starts pointing straight down with its fingers opening along world y; the hand is
+about +-0.105 m wide along that axis, so near the cabinet it is yawed -90 degrees; the bowl rim is 0.047 m
+from its centre and its top sits 0.042 m above the body origin.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from .planner import Ctx, Phase, rotx, rotz
+
+Recipe = Callable[[], list[Phase]]
+
+BOWL = "akita_black_bowl_1_main"
+PLATE = "plate_1_main"
+
+
+def up(dz: float) -> np.ndarray:
+    return np.array([0.0, 0.0, dz])
+
+
+# ---------------------------------------------------------------- shared pieces
+def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: float = 0.047,
+                  height: float = 0.042, lift: float = 0.12) -> list[Phase]:
+    """Pinch a thin wall (bowl rim) from above on ``side`` of ``body``, then lift straight up."""
+
+    def grasp(c: Ctx) -> dict:
+        b = c.body(body)
+        return {"grasp": np.array([b[0] + reach * side[0], b[1] + reach * side[1], b[2] + height])}
+
+    return [
+        Phase("above_object", target=lambda c: c.anchor["grasp"] + up(0.10), enter=grasp, grip=-1.0,
+              tol=0.015, max_steps=70),
+        Phase("descend", target=lambda c: c.anchor["grasp"], tol=0.006, vmax=0.6, max_steps=40, jitter=0.5),
+        Phase("close", grip=1.0, steps=10, jitter=0.0),
+        Phase("lift", target=lambda c: c.anchor["grasp"] + up(lift), tol=0.02, max_steps=40),
+    ]
+
+
+def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], np.ndarray] | None = None
+             ) -> list[Phase]:
+    """Carry the held ``body`` so that it ends at ``goal(c)`` (xyz of the body), release, retreat."""
+    phases: list[Phase] = []
+    if rot is not None:
+        phases.append(Phase("reorient", rot=rot, tol=0.02, rot_tol=0.1, max_steps=40))
+
+    def offset(c: Ctx) -> dict:  # where the object sits relative to the hand, re-measured in flight
+        return {"goal": goal(c), "offset": c.body(body) - c.eef}
+
+    phases += [
+        Phase("carry", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(0.08), enter=offset,
+              tol=0.015, max_steps=90),
+        Phase("approach", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(0.04), enter=offset,
+              tol=0.008, max_steps=40),
+        Phase("lower", target=lambda c: c.anchor["goal"] - c.anchor["offset"], tol=0.006, vmax=0.5,
+              max_steps=30, jitter=0.5),
+        Phase("release", grip=-1.0, steps=8, jitter=0.0),
+        Phase("retreat", target=lambda c: c.anchor["retreat"], enter=lambda c: {"retreat": c.eef + up(0.10)},
+              tol=0.02, max_steps=30),
+        Phase("rest", steps=15, jitter=0.0),
+    ]
+    return phases
+
+
+# ---------------------------------------------------------------- tasks
+def open_the_middle_drawer_of_the_cabinet() -> list[Phase]:
+    """Pitch the gripper 60 deg toward -y, stall on the handle bar, close, pull +y by 0.20 m (slowly: at
+    vmax 0.5 the pinch slips off the bar in five-step open-loop chunks)."""
+    th = np.deg2rad(60.0)
+    p = np.array([0.0, -np.sin(th), -np.cos(th)])  # gripper axis: toward the cabinet and down
+
+    def handle(c: Ctx) -> dict:
+        return {"handle": c.geom("wooden_cabinet_1_g29")}
+
+    return [
+        Phase("tilt_and_approach", target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03), enter=handle,
+              rot=lambda c: rotx(-th) @ c.R0, grip=-1.0, tol=0.02, rot_tol=0.1, max_steps=80),
+        Phase("line_up", target=lambda c: c.anchor["handle"] - 0.08 * p, tol=0.01, rot_tol=0.06, max_steps=60),
+        Phase("press_on_bar", target=lambda c: c.anchor["handle"] + 0.003 * p, tol=0.006, vmax=0.5,
+              max_steps=30, jitter=0.5),
+        Phase("close", grip=1.0, steps=10, jitter=0.0),
+        Phase("pull", target=lambda c: c.anchor["grasped_at"] + np.array([0.0, 0.20, 0.0]),
+              enter=lambda c: {"grasped_at": c.eef.copy()}, tol=0.01, vmax=0.3, max_steps=100,
+              jitter=0.2),
+        Phase("rest", steps=10, jitter=0.0),
+    ]
+
+
+def put_the_bowl_on_the_stove() -> list[Phase]:
+    """Top-down rim pinch of the bowl, carry it over the cook region, lower and release."""
+    return pick_top_down(BOWL) + place_at(
+        BOWL, goal=lambda c: np.array([*c.site("flat_stove_1_cook_region")[:2], 0.935])
+    )
+
+
+def put_the_bowl_on_the_plate() -> list[Phase]:
+    """Same grasp; yaw -90 deg before placing (else the hand hits the drawer handles)."""
+    return pick_top_down(BOWL) + place_at(
+        BOWL,
+        goal=lambda c: c.body(PLATE) + up(0.01),
+        rot=lambda c: rotz(-np.pi / 2) @ c.R0,
+    )
+
+
+RECIPES: dict[str, Recipe] = {
+    "open_the_middle_drawer_of_the_cabinet": open_the_middle_drawer_of_the_cabinet,
+    "put_the_bowl_on_the_stove": put_the_bowl_on_the_stove,
+    "put_the_bowl_on_the_plate": put_the_bowl_on_the_plate,
+}

@@ -1,0 +1,26 @@
+"""Probe targets computed from episode outcomes (paper section 3.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def value_mc(T: int, success: bool, gamma: float = 0.99) -> np.ndarray:
+    """Monte-Carlo value-like target of an episode of length ``T``: ``gamma**(T-1-t)`` if it succeeded, else 0."""
+    if T < 0:
+        raise ValueError(f"episode length must be >= 0, got {T}")
+    if not 0.0 < gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1], got {gamma}")
+    if not success:
+        return np.zeros(T, dtype=np.float64)
+    return gamma ** (T - 1 - np.arange(T, dtype=np.float64))
+
+
+def progress(T: int) -> np.ndarray:
+    """``t / T`` for t = 0..T-1."""
+    return np.arange(T, dtype=np.float64) / max(T, 1)
+
+
+def time_to_go(T: int) -> np.ndarray:
+    """``(T - t) / T`` for t = 0..T-1."""
+    return (T - np.arange(T, dtype=np.float64)) / max(T, 1)
