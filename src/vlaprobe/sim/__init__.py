@@ -1,5 +1,12 @@
 """The LIBERO simulator: envs by suite and task name, exact snapshots, rendering backends."""
 
+import sys
+
+# Snakemake's script preamble puts site-packages on sys.path several times; the namespace package that
+# carries LIBERO's assets then resolves to several identical roots and libero refuses to load. Dropping
+# duplicate entries (keeping the first of each) restores a single root without changing import order.
+sys.path[:] = list(dict.fromkeys(sys.path))
+
 from .libero_env import ACTION_DIM, NOOP_ACTION, EpisodeOverError, LiberoEnv, SceneView, make_env
 from .render import BACKENDS, RenderBackendError, check_backend, select_backend
 from .snapshot import Snapshot

@@ -9,6 +9,8 @@ Images follow the convention of openpi and LeRobot's LIBERO integration: MuJoCo 
 (OpenGL), and the policy sees that buffer rotated by 180 degrees (``raw[::-1, ::-1]``), i.e. upright and
 mirrored left-right. Only the configured cameras are rendered, and only when asked: robosuite's own
 observables are disabled, so physics-only steps (simulator branches) cost no rendering at all.
+Observations are computed from the state after each step (see ``_forward``), so ``sim_state()``
+re-renders a frame exactly.
 """
 
 from __future__ import annotations
@@ -119,6 +121,7 @@ class LiberoEnv:
         self._token = 0
         self._success = False
         self._validate_cameras()
+        self._index_scene()
 
     # ------------------------------------------------------------------ handles
     @property
@@ -162,6 +165,7 @@ class LiberoEnv:
         self._env.set_init_state(self._init_states[init_index])
         for _ in range(self.settle_steps):
             self._env.step(NOOP_ACTION)
+        self._forward()
         self._index_scene()
         self._t = 0
         self._token += 1
@@ -179,6 +183,7 @@ class LiberoEnv:
             raise ValueError(f"action must be 7 finite numbers, got {np.asarray(action).tolist()}")
         t0 = time.perf_counter()
         _, reward, done, _ = self._env.step(np.clip(a, -1.0, 1.0))
+        self._forward()
         step_s = time.perf_counter() - t0
         self._t += 1
         self._success = bool(done)
@@ -192,6 +197,18 @@ class LiberoEnv:
         return self._success
 
     # ------------------------------------------------------------------ observation
+    def _forward(self) -> None:
+        """Recompute derived quantities for the state the step produced.
+
+        After ``mj_step`` MuJoCo's positions still describe the state before the last 2 ms substep (robosuite's
+        own observations are that stale). Observations and images are computed after ``mj_forward`` here, so
+        they are exactly those of ``sim_state()``. The future is unchanged: robosuite calls ``forward`` before
+        every substep anyway, and ``forward`` does not touch the warm-start.
+        """
+        import mujoco
+
+        mujoco.mj_forward(self.sim.model._model, self.sim.data._data)
+
     def _index_scene(self) -> None:
         sim = self.sim
         m = sim.model
@@ -260,11 +277,15 @@ class LiberoEnv:
 
     # ------------------------------------------------------------------ state
     def sim_state(self) -> np.ndarray:
-        """MuJoCo's full integration state (float64): enough to re-render a frame (``render_state``)."""
+        """MuJoCo's physics state (float64: time, qpos, qvel, act, plugin state) of the current step.
+
+        Enough to re-render the frame (``render_state``) or to restart physics from it; an exact
+        continuation of the episode needs a :meth:`snapshot` (warm-starts and controller state too).
+        """
         import mujoco
 
         m, d = self.sim.model._model, self.sim.data._data
-        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         out = np.empty(mujoco.mj_stateSize(m, spec), dtype=np.float64)
         mujoco.mj_getState(m, d, out, spec)
         return out
@@ -275,7 +296,7 @@ class LiberoEnv:
 
         snap = self.snapshot()
         m, d = self.sim.model._model, self.sim.data._data
-        mujoco.mj_setState(m, d, np.asarray(state, dtype=np.float64), mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_setState(m, d, np.asarray(state, dtype=np.float64), mujoco.mjtState.mjSTATE_FULLPHYSICS)
         mujoco.mj_forward(m, d)
         self.raw._post_process()  # object flags and the colours that depend on them (stove burner)
         images = self.render()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 
@@ -25,7 +26,21 @@ def select_backend(backend: str) -> None:
     os.environ["MUJOCO_GL"] = backend
 
 
-_PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free(); print('ok')"
+# Build a real MuJoCo render context and read pixels back: a context that silently failed to initialise
+# (glfw without a display only warns) fails here. Warnings are errors in the child for the same reason.
+_PROBE = """
+import mujoco, numpy as np
+m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size="0.1"/></worldbody></mujoco>')
+d = mujoco.MjData(m)
+gl = mujoco.GLContext(16, 16)
+gl.make_current()
+con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_150)
+mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+rgb = np.zeros((16, 16, 3), np.uint8)
+mujoco.mjr_readPixels(rgb, None, mujoco.MjrRect(0, 0, 16, 16), con)
+con.free(); gl.free()
+print("ok")
+"""
 
 
 def check_backend(backend: str, timeout: float = 60.0) -> None:
@@ -40,12 +55,14 @@ def check_backend(backend: str, timeout: float = 60.0) -> None:
         env["PYOPENGL_PLATFORM"] = backend
     try:
         res = subprocess.run(
-            [sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=timeout
+            [sys.executable, "-W", "error", "-c", _PROBE], env=env, capture_output=True, text=True, timeout=timeout
         )
     except subprocess.TimeoutExpired as exc:
         raise RenderBackendError(f"render backend {backend!r} did not answer within {timeout:.0f} s") from exc
     if res.returncode != 0 or "ok" not in res.stdout:
-        tail = (res.stderr or res.stdout).strip().splitlines()[-3:]
+        lines = (res.stderr or res.stdout).strip().splitlines()
+        errors = [ln.strip() for ln in lines if re.match(r"^[\w.]+(Error|Exception|Warning)\b", ln.strip())]
+        tail = errors[:1] or lines[-1:]
         hint = {
             "egl": "install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or choose render.backend: osmesa",
             "osmesa": "install OSMesa (Debian: libosmesa6) or choose render.backend: egl",

@@ -1,0 +1,18 @@
+# vlaprobe: probing-to-selection on frozen robot policies. Thin: config, validation, stage rules, targets.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/rollouts.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        rollout_shards(),
+        "results/rollouts/summary.csv",

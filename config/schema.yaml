@@ -1,0 +1,73 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: >
+  vlaprobe workflow configuration. Validated before any job runs (Snakefile and `vlaprobe` CLI);
+  defaults below fill missing keys. Names of suites, tasks and policies are checked against LIBERO
+  and the policy registry after this schema passes.
+type: object
+additionalProperties: false
+required: [suite, tasks]
+properties:
+  suite:
+    type: string
+    description: LIBERO suite name, e.g. libero_goal.
+  tasks:
+    description: Task names of the suite (as LIBERO spells them), or "all" for every task that has a policy.
+    oneOf:
+      - type: array
+        items: {type: string}
+        minItems: 1
+        uniqueItems: true
+      - type: string
+        enum: [all]
+  sim:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      render_backend:
+        type: string
+        enum: [egl, osmesa, glfw]
+        default: egl
+        description: MuJoCo rendering backend (MUJOCO_GL); egl renders headless with Mesa.
+      cameras:
+        type: array
+        items: {type: string}
+        minItems: 1
+        uniqueItems: true
+        default: [agentview]
+        description: Cameras to render; the first is the policy camera (column `image`).
+      height: {type: integer, minimum: 16, maximum: 1024, default: 128}
+      width: {type: integer, minimum: 16, maximum: 1024, default: 128}
+      max_steps: {type: integer, minimum: 1, default: 300, description: Episode cap (LIBERO-Goal 300).}
+      settle_steps: {type: integer, minimum: 0, default: 10, description: No-op steps after set_init_state.}
+  policy:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      name: {type: string, default: scripted_expert}
+      chunk_size: {type: integer, minimum: 1, default: 10}
+      temperature: {type: number, minimum: 0, default: 1.0}
+      waypoint_sigma: {type: number, minimum: 0, default: 0.01, description: Per-chunk target offset (m) at temperature 1.}
+      action_sigma: {type: number, minimum: 0, default: 0.05, description: Per-step arm action noise at temperature 1.}
+      perception_sigma: {type: number, minimum: 0, default: 0.002, description: Per-episode object pose error (m).}
+      task_temperature:
+        type: object
+        default: {}
+        additionalProperties: {type: number, minimum: 0}
+        description: Per-task temperature overrides (task name -> temperature).
+  rollouts:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      seed: {type: integer, minimum: 0, default: 0}
+      blocks: {type: integer, minimum: 1, default: 2, description: Seed blocks (jobs) per task.}
+      episodes_per_block: {type: integer, minimum: 1, default: 5}
+      replan_every: {type: integer, minimum: 1, default: 5, description: Actions executed from each chunk.}
+      gamma: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.99}
+      mode:
+        type: string
+        enum: [sample, greedy]
+        default: sample
+        description: Draw each chunk with sample_chunk (mixed outcomes) or use greedy_chunk.

@@ -1,0 +1,89 @@
+"""``vlaprobe``: every workflow stage as a subcommand, so a rule's script and a person at a shell agree."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .config import ConfigError, load_config, rollout_job, tasks_of
+from .logs import setup_logging
+
+
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    from .policies import expert_tasks
+    from .sim import get_task, list_tasks
+
+    for name in list_tasks(args.suite):
+        spec = get_task(args.suite, name)
+        mark = "expert" if name in expert_tasks() else "-"
+        print(f"{name:50s} {mark:7s} {spec.n_init_states:3d} init states  {spec.instruction!r}")
+    return 0
+
+
+def _cmd_check_config(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    print(f"config OK: suite {cfg['suite']}, tasks: {', '.join(tasks_of(cfg))}")
+    return 0
+
+
+def _cmd_rollout(args: argparse.Namespace) -> int:
+    from .rollouts import RolloutJob, run_rollout_shard
+
+    cfg = load_config(args.config)
+    suite = args.suite or cfg["suite"]
+    setup_logging(args.log)
+    job = RolloutJob(**rollout_job(cfg, suite, args.task, args.block))
+    summary = run_rollout_shard(job, args.out)
+    print(json.dumps(summary))
+    return 0
+
+
+def _cmd_check_rollouts(args: argparse.Namespace) -> int:
+    from .contracts import check_rollout_table
+
+    for path in args.paths:
+        table = check_rollout_table(path)
+        print(f"{path}: OK ({table.num_rows} frames)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vlaprobe", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("tasks", help="list the tasks of a LIBERO suite and which have a scripted expert")
+    s.add_argument("--suite", default="libero_goal")
+    s.set_defaults(func=_cmd_tasks)
+
+    s = sub.add_parser("check-config", help="validate a config against config/schema.yaml and LIBERO")
+    s.add_argument("--config", default="config/config.yaml")
+    s.set_defaults(func=_cmd_check_config)
+
+    s = sub.add_parser("rollout", help="run one rollout shard (suite, task, seed block) into a Parquet file")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--suite", default=None, help="default: the config's suite")
+    s.add_argument("--task", required=True)
+    s.add_argument("--block", type=int, required=True)
+    s.add_argument("--out", required=True)
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_rollout)
+
+    s = sub.add_parser("check-rollouts", help="check rollout shards against the frame-table contract")
+    s.add_argument("paths", nargs="+")
+    s.set_defaults(func=_cmd_check_rollouts)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, KeyError, ValueError, RuntimeError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"vlaprobe: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""Workflow configuration: JSON-schema validation with defaults, name checks, and per-job settings.
+
+The same functions serve the Snakefile (at parse time, before any job runs) and the ``vlaprobe`` CLI, so a
+bad config fails the same way from both, naming the key and what is valid.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import yaml
+
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "config" / "schema.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration that fails the schema or names something that does not exist."""
+
+
+def _with_defaults(validator_class):
+    validate_props = validator_class.VALIDATORS["properties"]
+
+    def set_defaults(validator, properties, instance, schema):
+        if isinstance(instance, dict):
+            for key, sub in properties.items():
+                if "default" in sub and key not in instance:
+                    instance[key] = copy.deepcopy(sub["default"])
+        yield from validate_props(validator, properties, instance, schema)
+
+    return jsonschema.validators.extend(validator_class, {"properties": set_defaults})
+
+
+def load_schema(path: str | Path | None = None) -> dict:
+    p = Path(path) if path else SCHEMA_PATH
+    if not p.exists():
+        raise ConfigError(f"config schema not found at {p}")
+    return yaml.safe_load(p.read_text())
+
+
+def validate_config(config: dict, schema: dict | None = None) -> dict:
+    """Validate against the schema and fill defaults (in a copy); then check names. Returns the config."""
+    if not isinstance(config, dict):
+        raise ConfigError(f"a config must be a mapping, got {type(config).__name__}")
+    cfg = copy.deepcopy(config)
+    schema = schema or load_schema()
+    validator = _with_defaults(jsonschema.Draft202012Validator)(schema)
+    errors = sorted(validator.iter_errors(cfg), key=lambda e: list(e.absolute_path))
+    if errors:
+        lines = []
+        for e in errors:
+            where = ".".join(str(p) for p in e.absolute_path) or "(top level)"
+            lines.append(f"  {where}: {e.message}")
+        raise ConfigError("config does not match config/schema.yaml:\n" + "\n".join(lines))
+    check_names(cfg)
+    return cfg
+
+
+def load_config(path: str | Path) -> dict:
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"config file not found: {p}")
+    return validate_config(yaml.safe_load(p.read_text()) or {})
+
+
+def check_names(cfg: dict) -> None:
+    """Suite, tasks and policy must exist; the scripted expert must have a recipe for every task."""
+    from .policies import POLICIES, expert_tasks
+    from .sim import UnknownTaskError, get_task, list_tasks
+
+    try:
+        valid = list_tasks(cfg["suite"])
+    except UnknownTaskError as exc:
+        raise ConfigError(f"suite: {exc}") from exc
+    policy = cfg["policy"]["name"]
+    if policy not in POLICIES:
+        raise ConfigError(f"policy.name: unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    for task in tasks_of(cfg):
+        try:
+            get_task(cfg["suite"], task)
+        except UnknownTaskError as exc:
+            raise ConfigError(f"tasks: {exc}") from exc
+        if policy == "scripted_expert" and task not in expert_tasks():
+            raise ConfigError(
+                f"tasks: no scripted expert for {task!r} yet; tasks with experts: {', '.join(expert_tasks())}"
+            )
+    for task in cfg["policy"]["task_temperature"]:
+        if task not in valid:
+            raise ConfigError(f"policy.task_temperature: unknown task {task!r}; valid tasks: {', '.join(valid)}")
+
+
+def tasks_of(cfg: dict) -> list[str]:
+    """The configured task list ("all" = every task of the suite that the policy can run)."""
+    if cfg["tasks"] != "all":
+        return list(cfg["tasks"])
+    from .policies import expert_tasks
+    from .sim import list_tasks
+
+    names = list_tasks(cfg["suite"])
+    if cfg["policy"]["name"] == "scripted_expert":
+        return [t for t in names if t in expert_tasks()]
+    return names
+
+
+def policy_options(cfg: dict, task: str) -> dict[str, Any]:
+    """Constructor options of the configured policy for ``task`` (per-task temperature applied)."""
+    p = dict(cfg["policy"])
+    p.pop("name")
+    overrides = p.pop("task_temperature")
+    if task in overrides:
+        p["temperature"] = overrides[task]
+    return p
+
+
+def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
+    """Plain-dict settings of one rollout shard (a Snakemake ``params`` value and ``RolloutJob`` kwargs)."""
+    r, s = cfg["rollouts"], cfg["sim"]
+    if not 0 <= block < r["blocks"]:
+        raise ConfigError(f"block {block} out of range: rollouts.blocks = {r['blocks']}")
+    return {
+        "suite": suite,
+        "task": task,
+        "block": int(block),
+        "episodes_per_block": r["episodes_per_block"],
+        "seed": r["seed"],
+        "gamma": r["gamma"],
+        "replan_every": r["replan_every"],
+        "mode": r["mode"],
+        "policy": cfg["policy"]["name"],
+        "policy_options": policy_options(cfg, task),
+        "cameras": list(s["cameras"]),
+        "height": s["height"],
+        "width": s["width"],
+        "max_steps": s["max_steps"],
+        "settle_steps": s["settle_steps"],
+        "render_backend": s["render_backend"],
+    }

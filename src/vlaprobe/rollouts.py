@@ -1,0 +1,259 @@
+"""Rollout shards: episodes of a policy on one LIBERO task, written as a Parquet frame table.
+
+One shard is one (suite, task, block) job: episodes ``block * episodes_per_block + i``. Each episode's seed
+comes from (rollout seed, suite/task, episode index), its initial state is official state
+``episode_index % n_init_states``, and every chunk is drawn from a generator of (episode seed, chunk index),
+so a shard is reproducible bit for bit apart from its timing columns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from PIL import Image
+
+from . import __version__, seeds, targets
+from .contracts import rollout_schema
+from .journal import EpisodeJournal
+from .policies import EpisodeContext, Policy, make_policy
+
+log = logging.getLogger(__name__)
+
+IMAGE_CONVENTION = "openpi/LeRobot LIBERO: MuJoCo's bottom-up buffer rotated 180 degrees (raw[::-1, ::-1])"
+
+
+@dataclass(frozen=True)
+class RolloutJob:
+    """Everything that determines one rollout shard (and nothing volatile, so it can be a rerun trigger)."""
+
+    suite: str
+    task: str
+    block: int
+    episodes_per_block: int
+    seed: int = 0
+    gamma: float = 0.99
+    replan_every: int = 5
+    mode: str = "sample"
+    policy: str = "scripted_expert"
+    policy_options: dict[str, Any] = field(default_factory=dict)
+    cameras: tuple[str, ...] = ("agentview",)
+    height: int = 128
+    width: int = 128
+    max_steps: int = 300
+    settle_steps: int = 10
+    render_backend: str = "egl"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cameras", tuple(self.cameras))
+        if self.block < 0 or self.episodes_per_block < 1:
+            raise ValueError(f"need block >= 0 and episodes_per_block >= 1, got {self.block}, "
+                             f"{self.episodes_per_block}")
+        if self.mode not in ("sample", "greedy"):
+            raise ValueError(f"mode must be 'sample' or 'greedy', got {self.mode!r}")
+        if not self.cameras:
+            raise ValueError("a rollout needs at least one camera (the 'image' column)")
+        if self.replan_every < 1:
+            raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
+
+    @property
+    def episode_indices(self) -> range:
+        start = self.block * self.episodes_per_block
+        return range(start, start + self.episodes_per_block)
+
+    def fingerprint(self) -> str:
+        blob = json.dumps(dataclasses.asdict(self), sort_keys=True, default=list)
+        return hashlib.sha256(f"{__version__}|{blob}".encode()).hexdigest()[:16]
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """Lossless PNG bytes of an HxWx3 uint8 image (fast compression; deterministic)."""
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """The HxWx3 uint8 image of a PNG cell of a rollout table."""
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def episode_id(suite: str, task: str, episode_index: int) -> str:
+    return f"{suite}/{task}/{episode_index:06d}"
+
+
+@dataclass
+class Episode:
+    """One finished episode: per-frame columns and the outcome."""
+
+    index: int
+    init_index: int
+    seed: int
+    success: bool
+    frames: dict[str, list] = field(repr=False)
+
+    @property
+    def T(self) -> int:
+        return len(self.frames["t"])
+
+
+def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: int, ep_seed: int,
+                init_index: int, replan_every: int, mode: str, record: bool = True) -> Episode:
+    """Run one episode to success or the cap, executing the first ``replan_every`` actions of each chunk."""
+    obs = env.reset(init_index, seeds.env_seed(ep_seed))
+    policy.reset(EpisodeContext(suite, task, env.instruction, init_index, ep_seed, env))
+    cams = env.cameras
+    frames: dict[str, list] = {k: [] for k in ("t", "action", "reward", "proprio", "object_state", "sim_state",
+                                                "step_s", "render_s", *(f"img:{c}" for c in cams))}
+    queue: list[np.ndarray] = []
+    chunk_index = 0
+    render_s = 0.0
+    success = bool(obs["success"])
+    while not success and env.t < env.max_steps:
+        if not queue:
+            if mode == "greedy":
+                chunk = policy.greedy_chunk(obs)
+            else:
+                chunk = policy.sample_chunk(obs, seeds.generator(ep_seed, seeds.STREAM_ROLLOUT_CHUNK, chunk_index))
+            queue = list(np.asarray(chunk, dtype=np.float32)[:replan_every])
+            chunk_index += 1
+        action = queue.pop(0)
+        if record:
+            frames["t"].append(env.t)
+            frames["proprio"].append(obs["proprio"])
+            frames["object_state"].append(obs["object_state"])
+            frames["sim_state"].append(env.sim_state())
+            for c in cams:
+                frames[f"img:{c}"].append(encode_png(obs["images"][c]))
+        obs, reward, success, info = env.step(action, render=False)
+        if not success and env.t < env.max_steps:  # the final observation is never a frame: skip its render
+            t0 = time.perf_counter()
+            obs["images"] = env.render()
+            render_s = time.perf_counter() - t0
+        if record:
+            frames["action"].append(action)
+            frames["reward"].append(reward)
+            frames["step_s"].append(info["step_s"])
+            frames["render_s"].append(render_s)
+    return Episode(episode_index, init_index, ep_seed, bool(success), frames)
+
+
+def episode_table(ep: Episode, job: RolloutJob, instruction: str, schema: pa.Schema) -> pa.Table:
+    """The frame rows of one episode in the rollout contract."""
+    T = ep.T
+    f = ep.frames
+    cols: dict[str, Any] = {
+        "episode_id": [episode_id(job.suite, job.task, ep.index)] * T,
+        "suite": [job.suite] * T,
+        "task": [job.task] * T,
+        "instruction": [instruction] * T,
+        "init_index": np.full(T, ep.init_index, np.int32),
+        "episode_seed": np.full(T, ep.seed, np.int64),
+        "policy": [job.policy] * T,
+        "t": np.asarray(f["t"], np.int32),
+        "T": np.full(T, T, np.int32),
+        "success": np.full(T, ep.success),
+        "value_mc": targets.value_mc(T, ep.success, job.gamma),
+        "progress": targets.progress(T),
+        "time_to_go": targets.time_to_go(T),
+        "action": [np.asarray(a, np.float32) for a in f["action"]],
+        "reward": np.asarray(f["reward"], np.float32),
+        "proprio": f["proprio"],
+        "object_state": f["object_state"],
+        "sim_state": f["sim_state"],
+        "image": f[f"img:{job.cameras[0]}"],
+        **{f"image_{c}": f[f"img:{c}"] for c in job.cameras[1:]},
+        "episode_index": np.full(T, ep.index, np.int32),
+        "block": np.full(T, job.block, np.int32),
+        "step_s": np.asarray(f["step_s"], np.float64),
+        "render_s": np.asarray(f["render_s"], np.float64),
+    }
+    return pa.table({k: pa.array(cols[k], type=schema.field(k).type) for k in schema.names}, schema=schema)
+
+
+def shard_metadata(job: RolloutJob, env) -> dict[str, str]:
+    return {
+        "vlaprobe.version": __version__,
+        "vlaprobe.gamma": repr(job.gamma),
+        "vlaprobe.job": json.dumps(dataclasses.asdict(job), sort_keys=True, default=list),
+        "vlaprobe.cameras": json.dumps(list(job.cameras)),
+        "vlaprobe.image_convention": IMAGE_CONVENTION,
+        "vlaprobe.proprio": "eef_pos(3), eef_axis_angle(3), gripper_qpos(2), arm_joint_pos(7)",
+        "vlaprobe.object_state": json.dumps(env.object_state_names),
+        "vlaprobe.sim_state": "mjSTATE_FULLPHYSICS (time, qpos, qvel, act, plugin)",
+    }
+
+
+def run_rollout_shard(job: RolloutJob, output: str) -> dict[str, Any]:
+    """Run (or resume) one shard and write it to ``output``; returns a summary. Progress goes to the log."""
+    from .sim import check_backend, get_task, make_env, select_backend
+
+    spec = get_task(job.suite, job.task)  # unknown names fail here, before any simulation
+    policy = make_policy(job.policy, job.task, **job.policy_options)
+    select_backend(job.render_backend)
+    check_backend(job.render_backend)
+    journal = EpisodeJournal(output, job.fingerprint())
+    todo = [i for i in job.episode_indices if i not in journal.done()]
+    if len(todo) < job.episodes_per_block:
+        log.info("resuming: %d of %d episodes already journaled", job.episodes_per_block - len(todo),
+                 job.episodes_per_block)
+    t0 = time.perf_counter()
+    env = make_env(job.suite, job.task, job.cameras, job.height, job.width, job.max_steps, job.settle_steps)
+    build_s = time.perf_counter() - t0
+    log.info("built env for %s/%s in %.1f s (%d initial states)", job.suite, job.task, build_s,
+             env.n_init_states)
+    schema = rollout_schema(job.cameras[1:]).with_metadata(shard_metadata(job, env))
+    wins = 0
+    for n, index in enumerate(todo, 1):
+        t1 = time.perf_counter()
+        ep_seed = seeds.episode_seed(job.seed, job.suite, job.task, index)
+        ep = run_episode(env, policy, suite=job.suite, task=job.task, episode_index=index, ep_seed=ep_seed,
+                         init_index=index % env.n_init_states, replan_every=job.replan_every, mode=job.mode)
+        journal.write(index, episode_table(ep, job, spec.instruction, schema))
+        wins += ep.success
+        dt = time.perf_counter() - t1
+        log.info("episode %d/%d (index %d, init %d): success=%s T=%d in %.1f s (%.1f frames/s); "
+                 "successes so far %d/%d", n, len(todo), index, ep.init_index, ep.success, ep.T, dt,
+                 ep.T / dt, wins, n)
+    env.close()
+    rows = journal.finalize(schema)
+    wall_s = time.perf_counter() - t0
+    log.info("wrote %s: %d frames, %d episodes in %.1f s", output, rows, job.episodes_per_block, wall_s)
+    return {"output": output, "frames": rows, "episodes": job.episodes_per_block, "build_s": build_s,
+            "wall_s": wall_s}
+
+
+def summarize_shards(paths: list[str], output: str) -> "pl.DataFrame":
+    """Per-task episodes, successes, success rate and mean length over rollout shards, written as CSV."""
+    import polars as pl
+
+    from .contracts import check_rollout_table
+
+    frames = []
+    for p in paths:
+        check_rollout_table(p)
+        frames.append(pl.read_parquet(p, columns=["suite", "task", "episode_id", "success", "T"]))
+    episodes = pl.concat(frames).unique(subset="episode_id", keep="first")
+    table = (
+        episodes.group_by("suite", "task")
+        .agg(
+            pl.len().alias("episodes"),
+            pl.col("success").sum().alias("successes"),
+            pl.col("success").mean().alias("success_rate"),
+            pl.col("T").mean().alias("mean_T"),
+            pl.col("T").filter(pl.col("success")).mean().alias("mean_T_success"),
+            pl.col("T").sum().alias("frames"),
+        )
+        .sort("suite", "task")
+    )
+    table.write_csv(output)
+    log.info("rollout summary:\n%s", table)
+    return table

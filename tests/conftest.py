@@ -1,0 +1,42 @@
+"""Shared fixtures: repository paths, the tiny config, and one real LIBERO env per task per session."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "tests" / "data" / "tiny.yaml"
+
+_ENVS: dict[tuple, object] = {}
+
+
+@pytest.fixture(scope="session")
+def root() -> Path:
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def tiny_config() -> Path:
+    return TINY
+
+
+@pytest.fixture(scope="session")
+def env_factory():
+    """Build real LIBERO envs once per (task, cameras, size) for the whole session (building costs ~6 s)."""
+    from vlaprobe.sim import make_env
+
+    def get(task: str, cameras=("agentview",), height=64, width=64, max_steps=None):
+        key = (task, tuple(cameras), height, width, max_steps)
+        if key not in _ENVS:
+            _ENVS[key] = make_env("libero_goal", task, cameras, height, width, max_steps=max_steps)
+        return _ENVS[key]
+
+    yield get
+    for env in _ENVS.values():
+        env.close()
+    _ENVS.clear()

@@ -1,0 +1,82 @@
+"""Bad input fails before any simulation starts, naming what was wrong and what is valid."""
+
+from __future__ import annotations
+
+import copy
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from vlaprobe.config import ConfigError, load_config, rollout_job, validate_config
+from vlaprobe.rollouts import RolloutJob, run_rollout_shard
+from vlaprobe.sim import RenderBackendError
+
+
+@pytest.fixture()
+def cfg(tiny_config) -> dict:
+    return yaml.safe_load(tiny_config.read_text())
+
+
+def test_defaults_fill_in(cfg):
+    full = validate_config({"suite": "libero_goal", "tasks": ["put_the_bowl_on_the_stove"]})
+    assert full["sim"]["max_steps"] == 300 and full["rollouts"]["gamma"] == 0.99
+    assert full["policy"]["name"] == "scripted_expert"
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda c: c.update(suite="libero_gaol"), "unknown LIBERO suite 'libero_gaol'; known suites: libero_spatial"),
+        (lambda c: c.update(tasks=["turn_on_the_oven"]), "unknown task 'turn_on_the_oven'"),
+        (lambda c: c.update(tasks=["turn_on_the_stove"]), "no scripted expert for 'turn_on_the_stove'"),
+        (lambda c: c["rollouts"].update(episodes_per_block=-2), "rollouts.episodes_per_block: -2 is less than"),
+        (lambda c: c["sim"].update(height="64"), "sim.height: '64' is not of type 'integer'"),
+        (lambda c: c.pop("suite"), "'suite' is a required property"),
+        (lambda c: c["sim"].update(render_backend="vulkan"), "sim.render_backend: 'vulkan' is not one of"),
+        (lambda c: c["rollouts"].update(seeds=3), "Additional properties are not allowed ('seeds'"),
+        (lambda c: c.update(policy={"name": "pi0"}), "unknown policy 'pi0'"),
+    ],
+)
+def test_bad_configs_are_rejected_with_a_clear_message(cfg, mutate, message):
+    bad = copy.deepcopy(cfg)
+    mutate(bad)
+    with pytest.raises(ConfigError) as err:
+        validate_config(bad)
+    assert message in str(err.value)
+
+
+def test_block_out_of_range(cfg):
+    with pytest.raises(ConfigError, match="block 5 out of range"):
+        rollout_job(validate_config(cfg), "libero_goal", "put_the_bowl_on_the_stove", 5)
+
+
+def test_unavailable_backend_stops_the_job_before_simulating(cfg, tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    c = validate_config(cfg)
+    c["sim"]["render_backend"] = "glfw"
+    job = RolloutJob(**rollout_job(c, "libero_goal", "put_the_bowl_on_the_stove", 0))
+    import vlaprobe.sim as sim
+
+    built = []
+    monkeypatch.setattr(sim, "make_env", lambda *a, **k: built.append(a))
+    monkeypatch.setattr(sim, "select_backend", lambda b: None)  # MuJoCo is already loaded with egl here
+    with pytest.raises(RenderBackendError, match="glfw"):
+        run_rollout_shard(job, str(tmp_path / "x.parquet"))
+    assert built == []
+
+
+def test_cli_reports_config_errors(tmp_path, cfg):
+    cfg["rollouts"]["episodes_per_block"] = 0
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    res = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "check-config", "--config", str(path)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2
+    assert "rollouts.episodes_per_block: 0 is less than the minimum of 1" in res.stderr
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "nope.yaml")

@@ -1,0 +1,77 @@
+"""Scripted experts on the real simulator: they solve their tasks greedily, and sampling is seeded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vlaprobe import seeds
+from vlaprobe.policies import EpisodeContext, Policy, ScriptedExpert, make_policy
+from vlaprobe.rollouts import run_episode
+
+
+def start(env, policy, task, init_index=0, ep_seed=123):
+    obs = env.reset(init_index, seeds.env_seed(ep_seed))
+    policy.reset(EpisodeContext("libero_goal", task, env.instruction, init_index, ep_seed, env))
+    return obs
+
+
+def test_expert_implements_the_policy_protocol():
+    expert = make_policy("scripted_expert", "put_the_bowl_on_the_stove", chunk_size=8)
+    assert isinstance(expert, Policy) and expert.chunk_size == 8
+    with pytest.raises(KeyError, match="experts exist for"):
+        make_policy("scripted_expert", "turn_on_the_oven")
+    with pytest.raises(KeyError, match="known policies"):
+        make_policy("pi0", "put_the_bowl_on_the_stove")
+    with pytest.raises(ValueError, match="temperature"):
+        make_policy("scripted_expert", "put_the_bowl_on_the_stove", temperature=-1)
+
+
+@pytest.mark.parametrize("task", ["put_the_bowl_on_the_stove", "open_the_middle_drawer_of_the_cabinet"])
+def test_greedy_expert_solves_its_task(env_factory, task):
+    env = env_factory(task, cameras=(), max_steps=300)
+    expert = ScriptedExpert(task)
+    ep = run_episode(env, expert, suite="libero_goal", task=task, episode_index=0, ep_seed=7, init_index=1,
+                     replan_every=5, mode="greedy", record=False)
+    assert ep.success, f"greedy expert failed {task} from initial state 1"
+
+
+def test_sampling_is_seeded_and_does_not_touch_the_committed_plan(env_factory):
+    task = "put_the_bowl_on_the_plate"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task)
+    obs = start(env, expert, task)
+    greedy = expert.greedy_chunk(obs)
+    a = expert.sample_chunk(obs, np.random.default_rng(1))
+    b = expert.sample_chunk(obs, np.random.default_rng(1))
+    c = expert.sample_chunk(obs, np.random.default_rng(2))
+    assert greedy.shape == (10, 7) and a.dtype == np.float32
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c) and not np.array_equal(a, greedy)
+    assert np.array_equal(expert.greedy_chunk(obs), greedy)  # K samples later, greedy is unchanged
+    assert np.all(np.abs(a) <= 1.0)
+
+
+def test_same_seed_same_episode(env_factory):
+    task = "put_the_bowl_on_the_stove"
+    env = env_factory(task, cameras=(), max_steps=60)
+    runs = []
+    for _ in range(2):
+        ep = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, episode_index=3, ep_seed=99,
+                         init_index=3, replan_every=5, mode="sample", record=True)
+        runs.append(ep)
+    assert runs[0].success == runs[1].success
+    assert np.array_equal(np.stack(runs[0].frames["action"]), np.stack(runs[1].frames["action"]))
+    assert np.array_equal(np.stack(runs[0].frames["sim_state"]), np.stack(runs[1].frames["sim_state"]))
+    other = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, episode_index=3, ep_seed=100,
+                        init_index=3, replan_every=5, mode="sample", record=True)
+    assert not np.array_equal(np.stack(other.frames["action"]), np.stack(runs[0].frames["action"]))
+
+
+def test_perception_error_changes_greedy_chunks_between_episodes(env_factory):
+    task = "put_the_bowl_on_the_stove"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task)
+    a = expert.greedy_chunk(start(env, expert, task, 0, ep_seed=1))
+    b = expert.greedy_chunk(start(env, expert, task, 0, ep_seed=2))
+    assert not np.array_equal(a, b)

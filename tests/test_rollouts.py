@@ -1,0 +1,98 @@
+"""Rollout shards: the frame-table contract, reproducibility, and resuming after a killed job."""
+
+from __future__ import annotations
+
+import json
+
+import polars as pl
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from vlaprobe import rollouts
+from vlaprobe.config import load_config, rollout_job
+from vlaprobe.contracts import ROLLOUT_COLUMNS, TIMING_COLUMNS, ContractError, check_rollout_table
+from vlaprobe.rollouts import RolloutJob, decode_png, run_rollout_shard
+
+
+@pytest.fixture(scope="module")
+def job(tiny_config) -> RolloutJob:
+    return RolloutJob(**rollout_job(load_config(tiny_config), "libero_goal", "put_the_bowl_on_the_stove", 0))
+
+
+def without_timing(path) -> pl.DataFrame:
+    return pl.read_parquet(path).drop(list(TIMING_COLUMNS))
+
+
+@pytest.fixture(scope="module")
+def shard(job, tmp_path_factory):
+    out = tmp_path_factory.mktemp("shard") / "block0.parquet"
+    run_rollout_shard(job, str(out))
+    return out
+
+
+def test_shard_follows_the_contract(shard, job):
+    table = check_rollout_table(shard)
+    assert set(ROLLOUT_COLUMNS) <= set(table.column_names)
+    df = pl.read_parquet(shard)
+    assert df["episode_id"].n_unique() == job.episodes_per_block
+    assert df["T"].max() <= job.max_steps
+    img = decode_png(df["image"][0])
+    assert img.shape == (job.height, job.width, 3)
+    meta = pq.read_schema(shard).metadata
+    assert float(meta[b"vlaprobe.gamma"]) == job.gamma
+    assert len(df["object_state"][0]) == len(json.loads(meta[b"vlaprobe.object_state"]))
+    assert not (shard.parent / (shard.name + ".journal")).exists()
+
+
+def test_same_config_same_table(shard, job, tmp_path):
+    again = tmp_path / "again.parquet"
+    run_rollout_shard(job, str(again))
+    assert without_timing(again).equals(without_timing(shard))
+
+
+def test_killed_job_resumes_without_loss_or_duplicates(shard, job, tmp_path, monkeypatch):
+    out = tmp_path / "resumed.parquet"
+    real = rollouts.run_episode
+    calls = {"n": 0}
+
+    def dies_on_second_episode(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt("killed")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rollouts, "run_episode", dies_on_second_episode)
+    with pytest.raises(KeyboardInterrupt):
+        run_rollout_shard(job, str(out))
+    assert not out.exists()
+    assert len(list((tmp_path / "resumed.parquet.journal").glob("episode_*.parquet"))) == 1
+
+    seen = []
+    monkeypatch.setattr(rollouts, "run_episode", lambda *a, **k: seen.append(k["episode_index"]) or real(*a, **k))
+    run_rollout_shard(job, str(out))
+    assert seen == [1]  # only the unfinished episode ran again
+    assert without_timing(out).equals(without_timing(shard))
+
+
+def test_journal_of_other_settings_is_not_resumed(job, tmp_path):
+    out = tmp_path / "x.parquet"
+    journal = tmp_path / "x.parquet.journal"
+    journal.mkdir()
+    (journal / "fingerprint.json").write_text('{"fingerprint": "someone-else"}')
+    pq.write_table(pa.table({"a": [1]}), journal / "episode_000000.parquet")
+    run_rollout_shard(job, str(out))
+    check_rollout_table(out)
+
+
+def test_contract_check_catches_broken_tables(shard):
+    table = pq.read_table(shard)
+    with pytest.raises(ContractError, match="missing column 'value_mc'"):
+        check_rollout_table(table.drop_columns(["value_mc"]))
+    bad = table.set_column(table.schema.get_field_index("value_mc"), "value_mc",
+                           pa.array([0.5] * table.num_rows, pa.float64()))
+    with pytest.raises(ContractError, match="value_mc"):  # neither 0 (failure) nor gamma**(T-1-t)
+        check_rollout_table(bad)
+    with pytest.raises(ContractError, match="type"):
+        check_rollout_table(table.set_column(table.schema.get_field_index("t"), "t",
+                                             table.column("t").cast(pa.int64())))

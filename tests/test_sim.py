@@ -1,0 +1,103 @@
+"""The LIBERO env: names, episode start, cap, cameras and the image convention, on the real simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vlaprobe.sim import (EpisodeOverError, RenderBackendError, UnknownTaskError, check_backend, get_task,
+                          list_suites, list_tasks, make_env)
+
+LIBERO_GOAL = [
+    "open_the_middle_drawer_of_the_cabinet", "put_the_bowl_on_the_stove",
+    "put_the_wine_bottle_on_top_of_the_cabinet", "open_the_top_drawer_and_put_the_bowl_inside",
+    "put_the_bowl_on_top_of_the_cabinet", "push_the_plate_to_the_front_of_the_stove",
+    "put_the_cream_cheese_in_the_bowl", "turn_on_the_stove", "put_the_bowl_on_the_plate",
+    "put_the_wine_bottle_on_the_rack",
+]
+
+
+def test_suites_and_tasks_by_name():
+    assert {"libero_goal", "libero_spatial", "libero_object", "libero_10"} <= set(list_suites())
+    assert list_tasks("libero_goal") == LIBERO_GOAL
+    spec = get_task("libero_goal", "turn_on_the_stove")
+    assert spec.instruction == "turn on the stove" and spec.n_init_states == 50 and spec.max_steps == 300
+    assert get_task("libero_spatial", list_tasks("libero_spatial")[0]).max_steps == 220
+
+
+def test_unknown_names_list_the_valid_ones():
+    with pytest.raises(UnknownTaskError, match="libero_goal"):
+        get_task("libero_gaol", "turn_on_the_stove")
+    with pytest.raises(UnknownTaskError, match="turn_on_the_stove"):
+        make_env("libero_goal", "turn_on_the_oven")
+
+
+def test_episode_start_cap_and_state(env_factory):
+    env = env_factory("put_the_bowl_on_the_stove", max_steps=4)
+    obs = env.reset(init_index=2, seed=9)
+    assert obs["t"] == 0 and env.t == 0
+    assert obs["images"]["agentview"].shape == (64, 64, 3) and obs["images"]["agentview"].dtype == np.uint8
+    assert obs["state"].shape == (8,) and obs["proprio"].shape == (15,)
+    assert obs["object_state"].shape == (len(env.object_state_names),)
+    # openpi/LeRobot state: eef pos, axis-angle, gripper joints; the gripper starts open after settling
+    assert np.allclose(obs["state"][:3], obs["eef_pos"], atol=1e-6)
+    assert abs(np.linalg.norm(obs["state"][3:6]) - np.pi) < 0.2  # pointing straight down
+    for i in range(4):
+        obs, reward, success, info = env.step(np.zeros(7), render=i == 3)
+        assert set(info) == {"step_s", "render_s"}
+    assert obs["t"] == 4 and "agentview" in obs["images"]
+    with pytest.raises(EpisodeOverError, match="4 steps"):
+        env.step(np.zeros(7))
+    with pytest.raises(ValueError, match="7 finite numbers"):
+        env.reset(0, 0)
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError, match="50 initial states"):
+        env.reset(50, 0)
+
+
+def test_reset_is_reproducible_and_uses_the_official_state(env_factory):
+    env = env_factory("put_the_bowl_on_the_stove")
+    a = env.reset(5, 123)
+    sa = env.sim_state()
+    b = env.reset(5, 123)
+    assert np.array_equal(sa, env.sim_state())
+    assert np.array_equal(a["images"]["agentview"], b["images"]["agentview"])
+    c = env.reset(6, 123)
+    assert not np.array_equal(a["object_state"], c["object_state"])  # another official initial state
+
+
+def test_image_convention_is_the_rotated_render(env_factory):
+    """The policy image is MuJoCo's bottom-up buffer rotated 180 degrees (openpi/LeRobot)."""
+    env = env_factory("put_the_bowl_on_the_stove")
+    obs = env.reset(0, 0)
+    raw = env.sim.render(camera_name="agentview", width=64, height=64)
+    assert np.array_equal(obs["images"]["agentview"], raw[::-1, ::-1])
+    # upright: the table (bright, wooden) fills the bottom rows, the dark background the top rows
+    img = obs["images"]["agentview"].astype(float)
+    assert img[-16:].mean() > img[:8].mean()
+
+
+def test_render_state_rerenders_a_stored_frame(env_factory):
+    env = env_factory("put_the_bowl_on_the_stove")
+    obs = env.reset(0, 0)
+    state = env.sim_state()
+    for _ in range(5):
+        env.step(np.array([1.0, 0, 0, 0, 0, 0, -1]), render=False)
+    live = env.sim_state()
+    images = env.render_state(state)
+    assert np.array_equal(images["agentview"], obs["images"]["agentview"])
+    assert np.array_equal(env.sim_state(), live)  # the live episode is untouched
+
+
+def test_unknown_camera_is_refused():
+    with pytest.raises(ValueError, match="unknown camera"):
+        make_env("libero_goal", "turn_on_the_stove", cameras=("nosuchcam",))
+
+
+def test_unavailable_render_backend_fails_clearly(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(RenderBackendError, match="glfw needs a display"):
+        check_backend("glfw")
+    with pytest.raises(RenderBackendError, match="valid backends"):
+        check_backend("vulkan")
+    check_backend("egl")  # the default works headless here

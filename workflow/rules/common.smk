@@ -1,0 +1,26 @@
+# Shared helpers: config validation (schema + LIBERO names, before any job runs) and target lists.
+from vlaprobe.config import ConfigError, rollout_job, tasks_of, validate_config
+
+try:
+    config.update(validate_config(config))
+except ConfigError as exc:
+    raise WorkflowError(str(exc))
+
+SUITE = config["suite"]
+TASKS = tasks_of(config)
+BLOCKS = list(range(config["rollouts"]["blocks"]))
+
+
+wildcard_constraints:
+    suite=r"[a-z0-9_]+",
+    task=r"[a-z0-9_]+",
+    block=r"\d+",
+
+
+def rollout_shards():
+    return expand(
+        "results/rollouts/{suite}/{task}/block{block}.parquet",
+        suite=SUITE,
+        task=TASKS,
+        block=BLOCKS,
+    )

@@ -1,0 +1,37 @@
+# Stage 1: the real LIBERO simulator produces mixed successful and failed trajectories as frame tables.
+
+
+rule rollout_shard:
+    output:
+        "results/rollouts/{suite}/{task}/block{block}.parquet",
+    log:
+        "results/logs/rollouts/{suite}/{task}/block{block}.log",
+    benchmark:
+        "results/benchmarks/rollouts/{suite}/{task}/block{block}.tsv"
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=60,
+    params:
+        job=lambda w: rollout_job(config, w.suite, w.task, int(w.block)),
+    script:
+        "../scripts/rollout_shard.py"
+
+
+rule rollout_summary:
+    input:
+        rollout_shards(),
+    output:
+        "results/rollouts/summary.csv",
+    log:
+        "results/logs/rollouts/summary.log",
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    script:
+        "../scripts/rollout_summary.py"
