@@ -1,9 +1,14 @@
 """Rollout job throughput against the floor of raw LIBERO ``env.step`` + render, side by side in one run.
 
-The job is the real ``run_rollout_shard`` (policy, snapshot-free episode loop, PNG encoding, journal and
-Parquet writing). The floor is a bare LIBERO ``OffScreenRenderEnv`` with robosuite's own camera observable
-at the same camera and size, replaying exactly the job's episodes: same seeds and initial states, the same
-settle steps, the same recorded actions. Both exclude building the env; both include the resets.
+The job is the real ``run_rollout_shard`` (policy, episode loop, PNG encoding, journal and Parquet
+writing). Two floors replay exactly the job's episodes on a bare LIBERO ``OffScreenRenderEnv`` (same seeds
+and initial states, same settle steps, the recorded actions):
+
+* ``robosuite_obs``: robosuite's own camera observable at the same camera and size (the usual way);
+* ``step_render``: robosuite observables disabled, one ``sim.render`` of the camera per step: the
+  tightest floor, simulator and renderer only.
+
+All exclude building the env and include the resets.
 
     python benchmarks/rollout_throughput.py [--task put_the_bowl_on_the_stove] [--episodes 3] [--size 128]
 """
@@ -24,12 +29,16 @@ from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 from vlaprobe.sim import NOOP_ACTION, get_task, init_states
 
 
-def floor_seconds(job: RolloutJob, episodes: pl.DataFrame) -> tuple[float, int]:
+def floor_seconds(job: RolloutJob, episodes: pl.DataFrame, kind: str) -> tuple[float, int]:
     from libero.libero.envs.env_wrapper import OffScreenRenderEnv
 
     spec = get_task(job.suite, job.task)
     env = OffScreenRenderEnv(bddl_file_name=spec.bddl_file, camera_names=list(job.cameras),
-                             camera_heights=job.height, camera_widths=job.width, ignore_done=True)
+                             camera_heights=job.height, camera_widths=job.width, ignore_done=True,
+                             use_camera_obs=kind == "robosuite_obs")
+    if kind == "step_render":
+        for observable in env.env._observables.values():
+            observable.set_enabled(False)
     states = init_states(job.suite, job.task)
     frames = 0
     t0 = time.perf_counter()
@@ -41,7 +50,10 @@ def floor_seconds(job: RolloutJob, episodes: pl.DataFrame) -> tuple[float, int]:
             env.step(NOOP_ACTION)
         for action in ep.sort("t")["action"].to_list():
             obs, _, _, _ = env.step(np.asarray(action, dtype=np.float64))
-            assert f"{job.cameras[0]}_image" in obs
+            if kind == "step_render":
+                env.sim.render(camera_name=job.cameras[0], width=job.width, height=job.height)
+            else:
+                assert f"{job.cameras[0]}_image" in obs
             frames += 1
     dt = time.perf_counter() - t0
     env.close()
@@ -62,13 +74,14 @@ def main() -> None:
         summary = run_rollout_shard(job, str(out))
         episodes = pl.read_parquet(out, columns=["episode_id", "episode_seed", "init_index", "t", "action"])
     job_s = summary["wall_s"] - summary["build_s"]
-    floor_s, frames = floor_seconds(job, episodes)
-    assert frames == summary["frames"]
-    result = {
-        "task": args.task, "episodes": args.episodes, "size": args.size, "frames": frames,
-        "job_fps": frames / job_s, "floor_fps": frames / floor_s,
-        "job_over_floor_time": job_s / floor_s, "overhead_pct": 100.0 * (job_s / floor_s - 1.0),
-    }
+    frames = summary["frames"]
+    result = {"task": args.task, "episodes": args.episodes, "size": args.size, "frames": frames,
+              "job_fps": frames / job_s}
+    for kind in ("robosuite_obs", "step_render"):
+        floor_s, n = floor_seconds(job, episodes, kind)
+        assert n == frames
+        result[f"{kind}_fps"] = n / floor_s
+        result[f"job_over_{kind}_time"] = job_s / floor_s
     print(json.dumps(result, indent=2))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2))

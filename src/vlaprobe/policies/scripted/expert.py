@@ -35,10 +35,6 @@ class ScriptedExpertConfig:
     waypoint_sigma: float = 0.01
     action_sigma: float = 0.05
     perception_sigma: float = 0.002
-    kp: float = 25.0
-    kr: float = 2.0
-    pos_gain: float = 0.24
-    rot_gain: float = 0.22
 
     def __post_init__(self) -> None:
         if self.chunk_size < 1:
@@ -61,13 +57,13 @@ class ScriptedExpert:
 
     name = "scripted_expert"
 
-    def __init__(self, task: str, config: ScriptedExpertConfig = ScriptedExpertConfig()):
+    def __init__(self, task: str, config: ScriptedExpertConfig = ScriptedExpertConfig(), gains: Gains = Gains()):
         if task not in RECIPES:
             raise KeyError(f"no scripted expert for task {task!r}; experts exist for: {', '.join(RECIPES)}")
         self.task = task
         self.config = config
         self.chunk_size = config.chunk_size
-        self._gains = Gains(config.kp, config.kr, config.pos_gain, config.rot_gain)
+        self._gains = gains
         self._runner: RecipeRunner | None = None
 
     def reset(self, episode: EpisodeContext) -> None:
