@@ -18,9 +18,7 @@ policy:
   waypoint_sigma: 0.01
   action_sigma: 0.05
   perception_sigma: 0.002
-  task_temperature:
-    # The drawer pinch is fragile: at 1.0 almost every sampled episode fails, at 0.75 about 40% succeed.
-    open_the_middle_drawer_of_the_cabinet: 0.75
+  task_temperature: {}   # per-task overrides, e.g. {open_the_middle_drawer_of_the_cabinet: 0.75}
 
 rollouts:
   seed: 0

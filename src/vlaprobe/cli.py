@@ -48,6 +48,26 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibration import calibrate
+    from .config import policy_options
+
+    cfg = load_config(args.config)
+    setup_logging(args.log)
+    tasks = args.task or tasks_of(cfg)
+    frames = [calibrate(cfg["suite"], [t], args.temperatures, n_init=args.n_init, seed=args.seed,
+                        max_steps=cfg["sim"]["max_steps"], policy=cfg["policy"]["name"],
+                        **{k: v for k, v in policy_options(cfg, t).items() if k != "temperature"})
+              for t in tasks]
+    import polars as pl
+
+    table = pl.concat(frames)
+    table.write_csv(args.out)
+    with pl.Config(tbl_rows=200):
+        print(table)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vlaprobe", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -68,6 +88,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_rollout)
+
+    s = sub.add_parser("calibrate", help="success rate against temperature per task (greedy and sampled)")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--task", action="append", help="repeatable; default: the config's tasks")
+    s.add_argument("--temperatures", type=float, nargs="+", default=[0.0, 0.5, 1.0, 1.5, 2.0])
+    s.add_argument("--n-init", type=int, default=10, help="initial states (episodes) per point")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="CSV table")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_calibrate)
 
     s = sub.add_parser("check-rollouts", help="check rollout shards against the frame-table contract")
     s.add_argument("paths", nargs="+")

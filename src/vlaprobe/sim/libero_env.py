@@ -118,6 +118,7 @@ class LiberoEnv:
             observable.set_enabled(False)
         self.scene = SceneView(self)
         self._t = -1
+        self._last_action: np.ndarray | None = None
         self._token = 0
         self._success = False
         self._validate_cameras()
@@ -169,6 +170,7 @@ class LiberoEnv:
         self._index_scene()
         self._t = 0
         self._token += 1
+        self._last_action = None
         self._success = bool(self.raw._check_success())
         return self.observe(render=True)
 
@@ -186,6 +188,7 @@ class LiberoEnv:
         self._forward()
         step_s = time.perf_counter() - t0
         self._t += 1
+        self._last_action = a
         self._success = bool(done)
         obs = self.observe(render=render)
         info = {"step_s": step_s, "render_s": obs.pop("_render_s")}
@@ -272,6 +275,7 @@ class LiberoEnv:
             "gripper_qpos": gripper_qpos,
             "object_state": object_state,
             "success": self._success,
+            "last_action": None if self._last_action is None else self._last_action.copy(),
             "_render_s": time.perf_counter() - t0,
         }
 
@@ -333,7 +337,7 @@ class LiberoEnv:
             site_rgba=m.site_rgba.copy(),
             geom_rgba=m.geom_rgba.copy(),
             python_state=objects,
-            wrapper_state={"success": self._success, "object_properties": props},
+            wrapper_state={"success": self._success, "last_action": self._last_action, "object_properties": props},
         )
 
     def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
@@ -356,6 +360,7 @@ class LiberoEnv:
             everything[name].object_properties = copy.deepcopy(props)
         self._t = snap.t
         self._success = snap.wrapper_state["success"]
+        self._last_action = snap.wrapper_state["last_action"]
         obs = self.observe(render=render)
         obs.pop("_render_s")
         return obs

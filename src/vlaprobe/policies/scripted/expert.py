@@ -1,13 +1,15 @@
 """Scripted stochastic experts behind the Policy protocol.
 
-Randomness lives where success is decided rather than in per-step jitter (which the closed loop absorbs):
+Randomness lives where success is decided rather than in per-step jitter (which the closed loop absorbs).
+One temperature scales all of it:
 
 * a per-episode perception error: every object or site the recipe looks at is perceived with a fixed
-  Gaussian offset (``perception_sigma``), drawn from the episode seed; the greedy chunk is the noise-free
-  recipe under that error;
-* a per-chunk waypoint perturbation: ``sample_chunk`` shifts every target of the chunk by one Gaussian
-  offset (``waypoint_sigma * temperature``, scaled per phase), plus small per-step action noise
-  (``action_sigma * temperature``), all drawn from the generator it is given.
+  Gaussian offset (``perception_sigma * temperature``), drawn from the episode seed; the greedy chunk is the
+  noise-free recipe under that error;
+* per-chunk perturbations drawn by ``sample_chunk`` from the generator it is given: the anchors of every
+  phase the chunk enters (grasp offsets, approach heights: each phase's ``perturb``) and the duration of
+  timed phases (``timing``), which persist once the chunk is executed; plus a transient waypoint offset
+  (``waypoint_sigma``) and per-step action noise (``action_sigma``), scaled per phase by ``jitter``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from ... import seeds
 from ..base import EpisodeContext
-from .planner import Ctx, Gains, Perceived, RecipeRunner
+from .planner import Ctx, EntryNoise, Gains, Perceived, RecipeRunner
 
 CONTROL_DT = 0.05  # s per env step (20 Hz)
 from .recipes import RECIPES
@@ -80,7 +82,8 @@ class ScriptedExpert:
     def _error(self, name: str) -> np.ndarray:
         if name not in self._errors:
             rng = seeds.generator(self._seed, seeds.STREAM_PERCEPTION, seeds.name_key(name))
-            self._errors[name] = rng.normal(0.0, self.config.perception_sigma, 3)
+            sigma = self.config.perception_sigma * self.config.temperature
+            self._errors[name] = rng.normal(0.0, sigma, 3)
         return self._errors[name]
 
     def _ctx(self, obs: dict[str, Any]) -> Ctx:
@@ -91,7 +94,7 @@ class ScriptedExpert:
             self._R0 = R.copy()
         ctx = Ctx(Perceived(self._scene, self._error), np.asarray(obs["eef_pos"], float), R, int(obs["t"]),
                   self._R0, self._runner.state.anchor, np.asarray(obs["eef_vel"], float) * CONTROL_DT)
-        self._runner.sync(ctx)
+        self._runner.sync(ctx, obs.get("last_action"))
         ctx.anchor = self._runner.state.anchor
         return ctx
 
@@ -109,7 +112,7 @@ class ScriptedExpert:
         ctx = self._ctx(obs)
         cfg = self.config
         if rng is None or cfg.temperature == 0:
-            return self._runner.plan(ctx, cfg.chunk_size).astype(np.float32)
+            return self._runner.plan(ctx, cfg.chunk_size)
         offset = rng.normal(0.0, cfg.waypoint_sigma * cfg.temperature, 3)
         noise = rng.normal(0.0, cfg.action_sigma * cfg.temperature, (cfg.chunk_size, 6))
-        return self._runner.plan(ctx, cfg.chunk_size, offset, noise).astype(np.float32)
+        return self._runner.plan(ctx, cfg.chunk_size, offset, noise, EntryNoise(rng, cfg.temperature))

@@ -1,8 +1,12 @@
 """Waypoint recipes turned into action chunks: the engine under the scripted experts.
 
-A recipe is a list of :class:`Phase` objects (move to a target, close the gripper, wait, ...). The expert
-keeps a committed phase pointer that advances only on real observations (``sync``), so that calling it
-many times on one observation is harmless. A chunk is planned by rolling a model of the OSC controller's
+A recipe is a list of :class:`Phase` objects (move to a target, close the gripper, wait, ...). Planning a
+chunk predicts the recipe's progress step by step; every predicted state is remembered under the action
+that leads to it. On the next call the observation's ``last_action`` says which chunk was executed (the
+greedy one, or whichever of K samples a selector chose), and that chunk's predicted progress is committed:
+a sampled chunk that closed the gripper at a perturbed grasp point has grasped there. The committed state
+then advances further on the real observation (``sync``). Calling the planner many times on one
+observation is harmless. A chunk is planned by rolling a model of the OSC controller's
 response forward from the observation for H steps, advancing phases inside the plan where the model says a
 target is reached. The model is two first-order velocity modes fitted to measured step responses (a fast
 one, 70% of the steady speed, rate 0.6 per step; a slow one, 30%, rate 0.12), steady speed
@@ -101,7 +105,12 @@ class Phase:
     anchors (values frozen when the phase starts, e.g. an object's offset in the hand); ``rot`` sets the
     orientation target at entry; ``grip`` sets the gripper command from this phase on. ``jitter`` scales
     the chunk-level perturbation in this phase: high where the outcome is decided (grasp points), low in
-    committed motions (pulling a grasped handle), zero while holding still.
+    committed motions (pulling a grasped handle), zero while holding still. ``perturb`` maps anchor names
+    to per-axis standard deviations (m, at temperature 1) of the offset a sampled chunk adds to that anchor
+    when it enters the phase (grasp offsets, approach heights); ``timing`` is the standard deviation of the
+    extra steps a timed phase lasts. Entry perturbations are what decide outcomes: they persist.
+    A ``confirm`` phase ends only on a real observation, never inside a predicted chunk: for precise
+    positioning right before a gripper event (grasp, release).
     """
 
     name: str
@@ -116,6 +125,9 @@ class Phase:
     enter: Callable[[Ctx], dict[str, Any]] | None = None
     max_steps: int = 60
     jitter: float = 1.0
+    perturb: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    timing: float = 0.0
+    confirm: bool = False
 
 
 @dataclass
@@ -128,6 +140,8 @@ class PlanState:
     R_target: np.ndarray | None = None
     hold: Vec | None = None
     anchor: dict[str, Any] = field(default_factory=dict)
+    steps: int | None = None  # this entry's duration of a timed phase (perturbed by ``timing``)
+    ready: bool = False  # a real observation confirmed the current phase is done; the next chunk moves on
 
 
 @dataclass(frozen=True)
@@ -167,6 +181,7 @@ class RecipeRunner:
         self.phases = phases
         self.gains = gains
         self.state = PlanState()
+        self._predicted: dict[tuple[int, bytes], PlanState] = {}
 
     @property
     def finished(self) -> bool:
@@ -174,11 +189,13 @@ class RecipeRunner:
 
     @property
     def phase_name(self) -> str:
+        """The committed phase (the one the last executed action belonged to)."""
         i = self.state.index
         return self.phases[i].name if 0 <= i < len(self.phases) else ("start" if i < 0 else "done")
 
-    def _enter(self, st: PlanState, ctx: Ctx) -> None:
+    def _enter(self, st: PlanState, ctx: Ctx, noise: "EntryNoise | None" = None) -> None:
         st.index += 1
+        st.ready = False
         st.start_t = ctx.t
         st.hold = ctx.eef.copy()
         if st.R_target is None:
@@ -190,6 +207,12 @@ class RecipeRunner:
             st.grip = ph.grip
         if ph.enter is not None:
             st.anchor.update(ph.enter(ctx))
+        st.steps = ph.steps
+        if noise is not None:
+            for key, sd in ph.perturb.items():
+                st.anchor[key] = st.anchor[key] + noise.offset(sd)
+            if ph.steps is not None and ph.timing > 0:
+                st.steps = max(1, ph.steps + noise.steps(ph.timing))
         if ph.rot is not None:
             st.R_target = ph.rot(ctx)
 
@@ -197,28 +220,45 @@ class RecipeRunner:
         ph = self.phases[st.index]
         return ph.target(ctx) if ph.target is not None else st.hold
 
-    def _done(self, st: PlanState, ctx: Ctx) -> bool:
+    def _done(self, st: PlanState, ctx: Ctx, real: bool) -> bool:
         ph = self.phases[st.index]
         elapsed = ctx.t - st.start_t
         if elapsed >= ph.max_steps:
             return True
-        if ph.steps is not None:
-            return elapsed >= ph.steps
+        if ph.confirm and not real:
+            return False
+        if st.steps is not None:
+            return elapsed >= st.steps
         if ph.until is not None:
             return bool(ph.until(ctx))
         if np.linalg.norm(self._target(st, ctx) - ctx.eef) >= ph.tol:
             return False
         return ph.rot_tol is None or np.linalg.norm(rot_error(st.R_target, ctx.R)) < ph.rot_tol
 
-    def _settle(self, st: PlanState, ctx: Ctx) -> None:
-        if st.index < 0:
-            self._enter(st, ctx)
-        while st.index < len(self.phases) and self._done(st, ctx):
-            self._enter(st, ctx)
+    def _settle(self, st: PlanState, ctx: Ctx, noise: "EntryNoise | None" = None) -> None:
+        """Advance a predicted state inside a plan; entries draw this chunk's perturbations."""
+        ctx.anchor = st.anchor  # phase callables read the anchors of the state being advanced
+        if st.index < 0 or st.ready:
+            self._enter(st, ctx, noise)
+        while st.index < len(self.phases) and self._done(st, ctx, real=False):
+            self._enter(st, ctx, noise)
 
-    def sync(self, ctx: Ctx) -> None:
-        """Advance the committed phase on a real observation (idempotent for the same observation)."""
-        self._settle(self.state, ctx)
+    def sync(self, ctx: Ctx, last_action: np.ndarray | None) -> None:
+        """Commit the progress of the chunk that was executed, then check the phase on the real observation.
+
+        Idempotent for the same observation; an action this runner did not plan commits nothing.
+        """
+        if last_action is not None:
+            key = (ctx.t, np.asarray(last_action, np.float32).tobytes())
+            if key in self._predicted:
+                self.state = copy.deepcopy(self._predicted[key])
+        self._predicted = {k: v for k, v in self._predicted.items() if k[0] > ctx.t}
+        st = self.state
+        ctx.anchor = st.anchor
+        if 0 <= st.index < len(self.phases) and not st.ready:
+            # Only mark the phase done: the next phase is entered by the next chunk, which draws its
+            # perturbations, so that every entry, even one confirmed on a real observation, is sampled.
+            st.ready = self._done(st, ctx, real=True)
 
     def plan(
         self,
@@ -226,20 +266,23 @@ class RecipeRunner:
         horizon: int,
         offset: Vec | None = None,
         action_noise: np.ndarray | None = None,
+        noise: "EntryNoise | None" = None,
     ) -> np.ndarray:
-        """An (horizon, 7) chunk from ``ctx``.
+        """An (horizon, 7) float32 chunk from ``ctx`` (call ``sync`` with the same observation first).
 
         ``offset`` (3,) shifts every target of the chunk and ``action_noise`` (horizon, 6) is added to the arm
-        actions, both scaled by each phase's ``jitter``: the chunk-level perturbation of ``sample_chunk``.
+        actions, both scaled by each phase's ``jitter``; ``noise`` perturbs the anchors and durations of the
+        phases the chunk enters. Together: the chunk-level perturbation of ``sample_chunk``.
         """
         g = self.gains
         st = copy.deepcopy(self.state)
+        states: list[PlanState] = []
         eef, R, t = ctx.eef.copy(), ctx.R.copy(), ctx.t
         lin, ang = _Response(ctx.vel[:3], g), _Response(ctx.vel[3:], g)
         out = np.zeros((horizon, 7))
         for k in range(horizon):
             c = Ctx(ctx.scene, eef, R, t, ctx.R0, st.anchor)
-            self._settle(st, c)
+            self._settle(st, c, noise)
             if st.index >= len(self.phases):
                 a_pos, a_rot = np.clip(g.kp * (st.hold - eef), -1, 1), np.zeros(3)
             else:
@@ -256,4 +299,22 @@ class RecipeRunner:
             eef = eef + lin.step(g.pos_gain * 0.05 * a_pos)
             R = Rotation.from_rotvec(ang.step(g.rot_gain * 0.5 * a_rot)).as_matrix() @ R
             t += 1
-        return np.clip(out, -1.0, 1.0)
+            states.append(copy.deepcopy(st))
+        chunk = np.clip(out, -1.0, 1.0).astype(np.float32)
+        for k, st_k in enumerate(states):  # the state after executing chunk[k], keyed by that action
+            self._predicted[(ctx.t + k + 1, chunk[k].tobytes())] = st_k
+        return chunk
+
+
+class EntryNoise:
+    """Draws the perturbations of phase entries for one sampled chunk (scaled by the temperature)."""
+
+    def __init__(self, rng: np.random.Generator, temperature: float):
+        self.rng = rng
+        self.temperature = temperature
+
+    def offset(self, sd: tuple[float, float, float]) -> Vec:
+        return self.rng.normal(0.0, 1.0, 3) * np.asarray(sd, float) * self.temperature
+
+    def steps(self, sd: float) -> int:
+        return int(round(self.rng.normal(0.0, sd * self.temperature)))

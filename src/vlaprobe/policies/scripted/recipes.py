@@ -16,6 +16,12 @@ from .planner import Ctx, Phase, rotx, rotz
 
 Recipe = Callable[[], list[Phase]]
 
+# Entry perturbations at temperature 1 (per-axis standard deviations in m; timing in steps).
+GRASP_SD = (0.004, 0.004, 0.003)
+PLACE_SD = (0.006, 0.006, 0.0)
+HANDLE_SD = (0.003, 0.003, 0.004)
+TIMING_SD = 2.0
+
 BOWL = "akita_black_bowl_1_main"
 PLATE = "plate_1_main"
 
@@ -35,9 +41,10 @@ def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: flo
 
     return [
         Phase("above_object", target=lambda c: c.anchor["grasp"] + up(0.10), enter=grasp, grip=-1.0,
-              tol=0.015, max_steps=70),
-        Phase("descend", target=lambda c: c.anchor["grasp"], tol=0.006, vmax=0.6, max_steps=40, jitter=0.5),
-        Phase("close", grip=1.0, steps=10, jitter=0.0),
+              tol=0.015, max_steps=70, perturb={"grasp": GRASP_SD}),
+        Phase("descend", target=lambda c: c.anchor["grasp"], tol=0.006, vmax=0.6, max_steps=40, jitter=0.5,
+              confirm=True),
+        Phase("close", grip=1.0, steps=10, jitter=0.0, timing=TIMING_SD),
         Phase("lift", target=lambda c: c.anchor["grasp"] + up(lift), tol=0.02, max_steps=40),
     ]
 
@@ -54,12 +61,12 @@ def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], 
 
     phases += [
         Phase("carry", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(0.08), enter=offset,
-              tol=0.015, max_steps=90),
+              tol=0.015, max_steps=90, confirm=True, perturb={"goal": PLACE_SD}),  # re-measure the in-hand offset on a real observation
         Phase("approach", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(0.04), enter=offset,
               tol=0.008, max_steps=40),
         Phase("lower", target=lambda c: c.anchor["goal"] - c.anchor["offset"], tol=0.006, vmax=0.5,
-              max_steps=30, jitter=0.5),
-        Phase("release", grip=-1.0, steps=8, jitter=0.0),
+              max_steps=30, jitter=0.5, confirm=True),
+        Phase("release", grip=-1.0, steps=8, jitter=0.0, timing=TIMING_SD),
         Phase("retreat", target=lambda c: c.anchor["retreat"], enter=lambda c: {"retreat": c.eef + up(0.10)},
               tol=0.02, max_steps=30),
         Phase("rest", steps=15, jitter=0.0),
@@ -79,11 +86,12 @@ def open_the_middle_drawer_of_the_cabinet() -> list[Phase]:
 
     return [
         Phase("tilt_and_approach", target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03), enter=handle,
-              rot=lambda c: rotx(-th) @ c.R0, grip=-1.0, tol=0.02, rot_tol=0.1, max_steps=80),
+              rot=lambda c: rotx(-th) @ c.R0, grip=-1.0, tol=0.02, rot_tol=0.1, max_steps=80,
+              perturb={"handle": HANDLE_SD}),
         Phase("line_up", target=lambda c: c.anchor["handle"] - 0.08 * p, tol=0.01, rot_tol=0.06, max_steps=60),
         Phase("press_on_bar", target=lambda c: c.anchor["handle"] + 0.003 * p, tol=0.006, vmax=0.5,
-              max_steps=30, jitter=0.5),
-        Phase("close", grip=1.0, steps=10, jitter=0.0),
+              max_steps=30, jitter=0.5, confirm=True),
+        Phase("close", grip=1.0, steps=10, jitter=0.0, timing=TIMING_SD),
         Phase("pull", target=lambda c: c.anchor["grasped_at"] + np.array([0.0, 0.20, 0.0]),
               enter=lambda c: {"grasped_at": c.eef.copy()}, tol=0.01, vmax=0.3, max_steps=100,
               jitter=0.2),
