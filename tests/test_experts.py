@@ -7,6 +7,7 @@ import pytest
 
 from vlaprobe import seeds
 from vlaprobe.policies import EpisodeContext, Policy, ScriptedExpert, make_policy
+from vlaprobe.policies.scripted import RECIPES
 from vlaprobe.rollouts import run_episode
 
 
@@ -27,7 +28,7 @@ def test_expert_implements_the_policy_protocol():
         make_policy("scripted_expert", "put_the_bowl_on_the_stove", temperature=-1)
 
 
-@pytest.mark.parametrize("task", ["put_the_bowl_on_the_stove", "open_the_middle_drawer_of_the_cabinet"])
+@pytest.mark.parametrize("task", sorted(RECIPES))
 def test_greedy_expert_solves_its_task(env_factory, task):
     env = env_factory(task, cameras=(), max_steps=300)
     expert = ScriptedExpert(task)
@@ -50,6 +51,29 @@ def test_sampling_is_seeded_and_does_not_touch_the_committed_plan(env_factory):
     assert not np.array_equal(a, c) and not np.array_equal(a, greedy)
     assert np.array_equal(expert.greedy_chunk(obs), greedy)  # K samples later, greedy is unchanged
     assert np.all(np.abs(a) <= 1.0)
+
+
+def test_executed_sample_is_what_the_expert_continues_from(env_factory):
+    """Executing sample k's prefix commits sample k's plan: the next chunk equals a fresh expert's
+    continuation after the same prefix (as the online selector will use it)."""
+    task = "put_the_bowl_on_the_stove"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task)
+    obs = start(env, expert, task)
+    snap = env.snapshot()
+    chunks = [expert.sample_chunk(obs, np.random.default_rng(k)) for k in range(4)]
+    for a in chunks[2][:5]:
+        after, _, _, _ = env.step(a, render=False)
+    chosen_next = expert.sample_chunk(after, np.random.default_rng(9))
+
+    env.restore(snap, render=False)
+    solo = ScriptedExpert(task)
+    solo.reset(EpisodeContext("libero_goal", task, env.instruction, 0, 123, env))
+    solo_obs = env.observe(render=False)
+    assert np.array_equal(solo.sample_chunk(solo_obs, np.random.default_rng(2)), chunks[2])
+    for a in chunks[2][:5]:
+        after2, _, _, _ = env.step(a, render=False)
+    assert np.array_equal(solo.sample_chunk(after2, np.random.default_rng(9)), chosen_next)
 
 
 def test_same_seed_same_episode(env_factory):

@@ -24,6 +24,7 @@ TIMING_SD = 2.0
 
 BOWL = "akita_black_bowl_1_main"
 PLATE = "plate_1_main"
+CHEESE = "cream_cheese_1_main"
 
 
 def up(dz: float) -> np.ndarray:
@@ -49,12 +50,22 @@ def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: flo
     ]
 
 
-def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], np.ndarray] | None = None
-             ) -> list[Phase]:
-    """Carry the held ``body`` so that it ends at ``goal(c)`` (xyz of the body), release, retreat."""
+def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], np.ndarray] | None = None,
+             raise_first: bool = False) -> list[Phase]:
+    """Carry the held ``body`` so that it ends at ``goal(c)`` (xyz of the body), release, retreat.
+
+    ``raise_first`` climbs straight up to the carry height before moving sideways (goals on top of
+    furniture, where a diagonal path would sweep the object into the furniture's face).
+    """
     phases: list[Phase] = []
     if rot is not None:
         phases.append(Phase("reorient", rot=rot, tol=0.02, rot_tol=0.1, max_steps=40))
+    if raise_first:
+        def height(c: Ctx) -> dict:
+            g = goal(c)
+            return {"climb": np.array([c.eef[0], c.eef[1], g[2] - (c.body(body) - c.eef)[2] + 0.08])}
+
+        phases.append(Phase("raise", target=lambda c: c.anchor["climb"], enter=height, tol=0.02, max_steps=60))
 
     def offset(c: Ctx) -> dict:  # where the object sits relative to the hand, re-measured in flight
         return {"goal": goal(c), "offset": c.body(body) - c.eef}
@@ -75,14 +86,14 @@ def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], 
 
 
 # ---------------------------------------------------------------- tasks
-def open_the_middle_drawer_of_the_cabinet() -> list[Phase]:
+def open_drawer(handle_geom: str) -> list[Phase]:
     """Pitch the gripper 60 deg toward -y, stall on the handle bar, close, pull +y by 0.20 m (slowly: at
     vmax 0.5 the pinch slips off the bar in five-step open-loop chunks)."""
     th = np.deg2rad(60.0)
     p = np.array([0.0, -np.sin(th), -np.cos(th)])  # gripper axis: toward the cabinet and down
 
     def handle(c: Ctx) -> dict:
-        return {"handle": c.geom("wooden_cabinet_1_g29")}
+        return {"handle": c.geom(handle_geom)}
 
     return [
         Phase("tilt_and_approach", target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03), enter=handle,
@@ -95,8 +106,11 @@ def open_the_middle_drawer_of_the_cabinet() -> list[Phase]:
         Phase("pull", target=lambda c: c.anchor["grasped_at"] + np.array([0.0, 0.20, 0.0]),
               enter=lambda c: {"grasped_at": c.eef.copy()}, tol=0.01, vmax=0.3, max_steps=100,
               jitter=0.2),
-        Phase("rest", steps=10, jitter=0.0),
     ]
+
+
+def open_the_middle_drawer_of_the_cabinet() -> list[Phase]:
+    return open_drawer("wooden_cabinet_1_g29") + [Phase("rest", steps=10, jitter=0.0)]
 
 
 def put_the_bowl_on_the_stove() -> list[Phase]:
@@ -115,8 +129,24 @@ def put_the_bowl_on_the_plate() -> list[Phase]:
     )
 
 
+def put_the_cream_cheese_in_the_bowl() -> list[Phase]:
+    """Top-down pinch across the lying box's 4.3 cm width, carry over the bowl, lower into it, release."""
+    return pick_top_down(CHEESE, side=(0.0, 0.0), reach=0.0, height=0.002) + place_at(
+        CHEESE, goal=lambda c: c.body(BOWL) + up(0.045)
+    )
+
+
+def put_the_bowl_on_top_of_the_cabinet() -> list[Phase]:
+    """Rim pinch, climb above the cabinet top first, carry over it, lower onto the top, release."""
+    return pick_top_down(BOWL) + place_at(
+        BOWL, goal=lambda c: c.site("wooden_cabinet_1_top_side") + up(0.01), raise_first=True
+    )
+
+
 RECIPES: dict[str, Recipe] = {
     "open_the_middle_drawer_of_the_cabinet": open_the_middle_drawer_of_the_cabinet,
     "put_the_bowl_on_the_stove": put_the_bowl_on_the_stove,
     "put_the_bowl_on_the_plate": put_the_bowl_on_the_plate,
+    "put_the_cream_cheese_in_the_bowl": put_the_cream_cheese_in_the_bowl,
+    "put_the_bowl_on_top_of_the_cabinet": put_the_bowl_on_top_of_the_cabinet,
 }
