@@ -9,6 +9,7 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/rollouts.smk"
+include: "workflow/rules/features.smk"
 
 
 rule all:
@@ -16,3 +17,4 @@ rule all:
     input:
         rollout_shards(),
         "results/rollouts/summary.csv",
+        feature_shards(),

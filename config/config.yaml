@@ -32,3 +32,15 @@ rollouts:
   replan_every: 5
   gamma: 0.99
   mode: sample
+
+# Feature families: the paper's baselines (Table 1) and a privileged oracle; frozen encoders come next.
+backbones:
+  - {name: proprio, kind: proprio}
+  - {name: random_projection, kind: random_projection, dim: 512, seed: 0}
+  - {name: progress, kind: progress}
+  - {name: time_to_go, kind: time_to_go}
+  - {name: task_onehot, kind: task_onehot}
+  - {name: object_state, kind: object_state}   # oracle: simulator object poses, not in the paper
+
+features:
+  batch_size: 64

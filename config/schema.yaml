@@ -71,3 +71,21 @@ properties:
         enum: [sample, greedy]
         default: sample
         description: Draw each chunk with sample_chunk (mixed outcomes) or use greedy_chunk.
+  backbones:
+    type: array
+    description: >
+      Feature extractors; each makes one feature shard per layer per rollout shard. `kind` is a registry
+      key (vlaprobe.backbones.BACKBONE_KINDS); other keys are options of that kind.
+    default: []
+    items:
+      type: object
+      required: [name, kind]
+      properties:
+        name: {type: string, pattern: "^[a-z0-9_]+$"}
+        kind: {type: string}
+  features:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      batch_size: {type: integer, minimum: 1, default: 64, description: Frames per backbone call.}

@@ -11,7 +11,7 @@ from pathlib import Path
 import polars as pl
 import yaml
 
-from vlaprobe.contracts import check_rollout_table
+from vlaprobe.contracts import check_feature_shard, check_rollout_table
 
 SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
@@ -31,6 +31,11 @@ def test_tiny_config_runs_the_rollout_rule(root, tiny_config, tmp_path):
     assert [s.parent.name for s in shards] == sorted(cfg["tasks"])
     for s in shards:
         check_rollout_table(s)
+    for backbone in ("proprio", "random_projection"):
+        for s in shards:
+            check_feature_shard(
+                tmp_path / "results" / "features" / backbone / "features" / "libero_goal" / s.parent.name / s.name, s
+            )
     summary = pl.read_csv(tmp_path / "results" / "rollouts" / "summary.csv")
     assert summary["episodes"].to_list() == [2, 2]
     logs = list((tmp_path / "results" / "logs" / "rollouts").rglob("block0.log"))

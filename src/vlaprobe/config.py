@@ -86,6 +86,17 @@ def check_names(cfg: dict) -> None:
             raise ConfigError(
                 f"tasks: no scripted expert for {task!r} yet; tasks with experts: {', '.join(expert_tasks())}"
             )
+    from .backbones import make_backbone
+
+    names = [b["name"] for b in cfg["backbones"]]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ConfigError(f"backbones: names must be unique; repeated: {', '.join(dupes)}")
+    for entry in cfg["backbones"]:
+        try:
+            make_backbone(entry)
+        except (KeyError, ValueError) as exc:
+            raise ConfigError(f"backbones: {exc.args[0]}") from exc
     for task in cfg["policy"]["task_temperature"]:
         if task not in valid:
             raise ConfigError(f"policy.task_temperature: unknown task {task!r}; valid tasks: {', '.join(valid)}")
@@ -137,3 +148,17 @@ def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
         "settle_steps": s["settle_steps"],
         "render_backend": s["render_backend"],
     }
+
+
+def backbone_layers(cfg: dict) -> dict[str, tuple[str, ...]]:
+    """Layers of every configured backbone, by backbone name (the feature shards each job writes)."""
+    from .backbones import make_backbone
+
+    return {b["name"]: tuple(make_backbone(b).layers) for b in cfg["backbones"]}
+
+
+def backbone_entry(cfg: dict, name: str) -> dict[str, Any]:
+    for b in cfg["backbones"]:
+        if b["name"] == name:
+            return dict(b)
+    raise ConfigError(f"no backbone named {name!r}; configured: {', '.join(b['name'] for b in cfg['backbones'])}")

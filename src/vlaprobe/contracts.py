@@ -92,3 +92,24 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
         if not np.allclose(table.column(name).to_numpy(), expect, rtol=1e-12, atol=0):
             raise ContractError(f"column {name!r} does not follow its definition")
     return table
+
+
+def check_feature_shard(feature: str | Path, rollout: str | Path) -> pa.Table:
+    """A feature shard has the rollout's (episode_id, t) rows in order, finite float32 features of the
+    dimension its metadata states, and backbone/layer/dim metadata; returns the feature table."""
+    table = pq.read_table(feature)
+    meta = table.schema.metadata or {}
+    for key in (b"vlaprobe.backbone", b"vlaprobe.layer", b"vlaprobe.dim"):
+        if key not in meta:
+            raise ContractError(f"{feature}: metadata lacks {key.decode()}")
+    typ = table.schema.field("feature").type if "feature" in table.column_names else None
+    dim = int(meta[b"vlaprobe.dim"])
+    if not (isinstance(typ, pa.FixedSizeListType) and typ.list_size == dim and typ.value_type == pa.float32()):
+        raise ContractError(f"{feature}: 'feature' must be fixed_size_list<float32>[{dim}], got {typ}")
+    ref = pq.read_table(rollout, columns=["episode_id", "t"])
+    if not (table.column("episode_id").equals(ref.column("episode_id")) and table.column("t").equals(ref.column("t"))):
+        raise ContractError(f"{feature}: rows are not the rollout shard's (episode_id, t) rows in order")
+    values = table.column("feature").combine_chunks().flatten().to_numpy()
+    if not np.all(np.isfinite(values)):
+        raise ContractError(f"{feature}: features contain NaN or inf")
+    return table

@@ -11,3 +11,8 @@ rollouts:
   seed: 3
   blocks: 1
   episodes_per_block: 2
+backbones:
+  - {name: proprio, kind: proprio}
+  - {name: random_projection, kind: random_projection, dim: 32, seed: 0}
+features:
+  batch_size: 8

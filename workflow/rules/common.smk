@@ -1,5 +1,12 @@
 # Shared helpers: config validation (schema + LIBERO names, before any job runs) and target lists.
-from vlaprobe.config import ConfigError, rollout_job, tasks_of, validate_config
+from vlaprobe.config import (
+    ConfigError,
+    backbone_entry,
+    backbone_layers,
+    rollout_job,
+    tasks_of,
+    validate_config,
+)
 
 try:
     config.update(validate_config(config))
@@ -9,6 +16,7 @@ except ConfigError as exc:
 SUITE = config["suite"]
 TASKS = tasks_of(config)
 BLOCKS = list(range(config["rollouts"]["blocks"]))
+LAYERS = backbone_layers(config)
 
 
 wildcard_constraints:
@@ -24,3 +32,18 @@ def rollout_shards():
         task=TASKS,
         block=BLOCKS,
     )
+
+
+def feature_shards():
+    return [
+        path
+        for name, layers in LAYERS.items()
+        for path in expand(
+            "results/features/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",
+            backbone=name,
+            layer=layers,
+            suite=SUITE,
+            task=TASKS,
+            block=BLOCKS,
+        )
+    ]

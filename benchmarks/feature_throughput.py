@@ -1,0 +1,52 @@
+"""Feature-job throughput per configured backbone on one rollout shard, and the PNG-decoding share.
+
+For each backbone: frames per second of the real ``run_feature_shard`` at the config's batch size, and for
+image backbones the time spent decoding the shard's PNGs alone (measured in the same run), as a share of
+the job.
+
+    python benchmarks/feature_throughput.py --rollout results/rollouts/libero_goal/put_the_bowl_on_the_plate/block0.parquet
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from vlaprobe.backbones import make_backbone
+from vlaprobe.config import load_config
+from vlaprobe.features import run_feature_shard
+from vlaprobe.rollouts import decode_png
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="config/config.yaml")
+    ap.add_argument("--rollout", required=True)
+    args = ap.parse_args()
+    cfg = load_config(args.config)
+    images = pq.read_table(args.rollout, columns=["image"]).column("image").to_pylist()
+    t0 = time.perf_counter()
+    for b in images:
+        decode_png(b)
+    decode_s = time.perf_counter() - t0
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for entry in cfg["backbones"]:
+            bb = make_backbone(entry)
+            outs = {layer: str(Path(tmp) / f"{entry['name']}_{layer}.parquet") for layer in bb.layers}
+            r = run_feature_shard(entry, args.rollout, outs, batch_size=cfg["features"]["batch_size"])
+            row = {"backbone": entry["name"], "kind": entry["kind"], "frames": r["frames"],
+                   "frames_per_s": r["frames"] / r["wall_s"], "batch_size": cfg["features"]["batch_size"]}
+            if "image" in bb.columns:
+                row["png_decode_share"] = decode_s / r["wall_s"]
+            results.append(row)
+    print(json.dumps({"png_decode_frames_per_s": len(images) / decode_s, "backbones": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

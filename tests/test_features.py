@@ -1,0 +1,90 @@
+"""Feature shards of the baseline backbones, on a real rollout shard: contract, values, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import pyarrow.parquet as pq
+import pytest
+
+from vlaprobe.backbones import BACKBONE_KINDS, make_backbone
+from vlaprobe.config import ConfigError, load_config, rollout_job, validate_config
+from vlaprobe.contracts import ContractError, check_feature_shard
+from vlaprobe.features import run_feature_shard
+from vlaprobe.rollouts import RolloutJob, decode_png, run_rollout_shard
+from vlaprobe.sim import list_tasks
+
+
+@pytest.fixture(scope="module")
+def rollout(tiny_config, tmp_path_factory):
+    job = RolloutJob(**rollout_job(load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0))
+    out = tmp_path_factory.mktemp("rollout") / "block0.parquet"
+    run_rollout_shard(job, str(out))
+    return out
+
+
+def features(path) -> np.ndarray:
+    return np.stack(pq.read_table(path).column("feature").to_numpy(zero_copy_only=False)).astype(np.float32)
+
+
+def extract(tmp_path, rollout, entry, batch_size=5):
+    out = tmp_path / f"{entry['name']}.parquet"
+    run_feature_shard(entry, str(rollout), {"features": str(out)}, batch_size=batch_size)
+    check_feature_shard(out, rollout)
+    return out
+
+
+def test_baselines_equal_their_definitions(rollout, tmp_path):
+    frames = pl.read_parquet(rollout)
+    proprio = features(extract(tmp_path, rollout, {"name": "p", "kind": "proprio"}))
+    assert np.array_equal(proprio, np.stack(frames["proprio"].to_numpy()).astype(np.float32))
+    objects = extract(tmp_path, rollout, {"name": "o", "kind": "object_state"})
+    assert pq.read_schema(objects).metadata[b"vlaprobe.oracle"] == b"true"
+    progress = features(extract(tmp_path, rollout, {"name": "g", "kind": "progress"}))
+    assert np.allclose(progress[:, 0], frames["t"].to_numpy() / frames["T"].to_numpy())
+    ttg = features(extract(tmp_path, rollout, {"name": "tt", "kind": "time_to_go"}))
+    assert np.allclose(ttg[:, 0] + progress[:, 0], 1.0)
+    onehot = features(extract(tmp_path, rollout, {"name": "h", "kind": "task_onehot"}))
+    assert onehot.shape[1] == 10 and np.all(onehot.sum(1) == 1)
+    assert np.all(onehot[:, list_tasks("libero_goal").index("open_the_middle_drawer_of_the_cabinet")] == 1)
+
+
+def test_random_projection_is_a_seeded_gaussian_projection_of_pixels(rollout, tmp_path):
+    entry = {"name": "rp", "kind": "random_projection", "dim": 16, "seed": 3}
+    a = features(extract(tmp_path, rollout, entry, batch_size=4))
+    frames = pl.read_parquet(rollout, columns=["image"])
+    pixels = np.stack([decode_png(b) for b in frames["image"]]).reshape(len(frames), -1) / 255.0
+    W = make_backbone(entry).matrix(pixels.shape[1]).astype(np.float64)
+    assert abs(W.std() * 4 - 1) < 0.01  # N(0, 1/dim)
+    assert np.allclose(a, pixels @ W, rtol=1e-4, atol=1e-4)
+    again = tmp_path / "again"
+    again.mkdir()
+    assert np.array_equal(a, features(extract(again, rollout, entry, batch_size=4)))  # same run, same bits
+    assert np.allclose(a, features(extract(again, rollout, entry, batch_size=7)), rtol=1e-5, atol=1e-4)
+    c = features(extract(tmp_path, rollout, {**entry, "name": "rp2", "seed": 4}))
+    assert not np.allclose(a, c)
+
+
+def test_feature_contract_catches_misaligned_shards(rollout, tmp_path):
+    out = extract(tmp_path, rollout, {"name": "p", "kind": "proprio"})
+    other = tmp_path / "other.parquet"
+    pq.write_table(pq.read_table(out).slice(1), other)
+    with pytest.raises(ContractError, match="rows"):
+        check_feature_shard(other, rollout)
+
+
+def test_unknown_backbone_kind_fails_at_config_validation(tiny_config):
+    import yaml
+
+    cfg = yaml.safe_load(tiny_config.read_text())
+    cfg["backbones"] = [{"name": "x", "kind": "dinov3"}]
+    with pytest.raises(ConfigError) as err:
+        validate_config(cfg)
+    assert "unknown backbone kind 'dinov3'" in str(err.value)
+    assert all(k in str(err.value) for k in BACKBONE_KINDS)
+    cfg["backbones"] = [{"name": "x", "kind": "proprio", "dim": 3}]
+    with pytest.raises(ConfigError, match="unknown option"):
+        validate_config(cfg)
+    cfg["backbones"] = [{"name": "x", "kind": "proprio"}, {"name": "x", "kind": "progress"}]
+    with pytest.raises(ConfigError, match="unique"):
+        validate_config(cfg)

@@ -1,0 +1,12 @@
+"""Snakemake glue: one backbone over one rollout shard, one output per layer (logic: vlaprobe.features)."""
+
+from vlaprobe.features import run_feature_shard
+from vlaprobe.logs import setup_logging
+
+setup_logging(snakemake.log[0])
+run_feature_shard(
+    snakemake.params.backbone,
+    snakemake.input[0],
+    dict(zip(snakemake.params.layers, snakemake.output)),
+    batch_size=snakemake.params.batch_size,
+)
