@@ -33,8 +33,10 @@ rollouts:
   gamma: 0.99
   mode: sample
 
-# Feature families: the paper's baselines (Table 1) and a privileged oracle; frozen encoders come next.
+# Feature families: a real frozen encoder (EfficientNet-Lite0, ImageNet weights shipped on PyPI), the
+# paper's baselines (Table 1) and a privileged oracle.
 backbones:
+  - {name: efficientnet_lite0, kind: efficientnet_lite0, layers: [blocks.10, head]}
   - {name: proprio, kind: proprio}
   - {name: random_projection, kind: random_projection, dim: 512, seed: 0}
   - {name: progress, kind: progress}
@@ -43,4 +45,4 @@ backbones:
   - {name: object_state, kind: object_state}   # oracle: simulator object poses, not in the paper
 
 features:
-  batch_size: 64
+  batch_size: 16

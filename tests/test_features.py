@@ -88,3 +88,28 @@ def test_unknown_backbone_kind_fails_at_config_validation(tiny_config):
     cfg["backbones"] = [{"name": "x", "kind": "proprio"}, {"name": "x", "kind": "progress"}]
     with pytest.raises(ConfigError, match="unique"):
         validate_config(cfg)
+
+
+def test_efficientnet_layers_shapes_and_determinism(rollout, tmp_path):
+    entry = {"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.3", "blocks.10", "head"]}
+    outs = {layer: str(tmp_path / f"{layer}.parquet") for layer in entry["layers"]}
+    run_feature_shard(entry, str(rollout), outs, batch_size=8, threads=2)
+    dims = {layer: pq.read_schema(p).metadata[b"vlaprobe.dim"] for layer, p in outs.items()}
+    assert dims == {"blocks.3": b"40", "blocks.10": b"112", "head": b"1280"}
+    for p in outs.values():
+        check_feature_shard(p, rollout)
+    head = features(outs["head"])
+    assert np.linalg.norm(head[0] - head[-1]) > 0  # the scene changed, so did the features
+    again = {layer: str(tmp_path / f"again_{layer}.parquet") for layer in entry["layers"]}
+    run_feature_shard(entry, str(rollout), again, batch_size=8, threads=2)
+    assert all(np.array_equal(features(outs[k]), features(again[k])) for k in outs)
+    alone = str(tmp_path / "alone.parquet")
+    run_feature_shard({**entry, "layers": ["blocks.10"]}, str(rollout), {"blocks.10": alone}, batch_size=8)
+    assert np.allclose(features(alone), features(outs["blocks.10"]), atol=1e-5)
+
+
+def test_efficientnet_bad_layers_fail_clearly():
+    with pytest.raises(ValueError, match="'head' or 'blocks.N'"):
+        make_backbone({"name": "e", "kind": "efficientnet_lite0", "layers": ["stem"]})
+    with pytest.raises(ValueError, match="out of range"):
+        make_backbone({"name": "e", "kind": "efficientnet_lite0", "layers": ["blocks.99"]}).load()

@@ -31,10 +31,11 @@ def test_tiny_config_runs_the_rollout_rule(root, tiny_config, tmp_path):
     assert [s.parent.name for s in shards] == sorted(cfg["tasks"])
     for s in shards:
         check_rollout_table(s)
-    for backbone in ("proprio", "random_projection"):
+    for backbone, layer in (("proprio", "features"), ("random_projection", "features"),
+                            ("efficientnet_lite0", "head")):
         for s in shards:
             check_feature_shard(
-                tmp_path / "results" / "features" / backbone / "features" / "libero_goal" / s.parent.name / s.name, s
+                tmp_path / "results" / "features" / backbone / layer / "libero_goal" / s.parent.name / s.name, s
             )
     summary = pl.read_csv(tmp_path / "results" / "rollouts" / "summary.csv")
     assert summary["episodes"].to_list() == [2, 2]

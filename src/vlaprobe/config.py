@@ -157,6 +157,13 @@ def backbone_layers(cfg: dict) -> dict[str, tuple[str, ...]]:
     return {b["name"]: tuple(make_backbone(b).layers) for b in cfg["backbones"]}
 
 
+def backbone_thread_counts(cfg: dict) -> dict[str, int]:
+    """Threads of every configured backbone's feature job, by backbone name."""
+    from .backbones import backbone_threads, make_backbone
+
+    return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
+
+
 def backbone_entry(cfg: dict, name: str) -> dict[str, Any]:
     for b in cfg["backbones"]:
         if b["name"] == name:

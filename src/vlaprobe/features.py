@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -33,9 +34,16 @@ def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
 
 
 def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
-                      batch_size: int = 64) -> dict[str, Any]:
-    """Extract ``backbone`` features of every frame of ``rollout`` into ``outputs`` (layer -> path)."""
+                      batch_size: int = 64, threads: int = 1) -> dict[str, Any]:
+    """Extract ``backbone`` features of every frame of ``rollout`` into ``outputs`` (layer -> path).
+
+    ``threads`` bounds torch's intra-op threads (the rule's ``threads``), for backbones that use torch.
+    """
     bb = make_backbone(backbone)
+    if getattr(bb, "default_threads", 1) > 1 or "torch" in sys.modules:
+        import torch
+
+        torch.set_num_threads(max(1, int(threads)))
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")

@@ -3,6 +3,7 @@ from vlaprobe.config import (
     ConfigError,
     backbone_entry,
     backbone_layers,
+    backbone_thread_counts,
     rollout_job,
     tasks_of,
     validate_config,
@@ -17,6 +18,7 @@ SUITE = config["suite"]
 TASKS = tasks_of(config)
 BLOCKS = list(range(config["rollouts"]["blocks"]))
 LAYERS = backbone_layers(config)
+THREADS = backbone_thread_counts(config)
 
 
 wildcard_constraints:

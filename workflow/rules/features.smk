@@ -20,7 +20,7 @@ for _name, _layers in LAYERS.items():
             f"results/benchmarks/features/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
         conda:
             "../../envs/base.yaml"
-        threads: 1
+        threads: THREADS[_name]
         resources:
             mem_mb=3000,
             runtime=30,
@@ -28,5 +28,6 @@ for _name, _layers in LAYERS.items():
             backbone=backbone_entry(config, _name),
             layers=list(_layers),
             batch_size=config["features"]["batch_size"],
+            threads=THREADS[_name],
         script:
             "../scripts/feature_shard.py"

@@ -9,4 +9,5 @@ run_feature_shard(
     snakemake.input[0],
     dict(zip(snakemake.params.layers, snakemake.output)),
     batch_size=snakemake.params.batch_size,
+    threads=snakemake.threads,
 )

@@ -6,6 +6,7 @@ from typing import Any
 
 from .base import Backbone, BackboneSpec
 from .baselines import ObjectState, Progress, Proprio, RandomProjection, TaskOneHot, TimeToGo
+from .efficientnet import EfficientNetLite
 
 BACKBONE_KINDS: dict[str, type] = {
     "proprio": Proprio,
@@ -14,6 +15,7 @@ BACKBONE_KINDS: dict[str, type] = {
     "time_to_go": TimeToGo,
     "task_onehot": TaskOneHot,
     "object_state": ObjectState,
+    "efficientnet_lite0": EfficientNetLite,
 }
 
 
@@ -26,4 +28,9 @@ def make_backbone(entry: dict[str, Any] | BackboneSpec) -> Backbone:
     return BACKBONE_KINDS[spec.kind](spec)
 
 
-__all__ = ["BACKBONE_KINDS", "Backbone", "BackboneSpec", "make_backbone"]
+def backbone_threads(backbone: Backbone) -> int:
+    """Threads a backbone's job should get: its ``threads`` option, else its kind's default (baselines 1)."""
+    return int(backbone.spec.options.get("threads", getattr(backbone, "default_threads", 1)))
+
+
+__all__ = ["backbone_threads", "BACKBONE_KINDS", "Backbone", "BackboneSpec", "make_backbone"]
