@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from vlaprobe.backbones import make_backbone
+from vlaprobe.backbones import backbone_threads, make_backbone
 from vlaprobe.config import load_config
 from vlaprobe.features import run_feature_shard
 from vlaprobe.rollouts import decode_png
@@ -39,8 +39,10 @@ def main() -> None:
         for entry in cfg["backbones"]:
             bb = make_backbone(entry)
             outs = {layer: str(Path(tmp) / f"{entry['name']}_{layer}.parquet") for layer in bb.layers}
-            r = run_feature_shard(entry, args.rollout, outs, batch_size=cfg["features"]["batch_size"])
-            row = {"backbone": entry["name"], "kind": entry["kind"], "frames": r["frames"],
+            threads = backbone_threads(bb)
+            r = run_feature_shard(entry, args.rollout, outs, batch_size=cfg["features"]["batch_size"],
+                                  threads=threads)
+            row = {"backbone": entry["name"], "kind": entry["kind"], "frames": r["frames"], "threads": threads,
                    "frames_per_s": r["frames"] / r["wall_s"], "batch_size": cfg["features"]["batch_size"]}
             if "image" in bb.columns:
                 row["png_decode_share"] = decode_s / r["wall_s"]
