@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -37,13 +36,11 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                       batch_size: int = 64, threads: int = 1) -> dict[str, Any]:
     """Extract ``backbone`` features of every frame of ``rollout`` into ``outputs`` (layer -> path).
 
-    ``threads`` bounds torch's intra-op threads (the rule's ``threads``), for backbones that use torch.
+    ``threads`` (the rule's ``threads``) bounds the intra-op threads of backbones that run a model.
     """
     bb = make_backbone(backbone)
-    if getattr(bb, "default_threads", 1) > 1 or "torch" in sys.modules:
-        import torch
-
-        torch.set_num_threads(max(1, int(threads)))
+    if hasattr(bb, "set_threads"):
+        bb.set_threads(threads)
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")

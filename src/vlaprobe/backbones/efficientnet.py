@@ -38,6 +38,12 @@ class EfficientNetLite:
             raise ValueError(f"backbone {spec.name!r}: layers must be 'head' or 'blocks.N', got {bad or 'none'}")
         self._model = None
 
+    def set_threads(self, n: int) -> None:
+        """Bound torch's intra-op threads to the job's share of the machine."""
+        import torch
+
+        torch.set_num_threads(max(1, int(n)))
+
     def load(self):
         """Build the model and load the packaged ImageNet weights (no download, ever)."""
         if self._model is None:

@@ -23,9 +23,9 @@ from scipy.spatial.transform import Rotation
 from ... import seeds
 from ..base import EpisodeContext
 from .planner import Ctx, EntryNoise, Gains, Perceived, RecipeRunner
+from .recipes import RECIPES
 
 CONTROL_DT = 0.05  # s per env step (20 Hz)
-from .recipes import RECIPES
 
 
 @dataclass(frozen=True)
