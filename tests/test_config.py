@@ -30,7 +30,8 @@ def test_defaults_fill_in(cfg):
     [
         (lambda c: c.update(suite="libero_gaol"), "unknown LIBERO suite 'libero_gaol'; known suites: libero_spatial"),
         (lambda c: c.update(tasks=["turn_on_the_oven"]), "unknown task 'turn_on_the_oven'"),
-        (lambda c: c.update(tasks=["turn_on_the_stove"]), "no scripted expert for 'turn_on_the_stove'"),
+        (lambda c: c.update(tasks=["push_the_plate_to_the_front_of_the_stove"]),
+         "no scripted expert for 'push_the_plate_to_the_front_of_the_stove'"),
         (lambda c: c["rollouts"].update(episodes_per_block=-2), "rollouts.episodes_per_block: -2 is less than"),
         (lambda c: c["sim"].update(height="64"), "sim.height: '64' is not of type 'integer'"),
         (lambda c: c.pop("suite"), "'suite' is a required property"),

@@ -21,6 +21,7 @@ GRASP_SD = (0.004, 0.004, 0.003)
 PLACE_SD = (0.006, 0.006, 0.0)
 HANDLE_SD = (0.003, 0.003, 0.004)
 TIMING_SD = 2.0
+KNOB_SD = (0.003, 0.003, 0.002)
 
 BOWL = "akita_black_bowl_1_main"
 PLATE = "plate_1_main"
@@ -143,10 +144,34 @@ def put_the_bowl_on_top_of_the_cabinet() -> list[Phase]:
     )
 
 
+def turn_on_the_stove() -> list[Phase]:
+    """Pinch the knob's lever right above its hinge (fingers straddle its 2.4 cm width) and twist the hand
+    0.9 rad counter-clockwise about world z: the knob turns with it (on at 0.5 rad). Pushing the lever tip
+    sideways stalls at 0.15-0.39 rad (prototype)."""
+    knob = "flat_stove_1_button"
+
+    def over(c: Ctx) -> dict:
+        k = c.body(knob)
+        return {"pinch": np.array([k[0], k[1], 0.958])}  # the hand rests on the lever about here
+
+    return [
+        Phase("above_knob", target=lambda c: c.anchor["pinch"] + up(0.06), enter=over, grip=-1.0, tol=0.015,
+              max_steps=70, perturb={"pinch": KNOB_SD}),
+        Phase("descend", target=lambda c: c.anchor["pinch"], tol=0.006, vmax=0.5, max_steps=40, jitter=0.5,
+              confirm=True),
+        Phase("close", grip=1.0, steps=10, jitter=0.0, timing=TIMING_SD),
+        Phase("twist", rot=lambda c: rotz(0.9) @ c.R0, until=lambda c: c.qpos(knob) > 0.7, max_steps=40,
+              jitter=0.3),
+        Phase("release", grip=-1.0, steps=6, jitter=0.0),
+        Phase("rise", target=lambda c: c.anchor["pinch"] + up(0.08), tol=0.02, max_steps=30),
+    ]
+
+
 RECIPES: dict[str, Recipe] = {
     "open_the_middle_drawer_of_the_cabinet": open_the_middle_drawer_of_the_cabinet,
     "put_the_bowl_on_the_stove": put_the_bowl_on_the_stove,
     "put_the_bowl_on_the_plate": put_the_bowl_on_the_plate,
     "put_the_cream_cheese_in_the_bowl": put_the_cream_cheese_in_the_bowl,
     "put_the_bowl_on_top_of_the_cabinet": put_the_bowl_on_top_of_the_cabinet,
+    "turn_on_the_stove": turn_on_the_stove,
 }
