@@ -115,7 +115,7 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: in
                                                 "step_s", "render_s", *(f"img:{c}" for c in cams))}
     queue: list[np.ndarray] = []
     chunk_index = 0
-    render_s = 0.0
+    render_s = env.last_render_s  # the render of the current frame's images
     success = bool(obs["success"])
     while not success and env.t < env.max_steps:
         if not queue:
@@ -133,6 +133,7 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: in
             frames["sim_state"].append(env.sim_state())
             for c in cams:
                 frames[f"img:{c}"].append(encode_png(obs["images"][c]))
+            frames["render_s"].append(render_s)
         obs, reward, success, info = env.step(action, render=False)
         if not success and env.t < env.max_steps:  # the final observation is never a frame: skip its render
             t0 = time.perf_counter()
@@ -142,7 +143,6 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: in
             frames["action"].append(action)
             frames["reward"].append(reward)
             frames["step_s"].append(info["step_s"])
-            frames["render_s"].append(render_s)
     return Episode(episode_index, init_index, ep_seed, bool(success), frames)
 
 

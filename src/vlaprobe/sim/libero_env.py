@@ -118,6 +118,7 @@ class LiberoEnv:
             observable.set_enabled(False)
         self.scene = SceneView(self)
         self._t = -1
+        self.last_render_s = 0.0
         self._last_action: np.ndarray | None = None
         self._token = 0
         self._success = False
@@ -191,7 +192,7 @@ class LiberoEnv:
         self._last_action = a
         self._success = bool(done)
         obs = self.observe(render=render)
-        info = {"step_s": step_s, "render_s": obs.pop("_render_s")}
+        info = {"step_s": step_s, "render_s": self.last_render_s}
         return obs, float(reward), self._success, info
 
     @property
@@ -263,6 +264,7 @@ class LiberoEnv:
         ).astype(np.float32)
         t0 = time.perf_counter()
         images = self.render() if render else {}
+        self.last_render_s = time.perf_counter() - t0  # seconds the last observe() spent rendering
         return {
             "t": self._t,
             "instruction": self.spec.instruction,
@@ -276,7 +278,7 @@ class LiberoEnv:
             "object_state": object_state,
             "success": self._success,
             "last_action": None if self._last_action is None else self._last_action.copy(),
-            "_render_s": time.perf_counter() - t0,
+
         }
 
     # ------------------------------------------------------------------ state
@@ -361,9 +363,7 @@ class LiberoEnv:
         self._t = snap.t
         self._success = snap.wrapper_state["success"]
         self._last_action = snap.wrapper_state["last_action"]
-        obs = self.observe(render=render)
-        obs.pop("_render_s")
-        return obs
+        return self.observe(render=render)
 
     def close(self) -> None:
         self._env.close()
