@@ -113,3 +113,27 @@ def test_efficientnet_bad_layers_fail_clearly():
         make_backbone({"name": "e", "kind": "efficientnet_lite0", "layers": ["stem"]})
     with pytest.raises(ValueError, match="out of range"):
         make_backbone({"name": "e", "kind": "efficientnet_lite0", "layers": ["blocks.99"]}).load()
+
+
+def test_cli_features_matches_the_library(rollout, tmp_path, root):
+    import subprocess
+    import sys
+
+    import yaml
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump({"suite": "libero_goal", "tasks": ["open_the_middle_drawer_of_the_cabinet"],
+                                   "backbones": [{"name": "rp", "kind": "random_projection", "dim": 8}],
+                                   "features": {"batch_size": 4}}))
+    res = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "features", "--config", str(cfg), "--backbone", "rp",
+                          "--rollout", str(rollout), "--out-dir", str(tmp_path / "cli")],
+                         capture_output=True, text=True, cwd=root)
+    assert res.returncode == 0, res.stderr
+    lib = tmp_path / "lib.parquet"
+    run_feature_shard({"name": "rp", "kind": "random_projection", "dim": 8}, str(rollout),
+                      {"features": str(lib)}, batch_size=4)
+    assert np.array_equal(features(tmp_path / "cli" / "features.parquet"), features(lib))
+    bad = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "features", "--config", str(cfg), "--backbone", "nope",
+                          "--rollout", str(rollout), "--out-dir", str(tmp_path / "x")],
+                         capture_output=True, text=True, cwd=root)
+    assert bad.returncode == 2 and "no backbone named 'nope'" in bad.stderr

@@ -39,6 +39,24 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_features(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .backbones import backbone_threads, make_backbone
+    from .config import backbone_entry
+    from .features import run_feature_shard
+
+    cfg = load_config(args.config)
+    entry = backbone_entry(cfg, args.backbone)
+    bb = make_backbone(entry)
+    setup_logging(args.log)
+    outs = {layer: str(Path(args.out_dir) / f"{layer}.parquet") for layer in bb.layers}
+    summary = run_feature_shard(entry, args.rollout, outs, batch_size=cfg["features"]["batch_size"],
+                                threads=args.threads or backbone_threads(bb))
+    print(json.dumps({**summary, "outputs": outs}))
+    return 0
+
+
 def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     from .contracts import check_rollout_table
 
@@ -88,6 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_rollout)
+
+    s = sub.add_parser("features", help="one configured backbone over one rollout shard (a shard per layer)")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--backbone", required=True, help="a name under the config's backbones")
+    s.add_argument("--rollout", required=True, help="rollout shard (Parquet)")
+    s.add_argument("--out-dir", required=True, help="writes <out-dir>/<layer>.parquet")
+    s.add_argument("--threads", type=int, default=None, help="default: the backbone's job threads")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_features)
 
     s = sub.add_parser("calibrate", help="success rate against temperature per task (greedy and sampled)")
     s.add_argument("--config", default="config/config.yaml")
