@@ -39,7 +39,7 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
                     ep_seed = seeds.episode_seed(seed, suite, task, i)
                     ep = run_episode(env, pol, suite=suite, task=task, episode_index=i, ep_seed=ep_seed,
                                      init_index=i % env.n_init_states, replan_every=replan_every, mode=mode,
-                                     record=True)
+                                     record=False)
                     wins += ep.success
                     if ep.success:
                         steps.append(ep.T)

@@ -98,11 +98,8 @@ class Episode:
     init_index: int
     seed: int
     success: bool
+    T: int  # frames (steps taken), whether or not they were recorded
     frames: dict[str, list] = field(repr=False)
-
-    @property
-    def T(self) -> int:
-        return len(self.frames["t"])
 
 
 def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: int, ep_seed: int,
@@ -143,7 +140,7 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: in
             frames["action"].append(action)
             frames["reward"].append(reward)
             frames["step_s"].append(info["step_s"])
-    return Episode(episode_index, init_index, ep_seed, bool(success), frames)
+    return Episode(episode_index, init_index, ep_seed, bool(success), env.t, frames)
 
 
 def episode_table(ep: Episode, job: RolloutJob, instruction: str, schema: pa.Schema) -> pa.Table:

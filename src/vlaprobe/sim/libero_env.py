@@ -246,14 +246,14 @@ class LiberoEnv:
 
     def observe(self, render: bool = True) -> dict[str, Any]:
         """The observation at the current step (images only if ``render``)."""
+        import mujoco
+
         d = self.sim.data
         eef_pos = d.site_xpos[self._eef_site].copy()
         wxyz = d.body_xquat[self._eef_body]
         eef_quat = np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]])
         gripper_qpos = d.qpos[self._gripper_q].copy()
         joint_pos = d.qpos[self._arm_q].copy()
-        import mujoco
-
         twist = np.empty(6)
         mujoco.mj_objectVelocity(self.sim.model._model, d._data, mujoco.mjtObj.mjOBJ_SITE, self._eef_site, twist, 0)
         eef_vel = np.concatenate([twist[3:], twist[:3]])  # (linear, angular), world frame, per second
@@ -278,7 +278,6 @@ class LiberoEnv:
             "object_state": object_state,
             "success": self._success,
             "last_action": None if self._last_action is None else self._last_action.copy(),
-
         }
 
     # ------------------------------------------------------------------ state
