@@ -18,3 +18,4 @@ rule all:
         rollout_shards(),
         "results/rollouts/summary.csv",
         feature_shards(),
+        feature_shards("goal_swap", goal_swap_backbones(config)),

@@ -34,10 +34,18 @@ rollouts:
   gamma: 0.99
   mode: sample
 
-# Feature families: a real frozen encoder (EfficientNet-Lite0, ImageNet weights shipped on PyPI), the
-# paper's baselines (Table 1) and a privileged oracle.
+# Feature families: a real frozen vision encoder (EfficientNet-Lite0, ImageNet weights shipped on PyPI), a
+# language-conditioned family (the same encoder fused with the all-MiniLM-L6-v2 instruction embedding: the
+# CPU stand-in for the paper's VLM layers), the instruction embedding alone, the paper's baselines
+# (Table 1) and a privileged oracle. On a machine with the weights, add e.g.
+#   {name: dinov2_small, kind: dinov2, model: /path/to/dinov2-small, layers: [hidden.6, last]}
 backbones:
   - {name: efficientnet_lite0, kind: efficientnet_lite0, layers: [blocks.10, head]}
+  - name: efficientnet_minilm
+    kind: goal_conditioned
+    image: {kind: efficientnet_lite0, layers: [blocks.10, head]}
+    fusion: bilinear
+  - {name: minilm, kind: minilm}
   - {name: proprio, kind: proprio}
   - {name: random_projection, kind: random_projection, dim: 512, seed: 0}
   - {name: progress, kind: progress}
@@ -47,3 +55,9 @@ backbones:
 
 features:
   batch_size: 16
+
+# Goal swaps: 8 seeded frames per rollout shard, each under the 9 other LIBERO-Goal instructions.
+goal_swap:
+  frames: 8
+  seed: 0
+  backbones: [efficientnet_lite0, efficientnet_minilm, minilm]   # vision-only control, fused, language alone

@@ -83,9 +83,28 @@ properties:
       properties:
         name: {type: string, pattern: "^[a-z0-9_]+$"}
         kind: {type: string}
+        batch_size: {type: integer, minimum: 1, description: Frames per call of this backbone (else features.batch_size).}
+        threads: {type: integer, minimum: 1, description: Threads of this backbone's jobs (else its kind's default).}
+        device: {type: string, description: "torch device of a model backbone (cpu, cuda, cuda:1, ...)."}
   features:
     type: object
     additionalProperties: false
     default: {}
     properties:
       batch_size: {type: integer, minimum: 1, default: 64, description: Frames per backbone call.}
+  goal_swap:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >
+      Goal-swap shards: a seeded subset of each rollout shard's frames recomputed under every other
+      instruction of the suite (vision-only backbones must not move: the negative control).
+    properties:
+      frames: {type: integer, minimum: 1, default: 8, description: Frames per rollout shard.}
+      seed: {type: integer, minimum: 0, default: 0}
+      backbones:
+        description: Backbone names that get goal-swap shards, or "all".
+        default: all
+        oneOf:
+          - {type: string, enum: [all]}
+          - {type: array, items: {type: string}}

@@ -40,3 +40,15 @@ def env_factory():
     for env in _ENVS.values():
         env.close()
     _ENVS.clear()
+
+
+@pytest.fixture(scope="session")
+def rollout(tiny_config, tmp_path_factory):
+    """One real rollout shard of the tiny config (drawer task, block 0), shared by the feature tests."""
+    from vlaprobe.config import load_config, rollout_job
+    from vlaprobe.rollouts import RolloutJob, run_rollout_shard
+
+    job = RolloutJob(**rollout_job(load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0))
+    out = tmp_path_factory.mktemp("rollout") / "block0.parquet"
+    run_rollout_shard(job, str(out))
+    return out

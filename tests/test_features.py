@@ -8,19 +8,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from vlaprobe.backbones import BACKBONE_KINDS, make_backbone
-from vlaprobe.config import ConfigError, load_config, rollout_job, validate_config
+from vlaprobe.config import ConfigError, validate_config
 from vlaprobe.contracts import ContractError, check_feature_shard
 from vlaprobe.features import run_feature_shard
-from vlaprobe.rollouts import RolloutJob, decode_png, run_rollout_shard
+from vlaprobe.rollouts import decode_png
 from vlaprobe.sim import list_tasks
-
-
-@pytest.fixture(scope="module")
-def rollout(tiny_config, tmp_path_factory):
-    job = RolloutJob(**rollout_job(load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0))
-    out = tmp_path_factory.mktemp("rollout") / "block0.parquet"
-    run_rollout_shard(job, str(out))
-    return out
 
 
 def features(path) -> np.ndarray:

@@ -43,7 +43,7 @@ def _cmd_features(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .backbones import backbone_threads, make_backbone
-    from .config import backbone_entry
+    from .config import backbone_batch_size, backbone_entry
     from .features import run_feature_shard
 
     cfg = load_config(args.config)
@@ -51,7 +51,7 @@ def _cmd_features(args: argparse.Namespace) -> int:
     bb = make_backbone(entry)
     setup_logging(args.log)
     outs = {layer: str(Path(args.out_dir) / f"{layer}.parquet") for layer in bb.layers}
-    summary = run_feature_shard(entry, args.rollout, outs, batch_size=cfg["features"]["batch_size"],
+    summary = run_feature_shard(entry, args.rollout, outs, batch_size=backbone_batch_size(cfg, args.backbone),
                                 threads=args.threads or backbone_threads(bb))
     print(json.dumps({**summary, "outputs": outs}))
     return 0

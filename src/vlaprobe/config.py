@@ -97,6 +97,11 @@ def check_names(cfg: dict) -> None:
             make_backbone(entry)
         except (KeyError, ValueError) as exc:
             raise ConfigError(f"backbones: {exc.args[0]}") from exc
+    swap = cfg["goal_swap"]["backbones"]
+    if swap != "all":
+        unknown = [n for n in swap if n not in names]
+        if unknown:
+            raise ConfigError(f"goal_swap.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
     for task in cfg["policy"]["task_temperature"]:
         if task not in valid:
             raise ConfigError(f"policy.task_temperature: unknown task {task!r}; valid tasks: {', '.join(valid)}")
@@ -169,3 +174,21 @@ def backbone_entry(cfg: dict, name: str) -> dict[str, Any]:
         if b["name"] == name:
             return dict(b)
     raise ConfigError(f"no backbone named {name!r}; configured: {', '.join(b['name'] for b in cfg['backbones'])}")
+
+
+def backbone_batch_size(cfg: dict, name: str) -> int:
+    """Frames per call of a backbone: its own ``batch_size``, else ``features.batch_size``."""
+    return int(backbone_entry(cfg, name).get("batch_size", cfg["features"]["batch_size"]))
+
+
+def goal_swap_backbones(cfg: dict) -> list[str]:
+    """Names of the backbones that get goal-swap shards."""
+    swap = cfg["goal_swap"]["backbones"]
+    return [b["name"] for b in cfg["backbones"]] if swap == "all" else list(swap)
+
+
+def suite_instructions(cfg: dict) -> dict[str, str]:
+    """Every task of the configured suite and its instruction (the goals a goal swap draws from)."""
+    from .sim import get_task, list_tasks
+
+    return {t: get_task(cfg["suite"], t).instruction for t in list_tasks(cfg["suite"])}

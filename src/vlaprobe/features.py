@@ -4,6 +4,10 @@ The rollout shard is streamed in batches of ``batch_size`` frames (only the colu
 so a job never holds a whole run's images. Each layer's shard has ``episode_id``, ``t`` and ``feature``
 (fixed-size list of float32) in the rollout's row order, with backbone, kind, layer and dimension in the
 file metadata; files appear atomically when the job finishes.
+
+Goal-swap shards (the paper's goal-swap diagnostic) recompute a seeded subset of frames with every other
+instruction of the suite, beside the same frames with their own instruction, batched alike: for a
+vision-only backbone the two are bit-identical, the negative control.
 """
 
 from __future__ import annotations
@@ -20,16 +24,40 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .backbones import make_backbone
+from . import seeds
+from .backbones import make_backbone, takes_instruction
 
 log = logging.getLogger(__name__)
 
 
-def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
+def feature_column(feats: np.ndarray) -> pa.FixedSizeListArray:
+    """An (n, d) float32 matrix as a fixed-size-list<float32>[d] column."""
     feats = np.ascontiguousarray(feats, dtype=np.float32)
-    flat = pa.array(feats.reshape(-1), type=pa.float32())
-    return pa.table({"episode_id": ids, "t": t,
-                     "feature": pa.FixedSizeListArray.from_arrays(flat, feats.shape[1])})
+    return pa.FixedSizeListArray.from_arrays(pa.array(feats.reshape(-1), type=pa.float32()), feats.shape[1])
+
+
+def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
+    return pa.table({"episode_id": ids, "t": t, "feature": feature_column(feats)})
+
+
+def _layer_writers(bb, outputs: dict[str, str]):
+    missing = set(bb.layers) ^ set(outputs)
+    if missing:
+        raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
+    return {layer: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for layer, p in outputs.items()}
+
+
+def _metadata(bb, layer: str, dim: int, n_rows: int, **extra: str) -> dict[str, str]:
+    return {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name,
+            "vlaprobe.kind": bb.spec.kind, "vlaprobe.layer": layer,
+            "vlaprobe.dim": str(dim), "vlaprobe.oracle": json.dumps(bb.oracle),
+            "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
+            "vlaprobe.rollout_rows": str(n_rows), **extra}
+
+
+def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
+    if x.shape[0] != n or not np.all(np.isfinite(x)):
+        raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
 
 
 def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
@@ -41,13 +69,10 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
     bb = make_backbone(backbone)
     if hasattr(bb, "set_threads"):
         bb.set_threads(threads)
-    missing = set(bb.layers) ^ set(outputs)
-    if missing:
-        raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
+    tmps = _layer_writers(bb, outputs)
     src = pq.ParquetFile(rollout)
     n_rows = src.metadata.num_rows
     writers: dict[str, pq.ParquetWriter] = {}
-    tmps = {layer: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for layer, p in outputs.items()}
     done, t_model, t0 = 0, 0.0, time.perf_counter()
     try:
         for batch in src.iter_batches(batch_size=batch_size, columns=["episode_id", "t", *bb.columns]):
@@ -56,16 +81,11 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
             feats = bb.extract(frames)
             t_model += time.perf_counter() - t1
             for layer, x in feats.items():
-                if x.shape[0] != frames.num_rows or not np.all(np.isfinite(x)):
-                    raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
+                _check_finite(bb, layer, x, frames.num_rows)
                 table = feature_table(frames.column("episode_id").combine_chunks(),
                                       frames.column("t").combine_chunks(), x)
                 if layer not in writers:
-                    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name,
-                            "vlaprobe.kind": bb.spec.kind, "vlaprobe.layer": layer,
-                            "vlaprobe.dim": str(x.shape[1]), "vlaprobe.oracle": json.dumps(bb.oracle),
-                            "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
-                            "vlaprobe.rollout_rows": str(n_rows)}
+                    meta = _metadata(bb, layer, x.shape[1], n_rows)
                     Path(outputs[layer]).parent.mkdir(parents=True, exist_ok=True)
                     writers[layer] = pq.ParquetWriter(tmps[layer], table.schema.with_metadata(meta),
                                                       compression="zstd")
@@ -84,3 +104,77 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
     log.info("%s: wrote %d layer shard(s) of %d frames in %.1f s (%.1f s in the backbone)", bb.spec.name,
              len(outputs), n_rows, wall, t_model)
     return {"frames": n_rows, "wall_s": wall, "model_s": t_model}
+
+
+def goal_swap_rows(n_rows: int, frames: int, seed: int, task: str, block: int) -> np.ndarray:
+    """Sorted row indices of the frames a goal-swap shard recomputes: seeded by (seed, task, block)."""
+    rng = seeds.generator(seed, seeds.name_key("goal_swap"), seeds.name_key(task), block)
+    return np.sort(rng.choice(n_rows, size=min(frames, n_rows), replace=False))
+
+
+def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
+                        instructions: dict[str, str], frames: int = 8, seed: int = 0,
+                        batch_size: int = 64, threads: int = 1) -> dict[str, Any]:
+    """Features of a seeded subset of ``rollout``'s frames under every other task's instruction.
+
+    ``instructions`` maps each task of the suite to its instruction. Each output row is one (frame,
+    swap task): ``episode_id``, ``t``, ``task``, ``swap_task``, ``swap_instruction``, ``feature`` (under
+    the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
+    """
+    bb = make_backbone(backbone)
+    if hasattr(bb, "set_threads"):
+        bb.set_threads(threads)
+    tmps = _layer_writers(bb, outputs)
+    src = pq.ParquetFile(rollout)
+    n_rows = src.metadata.num_rows
+    head = pq.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()
+    if not head:
+        raise ValueError(f"{rollout}: empty rollout shard")
+    task, block = head[0]["task"], int(head[0]["block"])
+    if task not in instructions:
+        raise ValueError(f"{rollout}: task {task!r} not among the suite's instructions {sorted(instructions)}")
+    rows = goal_swap_rows(n_rows, frames, seed, task, block)
+    cols = list(dict.fromkeys(["episode_id", "t", "task", "instruction", *bb.columns]))
+    picked, start = [], 0
+    for batch in src.iter_batches(batch_size=256, columns=cols):
+        local = rows[(rows >= start) & (rows < start + batch.num_rows)] - start
+        if len(local):
+            picked.append(pa.Table.from_batches([batch]).take(pa.array(local)))
+        start += batch.num_rows
+    subset = pa.concat_tables(picked) if picked else pa.Table.from_batches([], schema=src.schema_arrow)
+    swaps = [(name, text) for name, text in instructions.items() if name != task]
+    per_layer: dict[str, list[pa.Table]] = {layer: [] for layer in bb.layers}
+    step, t0 = batch_size, time.perf_counter()
+    for lo in range(0, subset.num_rows, step):
+        part = subset.slice(lo, step)
+        n = part.num_rows
+        keys = {name: part.column(name).combine_chunks() for name in ("episode_id", "t", "task")}
+        own = bb.extract(part)
+        for swap_task, swap_text in swaps:
+            swapped = part.set_column(part.schema.get_field_index("instruction"), "instruction",
+                                      pa.array([swap_text] * n, pa.string()))
+            feats = bb.extract(swapped)  # same frames, same batch shape: only the goal differs
+            for layer, x in feats.items():
+                _check_finite(bb, layer, x, n)
+                per_layer[layer].append(pa.table({
+                    **keys, "swap_task": pa.array([swap_task] * n, pa.string()),
+                    "swap_instruction": pa.array([swap_text] * n, pa.string()),
+                    "feature": feature_column(x), "feature_orig": feature_column(own[layer])}))
+        log.info("%s goal swap: %d/%d frames x %d swaps", bb.spec.name, lo + n, subset.num_rows, len(swaps))
+    try:
+        for layer, path in outputs.items():
+            table = pa.concat_tables(per_layer[layer])
+            dim = table.schema.field("feature").type.list_size
+            meta = _metadata(bb, layer, dim, n_rows, **{
+                "vlaprobe.goal_swap.frames": str(len(rows)), "vlaprobe.goal_swap.seed": str(seed),
+                "vlaprobe.goal_swap.takes_instruction": json.dumps(takes_instruction(bb))})
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            pq.write_table(table.replace_schema_metadata(meta), tmps[layer], compression="zstd")
+        for layer, path in outputs.items():
+            os.replace(tmps[layer], path)
+    finally:
+        for tmp in tmps.values():
+            tmp.unlink(missing_ok=True)
+    wall = time.perf_counter() - t0
+    log.info("%s goal swap: %d frames x %d swaps in %.1f s", bb.spec.name, len(rows), len(swaps), wall)
+    return {"frames": int(len(rows)), "swaps": len(swaps), "wall_s": wall}

@@ -15,5 +15,9 @@ backbones:
   - {name: efficientnet_lite0, kind: efficientnet_lite0, layers: [head]}
   - {name: proprio, kind: proprio}
   - {name: random_projection, kind: random_projection, dim: 32, seed: 0}
+  - {name: goal_rp, kind: goal_conditioned, image: {kind: random_projection, dim: 16}}
 features:
   batch_size: 8
+goal_swap:
+  frames: 3
+  backbones: [random_projection, goal_rp]

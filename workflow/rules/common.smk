@@ -1,10 +1,13 @@
 # Shared helpers: config validation (schema + LIBERO names, before any job runs) and target lists.
 from vlaprobe.config import (
     ConfigError,
+    backbone_batch_size,
     backbone_entry,
     backbone_layers,
     backbone_thread_counts,
+    goal_swap_backbones,
     rollout_job,
+    suite_instructions,
     tasks_of,
     validate_config,
 )
@@ -36,14 +39,16 @@ def rollout_shards():
     )
 
 
-def feature_shards():
+def feature_shards(stage="features", backbones=None):
+    """Every shard of a feature stage ("features" or "goal_swap") for the given backbone names."""
     return [
         path
-        for name, layers in LAYERS.items()
+        for name in backbones or LAYERS
         for path in expand(
-            "results/features/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",
+            "results/{stage}/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",
+            stage=stage,
             backbone=name,
-            layer=layers,
+            layer=LAYERS[name],
             suite=SUITE,
             task=TASKS,
             block=BLOCKS,

@@ -27,7 +27,41 @@ for _name, _layers in LAYERS.items():
         params:
             backbone=backbone_entry(config, _name),
             layers=list(_layers),
-            batch_size=config["features"]["batch_size"],
-            threads=THREADS[_name],
+            batch_size=backbone_batch_size(config, _name),
         script:
             "../scripts/feature_shard.py"
+
+
+# Goal-swap shards: a seeded subset of frames under every other instruction of the suite.
+for _name in goal_swap_backbones(config):
+
+    rule:
+        name:
+            f"goal_swap_shard_{_name}"
+        input:
+            "results/rollouts/{suite}/{task}/block{block}.parquet",
+        output:
+            expand(
+                "results/goal_swap/{backbone}/{layer}/{{suite}}/{{task}}/block{{block}}.parquet",
+                backbone=_name,
+                layer=LAYERS[_name],
+            ),
+        log:
+            f"results/logs/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.log",
+        benchmark:
+            f"results/benchmarks/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
+        conda:
+            "../../envs/base.yaml"
+        threads: THREADS[_name]
+        resources:
+            mem_mb=3000,
+            runtime=30,
+        params:
+            backbone=backbone_entry(config, _name),
+            layers=list(LAYERS[_name]),
+            batch_size=backbone_batch_size(config, _name),
+            instructions=suite_instructions(config),
+            frames=config["goal_swap"]["frames"],
+            seed=config["goal_swap"]["seed"],
+        script:
+            "../scripts/goal_swap_shard.py"

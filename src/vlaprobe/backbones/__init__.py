@@ -1,4 +1,5 @@
-"""Feature extractors ("backbones") and their registry: the paper's baselines now, frozen encoders next."""
+"""Feature extractors ("backbones") and their registry: the paper's baselines, frozen vision encoders and
+language-conditioned features. A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from typing import Any
 from .base import Backbone, BackboneSpec
 from .baselines import ObjectState, Progress, Proprio, RandomProjection, TaskOneHot, TimeToGo
 from .efficientnet import EfficientNetLite
+from .hf_vision import FAMILIES, HFVisionEncoder, ModelNotFoundError
+from .language import GoalConditioned, InstructionEmbedding
 
 BACKBONE_KINDS: dict[str, type] = {
     "proprio": Proprio,
@@ -16,6 +19,9 @@ BACKBONE_KINDS: dict[str, type] = {
     "task_onehot": TaskOneHot,
     "object_state": ObjectState,
     "efficientnet_lite0": EfficientNetLite,
+    **{family: HFVisionEncoder for family in FAMILIES},
+    "minilm": InstructionEmbedding,
+    "goal_conditioned": GoalConditioned,
 }
 
 
@@ -28,9 +34,15 @@ def make_backbone(entry: dict[str, Any] | BackboneSpec) -> Backbone:
     return BACKBONE_KINDS[spec.kind](spec)
 
 
+def takes_instruction(backbone: Backbone) -> bool:
+    """Whether a backbone reads the instruction (a goal swap can move its features)."""
+    return "instruction" in backbone.columns
+
+
 def backbone_threads(backbone: Backbone) -> int:
     """Threads a backbone's job should get: its ``threads`` option, else its kind's default (baselines 1)."""
     return int(backbone.spec.options.get("threads", getattr(backbone, "default_threads", 1)))
 
 
-__all__ = ["backbone_threads", "BACKBONE_KINDS", "Backbone", "BackboneSpec", "make_backbone"]
+__all__ = ["backbone_threads", "BACKBONE_KINDS", "Backbone", "BackboneSpec", "make_backbone", "ModelNotFoundError",
+           "takes_instruction"]

@@ -12,7 +12,7 @@ import pyarrow as pa
 
 from .. import seeds
 from ..rollouts import decode_png
-from .base import BackboneSpec
+from .base import BackboneSpec, check_options
 
 
 def _list_column(frames: pa.Table, name: str) -> np.ndarray:
@@ -27,10 +27,7 @@ class _Baseline:
     columns: tuple[str, ...] = ()
 
     def __init__(self, spec: BackboneSpec):
-        unknown = set(spec.options) - set(self.allowed_options())
-        if unknown:
-            raise ValueError(f"backbone {spec.name!r} ({spec.kind}): unknown option(s) {sorted(unknown)}; "
-                             f"allowed: {sorted(self.allowed_options()) or 'none'}")
+        check_options(spec, self.allowed_options())
         self.spec = spec
 
     def allowed_options(self) -> tuple[str, ...]:

@@ -10,39 +10,24 @@ import re
 import numpy as np
 import pyarrow as pa
 
-from ..rollouts import decode_png
-from .base import BackboneSpec
+from .base import BackboneSpec, TorchEncoder, check_options
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 _LAYER = re.compile(r"^(head|blocks\.(\d+))$")
 
 
-class EfficientNetLite:
+class EfficientNetLite(TorchEncoder):
     """Frozen EfficientNet-Lite0 features of the policy camera image (ImageNet normalisation)."""
 
-    columns = ("image",)
-    oracle = False
-    default_threads = 2
-
     def __init__(self, spec: BackboneSpec):
-        allowed = {"layers", "threads"}
-        unknown = set(spec.options) - allowed
-        if unknown:
-            raise ValueError(f"backbone {spec.name!r} (efficientnet_lite0): unknown option(s) {sorted(unknown)}; "
-                             f"allowed: {sorted(allowed)}")
+        check_options(spec, ("layers",))
         self.spec = spec
         self.layers = tuple(spec.options.get("layers", ("blocks.10", "head")))
         bad = [layer for layer in self.layers if not _LAYER.match(layer)]
         if bad or not self.layers:
             raise ValueError(f"backbone {spec.name!r}: layers must be 'head' or 'blocks.N', got {bad or 'none'}")
         self._model = None
-
-    def set_threads(self, n: int) -> None:
-        """Bound torch's intra-op threads to the job's share of the machine."""
-        import torch
-
-        torch.set_num_threads(max(1, int(n)))
 
     def load(self):
         """Build the model and load the packaged ImageNet weights (no download, ever)."""
@@ -66,32 +51,24 @@ class EfficientNetLite:
                 m = _LAYER.match(layer)
                 if m.group(2) is not None and not 0 <= int(m.group(2)) < n:
                     raise ValueError(f"backbone {self.spec.name!r}: {layer} out of range: blocks.0..blocks.{n - 1}")
-            self._model = model.eval()
+            self._model = model.eval().to(self.device)
         return self._model
-
-    def dims(self) -> dict[str, int]:
-        model = self.load()
-        return {layer: (model._conv_head.out_channels if layer == "head"
-                        else model._blocks[int(layer.split(".")[1])]._block_args.output_filters)
-                for layer in self.layers}
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
         import torch
 
         model = self.load()
-        images = np.stack([decode_png(b) for b in frames.column("image").to_pylist()])
-        x = (images.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
         want = {int(layer.split(".")[1]): layer for layer in self.layers if layer != "head"}
         out: dict[str, np.ndarray] = {}
         with torch.inference_mode():
-            h = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2)))
+            h = self.image_batch(frames, IMAGENET_MEAN, IMAGENET_STD)
             h = model._swish(model._bn0(model._conv_stem(h)))
             last = max(want) if "head" not in self.layers else len(model._blocks) - 1
             for i, block in enumerate(model._blocks[: last + 1]):
                 h = block(h)  # eval mode: no drop-connect
                 if i in want:
-                    out[want[i]] = h.mean(dim=(2, 3)).numpy()
+                    out[want[i]] = h.mean(dim=(2, 3)).cpu().numpy()
             if "head" in self.layers:
                 h = model._swish(model._bn1(model._conv_head(h)))
-                out["head"] = h.mean(dim=(2, 3)).numpy()
+                out["head"] = h.mean(dim=(2, 3)).cpu().numpy()
         return {layer: out[layer].astype(np.float32) for layer in self.layers}

@@ -1,0 +1,16 @@
+"""Snakemake glue: goal-swap features of one rollout shard, one output per layer (logic: vlaprobe.features)."""
+
+from vlaprobe.features import run_goal_swap_shard
+from vlaprobe.logs import setup_logging
+
+setup_logging(snakemake.log[0])
+run_goal_swap_shard(
+    snakemake.params.backbone,
+    snakemake.input[0],
+    dict(zip(snakemake.params.layers, snakemake.output)),
+    instructions=snakemake.params.instructions,
+    frames=snakemake.params.frames,
+    seed=snakemake.params.seed,
+    batch_size=snakemake.params.batch_size,
+    threads=snakemake.threads,
+)
