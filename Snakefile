@@ -10,6 +10,9 @@ configfile: "config/config.yaml"
 include: "workflow/rules/common.smk"
 include: "workflow/rules/rollouts.smk"
 include: "workflow/rules/features.smk"
+include: "workflow/rules/probes.smk"
+include: "workflow/rules/controls.smk"
+include: "workflow/rules/tables.smk"
 
 
 rule all:
@@ -19,3 +22,4 @@ rule all:
         "results/rollouts/summary.csv",
         feature_shards(),
         feature_shards("goal_swap", goal_swap_backbones(config)),
+        table_outputs(),

@@ -108,3 +108,58 @@ properties:
         oneOf:
           - {type: string, enum: [all]}
           - {type: array, items: {type: string}}
+  probes:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Seeded standardized ridge probes, one job per (backbone layer, target, split, seed).
+    properties:
+      backbones:
+        description: Backbone names to probe, or "all".
+        default: all
+        oneOf:
+          - {type: string, enum: [all]}
+          - {type: array, items: {type: string}}
+      targets:
+        type: array
+        items: {type: string, enum: [value_mc, success, progress, time_to_go]}
+        default: [value_mc]
+      splits:
+        type: array
+        items: {type: string, enum: [demo, task]}
+        default: [demo, task]
+      seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, default: [0, 1, 2, 3, 4]}
+      test_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.2}
+      cv: {type: integer, minimum: 2, default: 5, description: Grouped CV folds for the ridge penalty.}
+      alphas:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        minItems: 1
+        default: [0.01, 0.0316, 0.1, 0.316, 1.0, 3.16, 10.0, 31.6, 100.0, 316.0, 1000.0, 3160.0, 10000.0]
+      threads: {type: integer, minimum: 1, default: 1}
+      primary:
+        type: object
+        additionalProperties: false
+        description: >
+          The probe the matched-pair table reports first and that online selection uses (backbone and
+          layer; target, split and seed default to the first configured ones). Default: the first
+          non-oracle backbone of probes.backbones, its last layer.
+        default: {}
+        properties:
+          backbone: {type: string}
+          layer: {type: string}
+          target: {type: string}
+          split: {type: string}
+          seed: {type: integer}
+  controls:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      min_gap: {type: number, exclusiveMinimum: 0, default: 0.2, description: Label gap of a matched pair.}
+      shuffle_seed: {type: integer, minimum: 0, default: 0}
+      rows:
+        type: string
+        enum: [test, all]
+        default: test
+        description: Rows pairs come from, held-out rows of each probe (test) or all its rows.

@@ -17,7 +17,8 @@ from vlaprobe.rollouts import RolloutJob, decode_png, run_rollout_shard
 
 @pytest.fixture(scope="module")
 def job(tiny_config) -> RolloutJob:
-    return RolloutJob(**rollout_job(load_config(tiny_config), "libero_goal", "put_the_bowl_on_the_stove", 0))
+    settings = rollout_job(load_config(tiny_config), "libero_goal", "put_the_bowl_on_the_stove", 0)
+    return RolloutJob(**{**settings, "max_steps": 12})  # short episodes: these tests are about the shard
 
 
 def without_timing(path) -> pl.DataFrame:

@@ -24,7 +24,7 @@ def smk(root: Path, workdir: Path, *args: str, check: bool = True) -> subprocess
     return res
 
 
-def test_tiny_config_runs_the_rollout_rule(root, tiny_config, tmp_path):
+def test_tiny_config_runs_the_whole_dag(root, tiny_config, tmp_path):
     smk(root, tmp_path, "--cores", "2", "--configfile", str(tiny_config))
     cfg = yaml.safe_load(tiny_config.read_text())
     shards = sorted((tmp_path / "results" / "rollouts" / "libero_goal").glob("*/block*.parquet"))
@@ -38,11 +38,57 @@ def test_tiny_config_runs_the_rollout_rule(root, tiny_config, tmp_path):
                 tmp_path / "results" / "features" / backbone / layer / "libero_goal" / s.parent.name / s.name, s
             )
     summary = pl.read_csv(tmp_path / "results" / "rollouts" / "summary.csv")
-    assert summary["episodes"].to_list() == [2, 2]
+    assert summary["episodes"].to_list() == [2, 2, 2]
     logs = list((tmp_path / "results" / "logs" / "rollouts").rglob("block0.log"))
-    assert len(logs) == 2 and all("successes so far" in p.read_text() for p in logs)
+    assert len(logs) == 3 and all("successes so far" in p.read_text() for p in logs)
+    check_tables(tmp_path / "results", cfg)
     again = smk(root, tmp_path, "-n", "--cores", "2", "--configfile", str(tiny_config))
     assert "Nothing to be done" in again.stdout + again.stderr
+    # One probe seed changed: only that seed's probes and the tables above them are planned.
+    cfg["probes"]["seeds"] = [0, 5]
+    changed = tmp_path / "changed.yaml"
+    changed.write_text(yaml.safe_dump(cfg))
+    plan = planned_jobs(smk(root, tmp_path, "-n", "--cores", "2", "--configfile", str(changed)).stdout)
+    n_probes = len(cfg["probes"]["backbones"]) * len(cfg["probes"]["splits"] if "splits" in cfg["probes"] else "dt")
+    assert plan == {"probe_fit": n_probes, "representation_table": 1, "matched_pair_table": 1,
+                    "goal_swap_scores": 2, "goal_swap_tables": 1, "all": 1}
+
+
+def planned_jobs(dry_run: str) -> dict[str, int]:
+    """Rule -> job count from the job stats table of a dry run."""
+    counts, in_table = {}, False
+    for line in dry_run.splitlines():
+        parts = line.split()
+        if parts[:2] == ["job", "count"]:
+            in_table = True
+        elif in_table and len(parts) == 2 and parts[1].isdigit() and parts[0] != "total":
+            counts[parts[0]] = int(parts[1])
+        elif in_table and parts[:1] == ["total"]:
+            break
+    return counts
+
+
+def check_tables(results: Path, cfg: dict) -> None:
+    """Every table exists in three formats and its numbers trace back to the probe files."""
+    import json
+
+    import numpy as np
+
+    for name in ("representation", "matched_pairs", "goal_swap", "goal_swap_tasks"):
+        for ext in ("csv", "md", "tex"):
+            assert (results / "tables" / f"{name}.{ext}").stat().st_size > 0
+    rep = pl.read_csv(results / "tables" / "representation.csv")
+    assert sorted(rep["family"]) == sorted(cfg["probes"]["backbones"])
+    row = rep.filter(pl.col("family") == "proprio").row(0, named=True)
+    r2s = [json.loads((results / "probes" / "proprio" / "features" / "value_mc" / "demo" / f"seed{s}" /
+                       "metrics.json").read_text())["r2"] for s in cfg["probes"]["seeds"]]
+    assert np.isclose(row["demo_r2"], np.mean(r2s))
+    pairs = pl.read_csv(results / "tables" / "matched_pairs.csv")
+    assert pairs["scope"][0] == "overall" and int(pairs["pairs_or_runs"][0].split()[0]) > 0
+    swap = pl.read_csv(results / "tables" / "goal_swap.csv")
+    vision = swap.filter(pl.col("backbone") == "random_projection")
+    assert vision.height > 0 and (vision["score_delta"] == 0).all() and (vision["feature_l2"] == 0).all()
+    assert (swap.filter(pl.col("backbone") == "goal_rp")["feature_l2"] > 0).all()
 
 
 def test_bad_config_fails_at_parse_time(root, tiny_config, tmp_path):

@@ -97,6 +97,12 @@ def check_names(cfg: dict) -> None:
             make_backbone(entry)
         except (KeyError, ValueError) as exc:
             raise ConfigError(f"backbones: {exc.args[0]}") from exc
+    for key in ("goal_swap", "probes"):
+        sel = cfg[key]["backbones"]
+        unknown = [] if sel == "all" else [n for n in sel if n not in names]
+        if unknown:
+            raise ConfigError(f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
+    primary_probe(cfg)
     swap = cfg["goal_swap"]["backbones"]
     if swap != "all":
         unknown = [n for n in swap if n not in names]
@@ -135,7 +141,7 @@ def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
     r, s = cfg["rollouts"], cfg["sim"]
     if not 0 <= block < r["blocks"]:
         raise ConfigError(f"block {block} out of range: rollouts.blocks = {r['blocks']}")
-    return {
+    return canonical({
         "suite": suite,
         "task": task,
         "block": int(block),
@@ -152,7 +158,7 @@ def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
         "max_steps": s["max_steps"],
         "settle_steps": s["settle_steps"],
         "render_backend": s["render_backend"],
-    }
+    })
 
 
 def backbone_layers(cfg: dict) -> dict[str, tuple[str, ...]]:
@@ -169,10 +175,20 @@ def backbone_thread_counts(cfg: dict) -> dict[str, int]:
     return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
 
 
+def canonical(obj):
+    """``obj`` with every mapping's keys sorted: job params that do not depend on how a config is ordered
+    (Snakemake compares params as written, so reordering keys would otherwise rerun jobs)."""
+    if isinstance(obj, dict):
+        return {k: canonical(obj[k]) for k in sorted(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [canonical(v) for v in obj]
+    return obj
+
+
 def backbone_entry(cfg: dict, name: str) -> dict[str, Any]:
     for b in cfg["backbones"]:
         if b["name"] == name:
-            return dict(b)
+            return canonical(b)
     raise ConfigError(f"no backbone named {name!r}; configured: {', '.join(b['name'] for b in cfg['backbones'])}")
 
 
@@ -192,3 +208,49 @@ def suite_instructions(cfg: dict) -> dict[str, str]:
     from .sim import get_task, list_tasks
 
     return {t: get_task(cfg["suite"], t).instruction for t in list_tasks(cfg["suite"])}
+
+
+def probe_backbones(cfg: dict) -> list[str]:
+    """Names of the backbones that get probes."""
+    sel = cfg["probes"]["backbones"]
+    return [b["name"] for b in cfg["backbones"]] if sel == "all" else list(sel)
+
+
+def primary_probe(cfg: dict) -> dict[str, Any]:
+    """The primary probe (backbone, layer, target, split, seed), defaults filled and checked."""
+    from .backbones import make_backbone
+
+    p, probes = dict(cfg["probes"]["primary"]), cfg["probes"]
+    names = probe_backbones(cfg)
+    if not names:
+        raise ConfigError("probes.backbones: no backbone to probe")
+    if "backbone" not in p:
+        plain = [n for n in names if not make_backbone(backbone_entry(cfg, n)).oracle]
+        p["backbone"] = (plain or names)[0]
+    if p["backbone"] not in names:
+        raise ConfigError(f"probes.primary.backbone: {p['backbone']!r} is not probed; probed: {', '.join(names)}")
+    layers = make_backbone(backbone_entry(cfg, p["backbone"])).layers
+    p.setdefault("layer", layers[-1])
+    p.setdefault("target", probes["targets"][0])
+    p.setdefault("split", probes["splits"][0])
+    p.setdefault("seed", probes["seeds"][0])
+    for key, valid in (("layer", layers), ("target", probes["targets"]), ("split", probes["splits"]),
+                       ("seed", probes["seeds"])):
+        if p[key] not in valid:
+            raise ConfigError(f"probes.primary.{key}: {p[key]!r} is not configured; choose from {list(valid)}")
+    return p
+
+
+def probe_info(cfg: dict, backbone: str, layer: str) -> dict[str, Any]:
+    """What a probe's metrics record about its features: backbone, kind, layer, oracle."""
+    from .backbones import make_backbone
+
+    bb = make_backbone(backbone_entry(cfg, backbone))
+    return {"backbone": backbone, "kind": bb.spec.kind, "layer": layer, "oracle": bool(bb.oracle)}
+
+
+def probe_settings(cfg: dict, target: str, split: str, seed: int | str) -> dict[str, Any]:
+    """Keyword arguments of :func:`vlaprobe.probes.run_probe` for one probe job."""
+    p = cfg["probes"]
+    return {"target": target, "split": split, "seed": int(seed), "test_fraction": p["test_fraction"],
+            "cv": p["cv"], "alphas": list(p["alphas"])}

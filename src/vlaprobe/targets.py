@@ -24,3 +24,16 @@ def progress(T: int) -> np.ndarray:
 def time_to_go(T: int) -> np.ndarray:
     """``(T - t) / T`` for t = 0..T-1."""
     return (T - np.arange(T, dtype=np.float64)) / max(T, 1)
+
+
+# Targets a probe can name: each is a rollout-frame column (``success`` as 0/1). ``value_mc`` is the paper's
+# target; the others are nuisance targets that show what a probe of a feature family reads.
+TARGETS = ("value_mc", "success", "progress", "time_to_go")
+
+
+def target_values(frames, name: str) -> np.ndarray:
+    """The float64 values of target ``name`` for the rows of a rollout frame table (polars or pyarrow)."""
+    if name not in TARGETS:
+        raise ValueError(f"unknown probe target {name!r}; known targets: {', '.join(TARGETS)}")
+    col = frames[name] if hasattr(frames, "columns") else frames.column(name)
+    return np.asarray(col.to_numpy(), dtype=np.float64)

@@ -1,11 +1,11 @@
-# Tiny config for tests: 2 tasks, 2 episodes, short horizon, 64x64 images.
+# Tiny config for tests: 3 tasks, 2 episodes each, 64x64 images, 2 probe seeds.
 suite: libero_goal
-tasks: [put_the_bowl_on_the_stove, open_the_middle_drawer_of_the_cabinet]
+tasks: [put_the_bowl_on_the_stove, turn_on_the_stove, put_the_cream_cheese_in_the_bowl]
 sim:
   cameras: [agentview]
   height: 64
   width: 64
-  max_steps: 12
+  max_steps: 95   # cream cheese: one episode succeeds (91 steps), one does not; the probes need both
   settle_steps: 2
 rollouts:
   seed: 3
@@ -21,3 +21,11 @@ features:
 goal_swap:
   frames: 3
   backbones: [random_projection, goal_rp]
+probes:
+  backbones: [proprio, random_projection, goal_rp, efficientnet_lite0]
+  seeds: [0, 1]
+  cv: 2
+  test_fraction: 0.34
+  primary: {backbone: goal_rp, layer: features}
+controls:
+  rows: all   # one held-out episode per task: pairs need all rows here

@@ -6,6 +6,10 @@ from vlaprobe.config import (
     backbone_layers,
     backbone_thread_counts,
     goal_swap_backbones,
+    primary_probe,
+    probe_backbones,
+    probe_info,
+    probe_settings,
     rollout_job,
     suite_instructions,
     tasks_of,
@@ -22,12 +26,16 @@ TASKS = tasks_of(config)
 BLOCKS = list(range(config["rollouts"]["blocks"]))
 LAYERS = backbone_layers(config)
 THREADS = backbone_thread_counts(config)
+PRIMARY = primary_probe(config)
 
 
 wildcard_constraints:
     suite=r"[a-z0-9_]+",
     task=r"[a-z0-9_]+",
     block=r"\d+",
+    backbone=r"[a-z0-9_]+",
+    layer=r"[A-Za-z0-9_.]+",
+    seed=r"\d+",
 
 
 def rollout_shards():
@@ -39,8 +47,8 @@ def rollout_shards():
     )
 
 
-def feature_shards(stage="features", backbones=None):
-    """Every shard of a feature stage ("features" or "goal_swap") for the given backbone names."""
+def feature_shards(stage="features", backbones=None, layers=None):
+    """Every shard of a feature stage ("features" or "goal_swap") for the given backbones (and layers)."""
     return [
         path
         for name in backbones or LAYERS
@@ -48,9 +56,62 @@ def feature_shards(stage="features", backbones=None):
             "results/{stage}/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",
             stage=stage,
             backbone=name,
-            layer=LAYERS[name],
+            layer=layers or LAYERS[name],
             suite=SUITE,
             task=TASKS,
             block=BLOCKS,
         )
     ]
+
+
+def probe_runs(backbone=None, layer=None):
+    """Every configured probe run (dicts of backbone, layer, target, split, seed), optionally of one layer."""
+    p = config["probes"]
+    return [
+        dict(backbone=b, layer=la, target=t, split=s, seed=seed)
+        for b in probe_backbones(config)
+        if backbone in (None, b)
+        for la in LAYERS[b]
+        if layer in (None, la)
+        for t in p["targets"]
+        for s in p["splits"]
+        for seed in p["seeds"]
+    ]
+
+
+def probe_path(run, kind):
+    """Path of a probe run's output: kind is probe (.npz), metrics (.json) or predictions (.parquet)."""
+    ext = {"probe": "npz", "metrics": "json", "predictions": "parquet"}[kind]
+    return "results/probes/{backbone}/{layer}/{target}/{split}/seed{seed}/{kind}.{ext}".format(
+        kind=kind, ext=ext, **run
+    )
+
+
+def probe_name(run):
+    return "{backbone}/{layer} seed {seed}".format(**run)
+
+
+def robustness_runs():
+    """The primary probe's seed/layer robustness set: every seed and layer of its backbone, same target
+    and split."""
+    return [
+        r
+        for r in probe_runs(PRIMARY["backbone"])
+        if r["target"] == PRIMARY["target"] and r["split"] == PRIMARY["split"]
+    ]
+
+
+def goal_swap_score_files():
+    return [
+        f"results/controls/goal_swap/{b}/{la}.parquet"
+        for b in goal_swap_backbones(config)
+        if b in probe_backbones(config)
+        for la in LAYERS[b]
+    ]
+
+
+def table_outputs():
+    tables = ["representation", "matched_pairs"]
+    if goal_swap_score_files():
+        tables += ["goal_swap", "goal_swap_tasks"]
+    return [f"results/tables/{t}.{ext}" for t in tables for ext in ("csv", "md", "tex")]

@@ -1,0 +1,30 @@
+"""Held-out metrics of a probe: R², Spearman, RMSE, MAE, and R² per task."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.stats import spearmanr
+
+
+def r2(y: np.ndarray, pred: np.ndarray) -> float:
+    """Coefficient of determination (``sklearn.metrics.r2_score``); NaN when ``y`` is constant."""
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    sst = float(((y - y.mean()) ** 2).sum())
+    return float("nan") if sst == 0 else 1.0 - float(((y - pred) ** 2).sum()) / sst
+
+
+def probe_metrics(y: np.ndarray, pred: np.ndarray, tasks: np.ndarray) -> dict:
+    """R², Spearman rho, RMSE, MAE over all rows, and R² of each task's rows (NaN: constant labels)."""
+    y, pred = np.asarray(y, np.float64), np.asarray(pred, np.float64)
+    if len(y) == 0:
+        raise ValueError("no held-out rows to evaluate")
+    rho = spearmanr(y, pred).statistic if np.ptp(y) > 0 and np.ptp(pred) > 0 else float("nan")
+    return {
+        "r2": r2(y, pred),
+        "spearman": float(rho),
+        "rmse": math.sqrt(float(((y - pred) ** 2).mean())),
+        "mae": float(np.abs(y - pred).mean()),
+        "per_task_r2": {str(t): r2(y[tasks == t], pred[tasks == t]) for t in np.unique(tasks)},
+    }

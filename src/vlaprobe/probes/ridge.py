@@ -1,0 +1,196 @@
+"""Standardized ridge probes with the penalty chosen by grouped K-fold cross-validation, fast.
+
+The data are read once: per fold, the row count, feature sums, target sums and the Gram matrix of the
+features (shifted by the overall mean, accumulated in float64). Every fold's training part is then the
+total minus that fold, so each fold's standardization (training-part mean and standard deviation, as a
+``StandardScaler`` fitted on it would have), its ridge solutions for all alphas (one symmetric
+eigendecomposition) and its validation R² (quadratic forms in the held-out fold's own sums) come without
+touching the rows again. The result equals ``GridSearchCV(make_pipeline(StandardScaler(), Ridge(alpha)),
+cv=GroupKFold(cv))`` scored by R², followed by a refit on all training rows at the chosen alpha.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# 13 strengths, half-decades from 1e-2 to 1e4 (rounded); also the default of the config's probes.alphas.
+DEFAULT_ALPHAS = (0.01, 0.0316, 0.1, 0.316, 1.0, 3.16, 10.0, 31.6, 100.0, 316.0, 1000.0, 3160.0, 10000.0)
+
+
+class ProbeInputError(ValueError):
+    """Input a probe cannot be fitted on (too few groups, constant target, non-finite values, ...)."""
+
+
+def group_folds(groups: np.ndarray, n_folds: int) -> np.ndarray:
+    """Fold index of every row, groups kept whole: largest groups first, each to the lightest fold.
+
+    This is scikit-learn's ``GroupKFold`` (no shuffle) assignment, so cross-validation scores can be
+    checked against it.
+    """
+    uniq, inverse = np.unique(np.asarray(groups), return_inverse=True)
+    if n_folds < 2:
+        raise ProbeInputError(f"cv must be >= 2 folds, got {n_folds}")
+    if len(uniq) < n_folds:
+        raise ProbeInputError(f"fewer groups ({len(uniq)}) than cross-validation folds (cv={n_folds}): lower "
+                              f"probes.cv or add episodes/tasks")
+    sizes = np.bincount(inverse)
+    order = np.argsort(sizes, kind="stable")[::-1]
+    load = np.zeros(n_folds)
+    fold_of_group = np.zeros(len(uniq), dtype=np.int64)
+    for g in order:
+        f = int(np.argmin(load))
+        load[f] += sizes[g]
+        fold_of_group[g] = f
+    return fold_of_group[inverse]
+
+
+@dataclass
+class _Sums:
+    """Sufficient statistics of a set of rows (features shifted by ``shift``, targets by ``yshift``)."""
+
+    n: float
+    sx: np.ndarray   # (d,)
+    sy: float
+    syy: float
+    sxy: np.ndarray  # (d,)
+    gram: np.ndarray  # (d, d)
+
+    def __sub__(self, o: "_Sums") -> "_Sums":
+        return _Sums(self.n - o.n, self.sx - o.sx, self.sy - o.sy, self.syy - o.syy, self.sxy - o.sxy,
+                     self.gram - o.gram)
+
+
+def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, shift: np.ndarray,
+               yshift: float, chunk: int) -> list[_Sums]:
+    """One pass over the rows: the sufficient statistics of every fold."""
+    d = X.shape[1]
+    work = np.float64 if X.dtype == np.float64 else np.float32
+    out = [_Sums(0.0, np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d))) for _ in range(n_folds)]
+    shift_w = shift.astype(work)
+    for f in range(n_folds):
+        rows = np.flatnonzero(folds == f)
+        s = out[f]
+        for lo in range(0, len(rows), chunk):
+            idx = rows[lo:lo + chunk]
+            xc = np.ascontiguousarray(X[idx], dtype=work)
+            xc -= shift_w
+            yc = y[idx] - yshift
+            s.n += len(idx)
+            s.sx += xc.sum(axis=0, dtype=np.float64)
+            s.sy += float(yc.sum())
+            s.syy += float(yc @ yc)
+            s.sxy += (yc.astype(work) @ xc).astype(np.float64)
+            s.gram += xc.T @ xc  # syrk in the working precision, accumulated in float64 per chunk
+    return out
+
+
+def _standardized(tr: _Sums):
+    """Mean, scale, standardized Gram and cross-product of a training part, from its sums."""
+    mu = tr.sx / tr.n
+    cov = tr.gram - tr.n * np.outer(mu, mu)
+    var = np.clip(np.diag(cov) / tr.n, 0.0, None)
+    scale = np.sqrt(var)
+    scale[scale < 10 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(mu))] = 1.0  # constant columns
+    A = cov / np.outer(scale, scale)
+    ybar = tr.sy / tr.n
+    b = (tr.sxy - tr.n * mu * ybar) / scale
+    return mu, scale, A, b, ybar
+
+
+def _r2_from_sums(val: _Sums, U: np.ndarray, c0: np.ndarray) -> np.ndarray:
+    """R² on a fold for predictions ``x @ U[:, j] + c0[j]`` (shifted coordinates), from the fold's sums."""
+    GU = val.gram @ U
+    sse = (val.syy - 2 * (U.T @ val.sxy) - 2 * c0 * val.sy + np.einsum("ij,ij->j", U, GU)
+           + 2 * c0 * (U.T @ val.sx) + val.n * c0 ** 2)
+    sst = val.syy - val.sy ** 2 / val.n
+    if sst <= 0:
+        return np.where(np.isclose(sse, 0.0), 1.0, 0.0)  # scikit-learn's convention for a constant fold
+    return 1.0 - sse / sst
+
+
+class RidgeProbe:
+    """A linear ridge probe on standardized features; ``alpha_`` chosen by grouped K-fold CV (R²).
+
+    After ``fit``: ``alpha_``, ``cv_scores_`` (mean validation R² per alpha), ``mean_``, ``scale_``
+    (the training-set standardization), ``coef_`` (on standardized features) and ``intercept_``.
+    """
+
+    def __init__(self, alphas=DEFAULT_ALPHAS, cv: int = 5, chunk_rows: int = 8192):
+        self.alphas = np.asarray(sorted(float(a) for a in alphas), dtype=np.float64)
+        if len(self.alphas) == 0 or np.any(self.alphas <= 0):
+            raise ProbeInputError(f"alphas must be positive and non-empty, got {list(alphas)}")
+        self.cv = int(cv)
+        self.chunk_rows = int(chunk_rows)
+
+    def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray) -> "RidgeProbe":
+        X = np.asarray(X)
+        y = np.asarray(y, dtype=np.float64)
+        if X.ndim != 2 or len(X) != len(y) or len(y) != len(groups):
+            raise ProbeInputError(f"X must be (n, d) with one target and one group per row; got X {X.shape}, "
+                                  f"y {y.shape}, groups {np.shape(groups)}")
+        if X.dtype not in (np.float32, np.float64):
+            X = X.astype(np.float64)
+        if not np.all(np.isfinite(y)):
+            raise ProbeInputError("the target has NaN or inf values")
+        if not np.isfinite(X.sum(dtype=np.float64)) and not np.all(np.isfinite(X)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0])
+            raise ProbeInputError(f"features have NaN or inf values (first at row {bad})")
+        if np.ptp(y) == 0:
+            raise ProbeInputError(f"the target is constant ({y[0]!r}) on the training part: nothing to probe")
+        folds = group_folds(groups, self.cv)
+        shift = X.mean(axis=0, dtype=np.float64)
+        yshift = float(y.mean())
+        sums = _fold_sums(X, y, folds, self.cv, shift, yshift, self.chunk_rows)
+        total = sums[0]
+        for s in sums[1:]:
+            total = _Sums(total.n + s.n, total.sx + s.sx, total.sy + s.sy, total.syy + s.syy,
+                          total.sxy + s.sxy, total.gram + s.gram)
+        scores = np.zeros((self.cv, len(self.alphas)))
+        for f, val in enumerate(sums):
+            mu, scale, A, b, ybar = _standardized(total - val)
+            lam, V = np.linalg.eigh(A)
+            W = V @ ((V.T @ b)[:, None] / (lam[:, None] + self.alphas[None, :]))  # (d, n_alphas)
+            U = W / scale[:, None]
+            scores[f] = _r2_from_sums(val, U, ybar - mu @ U)
+        self.cv_scores_ = scores.mean(axis=0)
+        self.fold_scores_ = scores
+        self.alpha_ = float(self.alphas[int(np.argmax(self.cv_scores_))])
+        mu, scale, A, b, ybar = _standardized(total)
+        A[np.diag_indices_from(A)] += self.alpha_
+        coef = np.linalg.solve(A, b)
+        self.coef_ = coef
+        self.scale_ = scale
+        self.mean_ = mu + shift
+        self.intercept_ = ybar + yshift
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Scores of rows of ``X`` (raw features; standardized with the training statistics)."""
+        X = np.asarray(X)
+        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
+            raise ProbeInputError(f"expected (n, {self.n_features_in_}) features, got {X.shape}")
+        u = self.coef_ / self.scale_
+        c0 = self.intercept_ - self.mean_ @ u
+        out = np.empty(len(X), dtype=np.float64)
+        for lo in range(0, len(X), self.chunk_rows):  # bounded memory: never a float64 copy of all of X
+            out[lo:lo + self.chunk_rows] = X[lo:lo + self.chunk_rows].astype(np.float64) @ u + c0
+        return out
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Everything needed to score new features (and the CV record), as arrays for ``np.savez``."""
+        return {"mean": self.mean_, "scale": self.scale_, "coef": self.coef_,
+                "intercept": np.float64(self.intercept_), "alpha": np.float64(self.alpha_),
+                "alphas": self.alphas, "cv_scores": self.cv_scores_, "fold_scores": self.fold_scores_}
+
+    @classmethod
+    def from_state(cls, state) -> "RidgeProbe":
+        probe = cls(alphas=np.asarray(state["alphas"]), cv=len(state["fold_scores"]))
+        probe.mean_, probe.scale_ = np.asarray(state["mean"]), np.asarray(state["scale"])
+        probe.coef_, probe.intercept_ = np.asarray(state["coef"]), float(state["intercept"])
+        probe.alpha_, probe.cv_scores_ = float(state["alpha"]), np.asarray(state["cv_scores"])
+        probe.fold_scores_ = np.asarray(state["fold_scores"])
+        probe.n_features_in_ = len(probe.coef_)
+        return probe

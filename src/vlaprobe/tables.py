@@ -1,0 +1,157 @@
+"""The paper's tables from probe and control outputs, each written as CSV, Markdown and LaTeX.
+
+Every number comes from files under ``results/`` (probe metrics JSON, prediction and goal-swap Parquet);
+the builders here only group, average and order them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import polars as pl
+
+from .controls import goal_swap_summary, matched_pair_table
+
+
+def _fmt(v, digits: int) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def _latex_escape(s: str) -> str:
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"), ("#", r"\#"),
+                 ("–", "--")):
+        s = s.replace(a, b)
+    return s
+
+
+def write_table(df: pl.DataFrame, stem: str | Path, caption: str, digits: int = 4) -> list[Path]:
+    """Write ``df`` as ``stem``.csv, .md (caption above a pipe table) and .tex (booktabs)."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".csv"), stem.with_suffix(".md"), stem.with_suffix(".tex")]
+    df.write_csv(paths[0])
+    rows = [[_fmt(v, digits) for v in r] for r in df.iter_rows()]
+    md = [f"{caption}\n", "| " + " | ".join(df.columns) + " |",
+          "|" + "|".join("---:" if df[c].dtype.is_numeric() else "---" for c in df.columns) + "|"]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    paths[1].write_text("\n".join(md) + "\n")
+    align = "".join("r" if df[c].dtype.is_numeric() else "l" for c in df.columns)
+    tex = [r"\begin{table}[t]", r"\centering", rf"\begin{{tabular}}{{@{{}}{align}@{{}}}}", r"\toprule",
+           " & ".join(_latex_escape(c) for c in df.columns) + r" \\", r"\midrule"]
+    tex += [" & ".join(_latex_escape(v) for v in r) + r" \\" for r in rows]
+    tex += [r"\bottomrule", r"\end{tabular}", rf"\caption{{{_latex_escape(caption)}}}", r"\end{table}"]
+    paths[2].write_text("\n".join(tex) + "\n")
+    return paths
+
+
+def read_metrics(paths: list[str]) -> pl.DataFrame:
+    """One row per probe run from its metrics JSON: backbone, layer, target, split, seed and metrics."""
+    recs = []
+    for p in paths:
+        m = json.loads(Path(p).read_text())
+        recs.append({k: m.get(k) for k in ("backbone", "kind", "layer", "oracle", "target", "split", "seed",
+                                           "alpha", "r2", "spearman", "rmse", "mae", "n_train", "n_test")}
+                    | {"path": str(p)})
+    df = pl.DataFrame(recs, infer_schema_length=None)
+    return df.with_columns(pl.col(c).cast(pl.Float64) for c in ("alpha", "r2", "spearman", "rmse", "mae"))
+
+
+def representation_table(metrics: pl.DataFrame, target: str = "value_mc") -> pl.DataFrame:
+    """Table 1: per feature family, the best layer by mean demo-split R² and by mean task-split R² (over
+    seeds, with their standard deviation and count), ordered by task-split R²."""
+    m = metrics.filter(pl.col("target") == target)
+    if m.is_empty():
+        raise ValueError(f"no probe runs with target {target!r}")
+    agg = m.group_by("backbone", "kind", "oracle", "layer", "split").agg(
+        pl.col("r2").mean().alias("r2"), pl.col("r2").std(ddof=0).alias("sd"), pl.len().alias("seeds"))
+    out = []
+    for (backbone, kind, oracle), rows in agg.group_by("backbone", "kind", "oracle", maintain_order=True):
+        rec = {"family": backbone + (" (oracle)" if oracle else ""), "kind": kind}
+        for split in ("demo", "task"):
+            s = rows.filter(pl.col("split") == split).sort("r2", descending=True, nulls_last=True)
+            best = s.row(0, named=True) if s.height else None
+            rec |= {f"{split}_best_layer": best["layer"] if best else None,
+                    f"{split}_r2": best["r2"] if best else None,
+                    f"{split}_r2_sd": best["sd"] if best else None,
+                    f"{split}_seeds": best["seeds"] if best else 0}
+        out.append(rec)
+    return pl.DataFrame(out, infer_schema_length=None).sort("task_r2", "demo_r2", descending=True,
+                                                            nulls_last=True)
+
+
+def matched_pair_report(primary: pl.DataFrame, runs: dict[str, pl.DataFrame], min_gap: float = 0.2,
+                        seed: int = 0, rows: str = "test") -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Table 2 from prediction tables (``task``, ``t``, ``role``, ``label``, ``score``): the primary probe
+    overall and per task, and the mean (min-max) over ``runs`` (seeds and layers). Returns the summary and
+    the per-run long table."""
+    def pick(df):
+        return df if rows == "all" else df.filter(pl.col("role") == rows)
+
+    prim = matched_pair_table(pick(primary), min_gap, seed)
+    long = pl.concat([matched_pair_table(pick(df), min_gap, seed).filter(pl.col("task") == "all")
+                      .with_columns(pl.lit(name).alias("run")) for name, df in runs.items()])
+    out = [{"probe_set": "primary probe", "scope": "overall", "pairs_or_runs": f"{prim['n_pairs'][0]} pairs",
+            "pair_acc": prim["pair_acc"][0], "shuffle_acc": prim["shuffle_acc"][0], "gap": prim["gap"][0],
+            "pair_acc_range": None, "shuffle_acc_range": None}]
+    if long.height and long["n_pairs"].sum() > 0:
+        out.append({"probe_set": "seed/layer robustness", "scope": "overall",
+                    "pairs_or_runs": f"{long.height} runs x ~{int(long['n_pairs'].mean())} pairs",
+                    "pair_acc": long["pair_acc"].mean(), "shuffle_acc": long["shuffle_acc"].mean(),
+                    "gap": long["gap"].mean(),
+                    "pair_acc_range": f"{long['pair_acc'].min():.4f}-{long['pair_acc'].max():.4f}",
+                    "shuffle_acc_range": f"{long['shuffle_acc'].min():.4f}-{long['shuffle_acc'].max():.4f}"})
+    for r in prim.filter(pl.col("task") != "all").iter_rows(named=True):
+        out.append({"probe_set": "primary probe", "scope": r["task"], "pairs_or_runs": f"{r['n_pairs']} pairs",
+                    "pair_acc": r["pair_acc"], "shuffle_acc": r["shuffle_acc"], "gap": r["gap"],
+                    "pair_acc_range": None, "shuffle_acc_range": None})
+    return pl.DataFrame(out, infer_schema_length=None), long
+
+
+def goal_swap_tables(scores: pl.DataFrame) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The appendix goal-swap tables from per-row goal-swap scores of many probes (columns backbone,
+    layer, target, split, seed, shard, plus :func:`vlaprobe.controls.goal_swap_scores`): one row per probe
+    with runs (shards) and pairs, and the per-task breakdown."""
+    keys = ["backbone", "layer", "target", "split", "seed"]
+    runs = scores.group_by(keys).agg(pl.col("shard").n_unique().alias("runs"))
+    summary = goal_swap_summary(scores, keys).join(runs, on=keys).select(*keys, "runs", "pairs", "score_delta",
+                                                                       "pos_frac", "feature_l2", "cosine")
+    per_task = goal_swap_summary(scores, [*keys, "task"])
+    return summary.sort(keys), per_task.sort([*keys, "task"])
+
+
+
+def write_representation_table(metrics_paths: list[str], stem: str, target: str = "value_mc",
+                               config_name: str = "") -> pl.DataFrame:
+    table = representation_table(read_metrics(metrics_paths), target)
+    write_table(table, stem, f"Offline {target} probing per feature family: best layer by demo-split and by "
+                             f"task-split held-out R² (mean over seeds, sd = seed spread), ordered by task-split "
+                             f"R².{(' Config: ' + config_name + '.') if config_name else ''}")
+    return table
+
+
+def write_matched_pair_tables(primary: str, runs: dict[str, str], stem: str, runs_csv: str,
+                              min_gap: float = 0.2, seed: int = 0, rows: str = "test") -> pl.DataFrame:
+    """Table 2 from prediction files: ``primary`` and ``runs`` (name -> predictions.parquet)."""
+    summary, long = matched_pair_report(pl.read_parquet(primary),
+                                        {k: pl.read_parquet(v) for k, v in runs.items()}, min_gap, seed, rows)
+    write_table(summary, stem, f"Same-task, same-timestep matched pairs (label gap >= {min_gap}, {rows} rows): "
+                               f"pairwise ordering accuracy of the probe against the label-shuffle control.")
+    Path(runs_csv).parent.mkdir(parents=True, exist_ok=True)
+    long.write_csv(runs_csv)
+    return summary
+
+
+def write_goal_swap_tables(score_paths: list[str], stem: str, tasks_stem: str) -> pl.DataFrame:
+    scores = pl.concat([pl.read_parquet(p) for p in score_paths])
+    summary, per_task = goal_swap_tables(scores)
+    write_table(summary, stem, "Goal-swap diagnostics: probe score of each frame under its own instruction minus "
+                               "under another task's (score delta), fraction of pairs where the own goal scores "
+                               "higher, and feature movement. Vision-only backbones are the negative control.")
+    write_table(per_task, tasks_stem, "Goal-swap score delta per task (original minus swapped instruction).")
+    return summary

@@ -1,0 +1,22 @@
+# Stage 5: the paper's tables from probe outputs (CSV, Markdown, LaTeX under results/tables/).
+
+
+rule representation_table:
+    input:
+        [probe_path(r, "metrics") for r in probe_runs()],
+    output:
+        multiext("results/tables/representation", ".csv", ".md", ".tex"),
+    log:
+        "results/logs/tables/representation_table.log",
+    benchmark:
+        "results/benchmarks/tables/representation_table.tsv"
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    params:
+        target=PRIMARY["target"],
+    script:
+        "../scripts/representation_table.py"

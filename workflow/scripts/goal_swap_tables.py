@@ -1,0 +1,10 @@
+"""Snakemake glue: the goal-swap summary and per-task tables (logic: vlaprobe.tables)."""
+
+from pathlib import Path
+
+from vlaprobe.logs import setup_logging
+from vlaprobe.tables import write_goal_swap_tables
+
+setup_logging(snakemake.log[0])
+write_goal_swap_tables(list(snakemake.input), str(Path(snakemake.output[0]).with_suffix("")),
+                       str(Path(snakemake.output[3]).with_suffix("")))

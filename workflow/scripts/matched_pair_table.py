@@ -1,0 +1,17 @@
+"""Snakemake glue: Table 2, matched pairs of the primary probe and its seed/layer runs (logic: vlaprobe.tables)."""
+
+from pathlib import Path
+
+from vlaprobe.logs import setup_logging
+from vlaprobe.tables import write_matched_pair_tables
+
+setup_logging(snakemake.log[0])
+write_matched_pair_tables(
+    snakemake.input.primary,
+    dict(zip(snakemake.params.names, snakemake.input.runs)),
+    str(Path(snakemake.output[0]).with_suffix("")),
+    snakemake.output.runs,
+    min_gap=snakemake.params.min_gap,
+    seed=snakemake.params.seed,
+    rows=snakemake.params.rows,
+)

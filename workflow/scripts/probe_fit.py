@@ -1,0 +1,14 @@
+"""Snakemake glue: one seeded ridge probe of one backbone layer (logic: vlaprobe.probes.run_probe)."""
+
+from vlaprobe.logs import setup_logging
+from vlaprobe.probes import run_probe
+
+setup_logging(snakemake.log[0])
+run_probe(
+    list(snakemake.input.features),
+    list(snakemake.input.rollouts),
+    {k: snakemake.output[k] for k in ("probe", "metrics", "predictions")},
+    threads=snakemake.threads,
+    info=snakemake.params.info,
+    **snakemake.params.settings,
+)
