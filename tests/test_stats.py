@@ -1,0 +1,52 @@
+"""vlaprobe.stats against statsmodels and scipy on randomized inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest, fisher_exact as scipy_fisher
+from statsmodels.stats.contingency_tables import mcnemar as sm_mcnemar
+from statsmodels.stats.proportion import proportion_confint
+
+from vlaprobe.stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
+
+RNG = np.random.default_rng(0)
+
+
+@pytest.mark.parametrize("k,n", [(int(k), int(n)) for n in RNG.integers(1, 400, 8) for k in [0, RNG.integers(0, n + 1), n]])
+def test_wilson_matches_statsmodels(k, n):
+    assert np.allclose(wilson_interval(k, n), proportion_confint(k, n, method="wilson"))
+    lo, hi = wilson_interval(k, n, alpha=0.1)
+    assert 0 <= lo <= k / n + 1e-12 and k / n - 1e-12 <= hi <= 1
+
+
+@pytest.mark.parametrize("b,c", [(int(b), int(c)) for b, c in RNG.integers(0, 60, (10, 2))] + [(0, 0), (0, 7)])
+def test_mcnemar_is_the_exact_binomial_test_on_discordant_pairs(b, c):
+    want = 1.0 if b + c == 0 else binomtest(b, b + c, 0.5).pvalue
+    assert np.isclose(mcnemar_exact(b, c), want)
+    table = [[5, b], [c, 9]]
+    assert np.isclose(mcnemar_exact(b, c), sm_mcnemar(table, exact=True).pvalue)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_fisher_matches_scipy(seed):
+    rng = np.random.default_rng(seed)
+    n1, n2 = rng.integers(1, 300, 2)
+    k1, k2 = rng.integers(0, n1 + 1), rng.integers(0, n2 + 1)
+    assert np.isclose(fisher_exact(k1, n1, k2, n2), scipy_fisher([[k1, n1 - k1], [k2, n2 - k2]]).pvalue)
+
+
+def test_paired_bootstrap_is_seeded_and_covers_the_mean_difference():
+    rng = np.random.default_rng(3)
+    x, y = rng.random(300) < 0.45, rng.random(300) < 0.33
+    lo, hi = paired_bootstrap_ci(x, y, n_boot=4000, seed=1)
+    assert lo < x.mean() - y.mean() < hi
+    assert (lo, hi) == paired_bootstrap_ci(x, y, n_boot=4000, seed=1)
+    # the percentile interval of resampled means, computed the direct way
+    d = x.astype(float) - y.astype(float)
+    idx = np.random.default_rng(1).integers(0, 300, size=(1000, 300))
+    direct = d[idx].mean(1)
+    lo2, hi2 = paired_bootstrap_ci(x, y, n_boot=1000, seed=1)
+    assert np.isclose(lo2, np.quantile(direct, 0.025)) and np.isclose(hi2, np.quantile(direct, 0.975))
+    with pytest.raises(ValueError):
+        wilson_interval(5, 3)
