@@ -13,6 +13,7 @@ include: "workflow/rules/features.smk"
 include: "workflow/rules/probes.smk"
 include: "workflow/rules/controls.smk"
 include: "workflow/rules/tables.smk"
+include: "workflow/rules/online.smk"
 
 
 rule all:
@@ -23,3 +24,4 @@ rule all:
         feature_shards(),
         feature_shards("goal_swap", goal_swap_backbones(config)),
         table_outputs(),
+        online_outputs(),

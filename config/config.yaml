@@ -61,3 +61,28 @@ goal_swap:
   frames: 8
   seed: 0
   backbones: [efficientnet_lite0, efficientnet_minilm, minilm]   # vision-only control, fused, language alone
+
+# Probes: 5 seeds per (backbone layer, split), value_mc target, 13 alphas, 5 grouped folds. The primary
+# probe (matched-pair table, online scorer) is the language-conditioned family's final layer, the CPU
+# stand-in for the paper's Pi0.5 vlm_final_output probe.
+probes:
+  seeds: [0, 1, 2, 3, 4]
+  primary: {backbone: efficientnet_minilm, layer: head, target: value_mc, split: demo, seed: 0}
+
+controls:
+  min_gap: 0.2
+  rows: test
+
+# Online selection, laptop-sized: one family on the drawer task, 3 servers x 1 episode, K=8, h=5 (the
+# paper: 3 servers, 50-100 episodes per server and task, K=16). The scripted expert is the CPU stand-in for
+# Pi0.5; at its default temperature greedy decoding is near ceiling (see the regime table).
+online:
+  max_steps: 300
+  families:
+    - name: drawer
+      tasks: [open_the_middle_drawer_of_the_cabinet]
+      strategies: [greedy, random, value]
+      episodes_per_server: 1
+      servers: {s1: 1111, s2: 2222, s3: 3333}
+      K: 8
+      h: 5

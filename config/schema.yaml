@@ -163,3 +163,49 @@ properties:
         enum: [test, all]
         default: test
         description: Rows pairs come from, held-out rows of each probe (test) or all its rows.
+  online:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >
+      Best-of-K test-time selection (paper section 3.4). One job per (family, server, task, strategy);
+      random and value-guided runs of one paired unit see the same candidate chunks.
+    properties:
+      max_steps: {type: integer, minimum: 1, default: 300, description: Episode cap.}
+      ceiling: {type: number, minimum: 0, maximum: 1, default: 0.9, description: Greedy rate flagged as a ceiling task.}
+      bootstrap: {type: integer, minimum: 100, default: 10000, description: Paired bootstrap resamples.}
+      threads: {type: integer, minimum: 1, default: 1, description: Torch threads of a job that scores candidates.}
+      probe:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: The probe that scores candidates; keys default to probes.primary.
+        properties:
+          backbone: {type: string}
+          layer: {type: string}
+          target: {type: string}
+          split: {type: string}
+          seed: {type: integer}
+      families:
+        type: array
+        default: []
+        items:
+          type: object
+          additionalProperties: false
+          required: [name, tasks, servers]
+          properties:
+            name: {type: string, pattern: "^[a-z0-9_]+$"}
+            tasks: {type: array, items: {type: string}, minItems: 1}
+            strategies:
+              type: array
+              items: {type: string, enum: [greedy, random, value, probe_only, reward_only]}
+              default: [greedy, random, value]
+            episodes_per_server: {type: integer, minimum: 1, default: 1}
+            servers:
+              type: object
+              description: "Server name -> server seed (the paper: 1111/2222/3333)."
+              minProperties: 1
+              additionalProperties: {type: integer, minimum: 0}
+            K: {type: integer, minimum: 1, default: 16}
+            h: {type: integer, minimum: 1, default: 5}
+            temperature: {type: number, minimum: 0, description: "Policy temperature of this family (else the policy temperature)."}

@@ -51,7 +51,7 @@ def test_tiny_config_runs_the_whole_dag(root, tiny_config, tmp_path):
     plan = planned_jobs(smk(root, tmp_path, "-n", "--cores", "2", "--configfile", str(changed)).stdout)
     n_probes = len(cfg["probes"]["backbones"]) * len(cfg["probes"]["splits"] if "splits" in cfg["probes"] else "dt")
     assert plan == {"probe_fit": n_probes, "representation_table": 1, "matched_pair_table": 1,
-                    "goal_swap_scores": 2, "goal_swap_tables": 1, "all": 1}
+                    "goal_swap_scores": 2, "goal_swap_tables": 1, "all": 1}  # online uses seed 0: untouched
 
 
 def planned_jobs(dry_run: str) -> dict[str, int]:
@@ -89,6 +89,16 @@ def check_tables(results: Path, cfg: dict) -> None:
     vision = swap.filter(pl.col("backbone") == "random_projection")
     assert vision.height > 0 and (vision["score_delta"] == 0).all() and (vision["feature_l2"] == 0).all()
     assert (swap.filter(pl.col("backbone") == "goal_rp")["feature_l2"] > 0).all()
+    for name in ("online", "online_compute", "online_regime"):
+        assert (results / "tables" / f"{name}.md").stat().st_size > 0
+    strategies = pl.read_csv(results / "online" / "strategies.csv")
+    fam = cfg["online"]["families"][0]
+    per_task = strategies.filter(pl.col("task") != "all")
+    assert sorted(per_task["strategy"]) == sorted(fam["strategies"])
+    assert (per_task["episodes"] == len(fam["servers"])).all()
+    episodes = pl.concat([pl.read_parquet(p) for p in (results / "online").rglob("*.parquet")
+                          if not p.name.endswith(".replans.parquet")])
+    assert episodes.height == len(fam["servers"]) * len(fam["strategies"])
 
 
 def test_bad_config_fails_at_parse_time(root, tiny_config, tmp_path):

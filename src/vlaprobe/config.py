@@ -103,6 +103,7 @@ def check_names(cfg: dict) -> None:
         if unknown:
             raise ConfigError(f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
     primary_probe(cfg)
+    check_online(cfg)
     swap = cfg["goal_swap"]["backbones"]
     if swap != "all":
         unknown = [n for n in swap if n not in names]
@@ -254,3 +255,55 @@ def probe_settings(cfg: dict, target: str, split: str, seed: int | str) -> dict[
     p = cfg["probes"]
     return {"target": target, "split": split, "seed": int(seed), "test_fraction": p["test_fraction"],
             "cv": p["cv"], "alphas": list(p["alphas"])}
+
+
+def online_probe(cfg: dict) -> dict[str, Any]:
+    """The probe that scores online candidates: online.probe over probes.primary."""
+    return {**primary_probe(cfg), **cfg["online"]["probe"]}
+
+
+def check_online(cfg: dict) -> None:
+    from .sim import list_tasks
+
+    valid = list_tasks(cfg["suite"])
+    names = [f["name"] for f in cfg["online"]["families"]]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"online.families: names must be unique, got {names}")
+    for fam in cfg["online"]["families"]:
+        for task in fam["tasks"]:
+            if task not in valid:
+                raise ConfigError(f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}")
+            if cfg["policy"]["name"] == "scripted_expert":
+                from .policies import expert_tasks
+
+                if task not in expert_tasks():
+                    raise ConfigError(f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}")
+    if any(s in ("value", "probe_only") for f in cfg["online"]["families"] for s in f["strategies"]):
+        p = online_probe(cfg)
+        probes = cfg["probes"]
+        if p["backbone"] not in probe_backbones(cfg) or p["target"] not in probes["targets"] \
+                or p["split"] not in probes["splits"] or p["seed"] not in probes["seeds"]:
+            raise ConfigError(f"online.probe: {p} is not among the configured probe runs")
+
+
+def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:
+    """Plain-dict settings of one online job (Snakemake params and ``OnlineJob`` kwargs, minus the probe
+    file, which is the rule's input)."""
+    fams = {f["name"]: f for f in cfg["online"]["families"]}
+    if family not in fams:
+        raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
+    f, s = fams[family], cfg["sim"]
+    opts = policy_options(cfg, task)
+    if "temperature" in f:
+        opts["temperature"] = f["temperature"]
+    probe = None
+    if strategy in ("value", "probe_only"):
+        p = online_probe(cfg)
+        probe = {"backbone": backbone_entry(cfg, p["backbone"]), "layer": p["layer"]}
+    return canonical({
+        "family": family, "server": server, "server_seed": f["servers"][server], "suite": cfg["suite"],
+        "task": task, "strategy": strategy, "episodes": f["episodes_per_server"], "K": f["K"], "h": f["h"],
+        "policy": cfg["policy"]["name"], "policy_options": opts, "cameras": list(s["cameras"]),
+        "height": s["height"], "width": s["width"], "max_steps": cfg["online"]["max_steps"],
+        "settle_steps": s["settle_steps"], "render_backend": s["render_backend"], "probe": probe,
+    })

@@ -155,3 +155,24 @@ def write_goal_swap_tables(score_paths: list[str], stem: str, tasks_stem: str) -
                                "higher, and feature movement. Vision-only backbones are the negative control.")
     write_table(per_task, tasks_stem, "Goal-swap score delta per task (original minus swapped instruction).")
     return summary
+
+
+def write_online_tables(episode_paths: list[str], stems: dict[str, str], strategies_csv: str, contrasts_csv: str,
+                        ceiling: float = 0.9, n_boot: int = 10000) -> dict[str, pl.DataFrame]:
+    """Table 3, the compute table and the task-regime table from online episode files (paired, checked)."""
+    from .online.merge import load_episodes, online_tables
+
+    tables = online_tables(load_episodes(episode_paths), ceiling=ceiling, n_boot=n_boot)
+    write_table(tables["table3"], stems["table3"], "Online selection: successes/episodes (rate) per strategy, "
+                "value minus random and minus greedy in points, exact McNemar p of value vs random on paired "
+                "units, and the value/random wall-time ratio.")
+    write_table(tables["compute"], stems["compute"], "Compute of online selection: success rate and mean wall "
+                "time per episode, wall-time ratios, and extra minutes of compute per extra success over random.")
+    write_table(tables["regime"], stems["regime"], f"Task regime: greedy success per task; ceiling = greedy "
+                f"rate >= {ceiling}.")
+    tables["strategies"].write_csv(strategies_csv)
+    if tables["contrasts"].height:
+        tables["contrasts"].write_csv(contrasts_csv)
+    else:
+        Path(contrasts_csv).write_text("")
+    return tables

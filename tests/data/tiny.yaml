@@ -29,3 +29,13 @@ probes:
   primary: {backbone: goal_rp, layer: features}
 controls:
   rows: all   # one held-out episode per task: pairs need all rows here
+online:
+  max_steps: 30
+  bootstrap: 200
+  families:
+    - name: tiny
+      tasks: [turn_on_the_stove]
+      strategies: [greedy, random, value]
+      servers: {s1: 1111, s2: 2222}
+      K: 2
+      h: 5

@@ -6,6 +6,8 @@ from vlaprobe.config import (
     backbone_layers,
     backbone_thread_counts,
     goal_swap_backbones,
+    online_job,
+    online_probe,
     primary_probe,
     probe_backbones,
     probe_info,
@@ -36,6 +38,9 @@ wildcard_constraints:
     backbone=r"[a-z0-9_]+",
     layer=r"[A-Za-z0-9_.]+",
     seed=r"\d+",
+    family=r"[a-z0-9_]+",
+    server=r"[A-Za-z0-9_]+",
+    strategy=r"[a-z_]+",
 
 
 def rollout_shards():
@@ -115,3 +120,30 @@ def table_outputs():
     if goal_swap_score_files():
         tables += ["goal_swap", "goal_swap_tasks"]
     return [f"results/tables/{t}.{ext}" for t in tables for ext in ("csv", "md", "tex")]
+
+
+def online_episode_files():
+    return [
+        f"results/online/{f['name']}/{server}/{task}/{strategy}.parquet"
+        for f in config["online"]["families"]
+        for server in f["servers"]
+        for task in f["tasks"]
+        for strategy in f["strategies"]
+    ]
+
+
+def online_probe_input(wildcards):
+    """The scoring probe's file, for the strategies that score candidates."""
+    if wildcards.strategy not in ("value", "probe_only"):
+        return []
+    return [probe_path(online_probe(config), "probe")]
+
+
+def online_outputs():
+    if not config["online"]["families"]:
+        return []
+    return [
+        f"results/tables/{t}.{ext}"
+        for t in ("online", "online_compute", "online_regime")
+        for ext in ("csv", "md", "tex")
+    ]

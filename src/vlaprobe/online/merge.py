@@ -1,0 +1,145 @@
+"""Merge per-server online episodes into the paper's tables (Table 3, the compute and task-regime tables).
+
+Paired units are (family, server, task, episode_index). The merge refuses duplicated units, units
+missing from one strategy, and units whose episode seeds differ across strategies: a paired statistic on
+unpaired data would be silently wrong.
+"""
+
+from __future__ import annotations
+
+import polars as pl
+
+from ..stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
+
+UNIT = ["family", "server", "task", "episode_index"]
+
+
+class MergeError(ValueError):
+    """Online episodes that do not form clean paired units."""
+
+
+def load_episodes(paths: list[str]) -> pl.DataFrame:
+    """All episode records, checked for clean pairing."""
+    if not paths:
+        raise MergeError("no online episode files to merge")
+    df = pl.concat([pl.read_parquet(p).with_columns(pl.lit(str(p)).alias("file")) for p in paths])
+    check_pairing(df)
+    return df.drop("file")
+
+
+def check_pairing(df: pl.DataFrame) -> None:
+    dup = df.group_by([*UNIT, "strategy"]).agg(pl.len(), pl.col("file").unique()).filter(pl.col("len") > 1)
+    if dup.height:
+        r = dup.row(0, named=True)
+        raise MergeError(f"duplicated paired unit {tuple(r[k] for k in UNIT)} for strategy {r['strategy']!r} "
+                         f"({r['len']} records, in {r['file']})")
+    for (family, task), g in df.group_by("family", "task"):
+        strategies = sorted(set(g["strategy"]))
+        units = {s: set(g.filter(pl.col("strategy") == s).select("server", "episode_index").iter_rows())
+                 for s in strategies}
+        ref = set.union(*units.values())
+        for s, u in units.items():
+            if u != ref:
+                missing = sorted(ref - u)[:5]
+                raise MergeError(f"family {family!r}, task {task!r}: strategy {s!r} lacks paired units "
+                                 f"(server, episode) {missing}")
+    seeds = df.group_by(UNIT).agg(pl.col("episode_seed").n_unique().alias("n")).filter(pl.col("n") > 1)
+    if seeds.height:
+        raise MergeError(f"episode seeds differ across strategies for paired unit "
+                         f"{tuple(seeds.row(0, named=True)[k] for k in UNIT)}")
+
+
+def _rate(k: int, n: int) -> str:
+    return f"{k}/{n} ({100 * k / n:.1f}%)"
+
+
+def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
+    """Per (family, task, strategy), with a pooled "all" task per family: successes, episodes, rate,
+    Wilson 95% interval, mean steps and mean wall time per episode."""
+    pooled = df.with_columns(pl.lit("all").alias("task"))
+    rows = []
+    for (family, task, strategy), g in pl.concat([df, pooled]).group_by("family", "task", "strategy",
+                                                                        maintain_order=True):
+        k, n = int(g["success"].sum()), g.height
+        lo, hi = wilson_interval(k, n)
+        rows.append({"family": family, "task": task, "strategy": strategy, "K": int(g["K"][0]),
+                     "temperature": float(g["temperature"][0]), "successes": k, "episodes": n, "rate": k / n,
+                     "wilson_lo": lo, "wilson_hi": hi, "mean_steps": float(g["steps"].mean()),
+                     "mean_wall_s": float(g["wall_s"].mean()), "total_wall_s": float(g["wall_s"].sum())})
+    return pl.DataFrame(rows).sort("family", "task", "strategy")
+
+
+def contrast(df: pl.DataFrame, a: str, b: str, n_boot: int = 10000, seed: int = 0) -> pl.DataFrame:
+    """Strategy ``a`` against ``b`` on paired units, per (family, task) and pooled per family: difference
+    in points, exact McNemar p on the discordant pairs, paired bootstrap 95% CI, and Fisher exact p."""
+    rows = []
+    sub = df.filter(pl.col("strategy").is_in([a, b])).with_columns(pl.col("task").alias("unit_task"))
+    pooled = sub.with_columns(pl.lit("all").alias("task"))
+    for (family, task), g in pl.concat([sub, pooled]).group_by("family", "task", maintain_order=True):
+        if set(g["strategy"]) != {a, b}:
+            continue
+        wide = g.pivot(on="strategy", index=["server", "unit_task", "episode_index"], values="success",
+                       aggregate_function="first")
+        xa, xb = wide[a].cast(pl.Int8).to_numpy(), wide[b].cast(pl.Int8).to_numpy()
+        n = len(xa)
+        only_a, only_b = int(((xa == 1) & (xb == 0)).sum()), int(((xa == 0) & (xb == 1)).sum())
+        lo, hi = paired_bootstrap_ci(xa, xb, n_boot=n_boot, seed=seed)
+        rows.append({"family": family, "task": task, "a": a, "b": b, "pairs": n,
+                     "diff_pts": 100 * (xa.mean() - xb.mean()), "boot_lo_pts": 100 * lo, "boot_hi_pts": 100 * hi,
+                     "a_only": only_a, "b_only": only_b, "mcnemar_p": mcnemar_exact(only_a, only_b),
+                     "fisher_p": fisher_exact(int(xa.sum()), n, int(xb.sum()), n)})
+    return pl.DataFrame(rows) if rows else pl.DataFrame()
+
+
+def online_tables(df: pl.DataFrame, ceiling: float = 0.9, n_boot: int = 10000,
+                  seed: int = 0) -> dict[str, pl.DataFrame]:
+    """All merged tables: per strategy, contrasts, Table 3, compute and task regime."""
+    per = strategy_table(df)
+    strategies = set(df["strategy"])
+    contrasts = [contrast(df, "value", other, n_boot, seed) for other in ("random", "greedy")
+                 if {"value", other} <= strategies]
+    contrasts += [contrast(df, abl, "random", n_boot, seed) for abl in ("probe_only", "reward_only")
+                  if {abl, "random"} <= strategies]
+    con = pl.concat([c for c in contrasts if c.height]) if any(c.height for c in contrasts) else pl.DataFrame()
+
+    def cell(family, task, strategy, key):
+        r = per.filter((pl.col("family") == family) & (pl.col("task") == task) & (pl.col("strategy") == strategy))
+        return r[key][0] if r.height else None
+
+    def con_cell(family, task, a, b, key):
+        if not con.height:
+            return None
+        r = con.filter((pl.col("family") == family) & (pl.col("task") == task) & (pl.col("a") == a)
+                       & (pl.col("b") == b))
+        return r[key][0] if r.height else None
+
+    main, compute = [], []
+    for family, task in per.select("family", "task").unique(maintain_order=True).iter_rows():
+        row = {"family": family, "task": task}
+        for s in ("greedy", "random", "value"):
+            k, n = cell(family, task, s, "successes"), cell(family, task, s, "episodes")
+            row[s] = _rate(k, n) if n else None
+        wv, wr, wg = (cell(family, task, s, "mean_wall_s") for s in ("value", "random", "greedy"))
+        row |= {"d_value_random_pts": con_cell(family, task, "value", "random", "diff_pts"),
+                "d_value_greedy_pts": con_cell(family, task, "value", "greedy", "diff_pts"),
+                "p_value_random": con_cell(family, task, "value", "random", "mcnemar_p"),
+                "wall_value_over_random": wv / wr if wv and wr else None}
+        main.append(row)
+        extra = None
+        kv, kr = cell(family, task, "value", "successes"), cell(family, task, "random", "successes")
+        tv, tr = cell(family, task, "value", "total_wall_s"), cell(family, task, "random", "total_wall_s")
+        if None not in (kv, kr, tv, tr) and kv > kr:
+            extra = (tv - tr) / (kv - kr) / 60.0
+        compute.append({"family": family, "task": task, "n": cell(family, task, "greedy", "episodes")
+                        or cell(family, task, "value", "episodes"),
+                        **{f"{s}": (f"{100 * cell(family, task, s, 'rate'):.2f}%, "
+                                    f"{cell(family, task, s, 'mean_wall_s'):.1f}s")
+                           if cell(family, task, s, "episodes") else None for s in ("greedy", "random", "value")},
+                        "wall_value_over_random": wv / wr if wv and wr else None,
+                        "wall_value_over_greedy": wv / wg if wv and wg else None,
+                        "extra_min_per_extra_success": extra})
+    regime = (per.filter((pl.col("strategy") == "greedy") & (pl.col("task") != "all"))
+              .select("family", "task", "episodes", pl.col("rate").alias("greedy_rate"))
+              .with_columns((pl.col("greedy_rate") >= ceiling).alias("ceiling")))
+    return {"strategies": per, "contrasts": con, "table3": pl.DataFrame(main, infer_schema_length=None),
+            "compute": pl.DataFrame(compute, infer_schema_length=None), "regime": regime}

@@ -1,0 +1,64 @@
+"""The probe as an online scorer: a probe's own backbone and layer on candidate observations."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from ..backbones import make_backbone
+from ..probes import load_probe
+from ..rollouts import encode_png
+
+# Observation fields a backbone can read online; progress and time-to-go need the episode's length.
+ONLINE_COLUMNS = {"image", "proprio", "object_state", "instruction", "suite", "task"}
+
+
+def observation_frames(columns, observations: list[dict[str, Any]], camera: str,
+                       constants: dict[str, str]) -> pa.Table:
+    """Observations as rollout-style frame rows with the given columns (PNG images, float32 lists)."""
+    cols: dict[str, Any] = {}
+    for c in columns:
+        if c == "image":
+            cols[c] = pa.array([encode_png(o["images"][camera]) for o in observations], pa.binary())
+        elif c in ("proprio", "object_state"):
+            cols[c] = pa.array([np.asarray(o[c], np.float32) for o in observations], pa.list_(pa.float32()))
+        else:
+            cols[c] = pa.array([constants[c]] * len(observations), pa.string())
+    return pa.table(cols)
+
+
+class ProbeScorer:
+    """Scores observations with a fitted probe on the features of ``backbone`` (a config entry) at ``layer``.
+
+    Candidate images go through the same PNG round trip as rollout frames (lossless), so an observation
+    scores exactly as the same frame would offline.
+    """
+
+    def __init__(self, backbone: dict[str, Any], layer: str, probe_path: str, suite: str, task: str,
+                 instruction: str, camera: str = "agentview", threads: int = 1):
+        self.backbone = make_backbone(backbone)
+        unknown = set(self.backbone.columns) - ONLINE_COLUMNS
+        if unknown:
+            raise ValueError(f"backbone {self.backbone.spec.name!r} reads {sorted(unknown)}, which an online "
+                             f"observation does not have; choose another probe for selection")
+        if layer not in self.backbone.layers:
+            raise ValueError(f"backbone {self.backbone.spec.name!r} has no layer {layer!r}: {self.backbone.layers}")
+        if hasattr(self.backbone, "set_threads"):
+            self.backbone.set_threads(threads)
+        self.layer, self.probe = layer, load_probe(probe_path)
+        self.suite, self.task, self.instruction, self.camera = suite, task, instruction, camera
+
+    def frames(self, observations: list[dict[str, Any]]) -> pa.Table:
+        return observation_frames(self.backbone.columns, observations, self.camera,
+                                  {"instruction": self.instruction, "suite": self.suite, "task": self.task})
+
+    def score(self, observations: list[dict[str, Any]]) -> tuple[np.ndarray, dict[str, float]]:
+        """Probe scores of the observations (one batched extraction) and the time spent on each part."""
+        t0 = time.perf_counter()
+        feats = self.backbone.extract(self.frames(observations))[self.layer]
+        t1 = time.perf_counter()
+        scores = self.probe.predict(feats)
+        return scores, {"features_s": t1 - t0, "scoring_s": time.perf_counter() - t1}

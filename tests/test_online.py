@@ -1,0 +1,139 @@
+"""Online selection on the real LIBERO env: selection rules, determinism, kill/resume, and the merge."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import polars as pl
+import pytest
+
+from vlaprobe.online import MergeError, OnlineJob, check_pairing, make_strategy, online_tables, run_online_job, zscore
+from vlaprobe.online.strategies import sample_candidates
+from vlaprobe.probes import RidgeProbe
+from vlaprobe.stats import mcnemar_exact
+
+TASK = "turn_on_the_stove"
+
+
+def test_selection_rules():
+    value, probe_only, reward_only = (make_strategy(s) for s in ("value", "probe_only", "reward_only"))
+    ok = np.array([False, True, False, True])
+    rewards = np.array([0.0, 1.0, 5.0, 1.0])
+    scores = np.array([9.0, 0.2, 0.1, 0.7])
+    assert value.rank(ok, rewards, scores) == 3  # successful candidates first, then the largest score
+    none = np.zeros(4, bool)
+    assert value.rank(none, rewards, scores) == int(np.argmax(zscore(rewards) + zscore(scores)))
+    assert value.rank(none, np.zeros(4), scores) == 0  # zero-variance reward contributes nothing
+    assert np.array_equal(zscore(np.ones(3)), np.zeros(3))
+    assert probe_only.rank(none, rewards, scores) == 0 and reward_only.rank(none, rewards, scores) == 2
+    assert reward_only.rank(ok, rewards, scores) == 1  # first of the tied successful rewards
+    with pytest.raises(ValueError, match="known strategies"):
+        make_strategy("beam")
+
+
+@pytest.fixture(scope="module")
+def probe_file(tmp_path_factory):
+    """A real fitted ridge probe over proprioception (15-d), fitted on random rows: a cheap online scorer."""
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((300, 15))
+    path = tmp_path_factory.mktemp("probe") / "probe.npz"
+    probe = RidgeProbe(cv=2).fit(X, X[:, 0] - X[:, 7] + 0.1 * rng.standard_normal(300), np.arange(300) % 6)
+    np.savez(path, **probe.state())
+    return str(path)
+
+
+def job(strategy, probe_file=None, episodes=1, **kw):
+    probe = {"backbone": {"name": "proprio", "kind": "proprio"}, "layer": "features", "path": probe_file}
+    base = dict(family="f", server="s1", server_seed=1111, suite="libero_goal", task=TASK, strategy=strategy,
+                episodes=episodes, K=3, h=5, policy_options={"temperature": 3.0}, height=64, width=64,
+                max_steps=25, settle_steps=2, probe=probe if probe_file else None)
+    return OnlineJob(**{**base, **kw})
+
+
+TIMING = ["wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"]
+
+
+def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_file, tmp_path, env_factory):
+    a = tmp_path / "a.parquet"
+    b = tmp_path / "b.parquet"
+    run_online_job(job("value", probe_file), str(a), str(tmp_path / "a.replans.parquet"))
+    run_online_job(job("value", probe_file), str(b), str(tmp_path / "b.replans.parquet"))
+    ra, rb = pl.read_parquet(tmp_path / "a.replans.parquet"), pl.read_parquet(tmp_path / "b.replans.parquet")
+    assert pl.read_parquet(a).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING))
+    assert ra.equals(rb) and ra.height == 5 and ra["scores"].list.len().to_list() == [3] * 5
+    assert len(set(ra["chosen"])) > 1 or len({tuple(s) for s in ra["scores"]}) > 1
+    # random and value draw the same candidates at a replan from the same observation
+    from vlaprobe.policies import EpisodeContext, make_policy
+    from vlaprobe.seeds import env_seed, episode_seed
+
+    env = env_factory(TASK, max_steps=25)
+    seed = episode_seed(1111, "libero_goal", TASK, 0)
+    policy = make_policy("scripted_expert", TASK, temperature=3.0)
+    obs = env.reset(0, env_seed(seed))
+    policy.reset(EpisodeContext("libero_goal", TASK, env.instruction, 0, seed, env))
+    c1, c2 = sample_candidates(policy, obs, seed, 0, 3, 5), sample_candidates(policy, obs, seed, 0, 3, 5)
+    assert all(np.array_equal(x, y) for x, y in zip(c1, c2)) and not np.array_equal(c1[0], c1[1])
+    with pytest.raises(ValueError, match="needs a probe"):
+        job("value")
+
+
+def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, root):
+    whole = tmp_path / "whole.parquet"
+    run_online_job(job("random", episodes=3), str(whole), str(tmp_path / "whole.replans.parquet"))
+    out = tmp_path / "killed.parquet"
+    script = (f"from tests.test_online import job; from vlaprobe.online import run_online_job; "
+              f"run_online_job(job('random', episodes=3), {str(out)!r}, {str(tmp_path / 'killed.replans.parquet')!r})")
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    journal = tmp_path / "killed.parquet.journal"
+    deadline = time.time() + 240
+    while time.time() < deadline and len(list(journal.glob("episode_*.parquet"))) < 1:
+        time.sleep(0.2)
+    time.sleep(0.5)  # into the next episode
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    kept = len(list(journal.glob("episode_*.parquet")))
+    assert 1 <= kept < 3 and not out.exists()
+    run_online_job(job("random", episodes=3), str(out), str(tmp_path / "killed.replans.parquet"))
+    got, want = pl.read_parquet(out).drop(TIMING), pl.read_parquet(whole).drop(TIMING)
+    assert got["episode_index"].to_list() == [0, 1, 2] and got.equals(want)
+    assert pl.read_parquet(tmp_path / "killed.replans.parquet").equals(pl.read_parquet(tmp_path / "whole.replans.parquet"))
+
+
+def records(successes: dict[str, list[int]], family="f", task="t"):
+    rows = []
+    for strategy, succ in successes.items():
+        for i, s in enumerate(succ):
+            rows.append({"family": family, "server": f"s{i % 3}", "server_seed": 1111 * (i % 3 + 1), "suite": "x",
+                         "task": task, "episode_index": i // 3, "episode_seed": 1000 + i, "init_index": i,
+                         "strategy": strategy, "K": 16, "h": 5, "temperature": 1.0, "success": bool(s),
+                         "steps": 100, "replans": 20, "wall_s": {"greedy": 1.0, "random": 10.0, "value": 20.0}[strategy],
+                         "policy_s": 0.0, "sim_s": 0.0, "render_s": 0.0, "features_s": 0.0, "scoring_s": 0.0,
+                         "file": "f.parquet"})
+    return pl.DataFrame(rows)
+
+
+def test_merge_statistics_and_refusals():
+    rng = np.random.default_rng(0)
+    g, r, v = (rng.random(60) < p for p in (0.3, 0.35, 0.5))
+    df = records({"greedy": g, "random": r, "value": v})
+    check_pairing(df)
+    tables = online_tables(df.drop("file"), n_boot=500)
+    row = tables["contrasts"].filter((pl.col("b") == "random") & (pl.col("task") == "t")).row(0, named=True)
+    assert np.isclose(row["diff_pts"], 100 * (v.mean() - r.mean()))
+    assert row["mcnemar_p"] == mcnemar_exact(int((v & ~r).sum()), int((~v & r).sum()))
+    t3 = tables["table3"].filter(pl.col("task") == "t").row(0, named=True)
+    assert t3["value"] == f"{v.sum()}/60 ({100 * v.mean():.1f}%)" and np.isclose(t3["wall_value_over_random"], 2.0)
+    assert tables["regime"]["ceiling"].to_list() == [False]
+    with pytest.raises(MergeError, match="duplicated paired unit"):
+        check_pairing(pl.concat([df, df.head(1)]))
+    with pytest.raises(MergeError, match="lacks paired units"):
+        check_pairing(df.filter(~((pl.col("strategy") == "value") & (pl.col("episode_index") == 3))))
+    with pytest.raises(MergeError, match="episode seeds differ"):
+        check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.col("episode_seed") + 1)
+                                      .otherwise(pl.col("episode_seed")).alias("episode_seed")))
