@@ -18,7 +18,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from vlaprobe.backbones import backbone_threads, make_backbone
-from vlaprobe.config import load_config
+from vlaprobe.config import backbone_batch_size, load_config
 from vlaprobe.features import run_feature_shard
 from vlaprobe.rollouts import decode_png
 
@@ -40,10 +40,10 @@ def main() -> None:
             bb = make_backbone(entry)
             outs = {layer: str(Path(tmp) / f"{entry['name']}_{layer}.parquet") for layer in bb.layers}
             threads = backbone_threads(bb)
-            r = run_feature_shard(entry, args.rollout, outs, batch_size=cfg["features"]["batch_size"],
+            r = run_feature_shard(entry, args.rollout, outs, batch_size=backbone_batch_size(cfg, entry["name"]),
                                   threads=threads)
             row = {"backbone": entry["name"], "kind": entry["kind"], "frames": r["frames"], "threads": threads,
-                   "frames_per_s": r["frames"] / r["wall_s"], "batch_size": cfg["features"]["batch_size"]}
+                   "frames_per_s": r["frames"] / r["wall_s"], "batch_size": backbone_batch_size(cfg, entry["name"])}
             if "image" in bb.columns:
                 row["png_decode_share"] = decode_s / r["wall_s"]
             results.append(row)

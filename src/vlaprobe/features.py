@@ -40,11 +40,17 @@ def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
     return pa.table({"episode_id": ids, "t": t, "feature": feature_column(feats)})
 
 
-def _layer_writers(bb, outputs: dict[str, str]):
+def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threads: int):
+    """The backbone (threads set), temporary paths per layer output, the rollout file and its row count."""
+    bb = make_backbone(backbone)
+    if hasattr(bb, "set_threads"):
+        bb.set_threads(threads)
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
-    return {layer: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for layer, p in outputs.items()}
+    tmps = {layer: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for layer, p in outputs.items()}
+    src = pq.ParquetFile(rollout)
+    return bb, tmps, src, src.metadata.num_rows
 
 
 def _metadata(bb, layer: str, dim: int, n_rows: int, **extra: str) -> dict[str, str]:
@@ -66,12 +72,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
 
     ``threads`` (the rule's ``threads``) bounds the intra-op threads of backbones that run a model.
     """
-    bb = make_backbone(backbone)
-    if hasattr(bb, "set_threads"):
-        bb.set_threads(threads)
-    tmps = _layer_writers(bb, outputs)
-    src = pq.ParquetFile(rollout)
-    n_rows = src.metadata.num_rows
+    bb, tmps, src, n_rows = _open(backbone, rollout, outputs, threads)
     writers: dict[str, pq.ParquetWriter] = {}
     done, t_model, t0 = 0, 0.0, time.perf_counter()
     try:
@@ -121,12 +122,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     swap task): ``episode_id``, ``t``, ``task``, ``swap_task``, ``swap_instruction``, ``feature`` (under
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
     """
-    bb = make_backbone(backbone)
-    if hasattr(bb, "set_threads"):
-        bb.set_threads(threads)
-    tmps = _layer_writers(bb, outputs)
-    src = pq.ParquetFile(rollout)
-    n_rows = src.metadata.num_rows
+    bb, tmps, src, n_rows = _open(backbone, rollout, outputs, threads)
     head = pq.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()
     if not head:
         raise ValueError(f"{rollout}: empty rollout shard")

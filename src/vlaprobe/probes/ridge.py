@@ -1,10 +1,11 @@
 """Standardized ridge probes with the penalty chosen by grouped K-fold cross-validation, fast.
 
 The data are read once: per fold, the row count, feature sums, target sums and the Gram matrix of the
-features (shifted by the overall mean, accumulated in float64). Every fold's training part is then the
+features (shifted by a mean of leading rows, accumulated in float64 from one symmetric rank-k update per
+chunk). Every fold's training part is then the
 total minus that fold, so each fold's standardization (training-part mean and standard deviation, as a
-``StandardScaler`` fitted on it would have), its ridge solutions for all alphas (one symmetric
-eigendecomposition) and its validation R² (quadratic forms in the held-out fold's own sums) come without
+``StandardScaler`` fitted on it would have), its ridge solutions for all alphas (one tridiagonal
+reduction) and its validation R² (quadratic forms in the held-out fold's own sums) come without
 touching the rows again. The result equals ``GridSearchCV(make_pipeline(StandardScaler(), Ridge(alpha)),
 cv=GroupKFold(cv))`` scored by R², followed by a refit on all training rows at the chosen alpha.
 """
@@ -64,39 +65,78 @@ class _Sums:
 
 def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, shift: np.ndarray,
                yshift: float, chunk: int) -> list[_Sums]:
-    """One pass over the rows: the sufficient statistics of every fold."""
+    """One pass over the rows: the sufficient statistics of every fold.
+
+    Per chunk of a fold's rows: one contiguous gather, the shift, one symmetric rank-k update
+    (``xc.T @ xc``, BLAS syrk in the working precision) and two matrix-vector products for the sums,
+    accumulated in float64 across chunks.
+    """
     d = X.shape[1]
     work = np.float64 if X.dtype == np.float64 else np.float32
-    out = [_Sums(0.0, np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d))) for _ in range(n_folds)]
     shift_w = shift.astype(work)
+    out = []
     for f in range(n_folds):
         rows = np.flatnonzero(folds == f)
-        s = out[f]
+        s = _Sums(float(len(rows)), np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d)))
         for lo in range(0, len(rows), chunk):
             idx = rows[lo:lo + chunk]
-            xc = np.ascontiguousarray(X[idx], dtype=work)
+            xc = X[idx]  # fancy indexing: a fresh contiguous copy (much faster than np.take(out=))
             xc -= shift_w
             yc = y[idx] - yshift
-            s.n += len(idx)
-            s.sx += xc.sum(axis=0, dtype=np.float64)
+            s.gram += xc.T @ xc
+            s.sx += np.ones(len(idx), work) @ xc
+            s.sxy += yc.astype(work) @ xc
             s.sy += float(yc.sum())
             s.syy += float(yc @ yc)
-            s.sxy += (yc.astype(work) @ xc).astype(np.float64)
-            s.gram += xc.T @ xc  # syrk in the working precision, accumulated in float64 per chunk
+        out.append(s)
     return out
 
 
 def _standardized(tr: _Sums):
     """Mean, scale, standardized Gram and cross-product of a training part, from its sums."""
     mu = tr.sx / tr.n
-    cov = tr.gram - tr.n * np.outer(mu, mu)
-    var = np.clip(np.diag(cov) / tr.n, 0.0, None)
+    A = tr.gram - tr.n * np.outer(mu, mu)  # the centered Gram (a new array: the sums stay intact)
+    var = np.clip(np.diag(A) / tr.n, 0.0, None)
     scale = np.sqrt(var)
     scale[scale < 10 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(mu))] = 1.0  # constant columns
-    A = cov / np.outer(scale, scale)
+    A /= scale[:, None]
+    A /= scale[None, :]
     ybar = tr.sy / tr.n
     b = (tr.sxy - tr.n * mu * ybar) / scale
     return mu, scale, A, b, ybar
+
+
+def ridge_path(A: np.ndarray, b: np.ndarray, alphas: np.ndarray) -> np.ndarray:
+    """Solutions of (A + alpha I) w = b for every alpha (columns), from one tridiagonal reduction.
+
+    A = Q T Q^T (LAPACK ``dsytrd``, Householder reflectors); each alpha is then a tridiagonal SPD solve
+    (``dptsv``) between applying Q^T and Q, O(d) and O(d^2) instead of a factorization per alpha, and
+    cheaper than a full eigendecomposition (no eigenvectors are formed).
+    """
+    from scipy.linalg import lapack
+
+    n = len(b)
+    if n == 1:
+        return (b[0] / (A[0, 0] + alphas))[None, :]
+    lwork = int(lapack.dsytrd_lwork(n, lower=1)[0])
+    c, diag, off, tau, info = lapack.dsytrd(A, lower=1, lwork=max(lwork, n))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dsytrd failed (info={info})")
+    z = np.array(b, dtype=np.float64)
+    for i in range(n - 1):  # Q^T b = H(n-1) ... H(1) b
+        v = c[i + 1:, i].copy()
+        v[0] = 1.0
+        z[i + 1:] -= tau[i] * v * (v @ z[i + 1:])
+    Y = np.empty((n, len(alphas)))
+    for j, a in enumerate(alphas):
+        _, _, Y[:, j], info = lapack.dptsv(diag + a, off, z)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dptsv failed for alpha {a} (info={info})")
+    for i in range(n - 2, -1, -1):  # Q Y = H(1) ... H(n-1) Y
+        v = c[i + 1:, i].copy()
+        v[0] = 1.0
+        Y[i + 1:] -= tau[i] * np.outer(v, v @ Y[i + 1:])
+    return Y
 
 
 def _r2_from_sums(val: _Sums, U: np.ndarray, c0: np.ndarray) -> np.ndarray:
@@ -134,15 +174,18 @@ class RidgeProbe:
             X = X.astype(np.float64)
         if not np.all(np.isfinite(y)):
             raise ProbeInputError("the target has NaN or inf values")
-        if not np.isfinite(X.sum(dtype=np.float64)) and not np.all(np.isfinite(X)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0])
-            raise ProbeInputError(f"features have NaN or inf values (first at row {bad})")
         if np.ptp(y) == 0:
             raise ProbeInputError(f"the target is constant ({y[0]!r}) on the training part: nothing to probe")
         folds = group_folds(groups, self.cv)
-        shift = X.mean(axis=0, dtype=np.float64)
+        # Shifting by a mean of leading rows conditions the float32 Gram; any shift is exact algebraically.
+        shift = X[:16384].mean(axis=0, dtype=np.float64)
+        if not np.all(np.isfinite(shift)):
+            shift = np.zeros(X.shape[1])
         yshift = float(y.mean())
         sums = _fold_sums(X, y, folds, self.cv, shift, yshift, self.chunk_rows)
+        if not all(np.isfinite(s.gram).all() and np.isfinite(s.sx).all() for s in sums):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0])  # only on this error path
+            raise ProbeInputError(f"features have NaN or inf values (first at row {bad})")
         total = sums[0]
         for s in sums[1:]:
             total = _Sums(total.n + s.n, total.sx + s.sx, total.sy + s.sy, total.syy + s.syy,
@@ -150,16 +193,16 @@ class RidgeProbe:
         scores = np.zeros((self.cv, len(self.alphas)))
         for f, val in enumerate(sums):
             mu, scale, A, b, ybar = _standardized(total - val)
-            lam, V = np.linalg.eigh(A)
-            W = V @ ((V.T @ b)[:, None] / (lam[:, None] + self.alphas[None, :]))  # (d, n_alphas)
-            U = W / scale[:, None]
+            U = ridge_path(A, b, self.alphas) / scale[:, None]  # (d, n_alphas), one factorization
             scores[f] = _r2_from_sums(val, U, ybar - mu @ U)
         self.cv_scores_ = scores.mean(axis=0)
         self.fold_scores_ = scores
         self.alpha_ = float(self.alphas[int(np.argmax(self.cv_scores_))])
         mu, scale, A, b, ybar = _standardized(total)
         A[np.diag_indices_from(A)] += self.alpha_
-        coef = np.linalg.solve(A, b)
+        from scipy.linalg import cho_factor, cho_solve
+
+        coef = cho_solve(cho_factor(A, overwrite_a=True, check_finite=False), b, check_finite=False)
         self.coef_ = coef
         self.scale_ = scale
         self.mean_ = mu + shift
