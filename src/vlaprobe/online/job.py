@@ -115,6 +115,9 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
                         "chosen": plan.chosen, "n_success": plan.n_success, "scores": plan.scores,
                         "rewards": plan.rewards})
         r += 1
+        if r % 10 == 0:
+            log.info("  episode %d: replan %d, t=%d, last choice %d (%d successful candidates)", episode_index, r,
+                     env.t, plan.chosen, plan.n_success)
     record = {"family": job.family, "server": job.server, "server_seed": job.server_seed, "suite": job.suite,
               "task": job.task, "episode_index": episode_index, "episode_seed": ep_seed, "init_index": init_index,
               "strategy": job.strategy, "K": job.K, "h": job.h,
