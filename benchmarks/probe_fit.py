@@ -49,6 +49,13 @@ def held_out_r2(predict, dim: int, seed: int) -> float:
 
 def worker(method: str, rows: int, dim: int, alphas: list[float], cv: int) -> dict:
     X, y, groups = make_data(rows, dim)
+    if method == "vlaprobe":  # imports outside the timed region
+        from vlaprobe.probes import RidgeProbe
+    elif method == "sklearn":
+        from sklearn.linear_model import Ridge
+        from sklearn.model_selection import GridSearchCV, GroupKFold
+        from sklearn.pipeline import make_pipeline
+        from sklearn.preprocessing import StandardScaler
     base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     t0 = time.perf_counter()
     out: dict = {"method": method}
@@ -56,9 +63,6 @@ def worker(method: str, rows: int, dim: int, alphas: list[float], cv: int) -> di
         G = X.T @ X
         out["checksum"] = float(G[0, 0])
     elif method == "vlaprobe":
-        sys.path.insert(0, "src")
-        from vlaprobe.probes import RidgeProbe
-
         probe = RidgeProbe(alphas=alphas, cv=cv).fit(X, y, groups)
         out["fit_s"] = time.perf_counter() - t0
         out["alpha"] = probe.alpha_
@@ -66,11 +70,6 @@ def worker(method: str, rows: int, dim: int, alphas: list[float], cv: int) -> di
         del X
         out["held_out_r2"] = held_out_r2(probe.predict, dim, seed=1)
     elif method == "sklearn":
-        from sklearn.linear_model import Ridge
-        from sklearn.model_selection import GridSearchCV, GroupKFold
-        from sklearn.pipeline import make_pipeline
-        from sklearn.preprocessing import StandardScaler
-
         search = GridSearchCV(make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas},
                               cv=GroupKFold(cv), n_jobs=1).fit(X, y, groups=groups)
         out["fit_s"] = time.perf_counter() - t0

@@ -57,6 +57,56 @@ def _cmd_features(args: argparse.Namespace) -> int:
     return 0
 
 
+def _results_shards(cfg: dict, results: str, stage: str, backbone: str | None = None, layer: str | None = None):
+    from pathlib import Path
+
+    from .config import tasks_of
+
+    base = Path(results)
+    out = []
+    for task in tasks_of(cfg):
+        for block in range(cfg["rollouts"]["blocks"]):
+            rel = Path(cfg["suite"]) / task / f"block{block}.parquet"
+            out.append(str(base / "rollouts" / rel) if stage == "rollouts" else
+                       str(base / stage / backbone / layer / rel))
+    return out
+
+
+def _cmd_probe(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .config import probe_info, probe_settings
+    from .probes import run_probe
+
+    cfg = load_config(args.config)
+    setup_logging(args.log)
+    out = Path(args.out_dir)
+    outputs = {"probe": str(out / "probe.npz"), "metrics": str(out / "metrics.json"),
+               "predictions": str(out / "predictions.parquet")}
+    m = run_probe(_results_shards(cfg, args.results, "features", args.backbone, args.layer),
+                  _results_shards(cfg, args.results, "rollouts"), outputs, threads=args.threads,
+                  info=probe_info(cfg, args.backbone, args.layer),
+                  **probe_settings(cfg, args.target, args.split, args.seed))
+    print(json.dumps({k: m[k] for k in ("alpha", "r2", "spearman", "rmse", "mae", "n_train", "n_test")}))
+    return 0
+
+
+def _cmd_online(args: argparse.Namespace) -> int:
+    from .config import online_job
+    from .online import OnlineJob, run_online_job
+
+    cfg = load_config(args.config)
+    setup_logging(args.log)
+    settings = online_job(cfg, args.family, args.server, args.task, args.strategy)
+    if settings["probe"] is not None:
+        if not args.probe:
+            raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")
+        settings["probe"] = {**settings["probe"], "path": args.probe}
+    print(json.dumps(run_online_job(OnlineJob(**settings, threads=args.threads), args.out,
+                                    args.out.replace(".parquet", "") + ".replans.parquet")))
+    return 0
+
+
 def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     from .contracts import check_rollout_table
 
@@ -115,6 +165,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--threads", type=int, default=None, help="default: the backbone's job threads")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_features)
+
+    s = sub.add_parser("probe", help="one seeded ridge probe of a backbone layer over a run's feature shards")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--results", default="results", help="the run's results directory")
+    s.add_argument("--backbone", required=True)
+    s.add_argument("--layer", required=True)
+    s.add_argument("--target", default="value_mc")
+    s.add_argument("--split", default="demo", choices=["demo", "task"])
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--threads", type=int, default=1)
+    s.add_argument("--out-dir", required=True, help="writes probe.npz, metrics.json, predictions.parquet")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_probe)
+
+    s = sub.add_parser("online", help="one online job (family, server, task, strategy) of the config")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--family", required=True)
+    s.add_argument("--server", required=True)
+    s.add_argument("--task", required=True)
+    s.add_argument("--strategy", required=True)
+    s.add_argument("--probe", default=None, help="probe.npz for value/probe_only")
+    s.add_argument("--threads", type=int, default=1)
+    s.add_argument("--out", required=True, help="episodes Parquet (replans beside it)")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_online)
 
     s = sub.add_parser("calibrate", help="success rate against temperature per task (greedy and sampled)")
     s.add_argument("--config", default="config/config.yaml")

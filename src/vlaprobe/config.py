@@ -102,7 +102,8 @@ def check_names(cfg: dict) -> None:
         unknown = [] if sel == "all" else [n for n in sel if n not in names]
         if unknown:
             raise ConfigError(f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
-    primary_probe(cfg)
+    if probe_backbones(cfg):
+        primary_probe(cfg)
     check_online(cfg)
     swap = cfg["goal_swap"]["backbones"]
     if swap != "all":
@@ -279,6 +280,8 @@ def check_online(cfg: dict) -> None:
                 if task not in expert_tasks():
                     raise ConfigError(f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}")
     if any(s in ("value", "probe_only") for f in cfg["online"]["families"] for s in f["strategies"]):
+        if not probe_backbones(cfg):
+            raise ConfigError("online: value/probe_only strategies need a probe, but no backbone is probed")
         p = online_probe(cfg)
         probes = cfg["probes"]
         if p["backbone"] not in probe_backbones(cfg) or p["target"] not in probes["targets"] \

@@ -28,7 +28,7 @@ TASKS = tasks_of(config)
 BLOCKS = list(range(config["rollouts"]["blocks"]))
 LAYERS = backbone_layers(config)
 THREADS = backbone_thread_counts(config)
-PRIMARY = primary_probe(config)
+PRIMARY = primary_probe(config) if probe_backbones(config) else None
 
 
 wildcard_constraints:
@@ -99,6 +99,8 @@ def probe_name(run):
 def robustness_runs():
     """The primary probe's seed/layer robustness set: every seed and layer of its backbone, same target
     and split."""
+    if PRIMARY is None:
+        return []
     return [
         r
         for r in probe_runs(PRIMARY["backbone"])
@@ -116,6 +118,8 @@ def goal_swap_score_files():
 
 
 def table_outputs():
+    if PRIMARY is None:
+        return []
     tables = ["representation", "matched_pairs"]
     if goal_swap_score_files():
         tables += ["goal_swap", "goal_swap_tasks"]

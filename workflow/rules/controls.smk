@@ -3,8 +3,8 @@
 
 rule matched_pair_table:
     input:
-        primary=probe_path(PRIMARY, "predictions"),
-        runs=[probe_path(r, "predictions") for r in robustness_runs()],
+        primary=lambda w: probe_path(PRIMARY, "predictions"),
+        runs=lambda w: [probe_path(r, "predictions") for r in robustness_runs()],
     output:
         multiext("results/tables/matched_pairs", ".csv", ".md", ".tex"),
         runs="results/controls/matched_pair_runs.csv",

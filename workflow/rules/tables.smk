@@ -17,6 +17,6 @@ rule representation_table:
         mem_mb=1000,
         runtime=5,
     params:
-        target=PRIMARY["target"],
+        target=lambda w: PRIMARY["target"],
     script:
         "../scripts/representation_table.py"

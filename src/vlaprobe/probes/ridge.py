@@ -57,37 +57,61 @@ class _Sums:
     syy: float
     sxy: np.ndarray  # (d,)
     gram: np.ndarray  # (d, d)
+    lo: np.ndarray = None  # (d,) column minima and maxima: exact constancy, which float32 sums cannot see
+    hi: np.ndarray = None
 
     def __sub__(self, o: "_Sums") -> "_Sums":
         return _Sums(self.n - o.n, self.sx - o.sx, self.sy - o.sy, self.syy - o.syy, self.sxy - o.sxy,
                      self.gram - o.gram)
 
 
+def _merge(parts: list[_Sums]) -> _Sums:
+    """The sums of a union of row sets (with its column minima and maxima)."""
+    out = _Sums(sum(p.n for p in parts), sum(p.sx for p in parts), sum(p.sy for p in parts),
+                sum(p.syy for p in parts), sum(p.sxy for p in parts), sum(p.gram for p in parts))
+    out.lo = np.min([p.lo for p in parts], axis=0)
+    out.hi = np.max([p.hi for p in parts], axis=0)
+    return out
+
+
 def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, shift: np.ndarray,
                yshift: float, chunk: int) -> list[_Sums]:
-    """One pass over the rows: the sufficient statistics of every fold.
+    """One pass over the rows: the sufficient statistics of every fold, in coordinates centered at ``shift``.
 
-    Per chunk of a fold's rows: one contiguous gather, the shift, one symmetric rank-k update
-    (``xc.T @ xc``, BLAS syrk in the working precision) and two matrix-vector products for the sums,
-    accumulated in float64 across chunks.
+    Per chunk of a fold's rows: one contiguous gather, centering at that fold's own provisional mean (of
+    its leading rows), one symmetric rank-k update (``xc.T @ xc``, BLAS syrk in the working precision) and
+    two matrix-vector products for the sums, accumulated in float64. Each fold's sums are then moved to
+    the common ``shift`` exactly in float64 (parallel axes), so float32 rounding is relative to each fold's
+    own spread, not to the distance between folds.
     """
     d = X.shape[1]
     work = np.float64 if X.dtype == np.float64 else np.float32
-    shift_w = shift.astype(work)
     out = []
     for f in range(n_folds):
         rows = np.flatnonzero(folds == f)
-        s = _Sums(float(len(rows)), np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d)))
+        own = X[rows[:16384]].mean(axis=0, dtype=np.float64)
+        own_w = own.astype(work)
+        own = own_w.astype(np.float64)  # the shift actually subtracted
+        s = _Sums(float(len(rows)), np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d)),
+                  np.full(d, np.inf, work), np.full(d, -np.inf, work))
         for lo in range(0, len(rows), chunk):
             idx = rows[lo:lo + chunk]
             xc = X[idx]  # fancy indexing: a fresh contiguous copy (much faster than np.take(out=))
-            xc -= shift_w
+            xc -= own_w
             yc = y[idx] - yshift
             s.gram += xc.T @ xc
             s.sx += np.ones(len(idx), work) @ xc
             s.sxy += yc.astype(work) @ xc
+            np.minimum(s.lo, xc.min(axis=0), out=s.lo)
+            np.maximum(s.hi, xc.max(axis=0), out=s.hi)
             s.sy += float(yc.sum())
             s.syy += float(yc @ yc)
+        delta = own - shift  # x - shift = (x - own) + delta
+        s.gram += np.outer(delta, s.sx) + np.outer(s.sx, delta) + s.n * np.outer(delta, delta)
+        s.sxy += delta * s.sy
+        s.sx += s.n * delta
+        s.lo = s.lo.astype(np.float64) + delta  # equal minima and maxima stay equal
+        s.hi = s.hi.astype(np.float64) + delta
         out.append(s)
     return out
 
@@ -96,13 +120,19 @@ def _standardized(tr: _Sums):
     """Mean, scale, standardized Gram and cross-product of a training part, from its sums."""
     mu = tr.sx / tr.n
     A = tr.gram - tr.n * np.outer(mu, mu)  # the centered Gram (a new array: the sums stay intact)
+    const = tr.hi == tr.lo
+    A[const, :] = 0.0  # exactly: float32 rounding would leave noise in a constant column's row/column
+    A[:, const] = 0.0
     var = np.clip(np.diag(A) / tr.n, 0.0, None)
     scale = np.sqrt(var)
-    scale[scale < 10 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(mu))] = 1.0  # constant columns
+    # Constant columns (exactly, from the minima and maxima; or numerically) get scale 1, as in
+    # StandardScaler: their standardized values are 0 and they take no weight.
+    scale[(tr.hi == tr.lo) | (scale < 10 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(mu)))] = 1.0
     A /= scale[:, None]
     A /= scale[None, :]
     ybar = tr.sy / tr.n
     b = (tr.sxy - tr.n * mu * ybar) / scale
+    b[const] = 0.0
     return mu, scale, A, b, ybar
 
 
@@ -130,8 +160,9 @@ def ridge_path(A: np.ndarray, b: np.ndarray, alphas: np.ndarray) -> np.ndarray:
     Y = np.empty((n, len(alphas)))
     for j, a in enumerate(alphas):
         _, _, Y[:, j], info = lapack.dptsv(diag + a, off, z)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"dptsv failed for alpha {a} (info={info})")
+        if info != 0:  # A + aI numerically indefinite (rank-deficient float32 Gram): eigenvalues cope
+            lam, V = np.linalg.eigh(A)
+            return V @ ((V.T @ b)[:, None] / (lam[:, None] + alphas[None, :]))
     for i in range(n - 2, -1, -1):  # Q Y = H(1) ... H(n-1) Y
         v = c[i + 1:, i].copy()
         v[0] = 1.0
@@ -145,7 +176,7 @@ def _r2_from_sums(val: _Sums, U: np.ndarray, c0: np.ndarray) -> np.ndarray:
     sse = (val.syy - 2 * (U.T @ val.sxy) - 2 * c0 * val.sy + np.einsum("ij,ij->j", U, GU)
            + 2 * c0 * (U.T @ val.sx) + val.n * c0 ** 2)
     sst = val.syy - val.sy ** 2 / val.n
-    if sst <= 0:
+    if sst <= 1e-10 * val.syy:  # a constant target on this fold (up to the rounding of its sums)
         return np.where(np.isclose(sse, 0.0), 1.0, 0.0)  # scikit-learn's convention for a constant fold
     return 1.0 - sse / sst
 
@@ -186,13 +217,13 @@ class RidgeProbe:
         if not all(np.isfinite(s.gram).all() and np.isfinite(s.sx).all() for s in sums):
             bad = int(np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0])  # only on this error path
             raise ProbeInputError(f"features have NaN or inf values (first at row {bad})")
-        total = sums[0]
-        for s in sums[1:]:
-            total = _Sums(total.n + s.n, total.sx + s.sx, total.sy + s.sy, total.syy + s.syy,
-                          total.sxy + s.sxy, total.gram + s.gram)
+        total = _merge(sums)
         scores = np.zeros((self.cv, len(self.alphas)))
         for f, val in enumerate(sums):
-            mu, scale, A, b, ybar = _standardized(total - val)
+            tr = total - val  # the training part of fold f; its column range from the other folds
+            others = [s for j, s in enumerate(sums) if j != f]
+            tr.lo, tr.hi = np.min([s.lo for s in others], axis=0), np.max([s.hi for s in others], axis=0)
+            mu, scale, A, b, ybar = _standardized(tr)
             U = ridge_path(A, b, self.alphas) / scale[:, None]  # (d, n_alphas), one factorization
             scores[f] = _r2_from_sums(val, U, ybar - mu @ U)
         self.cv_scores_ = scores.mean(axis=0)
@@ -202,7 +233,11 @@ class RidgeProbe:
         A[np.diag_indices_from(A)] += self.alpha_
         from scipy.linalg import cho_factor, cho_solve
 
-        coef = cho_solve(cho_factor(A, overwrite_a=True, check_finite=False), b, check_finite=False)
+        try:
+            coef = cho_solve(cho_factor(A, check_finite=False), b, check_finite=False)
+        except np.linalg.LinAlgError:  # numerically indefinite: the same system by eigenvalues
+            lam, V = np.linalg.eigh(A)
+            coef = V @ ((V.T @ b) / lam)
         self.coef_ = coef
         self.scale_ = scale
         self.mean_ = mu + shift
