@@ -194,3 +194,23 @@ def test_feature_table_round_trip():
     x = np.arange(6, dtype=np.float32).reshape(3, 2)
     t = feature_table(pa.array(["a", "b", "c"]), pa.array([0, 1, 2]), x)
     assert np.array_equal(np.stack(t.column("feature").to_numpy(zero_copy_only=False)), x)
+
+
+def test_fold_constant_columns_and_a_constant_validation_target_score_like_sklearn():
+    # Dead channels (constant on one fold, varying on the other) and a fold whose target is constant:
+    # both happen on small real runs; float32 rounding must not turn the first into huge standardized values.
+    rng = np.random.default_rng(11)
+    n, d = 600, 30
+    groups = np.arange(n) % 6
+    folds = group_folds(groups, 2)
+    X = (0.5 + rng.standard_normal((n, d))).astype(np.float32)
+    X[folds == 0, :5] = np.float32(0.25)  # constant on fold 0 only
+    y = X[:, 5:10].astype(np.float64) @ rng.standard_normal(5) + rng.standard_normal(n)
+    y[folds == 1] = 0.0                    # fold 1's target is constant
+    alphas = list(DEFAULT_ALPHAS)
+    ref = GridSearchCV(make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas},
+                       cv=GroupKFold(2)).fit(X.astype(np.float64), y, groups=groups)
+    for dtype in (np.float64, np.float32):
+        probe = RidgeProbe(alphas=alphas, cv=2).fit(X.astype(dtype), y, groups)
+        assert np.allclose(probe.cv_scores_, ref.cv_results_["mean_test_score"], rtol=1e-5, atol=1e-6)
+        assert probe.alpha_ == ref.best_params_["ridge__alpha"]

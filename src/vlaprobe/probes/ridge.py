@@ -57,8 +57,7 @@ class _Sums:
     syy: float
     sxy: np.ndarray  # (d,)
     gram: np.ndarray  # (d, d)
-    lo: np.ndarray = None  # (d,) column minima and maxima: exact constancy, which float32 sums cannot see
-    hi: np.ndarray = None
+    value: np.ndarray | None = None  # (d,) a column's value where it is constant on these rows, else NaN
 
     def __sub__(self, o: "_Sums") -> "_Sums":
         return _Sums(self.n - o.n, self.sx - o.sx, self.sy - o.sy, self.syy - o.syy, self.sxy - o.sxy,
@@ -66,12 +65,17 @@ class _Sums:
 
 
 def _merge(parts: list[_Sums]) -> _Sums:
-    """The sums of a union of row sets (with its column minima and maxima)."""
-    out = _Sums(sum(p.n for p in parts), sum(p.sx for p in parts), sum(p.sy for p in parts),
-                sum(p.syy for p in parts), sum(p.sxy for p in parts), sum(p.gram for p in parts))
-    out.lo = np.min([p.lo for p in parts], axis=0)
-    out.hi = np.max([p.hi for p in parts], axis=0)
-    return out
+    """The sums of a union of row sets."""
+    return _Sums(sum(p.n for p in parts), sum(p.sx for p in parts), sum(p.sy for p in parts),
+                 sum(p.syy for p in parts), sum(p.sxy for p in parts), sum(p.gram for p in parts),
+                 _constant_value(parts))
+
+
+def _constant_value(parts: list[_Sums]) -> np.ndarray:
+    """Per column, the common value if it is constant on every part with the same value, else NaN."""
+    vals = np.stack([p.value for p in parts])
+    same = np.all(vals == vals[0], axis=0)  # NaN never equals: non-constant parts fail
+    return np.where(same, vals[0], np.nan)
 
 
 def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, shift: np.ndarray,
@@ -82,7 +86,8 @@ def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, sh
     its leading rows), one symmetric rank-k update (``xc.T @ xc``, BLAS syrk in the working precision) and
     two matrix-vector products for the sums, accumulated in float64. Each fold's sums are then moved to
     the common ``shift`` exactly in float64 (parallel axes), so float32 rounding is relative to each fold's
-    own spread, not to the distance between folds.
+    own spread, not to the distance between folds. A column constant in a fold is exactly zero there (the
+    mean of equal float values is that value), so constant columns are recognised exactly, before rounding.
     """
     d = X.shape[1]
     work = np.float64 if X.dtype == np.float64 else np.float32
@@ -92,8 +97,7 @@ def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, sh
         own = X[rows[:16384]].mean(axis=0, dtype=np.float64)
         own_w = own.astype(work)
         own = own_w.astype(np.float64)  # the shift actually subtracted
-        s = _Sums(float(len(rows)), np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d)),
-                  np.full(d, np.inf, work), np.full(d, -np.inf, work))
+        s = _Sums(float(len(rows)), np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d)))
         for lo in range(0, len(rows), chunk):
             idx = rows[lo:lo + chunk]
             xc = X[idx]  # fancy indexing: a fresh contiguous copy (much faster than np.take(out=))
@@ -102,16 +106,14 @@ def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, sh
             s.gram += xc.T @ xc
             s.sx += np.ones(len(idx), work) @ xc
             s.sxy += yc.astype(work) @ xc
-            np.minimum(s.lo, xc.min(axis=0), out=s.lo)
-            np.maximum(s.hi, xc.max(axis=0), out=s.hi)
             s.sy += float(yc.sum())
             s.syy += float(yc @ yc)
+        # Exactly constant columns of this fold: centered at their own value, they are exactly zero.
+        s.value = np.where(np.diag(s.gram) == 0, own, np.nan)
         delta = own - shift  # x - shift = (x - own) + delta
         s.gram += np.outer(delta, s.sx) + np.outer(s.sx, delta) + s.n * np.outer(delta, delta)
         s.sxy += delta * s.sy
         s.sx += s.n * delta
-        s.lo = s.lo.astype(np.float64) + delta  # equal minima and maxima stay equal
-        s.hi = s.hi.astype(np.float64) + delta
         out.append(s)
     return out
 
@@ -120,14 +122,14 @@ def _standardized(tr: _Sums):
     """Mean, scale, standardized Gram and cross-product of a training part, from its sums."""
     mu = tr.sx / tr.n
     A = tr.gram - tr.n * np.outer(mu, mu)  # the centered Gram (a new array: the sums stay intact)
-    const = tr.hi == tr.lo
-    A[const, :] = 0.0  # exactly: float32 rounding would leave noise in a constant column's row/column
-    A[:, const] = 0.0
     var = np.clip(np.diag(A) / tr.n, 0.0, None)
     scale = np.sqrt(var)
-    # Constant columns (exactly, from the minima and maxima; or numerically) get scale 1, as in
-    # StandardScaler: their standardized values are 0 and they take no weight.
-    scale[(tr.hi == tr.lo) | (scale < 10 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(mu)))] = 1.0
+    # Constant columns get scale 1, as in StandardScaler, and an exactly zero row and column: their
+    # standardized values are 0 and they take no weight.
+    const = ~np.isnan(tr.value) | (scale < 10 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(mu)))
+    scale[const] = 1.0
+    A[const, :] = 0.0
+    A[:, const] = 0.0
     A /= scale[:, None]
     A /= scale[None, :]
     ybar = tr.sy / tr.n
@@ -220,9 +222,8 @@ class RidgeProbe:
         total = _merge(sums)
         scores = np.zeros((self.cv, len(self.alphas)))
         for f, val in enumerate(sums):
-            tr = total - val  # the training part of fold f; its column range from the other folds
-            others = [s for j, s in enumerate(sums) if j != f]
-            tr.lo, tr.hi = np.min([s.lo for s in others], axis=0), np.max([s.hi for s in others], axis=0)
+            tr = total - val  # the training part of fold f
+            tr.value = _constant_value([s for j, s in enumerate(sums) if j != f])
             mu, scale, A, b, ybar = _standardized(tr)
             U = ridge_path(A, b, self.alphas) / scale[:, None]  # (d, n_alphas), one factorization
             scores[f] = _r2_from_sums(val, U, ybar - mu @ U)
