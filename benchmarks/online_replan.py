@@ -91,6 +91,7 @@ def main() -> None:
         env.restore(snap, render=False)
         snap_end, obs = plan.end_state
         env.restore(snap_end, render=False)
+    env.close()
     mean = {k: float(np.mean(v)) for k, v in t.items()}
     floor = mean["floor_policy"] + mean["floor_sim"] + mean["floor_render"] + mean["floor_features"]
     print(json.dumps({"task": args.task, "K": args.K, "h": args.h, "replans": args.replans,
