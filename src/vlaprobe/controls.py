@@ -87,11 +87,9 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
     ``probes`` maps (target, split, seed) to a probe ``.npz``; the result (written to ``out``) has one row
     per (probe, shard row) with the probe's keys, the shard path and :func:`goal_swap_scores` columns.
     """
-    import os
-    from pathlib import Path
-
     import pyarrow.parquet as pq
 
+    from .journal import atomic_outputs
     from .probes import load_probe
 
     parts = []
@@ -105,8 +103,6 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
                 pl.lit(backbone).alias("backbone"), pl.lit(layer).alias("layer"), pl.lit(target).alias("target"),
                 pl.lit(split).alias("split"), pl.lit(int(seed)).alias("seed"), pl.lit(str(shard)).alias("shard")))
     result = pl.concat(parts)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(out).with_name(f".{Path(out).name}.tmp-{os.getpid()}")
-    result.write_parquet(tmp)
-    os.replace(tmp, out)
+    with atomic_outputs({"out": out}) as tmp:
+        result.write_parquet(tmp["out"])
     return result

@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +24,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from . import seeds
 from .backbones import make_backbone, takes_instruction
+from .journal import atomic_outputs
 
 log = logging.getLogger(__name__)
 
@@ -41,16 +40,15 @@ def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
 
 
 def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threads: int):
-    """The backbone (threads set), temporary paths per layer output, the rollout file and its row count."""
+    """The backbone (threads set; outputs checked against its layers), the rollout file and its row count."""
     bb = make_backbone(backbone)
     if hasattr(bb, "set_threads"):
         bb.set_threads(threads)
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
-    tmps = {layer: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for layer, p in outputs.items()}
     src = pq.ParquetFile(rollout)
-    return bb, tmps, src, src.metadata.num_rows
+    return bb, src, src.metadata.num_rows
 
 
 def _metadata(bb, layer: str, dim: int, n_rows: int, **extra: str) -> dict[str, str]:
@@ -72,10 +70,10 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
 
     ``threads`` (the rule's ``threads``) bounds the intra-op threads of backbones that run a model.
     """
-    bb, tmps, src, n_rows = _open(backbone, rollout, outputs, threads)
+    bb, src, n_rows = _open(backbone, rollout, outputs, threads)
     writers: dict[str, pq.ParquetWriter] = {}
     done, t_model, t0 = 0, 0.0, time.perf_counter()
-    try:
+    with atomic_outputs(outputs) as tmps:
         for batch in src.iter_batches(batch_size=batch_size, columns=["episode_id", "t", *bb.columns]):
             frames = pa.Table.from_batches([batch])
             t1 = time.perf_counter()
@@ -87,7 +85,6 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                                       frames.column("t").combine_chunks(), x)
                 if layer not in writers:
                     meta = _metadata(bb, layer, x.shape[1], n_rows)
-                    Path(outputs[layer]).parent.mkdir(parents=True, exist_ok=True)
                     writers[layer] = pq.ParquetWriter(tmps[layer], table.schema.with_metadata(meta),
                                                       compression="zstd")
                 writers[layer].write_table(table)
@@ -96,11 +93,6 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                      done / max(time.perf_counter() - t0, 1e-9))
         for w in writers.values():
             w.close()
-        for layer, path in outputs.items():
-            os.replace(tmps[layer], path)
-    finally:
-        for tmp in tmps.values():
-            tmp.unlink(missing_ok=True)
     wall = time.perf_counter() - t0
     log.info("%s: wrote %d layer shard(s) of %d frames in %.1f s (%.1f s in the backbone)", bb.spec.name,
              len(outputs), n_rows, wall, t_model)
@@ -122,7 +114,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     swap task): ``episode_id``, ``t``, ``task``, ``swap_task``, ``swap_instruction``, ``feature`` (under
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
     """
-    bb, tmps, src, n_rows = _open(backbone, rollout, outputs, threads)
+    bb, src, n_rows = _open(backbone, rollout, outputs, threads)
     head = pq.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()
     if not head:
         raise ValueError(f"{rollout}: empty rollout shard")
@@ -157,20 +149,14 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
                     "swap_instruction": pa.array([swap_text] * n, pa.string()),
                     "feature": feature_column(x), "feature_orig": feature_column(own[layer])}))
         log.info("%s goal swap: %d/%d frames x %d swaps", bb.spec.name, lo + n, subset.num_rows, len(swaps))
-    try:
-        for layer, path in outputs.items():
+    with atomic_outputs(outputs) as tmps:
+        for layer in outputs:
             table = pa.concat_tables(per_layer[layer])
             dim = table.schema.field("feature").type.list_size
             meta = _metadata(bb, layer, dim, n_rows, **{
                 "vlaprobe.goal_swap.frames": str(len(rows)), "vlaprobe.goal_swap.seed": str(seed),
                 "vlaprobe.goal_swap.takes_instruction": json.dumps(takes_instruction(bb))})
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
             pq.write_table(table.replace_schema_metadata(meta), tmps[layer], compression="zstd")
-        for layer, path in outputs.items():
-            os.replace(tmps[layer], path)
-    finally:
-        for tmp in tmps.values():
-            tmp.unlink(missing_ok=True)
     wall = time.perf_counter() - t0
     log.info("%s goal swap: %d frames x %d swaps in %.1f s", bb.spec.name, len(rows), len(swaps), wall)
     return {"frames": int(len(rows)), "swaps": len(swaps), "wall_s": wall}

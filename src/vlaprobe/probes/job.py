@@ -6,9 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,6 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import __version__
+from ..journal import atomic_outputs
 from ..targets import target_values
 from .metrics import probe_metrics
 from .ridge import ProbeInputError, RidgeProbe
@@ -121,19 +120,11 @@ def _write_atomically(outputs: dict[str, str], probe: RidgeProbe, metrics: dict,
     missing = {"probe", "metrics", "predictions"} - set(outputs)
     if missing:
         raise ValueError(f"outputs lack {sorted(missing)}")
-    tmp = {k: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for k, p in outputs.items()}
-    try:
-        for p in outputs.values():
-            Path(p).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_outputs(outputs) as tmp:
         with open(tmp["probe"], "wb") as fh:
             np.savez(fh, **probe.state())
         tmp["metrics"].write_text(json.dumps(_json_safe(metrics), indent=1))
         pq.write_table(pred, tmp["predictions"], compression="zstd")
-        for k, p in outputs.items():
-            os.replace(tmp[k], p)
-    finally:
-        for t in tmp.values():
-            t.unlink(missing_ok=True)
 
 
 def load_probe(path: str) -> RidgeProbe:
