@@ -7,6 +7,9 @@ min_version("9.0")
 configfile: "config/config.yaml"
 
 
+report: "workflow/report/workflow.rst"
+
+
 include: "workflow/rules/common.smk"
 include: "workflow/rules/rollouts.smk"
 include: "workflow/rules/features.smk"
@@ -14,6 +17,7 @@ include: "workflow/rules/probes.smk"
 include: "workflow/rules/controls.smk"
 include: "workflow/rules/tables.smk"
 include: "workflow/rules/online.smk"
+include: "workflow/rules/report.smk"
 
 
 rule all:
@@ -25,3 +29,4 @@ rule all:
         feature_shards("goal_swap", goal_swap_backbones(config)),
         table_outputs(),
         online_outputs(),
+        report_outputs(),

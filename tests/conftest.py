@@ -26,6 +26,17 @@ def tiny_config() -> Path:
 
 
 @pytest.fixture(scope="session")
+def tiny_run(tiny_config, tmp_path_factory) -> Path:
+    """The whole DAG of the tiny config, run once locally (`snakemake --cores 2`): its work directory.
+    Shared by the workflow, report and SLURM tests, which read (never write) its results."""
+    from smk import smk
+
+    workdir = tmp_path_factory.mktemp("tiny_run")
+    smk(ROOT, workdir, "--cores", "2", "--configfile", str(tiny_config))
+    return workdir
+
+
+@pytest.fixture(scope="session")
 def env_factory():
     """Build real LIBERO envs once per (task, cameras, size) for the whole session (building costs ~6 s)."""
     from vlaprobe.sim import make_env

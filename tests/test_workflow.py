@@ -1,8 +1,7 @@
-"""The Snakemake DAG: the tiny config runs the rollout rule end to end; lint and format stay clean."""
+"""The Snakemake DAG: the tiny config runs end to end, reruns only what changed; lint and format stay clean."""
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -11,28 +10,19 @@ from pathlib import Path
 import polars as pl
 import yaml
 
+from smk import planned_jobs, smk
 from vlaprobe.contracts import check_feature_shard, check_rollout_table
 
-SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
-
-def smk(root: Path, workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    res = subprocess.run([*SNAKEMAKE, "-s", str(root / "Snakefile"), "--directory", str(workdir), *args],
-                         capture_output=True, text=True, cwd=root, env=dict(os.environ))
-    if check and res.returncode != 0:
-        raise AssertionError(f"snakemake {' '.join(args)} failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
-    return res
-
-
-def test_tiny_config_runs_the_whole_dag(root, tiny_config, tmp_path):
-    smk(root, tmp_path, "--cores", "2", "--configfile", str(tiny_config))
+def test_tiny_config_runs_the_whole_dag(root, tiny_config, tiny_run):
+    tmp_path = tiny_run
     cfg = yaml.safe_load(tiny_config.read_text())
     shards = sorted((tmp_path / "results" / "rollouts" / "libero_goal").glob("*/block*.parquet"))
     assert [s.parent.name for s in shards] == sorted(cfg["tasks"])
     for s in shards:
         check_rollout_table(s)
     for backbone, layer in (("proprio", "features"), ("random_projection", "features"),
-                            ("efficientnet_lite0", "head")):
+                            ("efficientnet_lite0", "head"), ("efficientnet_lite0", "blocks.10")):
         for s in shards:
             check_feature_shard(
                 tmp_path / "results" / "features" / backbone / layer / "libero_goal" / s.parent.name / s.name, s
@@ -42,30 +32,26 @@ def test_tiny_config_runs_the_whole_dag(root, tiny_config, tmp_path):
     logs = list((tmp_path / "results" / "logs" / "rollouts").rglob("block0.log"))
     assert len(logs) == 3 and all("successes so far" in p.read_text() for p in logs)
     check_tables(tmp_path / "results", cfg)
-    again = smk(root, tmp_path, "-n", "--cores", "2", "--configfile", str(tiny_config))
+    # Every job left its benchmark file.
+    bench = {p.name for p in (tmp_path / "results" / "benchmarks").rglob("*.tsv")}
+    assert {"summary.tsv", "report_summary.tsv", "online_tables.tsv", "representation_table.tsv"} <= bench
+
+
+def test_noop_rerun_and_one_seed_change(root, tiny_config, tiny_run, tmp_path):
+    again = smk(root, tiny_run, "-n", "--cores", "2", "--configfile", str(tiny_config))
     assert "Nothing to be done" in again.stdout + again.stderr
-    # One probe seed changed: only that seed's probes and the tables above them are planned.
+    # One probe seed changed: only that seed's probes and the tables and plots above them are planned.
+    cfg = yaml.safe_load(tiny_config.read_text())
     cfg["probes"]["seeds"] = [0, 5]
     changed = tmp_path / "changed.yaml"
     changed.write_text(yaml.safe_dump(cfg))
-    plan = planned_jobs(smk(root, tmp_path, "-n", "--cores", "2", "--configfile", str(changed)).stdout)
-    n_probes = len(cfg["probes"]["backbones"]) * len(cfg["probes"]["splits"] if "splits" in cfg["probes"] else "dt")
+    plan = planned_jobs(smk(root, tiny_run, "-n", "--cores", "2", "--configfile", str(changed)).stdout)
+    layers = {b["name"]: len(b.get("layers", [None])) for b in cfg["backbones"]}
+    n_probes = sum(layers[b] for b in cfg["probes"]["backbones"]) * 2  # demo and task splits
     assert plan == {"probe_fit": n_probes, "representation_table": 1, "matched_pair_table": 1,
-                    "goal_swap_scores": 2, "goal_swap_tables": 1, "all": 1}  # online uses seed 0: untouched
-
-
-def planned_jobs(dry_run: str) -> dict[str, int]:
-    """Rule -> job count from the job stats table of a dry run."""
-    counts, in_table = {}, False
-    for line in dry_run.splitlines():
-        parts = line.split()
-        if parts[:2] == ["job", "count"]:
-            in_table = True
-        elif in_table and len(parts) == 2 and parts[1].isdigit() and parts[0] != "total":
-            counts[parts[0]] = int(parts[1])
-        elif in_table and parts[:1] == ["total"]:
-            break
-    return counts
+                    "goal_swap_scores": 2, "goal_swap_tables": 1, "plot_representation": 1,
+                    "plot_probe_layers": 1, "plot_matched_pairs": 1, "plot_goal_swap": 1, "report_summary": 1,
+                    "all": 1}  # online uses probe seed 0: untouched
 
 
 def check_tables(results: Path, cfg: dict) -> None:

@@ -15,7 +15,8 @@ import polars as pl
 from .controls import goal_swap_summary, matched_pair_table
 
 
-def _fmt(v, digits: int) -> str:
+def format_cell(v, digits: int) -> str:
+    """A table cell as text: floats to ``digits`` places, missing values as an en dash."""
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "–"
     if isinstance(v, float):
@@ -36,7 +37,7 @@ def write_table(df: pl.DataFrame, stem: str | Path, caption: str, digits: int = 
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".csv"), stem.with_suffix(".md"), stem.with_suffix(".tex")]
     df.write_csv(paths[0])
-    rows = [[_fmt(v, digits) for v in r] for r in df.iter_rows()]
+    rows = [[format_cell(v, digits) for v in r] for r in df.iter_rows()]
     md = [f"{caption}\n", "| " + " | ".join(df.columns) + " |",
           "|" + "|".join("---:" if df[c].dtype.is_numeric() else "---" for c in df.columns) + "|"]
     md += ["| " + " | ".join(r) + " |" for r in rows]

@@ -12,7 +12,7 @@ rollouts:
   blocks: 1
   episodes_per_block: 2
 backbones:
-  - {name: efficientnet_lite0, kind: efficientnet_lite0, layers: [head]}
+  - {name: efficientnet_lite0, kind: efficientnet_lite0, layers: [blocks.10, head]}
   - {name: proprio, kind: proprio}
   - {name: random_projection, kind: random_projection, dim: 32, seed: 0}
   - {name: goal_rp, kind: goal_conditioned, image: {kind: random_projection, dim: 16}}

@@ -1,0 +1,113 @@
+"""The report: plots drawn from the run's tables, the Markdown/HTML summary, `snakemake --report`."""
+
+from __future__ import annotations
+
+import base64
+import io
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import polars as pl
+import pytest
+from smk import smk
+
+from vlaprobe.plots import layers_figure, plot_data, representation_figure, save_plot
+from vlaprobe.tables import read_metrics
+
+
+def svg_texts(path_or_bytes) -> list[str]:
+    src = io.BytesIO(path_or_bytes) if isinstance(path_or_bytes, bytes) else path_or_bytes
+    return [t.text or "" for t in ET.parse(src).getroot().iter("{http://www.w3.org/2000/svg}text")]
+
+
+def test_plots_carry_the_numbers_of_their_tables(tiny_run):
+    res = tiny_run / "results"
+    rep = pl.read_csv(res / "tables" / "representation.csv")
+    drawn = plot_data(res / "plots" / "representation.svg")
+    row = rep.filter(pl.col("family") == "proprio").row(0, named=True)
+    bar = drawn.filter((pl.col("family") == "proprio") & (pl.col("split") == "demo")).row(0, named=True)
+    assert bar["r2"] == pytest.approx(row["demo_r2"], abs=1e-12) and bar["sd"] == pytest.approx(row["demo_r2_sd"])
+    labels = svg_texts(res / "plots" / "representation.svg")
+    assert f"{row['demo_r2']:.3f}" in labels and f"{row['task_r2']:.3f}" in labels
+
+    strategies = pl.read_csv(res / "online" / "strategies.csv")
+    drawn = plot_data(res / "plots" / "online_success.svg")
+    for r in strategies.iter_rows(named=True):
+        d = drawn.filter((pl.col("task") == r["task"]) & (pl.col("strategy") == r["strategy"])).row(0, named=True)
+        assert (d["rate"], d["wilson_lo"], d["wilson_hi"]) == pytest.approx((r["rate"], r["wilson_lo"], r["wilson_hi"]))
+        assert f"{r['successes']}/{r['episodes']}" in svg_texts(res / "plots" / "online_success.svg")
+
+    pairs = pl.read_csv(res / "tables" / "matched_pairs.csv")
+    overall = pairs.filter((pl.col("probe_set") == "primary probe") & (pl.col("scope") == "overall")).row(0, named=True)
+    drawn = plot_data(res / "plots" / "matched_pairs.svg").filter(pl.col("task") == "all tasks").row(0, named=True)
+    assert (drawn["pair_acc"], drawn["shuffle_acc"]) == pytest.approx((overall["pair_acc"], overall["shuffle_acc"]))
+
+    tasks = pl.read_csv(res / "tables" / "goal_swap_tasks.csv")
+    drawn = plot_data(res / "plots" / "goal_swap.svg")
+    for (backbone, task), rows in tasks.group_by("backbone", "task"):
+        d = drawn.filter((pl.col("backbone") == backbone) & (pl.col("task") == task))
+        assert d["score_delta"][0] == pytest.approx(rows["score_delta"].mean(), abs=1e-12)
+
+    compute = plot_data(res / "plots" / "online_compute.svg")
+    assert sorted(compute["mean_wall_s"]) == pytest.approx(sorted(strategies["mean_wall_s"]))
+
+
+def test_layer_plot_is_the_seed_mean_per_layer(tiny_run, tiny_config):
+    res = tiny_run / "results"
+    metrics = read_metrics([str(p) for p in (res / "probes").rglob("metrics.json")])
+    drawn = plot_data(res / "plots" / "probe_layers.svg")
+    assert set(drawn["backbone"]) == {"efficientnet_lite0"}  # the only family probed at two layers
+    for r in drawn.iter_rows(named=True):
+        seeds = metrics.filter((pl.col("backbone") == r["backbone"]) & (pl.col("layer") == r["layer"])
+                               & (pl.col("split") == r["split"]))
+        assert r["r2"] == pytest.approx(seeds["r2"].mean()) and r["seeds"] == seeds.height
+    order = {r["layer"]: r["layer_index"] for r in drawn.iter_rows(named=True)}
+    assert order == {"blocks.10": 0, "head": 1}  # the config's order, not alphabetical by accident
+    fig, empty = layers_figure(metrics.filter(pl.col("backbone") == "proprio"), {"proprio": ["features"]})
+    assert empty.is_empty()
+
+
+def test_representation_plot_floors_exploding_r2_but_labels_the_real_value(tmp_path):
+    rep = pl.DataFrame({"family": ["a", "oracle"], "demo_best_layer": ["x", "y"], "demo_r2": [0.5, -3.2e15],
+                        "demo_r2_sd": [0.1, 1e15], "demo_seeds": [5, 5], "task_best_layer": ["x", None],
+                        "task_r2": [0.2, None], "task_r2_sd": [0.05, None], "task_seeds": [5, 0]})
+    fig, data = representation_figure(rep)
+    ax = fig.axes[0]
+    assert ax.get_ylim()[0] >= -1.06 and min(p.get_height() for p in ax.patches) == pytest.approx(-1.0)
+    out = save_plot(fig, data, tmp_path / "r.svg")
+    assert "-3.2e+15" in svg_texts(out)
+    assert plot_data(out).height == 3  # the oracle's missing task split draws no bar
+
+
+def test_summary_markdown_and_html(tiny_run):
+    res = tiny_run / "results"
+    md = (res / "report" / "summary.md").read_text()
+    for heading in ("Table 1", "Table 2", "Goal swap", "Table 3", "compute accounting"):
+        assert heading in md
+    rep_md = (res / "tables" / "representation.md").read_text().strip()
+    assert rep_md in md
+    links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
+    assert len(links) == 6 and all((res / "report" / link).resolve().exists() for link in links)
+    html = (res / "report" / "summary.html").read_text()
+    assert html.count("<svg") == 6 and "<table>" in html
+    assert "rollouts" in html and "seed 3" in html
+
+
+def test_snakemake_report_is_self_contained_with_the_plots(root, tiny_config, tiny_run, tmp_path):
+    out = tmp_path / "report.html"
+    smk(root, tiny_run, "--cores", "1", "--configfile", str(tiny_config), "--report", str(out))
+    html = out.read_text()
+    assert html.lstrip().lower().startswith("<!doctype html")
+    # Self-contained: no script, stylesheet or image fetched from elsewhere.
+    assert not re.search(r"<(script|link|img)[^>]+(src|href)=[\"']https?://", html)
+    uris = dict(re.findall(r"filename=([a-z_]+\.svg);base64,([A-Za-z0-9+/=]+)", html))
+    assert set(uris) >= {"representation.svg", "online_success.svg", "probe_layers.svg"}
+    embedded = base64.b64decode(uris["representation.svg"])
+    on_disk = (tiny_run / "results" / "plots" / "representation.svg").read_bytes()
+    assert embedded == on_disk
+    rep = pl.read_csv(tiny_run / "results" / "tables" / "representation.csv")
+    assert f"{rep['demo_r2'][0]:.3f}" in svg_texts(embedded)
+    # Captions name the config the numbers came from.
+    assert "rollout seed 3" in html and "probe seeds 0, 1" in html
+    assert np.isfinite(rep["demo_r2"][0])
