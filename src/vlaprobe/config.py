@@ -177,6 +177,17 @@ def backbone_thread_counts(cfg: dict) -> dict[str, int]:
     return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
 
 
+def backbone_gpus(entry: dict) -> int:
+    """GPUs a backbone's job asks the scheduler for (the ``gpu`` resource): 1 on a CUDA device, else 0."""
+    devices = [entry.get("device", "cpu"), (entry.get("image") or {}).get("device", "cpu")]
+    return int(any(str(d).startswith("cuda") for d in devices))
+
+
+def backbone_gpu_counts(cfg: dict) -> dict[str, int]:
+    """``gpu`` resource of every configured backbone's feature job, by backbone name."""
+    return {b["name"]: backbone_gpus(b) for b in cfg["backbones"]}
+
+
 def canonical(obj):
     """``obj`` with every mapping's keys sorted: job params that do not depend on how a config is ordered
     (Snakemake compares params as written, so reordering keys would otherwise rerun jobs)."""
@@ -261,6 +272,13 @@ def probe_settings(cfg: dict, target: str, split: str, seed: int | str) -> dict[
 def online_probe(cfg: dict) -> dict[str, Any]:
     """The probe that scores online candidates: online.probe over probes.primary."""
     return {**primary_probe(cfg), **cfg["online"]["probe"]}
+
+
+def online_gpus(cfg: dict) -> int:
+    """``gpu`` resource of an online job: the scoring probe's backbone on CUDA needs one."""
+    if not probe_backbones(cfg):
+        return 0
+    return backbone_gpus(backbone_entry(cfg, online_probe(cfg)["backbone"]))
 
 
 def check_online(cfg: dict) -> None:

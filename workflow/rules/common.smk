@@ -3,9 +3,11 @@ from vlaprobe.config import (
     ConfigError,
     backbone_batch_size,
     backbone_entry,
+    backbone_gpu_counts,
     backbone_layers,
     backbone_thread_counts,
     goal_swap_backbones,
+    online_gpus,
     online_job,
     online_probe,
     primary_probe,
@@ -17,6 +19,7 @@ from vlaprobe.config import (
     tasks_of,
     validate_config,
 )
+from vlaprobe.report import config_facts
 
 try:
     config.update(validate_config(config))
@@ -28,6 +31,7 @@ TASKS = tasks_of(config)
 BLOCKS = list(range(config["rollouts"]["blocks"]))
 LAYERS = backbone_layers(config)
 THREADS = backbone_thread_counts(config)
+GPUS = backbone_gpu_counts(config)
 PRIMARY = primary_probe(config) if probe_backbones(config) else None
 
 
@@ -150,4 +154,31 @@ def online_outputs():
         f"results/tables/{t}.{ext}"
         for t in ("online", "online_compute", "online_regime")
         for ext in ("csv", "md", "tex")
+    ]
+
+
+def plot_inputs():
+    """Report plot -> its input files by role, for the stages this config runs."""
+    plots = {}
+    if PRIMARY is not None:
+        plots["representation"] = {"table": ["results/tables/representation.csv"]}
+        plots["probe_layers"] = {
+            "metrics": [probe_path(r, "metrics") for r in probe_runs()]
+        }
+        plots["matched_pairs"] = {"table": ["results/tables/matched_pairs.csv"]}
+        if goal_swap_score_files():
+            plots["goal_swap"] = {"table": ["results/tables/goal_swap_tasks.csv"]}
+    if config["online"]["families"]:
+        plots["online_success"] = {"strategies": ["results/online/strategies.csv"]}
+        plots["online_compute"] = {
+            "strategies": ["results/online/strategies.csv"],
+            "table": ["results/tables/online_compute.csv"],
+        }
+    return plots
+
+
+def report_outputs():
+    return [f"results/plots/{name}.svg" for name in plot_inputs()] + [
+        "results/report/summary.md",
+        "results/report/summary.html",
     ]

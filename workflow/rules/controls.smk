@@ -12,6 +12,8 @@ rule matched_pair_table:
         "results/logs/controls/matched_pair_table.log",
     benchmark:
         "results/benchmarks/controls/matched_pair_table.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
     conda:
         "../../envs/base.yaml"
     threads: 1
@@ -39,6 +41,8 @@ rule goal_swap_scores:
         "results/logs/controls/goal_swap/{backbone}/{layer}.log",
     benchmark:
         "results/benchmarks/controls/goal_swap/{backbone}/{layer}.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
     conda:
         "../../envs/base.yaml"
     threads: 1
@@ -64,6 +68,8 @@ rule goal_swap_tables:
         "results/logs/controls/goal_swap_tables.log",
     benchmark:
         "results/benchmarks/controls/goal_swap_tables.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
     conda:
         "../../envs/base.yaml"
     threads: 1

@@ -18,12 +18,16 @@ for _name, _layers in LAYERS.items():
             f"results/logs/features/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:
             f"results/benchmarks/features/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
+        # Every backbone's shards of one rollout shard: one cluster submission.
+        group:
+            "features_{suite}_{task}_{block}"
         conda:
             "../../envs/base.yaml"
         threads: THREADS[_name]
         resources:
             mem_mb=3000,
             runtime=30,
+            gpu=GPUS[_name],
         params:
             backbone=backbone_entry(config, _name),
             layers=list(_layers),
@@ -50,12 +54,16 @@ for _name in goal_swap_backbones(config):
             f"results/logs/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:
             f"results/benchmarks/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
+        # Every backbone's shards of one rollout shard: one cluster submission.
+        group:
+            "features_{suite}_{task}_{block}"
         conda:
             "../../envs/base.yaml"
         threads: THREADS[_name]
         resources:
             mem_mb=3000,
             runtime=30,
+            gpu=GPUS[_name],
         params:
             backbone=backbone_entry(config, _name),
             layers=list(LAYERS[_name]),

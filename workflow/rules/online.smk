@@ -11,12 +11,16 @@ rule online_episodes:
         "results/logs/online/{family}/{server}/{task}/{strategy}.log",
     benchmark:
         "results/benchmarks/online/{family}/{server}/{task}/{strategy}.tsv"
+    # One cluster submission per seed block (with the slurm profile's group-components).
+    group:
+        "online_{family}_{server}"
     conda:
         "../../envs/base.yaml"
     threads: config["online"]["threads"]
     resources:
         mem_mb=3000,
         runtime=240,
+        gpu=online_gpus(config),
     params:
         job=lambda w: online_job(config, w.family, w.server, w.task, w.strategy),
     script:
@@ -36,6 +40,8 @@ rule online_tables:
         "results/logs/online/online_tables.log",
     benchmark:
         "results/benchmarks/online/online_tables.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
     conda:
         "../../envs/base.yaml"
     threads: 1

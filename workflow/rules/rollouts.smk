@@ -27,6 +27,10 @@ rule rollout_summary:
         "results/rollouts/summary.csv",
     log:
         "results/logs/rollouts/summary.log",
+    benchmark:
+        "results/benchmarks/rollouts/summary.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
     conda:
         "../../envs/base.yaml"
     threads: 1

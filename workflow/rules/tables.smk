@@ -10,6 +10,8 @@ rule representation_table:
         "results/logs/tables/representation_table.log",
     benchmark:
         "results/benchmarks/tables/representation_table.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
     conda:
         "../../envs/base.yaml"
     threads: 1
