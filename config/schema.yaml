@@ -51,6 +51,7 @@ properties:
       waypoint_sigma: {type: number, minimum: 0, default: 0.01, description: Per-chunk target offset (m) at temperature 1.}
       action_sigma: {type: number, minimum: 0, default: 0.05, description: Per-step arm action noise at temperature 1.}
       perception_sigma: {type: number, minimum: 0, default: 0.002, description: Per-episode object pose error (m).}
+      perception_temperature: {type: number, minimum: 0, description: "Scale of the perception error alone (else the temperature)."}
       task_temperature:
         type: object
         default: {}
@@ -209,3 +210,4 @@ properties:
             K: {type: integer, minimum: 1, default: 16}
             h: {type: integer, minimum: 1, default: 5}
             temperature: {type: number, minimum: 0, description: "Policy temperature of this family (else the policy temperature)."}
+            perception_temperature: {type: number, minimum: 0, description: "Perception-error scale of this family (else the policy's)."}

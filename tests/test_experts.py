@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vlaprobe import seeds
-from vlaprobe.policies import EpisodeContext, Policy, ScriptedExpert, make_policy
+from vlaprobe.policies import EpisodeContext, Policy, ScriptedExpert, ScriptedExpertConfig, make_policy
 from vlaprobe.policies.scripted import RECIPES
 from vlaprobe.rollouts import run_episode
 
@@ -99,3 +99,69 @@ def test_perception_error_changes_greedy_chunks_between_episodes(env_factory):
     a = expert.greedy_chunk(start(env, expert, task, 0, ep_seed=1))
     b = expert.greedy_chunk(start(env, expert, task, 0, ep_seed=2))
     assert not np.array_equal(a, b)
+
+
+def test_perception_temperature_scales_only_the_perception_error(env_factory):
+    """perception_temperature sets the greedy chunk's error alone: with it at 0 the greedy chunk is the
+    noise-free recipe whatever the chunk temperature; sampled chunks keep the chunk temperature."""
+    task = "put_the_bowl_on_the_stove"
+    env = env_factory(task, cameras=())
+    exact = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0))
+    hot = ScriptedExpert(task, ScriptedExpertConfig(temperature=3.0, perception_temperature=0.0))
+    assert np.array_equal(exact.greedy_chunk(start(env, exact, task)), hot.greedy_chunk(start(env, hot, task)))
+    blind = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0, perception_temperature=5.0))
+    assert not np.array_equal(blind.greedy_chunk(start(env, blind, task)), exact.greedy_chunk(start(env, exact, task)))
+    assert ScriptedExpertConfig(temperature=2.0).perception_scale == pytest.approx(0.004)
+    assert ScriptedExpertConfig(temperature=2.0, perception_temperature=5.0).perception_scale == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="perception_temperature"):
+        ScriptedExpertConfig(perception_temperature=-1.0)
+
+
+def test_saved_state_and_snapshot_replay_a_branch_exactly(env_factory):
+    """An env snapshot plus the expert's saved state is a branch point: continuing from it twice (after
+    other branches ran) gives the same chunks and the same physics."""
+    task = "put_the_bowl_on_the_stove"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task)
+    obs = start(env, expert, task)
+    for _ in range(3):
+        for a in expert.greedy_chunk(obs)[:5]:
+            obs, _, _, _ = env.step(a, render=False)
+    snap, state, branch_obs = env.snapshot(), expert.save_state(), obs
+
+    def branch(seed):
+        env.restore(snap, render=False)
+        expert.load_state(state)
+        o, acts = branch_obs, []
+        for a in expert.sample_chunk(o, np.random.default_rng(seed))[:5]:
+            o, _, _, _ = env.step(a, render=False)
+        for _ in range(4):
+            chunk = expert.greedy_chunk(o)[:5]
+            acts.append(chunk)
+            for a in chunk:
+                o, _, _, _ = env.step(a, render=False)
+        return np.concatenate(acts), o["eef_pos"].copy()
+
+    first = branch(1)
+    other = branch(2)
+    again = branch(1)
+    assert np.array_equal(first[0], again[0]) and np.array_equal(first[1], again[1])
+    assert not np.array_equal(first[0], other[0])
+
+
+def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
+    from vlaprobe.calibration import rescue_table
+
+    # The drawer with a large perception error: greedy misses the handle from state 0; K sampled prefixes
+    # are branched at the start and followed by greedy decoding.
+    table = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
+                         max_steps=120, temperature=1.0, perception_temperature=12.0)
+    row = table.row(0, named=True)
+    assert table.height == 1 and row["K"] == 3
+    assert not row["greedy_success"] and row["replan"] == 0 and 0 <= row["rescued"] <= 3
+    again = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
+                         max_steps=120, temperature=1.0, perception_temperature=12.0)
+    assert again.equals(table)
+    clean = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
+                         temperature=1.0, perception_temperature=0.0)
+    assert clean["greedy_success"].to_list() == [True] and clean["rescued"].to_list() == [None]

@@ -12,10 +12,11 @@ import logging
 import time
 from typing import Iterable
 
+import numpy as np
 import polars as pl
 
 from . import seeds
-from .policies import make_policy
+from .policies import EpisodeContext, make_policy
 from .rollouts import run_episode
 
 log = logging.getLogger(__name__)
@@ -50,3 +51,70 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
                          time.perf_counter() - t0)
         env.close()
     return pl.DataFrame(rows)
+
+
+def _greedy_step(env, pol, obs, h: int):
+    """Execute the first ``h`` actions of the greedy chunk; returns (obs, done, success)."""
+    for action in np.asarray(pol.greedy_chunk(obs), np.float32)[:h]:
+        obs, _, ok, _ = env.step(action, render=False)
+        if ok or env.t >= env.max_steps:
+            return obs, True, bool(ok)
+    return obs, False, False
+
+
+def _finish_greedy(env, pol, obs, h: int) -> bool:
+    done, ok = False, bool(obs["success"])
+    while not (done or ok):
+        obs, done, ok = _greedy_step(env, pol, obs, h)
+    return ok
+
+
+def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int = 5,
+                 points: Iterable[float] = (0.0, 0.25, 0.5), seed: int = 0, max_steps: int | None = None,
+                 policy: str = "scripted_expert", **policy_options) -> pl.DataFrame:
+    """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
+    greedy episode at the online cadence (the first ``h`` actions of each greedy chunk); where it fails, at
+    replans placed at ``points`` (fractions of that episode), each of the K candidate prefixes the online
+    selector would sample there (same candidate seeds) is executed from an exact snapshot and followed by
+    greedy decoding to the end. One row per (state, replan): ``rescued`` = branches that end in success.
+    Physics only, no rendering."""
+    from .sim import make_env
+
+    env = make_env(suite, task, cameras=(), max_steps=max_steps)
+    pol = make_policy(policy, task, **policy_options)
+    rows = []
+    for i in range(n_init):
+        t0 = time.perf_counter()
+        ep_seed = seeds.episode_seed(seed, suite, task, i)
+        init = i % env.n_init_states
+        obs = env.reset(init, seeds.env_seed(ep_seed))
+        pol.reset(EpisodeContext(suite, task, env.instruction, init, ep_seed, env))
+        saved, done, ok = [(env.snapshot(), pol.save_state(), obs)], False, bool(obs["success"])
+        while not (done or ok):
+            obs, done, ok = _greedy_step(env, pol, obs, h)
+            saved.append((env.snapshot(), pol.save_state(), obs))
+        base = {"task": task, "init_index": init, "episode_seed": ep_seed, "greedy_success": ok,
+                "greedy_steps": env.t}
+        if ok:
+            rows.append(base | {"replan": None, "t": None, "K": K, "rescued": None})
+            continue
+        replans = sorted({min(int(p * (len(saved) - 1)), len(saved) - 2) for p in points})
+        for r in replans:
+            snap, state, obs_r = saved[r]
+            wins = 0
+            for k in range(K):
+                env.restore(snap, render=False)
+                pol.load_state(state)
+                cand = np.asarray(pol.sample_chunk(obs_r, seeds.generator(seeds.candidate_seed(ep_seed, r, k))),
+                                  np.float32)[:h]
+                obs, ok = obs_r, False
+                for action in cand:
+                    obs, _, ok, _ = env.step(action, render=False)
+                    if ok or env.t >= env.max_steps:
+                        break
+                wins += bool(ok) or (env.t < env.max_steps and _finish_greedy(env, pol, obs, h))
+            rows.append(base | {"replan": r, "t": r * h, "K": K, "rescued": wins})
+        log.info("%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)", task, init,
+                 K, replans, [r["rescued"] for r in rows[-len(replans):]], time.perf_counter() - t0)
+    env.close()
+    return pl.DataFrame(rows, infer_schema_length=None)

@@ -116,6 +116,30 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_rescue(args: argparse.Namespace) -> int:
+    import polars as pl
+
+    from .calibration import rescue_table
+    from .config import policy_options
+
+    cfg = load_config(args.config)
+    setup_logging(args.log)
+    opts = policy_options(cfg, args.task)
+    for key in ("temperature", "perception_temperature"):
+        if getattr(args, key) is not None:
+            opts[key] = getattr(args, key)
+    table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=args.points,
+                         seed=args.seed, max_steps=cfg["online"]["max_steps"], policy=cfg["policy"]["name"], **opts)
+    table.write_csv(args.out)
+    with pl.Config(tbl_rows=200):
+        print(table)
+    failed = table.filter(~pl.col("greedy_success"))
+    print(f"greedy {table['init_index'].n_unique() - failed['init_index'].n_unique()}/{table['init_index'].n_unique()}"
+          f" successes; where greedy fails, {int(failed['rescued'].sum() or 0)}/{failed.height * args.K} "
+          f"candidate branches succeed ({(failed['rescued'] > 0).sum()}/{failed.height} replans with at least one)")
+    return 0
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .calibration import calibrate
     from .config import policy_options
@@ -200,6 +224,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="CSV table")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_calibrate)
+
+    s = sub.add_parser("rescue", help="where greedy fails, how many of K sampled prefixes lead to success")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--task", required=True)
+    s.add_argument("--temperature", type=float, default=None, help="chunk temperature (default: the config's)")
+    s.add_argument("--perception-temperature", type=float, default=None,
+                   help="perception-error scale (default: the config's, else the temperature)")
+    s.add_argument("--K", type=int, default=16)
+    s.add_argument("--h", type=int, default=5)
+    s.add_argument("--points", type=float, nargs="+", default=[0.0, 0.25, 0.5],
+                   help="replans, as fractions of the failed greedy episode")
+    s.add_argument("--n-init", type=int, default=10)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="CSV table")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_rescue)
 
     s = sub.add_parser("check-rollouts", help="check rollout shards against the frame-table contract")
     s.add_argument("paths", nargs="+")

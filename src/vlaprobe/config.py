@@ -315,8 +315,9 @@ def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) ->
         raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
     f, s = fams[family], cfg["sim"]
     opts = policy_options(cfg, task)
-    if "temperature" in f:
-        opts["temperature"] = f["temperature"]
+    for key in ("temperature", "perception_temperature"):
+        if key in f:
+            opts[key] = f[key]
     probe = None
     if strategy in ("value", "probe_only"):
         p = online_probe(cfg)

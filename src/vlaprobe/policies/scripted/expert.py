@@ -4,8 +4,10 @@ Randomness lives where success is decided rather than in per-step jitter (which 
 One temperature scales all of it:
 
 * a per-episode perception error: every object or site the recipe looks at is perceived with a fixed
-  Gaussian offset (``perception_sigma * temperature``), drawn from the episode seed; the greedy chunk is the
-  noise-free recipe under that error;
+  Gaussian offset (``perception_sigma * temperature``, or ``perception_sigma * perception_temperature``
+  where that is set), drawn from the episode seed; the greedy chunk is the noise-free recipe under that
+  error. A separate perception scale puts greedy into a non-ceiling regime without making every sampled
+  chunk worse: the regime the paper's best-of-K selection works in;
 * per-chunk perturbations drawn by ``sample_chunk`` from the generator it is given: the anchors of every
   phase the chunk enters (grasp offsets, approach heights: each phase's ``perturb``) and the duration of
   timed phases (``timing``), which persist once the chunk is executed; plus a transient waypoint offset
@@ -14,6 +16,7 @@ One temperature scales all of it:
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,13 +40,20 @@ class ScriptedExpertConfig:
     waypoint_sigma: float = 0.01
     action_sigma: float = 0.05
     perception_sigma: float = 0.002
+    perception_temperature: float | None = None  # scale of the perception error; None: ``temperature``
 
     def __post_init__(self) -> None:
         if self.chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
-        for k in ("temperature", "waypoint_sigma", "action_sigma", "perception_sigma"):
-            if getattr(self, k) < 0:
+        for k in ("temperature", "waypoint_sigma", "action_sigma", "perception_sigma", "perception_temperature"):
+            if (getattr(self, k) or 0) < 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
+
+    @property
+    def perception_scale(self) -> float:
+        """Standard deviation (m) of the per-episode perception error."""
+        scale = self.temperature if self.perception_temperature is None else self.perception_temperature
+        return self.perception_sigma * scale
 
 
 def has_expert(task: str) -> bool:
@@ -82,8 +92,7 @@ class ScriptedExpert:
     def _error(self, name: str) -> np.ndarray:
         if name not in self._errors:
             rng = seeds.generator(self._seed, seeds.STREAM_PERCEPTION, seeds.name_key(name))
-            sigma = self.config.perception_sigma * self.config.temperature
-            self._errors[name] = rng.normal(0.0, sigma, 3)
+            self._errors[name] = rng.normal(0.0, self.config.perception_scale, 3)
         return self._errors[name]
 
     def _ctx(self, obs: dict[str, Any]) -> Ctx:
@@ -97,6 +106,18 @@ class ScriptedExpert:
         self._runner.sync(ctx, obs.get("last_action"))
         ctx.anchor = self._runner.state.anchor
         return ctx
+
+    def save_state(self) -> Any:
+        """The expert's episode state (recipe progress, pending chunk plans, perception errors): with an
+        env snapshot, what a branch needs to continue from the same point (``load_state``)."""
+        if self._runner is None:
+            raise RuntimeError("reset() the expert before saving its state")
+        return self._runner.save(), copy.deepcopy((self._errors, self._R0))
+
+    def load_state(self, state: Any) -> None:
+        runner, (errors, R0) = state
+        self._runner.load(runner)
+        self._errors, self._R0 = copy.deepcopy(errors), copy.deepcopy(R0)
 
     @property
     def phase(self) -> str:

@@ -183,6 +183,13 @@ class RecipeRunner:
         self.state = PlanState()
         self._predicted: dict[tuple[int, bytes], PlanState] = {}
 
+    def save(self) -> tuple:
+        """Committed progress and pending chunk plans, copied (``load`` puts them back)."""
+        return copy.deepcopy((self.state, self._predicted))
+
+    def load(self, saved: tuple) -> None:
+        self.state, self._predicted = copy.deepcopy(saved)
+
     @property
     def finished(self) -> bool:
         return self.state.index >= len(self.phases)
