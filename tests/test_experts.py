@@ -162,6 +162,10 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
     again = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
                          max_steps=120, temperature=1.0, perception_temperature=12.0)
     assert again.equals(table)
+    # Default branch points: the replans whose greedy prefix enters a new recipe phase (several per episode).
+    entries = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=0, max_steps=120,
+                           temperature=1.0, perception_temperature=12.0)
+    assert entries.height >= 3 and entries["replan"].is_sorted() and entries["replan"].n_unique() == entries.height
     clean = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
                          temperature=1.0, perception_temperature=0.0)
     assert clean["greedy_success"].to_list() == [True] and clean["rescued"].to_list() == [None]

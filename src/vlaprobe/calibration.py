@@ -70,14 +70,15 @@ def _finish_greedy(env, pol, obs, h: int) -> bool:
 
 
 def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int = 5,
-                 points: Iterable[float] = (0.0, 0.25, 0.5), seed: int = 0, max_steps: int | None = None,
+                 points: str | Iterable[float] = "phases", seed: int = 0, max_steps: int | None = None,
                  policy: str = "scripted_expert", **policy_options) -> pl.DataFrame:
     """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
     greedy episode at the online cadence (the first ``h`` actions of each greedy chunk); where it fails, at
-    replans placed at ``points`` (fractions of that episode), each of the K candidate prefixes the online
-    selector would sample there (same candidate seeds) is executed from an exact snapshot and followed by
-    greedy decoding to the end. One row per (state, replan): ``rescued`` = branches that end in success.
-    Physics only, no rendering."""
+    the chosen replans each of the K candidate prefixes the online selector would sample there (same
+    candidate seeds) is executed from an exact snapshot and followed by greedy decoding to the end. One row
+    per (state, replan): ``rescued`` = branches that end in success. Replans: ``"phases"``, those whose greedy
+    prefix enters a new recipe phase (where a sampled chunk's grasp, placement and timing perturbations take
+    hold), or fractions of the failed episode. Physics only, no rendering."""
     from .sim import make_env
 
     env = make_env(suite, task, cameras=(), max_steps=max_steps)
@@ -90,15 +91,24 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
         obs = env.reset(init, seeds.env_seed(ep_seed))
         pol.reset(EpisodeContext(suite, task, env.instruction, init, ep_seed, env))
         saved, done, ok = [(env.snapshot(), pol.save_state(), obs)], False, bool(obs["success"])
+        phases = [getattr(pol, "phase", "")]
         while not (done or ok):
             obs, done, ok = _greedy_step(env, pol, obs, h)
             saved.append((env.snapshot(), pol.save_state(), obs))
+            phases.append(getattr(pol, "phase", ""))
         base = {"task": task, "init_index": init, "episode_seed": ep_seed, "greedy_success": ok,
                 "greedy_steps": env.t}
         if ok:
             rows.append(base | {"replan": None, "t": None, "K": K, "rescued": None})
             continue
-        replans = sorted({min(int(p * (len(saved) - 1)), len(saved) - 2) for p in points})
+        if points == "phases":
+            # the expert commits an executed prefix when asked for the next chunk: phases[r + 2] is the
+            # phase after replan r's prefix, phases[r + 1] the one before it
+            replans = [r for r in range(len(saved) - 1) if r + 2 < len(phases) and phases[r + 2] != phases[r + 1]]
+        else:
+            replans = sorted({min(int(p * (len(saved) - 1)), len(saved) - 2) for p in points})
+        if not replans:
+            rows.append(base | {"replan": None, "t": None, "K": K, "rescued": None})
         for r in replans:
             snap, state, obs_r = saved[r]
             wins = 0

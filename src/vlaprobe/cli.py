@@ -128,7 +128,8 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
     for key in ("temperature", "perception_temperature"):
         if getattr(args, key) is not None:
             opts[key] = getattr(args, key)
-    table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=args.points,
+    points = "phases" if args.points == ["phases"] else [float(p) for p in args.points]
+    table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=points,
                          seed=args.seed, max_steps=cfg["online"]["max_steps"], policy=cfg["policy"]["name"], **opts)
     table.write_csv(args.out)
     with pl.Config(tbl_rows=200):
@@ -233,8 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception-error scale (default: the config's, else the temperature)")
     s.add_argument("--K", type=int, default=16)
     s.add_argument("--h", type=int, default=5)
-    s.add_argument("--points", type=float, nargs="+", default=[0.0, 0.25, 0.5],
-                   help="replans, as fractions of the failed greedy episode")
+    s.add_argument("--points", nargs="+", default=["phases"],
+                   help="where to branch: 'phases' (every replan entering a recipe phase) or fractions of the "
+                        "failed greedy episode")
     s.add_argument("--n-init", type=int, default=10)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="CSV table")
