@@ -41,6 +41,22 @@ def _empty(ax, what: str) -> None:
     ax.set_axis_off()
 
 
+def _grouped_bars(n_groups: int, n_series: int):
+    """Layout of a grouped bar chart: group centres, bar width, and each series' offset from the centre."""
+    w = 0.8 / max(1, n_series)
+    return np.arange(n_groups), w, [(i - (n_series - 1) / 2) * w for i in range(n_series)]
+
+
+def _bar_figure(n_bars: int, data: pl.DataFrame, what: str):
+    """One axes wide enough for ``n_bars`` bars; ``None`` for the axes when ``data`` is empty (drawn as
+    an explicit "no ... in this run")."""
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.6 * n_bars + 2), 4.2))
+    if data.is_empty():
+        _empty(ax, what)
+        return fig, None
+    return fig, ax
+
+
 def save_plot(fig, data: pl.DataFrame, path: str | Path) -> Path:
     """Write ``fig`` as SVG (fonts as text) with ``data`` as JSON in its metadata; close the figure."""
     path = Path(path)
@@ -76,18 +92,17 @@ def representation_figure(rep: pl.DataFrame):
     data = pl.DataFrame(rows, schema={"family": pl.String, "split": pl.String, "layer": pl.String,
                                       "r2": pl.Float64, "sd": pl.Float64, "seeds": pl.Int64})
     families = list(dict.fromkeys(data["family"]))
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(families) + 2), 4.2))
-    if data.is_empty():
-        _empty(ax, "probe results")
+    fig, ax = _bar_figure(2 * len(families), data, "probe results")
+    if ax is None:
         return fig, data
-    x = np.arange(len(families))
-    for i, split in enumerate(("demo", "task")):
+    x, w, offsets = _grouped_bars(len(families), 2)
+    for split, off in zip(("demo", "task"), offsets):
         s = {r["family"]: r for r in data.filter(pl.col("split") == split).iter_rows(named=True)}
         vals = [s[f]["r2"] if f in s else np.nan for f in families]
         sds = [s[f]["sd"] if f in s else 0.0 for f in families]
         shown = [max(v, R2_FLOOR) if np.isfinite(v) else 0.0 for v in vals]
         sds = [sd if np.isfinite(v) and v > R2_FLOOR else 0.0 for v, sd in zip(vals, sds)]  # clipped: no bar
-        bars = ax.bar(x + (i - 0.5) * 0.4, shown, 0.4, yerr=sds, capsize=2, label=f"{split} split",
+        bars = ax.bar(x + off, shown, w, yerr=sds, capsize=2, label=f"{split} split",
                       error_kw={"elinewidth": 0.8})
         _label_bars(ax, bars, vals)
     ax.axhline(0, color="black", lw=0.6)
@@ -147,14 +162,13 @@ def matched_pairs_figure(pairs: pl.DataFrame):
     overall = pairs.filter((pl.col("probe_set") == "primary probe") & (pl.col("scope") == "overall"))
     data = pl.concat([data, overall.select(pl.lit("all tasks").alias("task"), "pairs_or_runs", "pair_acc",
                                            "shuffle_acc")])
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * data.height + 2), 4.2))
-    if data.is_empty():
-        _empty(ax, "matched pairs")
+    fig, ax = _bar_figure(2 * data.height, data, "matched pairs")
+    if ax is None:
         return fig, data
-    x = np.arange(data.height)
-    for i, (col, name) in enumerate((("pair_acc", "probe"), ("shuffle_acc", "label shuffle"))):
+    x, w, offsets = _grouped_bars(data.height, 2)
+    for (col, name), off in zip((("pair_acc", "probe"), ("shuffle_acc", "label shuffle")), offsets):
         vals = data[col].to_list()
-        _label_bars(ax, ax.bar(x + (i - 0.5) * 0.4, vals, 0.4, label=name), vals)
+        _label_bars(ax, ax.bar(x + off, vals, w, label=name), vals)
     ax.axhline(0.5, color="black", lw=0.6, ls="--")
     ax.set_xticks(x, [f"{t}\n({n})" for t, n in zip(data["task"], data["pairs_or_runs"])], rotation=30,
                   ha="right", fontsize=7)
@@ -175,16 +189,14 @@ def goal_swap_figure(tasks: pl.DataFrame):
             .sort("probe", "task"))
     task_names = sorted(set(data["task"]))
     probes = list(dict.fromkeys(data["probe"]))
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(task_names) * max(1, len(probes)) / 2 + 2), 4.2))
-    if data.is_empty():
-        _empty(ax, "goal-swap scores")
+    fig, ax = _bar_figure(len(task_names) * len(probes), data, "goal-swap scores")
+    if ax is None:
         return fig, data
-    x = np.arange(len(task_names))
-    w = 0.8 / len(probes)
-    for i, p in enumerate(probes):
+    x, w, offsets = _grouped_bars(len(task_names), len(probes))
+    for p, off in zip(probes, offsets):
         s = {r["task"]: r["score_delta"] for r in data.filter(pl.col("probe") == p).iter_rows(named=True)}
         vals = [s.get(t, np.nan) for t in task_names]
-        _label_bars(ax, ax.bar(x + (i - (len(probes) - 1) / 2) * w, np.nan_to_num(vals), w, label=p), vals)
+        _label_bars(ax, ax.bar(x + off, np.nan_to_num(vals), w, label=p), vals)
     ax.axhline(0, color="black", lw=0.6)
     ax.set_xticks(x, task_names, rotation=30, ha="right", fontsize=7)
     ax.set_ylabel("mean score change (swapped - original)")
@@ -205,18 +217,16 @@ def online_success_figure(strategies: pl.DataFrame):
                              "wilson_lo", "wilson_hi")
     groups = list(dict.fromkeys(zip(data["family"], data["task"])))
     names = _strategies(data) if data.height else []
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups) * max(1, len(names)) / 2 + 2), 4.2))
-    if data.is_empty():
-        _empty(ax, "online episodes")
+    fig, ax = _bar_figure(len(groups) * len(names), data, "online episodes")
+    if ax is None:
         return fig, data
-    x = np.arange(len(groups))
-    w = 0.8 / len(names)
-    for i, name in enumerate(names):
+    x, w, offsets = _grouped_bars(len(groups), len(names))
+    for name, off in zip(names, offsets):
         s = {(r["family"], r["task"]): r for r in data.filter(pl.col("strategy") == name).iter_rows(named=True)}
         rate = np.array([s[g]["rate"] if g in s else np.nan for g in groups])
         lo = np.array([s[g]["wilson_lo"] if g in s else np.nan for g in groups])
         hi = np.array([s[g]["wilson_hi"] if g in s else np.nan for g in groups])
-        bars = ax.bar(x + (i - (len(names) - 1) / 2) * w, np.nan_to_num(rate), w, label=name,
+        bars = ax.bar(x + off, np.nan_to_num(rate), w, label=name,
                       yerr=np.nan_to_num([rate - lo, hi - rate]), capsize=2, error_kw={"elinewidth": 0.8})
         for bar, g in zip(bars, groups):
             if g in s:
@@ -243,12 +253,11 @@ def online_compute_figure(strategies: pl.DataFrame, compute: pl.DataFrame):
         return fig, data
     groups = list(dict.fromkeys(zip(walls["family"], walls["task"])))
     names = _strategies(walls)
-    x = np.arange(len(groups))
-    w = 0.8 / len(names)
-    for i, name in enumerate(names):
+    x, w, offsets = _grouped_bars(len(groups), len(names))
+    for name, off in zip(names, offsets):
         s = {(r["family"], r["task"]): r["mean_wall_s"] for r in walls.filter(pl.col("strategy") == name).iter_rows(named=True)}
         vals = [s.get(g, np.nan) for g in groups]
-        _label_bars(ax, ax.bar(x + (i - (len(names) - 1) / 2) * w, np.nan_to_num(vals), w, label=name), vals, 1)
+        _label_bars(ax, ax.bar(x + off, np.nan_to_num(vals), w, label=name), vals, 1)
     ax.set_yscale("log")
     ax.set_xticks(x, [f"{f}\n{t}" for f, t in groups], rotation=30, ha="right", fontsize=7)
     ax.set_ylabel("mean wall time per episode (s)")
