@@ -79,10 +79,17 @@ controls:
 online:
   max_steps: 300
   families:
+    # The non-ceiling regime of the paper's hard tasks: a perception error that leaves greedy at ~30%
+    # (6/20 states: `vlaprobe rescue --perception-temperature 8.5 --K 0 --n-init 20`), and chunk noise at
+    # which sampled prefixes often rescue a failing greedy episode (`vlaprobe rescue
+    # --perception-temperature 8.5 --temperature 4`: states 0 and 1 fail greedy; 9/16 and 4/16 candidates
+    # succeed when branched at the first replan).
     - name: drawer
       tasks: [open_the_middle_drawer_of_the_cabinet]
       strategies: [greedy, random, value]
-      episodes_per_server: 1
+      episodes_per_server: 2
       servers: {s1: 1111, s2: 2222, s3: 3333}
       K: 8
       h: 5
+      temperature: 4.0
+      perception_temperature: 8.5
