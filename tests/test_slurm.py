@@ -58,11 +58,8 @@ def slurm_cluster(root, tmp_path_factory):
 
 def comparable(path: Path):
     """A result file's content without its timing columns, as something ``==`` compares."""
-    if path.suffix == ".parquet":
-        df = pl.read_parquet(path)
-        return df.drop([c for c in df.columns if is_timing(c)])
-    if path.suffix == ".csv":
-        df = pl.read_csv(path)
+    if path.suffix in (".parquet", ".csv"):
+        df = pl.read_parquet(path) if path.suffix == ".parquet" else pl.read_csv(path)
         return df.drop([c for c in df.columns if is_timing(c)])
     if path.suffix == ".json":
         return {k: v for k, v in json.loads(path.read_text()).items() if not is_timing(k)}

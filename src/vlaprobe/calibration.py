@@ -53,13 +53,18 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
     return pl.DataFrame(rows)
 
 
-def _greedy_step(env, pol, obs, h: int):
-    """Execute the first ``h`` actions of the greedy chunk; returns (obs, done, success)."""
-    for action in np.asarray(pol.greedy_chunk(obs), np.float32)[:h]:
+def _run_prefix(env, obs, actions):
+    """Execute ``actions`` until success or the episode cap; returns (obs, done, success)."""
+    for action in actions:
         obs, _, ok, _ = env.step(action, render=False)
         if ok or env.t >= env.max_steps:
             return obs, True, bool(ok)
     return obs, False, False
+
+
+def _greedy_step(env, pol, obs, h: int):
+    """Execute the first ``h`` actions of the greedy chunk; returns (obs, done, success)."""
+    return _run_prefix(env, obs, np.asarray(pol.greedy_chunk(obs), np.float32)[:h])
 
 
 def _finish_greedy(env, pol, obs, h: int) -> bool:
@@ -109,6 +114,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
             replans = sorted({min(int(p * (len(saved) - 1)), len(saved) - 2) for p in points})
         if not replans:
             rows.append(base | {"replan": None, "t": None, "K": K, "rescued": None})
+        rescued = []
         for r in replans:
             snap, state, obs_r = saved[r]
             wins = 0
@@ -117,14 +123,21 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
                 pol.load_state(state)
                 cand = np.asarray(pol.sample_chunk(obs_r, seeds.generator(seeds.candidate_seed(ep_seed, r, k))),
                                   np.float32)[:h]
-                obs, ok = obs_r, False
-                for action in cand:
-                    obs, _, ok, _ = env.step(action, render=False)
-                    if ok or env.t >= env.max_steps:
-                        break
-                wins += bool(ok) or (env.t < env.max_steps and _finish_greedy(env, pol, obs, h))
+                obs, done, ok = _run_prefix(env, obs_r, cand)
+                wins += ok or (not done and _finish_greedy(env, pol, obs, h))
             rows.append(base | {"replan": r, "t": r * h, "K": K, "rescued": wins})
+            rescued.append(wins)
         log.info("%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)", task, init,
-                 K, replans, [r["rescued"] for r in rows[-len(replans):]], time.perf_counter() - t0)
+                 K, replans, rescued, time.perf_counter() - t0)
     env.close()
     return pl.DataFrame(rows, infer_schema_length=None)
+
+
+def rescue_summary(table: pl.DataFrame) -> str:
+    """One line over a ``rescue_table``: greedy successes, and where greedy fails, the branches that succeed."""
+    states = table["init_index"].n_unique()
+    failed = table.filter(~pl.col("greedy_success"))
+    branches = int((failed["K"] * failed["rescued"].is_not_null()).sum())
+    return (f"greedy {states - failed['init_index'].n_unique()}/{states} successes; where greedy fails, "
+            f"{int(failed['rescued'].sum() or 0)}/{branches} candidate branches succeed "
+            f"({(failed['rescued'] > 0).sum()}/{failed.height} replans with at least one)")

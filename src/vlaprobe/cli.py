@@ -116,10 +116,17 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_rescue(args: argparse.Namespace) -> int:
+def _write_and_print(table, out: str) -> None:
+    """A result table to CSV at ``out``, and all of its rows to stdout."""
     import polars as pl
 
-    from .calibration import rescue_table
+    table.write_csv(out)
+    with pl.Config(tbl_rows=200):
+        print(table)
+
+
+def _cmd_rescue(args: argparse.Namespace) -> int:
+    from .calibration import rescue_summary, rescue_table
     from .config import policy_options
 
     cfg = load_config(args.config)
@@ -131,13 +138,8 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
     points = "phases" if args.points == ["phases"] else [float(p) for p in args.points]
     table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=points,
                          seed=args.seed, max_steps=cfg["online"]["max_steps"], policy=cfg["policy"]["name"], **opts)
-    table.write_csv(args.out)
-    with pl.Config(tbl_rows=200):
-        print(table)
-    failed = table.filter(~pl.col("greedy_success"))
-    print(f"greedy {table['init_index'].n_unique() - failed['init_index'].n_unique()}/{table['init_index'].n_unique()}"
-          f" successes; where greedy fails, {int(failed['rescued'].sum() or 0)}/{failed.height * args.K} "
-          f"candidate branches succeed ({(failed['rescued'] > 0).sum()}/{failed.height} replans with at least one)")
+    _write_and_print(table, args.out)
+    print(rescue_summary(table))
     return 0
 
 
@@ -154,10 +156,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
               for t in tasks]
     import polars as pl
 
-    table = pl.concat(frames)
-    table.write_csv(args.out)
-    with pl.Config(tbl_rows=200):
-        print(table)
+    _write_and_print(pl.concat(frames), args.out)
     return 0
 
 
