@@ -57,6 +57,17 @@ properties:
         default: {}
         additionalProperties: {type: number, minimum: 0}
         description: Per-task temperature overrides (task name -> temperature).
+      model: {type: string, description: "VLA policies (pi05): a local LeRobot checkpoint directory or a model id in the local HF cache."}
+      device: {type: string, description: "VLA policies: torch device (cpu, cuda, cuda:1); cuda makes its jobs ask for a GPU."}
+      cameras:
+        type: array
+        minItems: 1
+        items: {type: string}
+        description: "VLA policies: env cameras in the order of the policy's image features (default [agentview])."
+      tokenizer: {type: string, description: "VLA policies: a local tokenizer directory replacing the checkpoint's."}
+      num_inference_steps: {type: integer, minimum: 1, description: "VLA policies: flow-matching steps (else the checkpoint's)."}
+      revision: {type: string}
+      allow_random_weights: {type: boolean, description: "VLA policies: accept a checkpoint whose weights did not load (tests only)."}
   rollouts:
     type: object
     additionalProperties: false

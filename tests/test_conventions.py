@@ -8,6 +8,8 @@ import tomllib
 
 import yaml
 
+from vlaprobe.config import conda_env
+
 RULE = re.compile(r"^(\s*)rule(?: (\w+))?:\s*$")
 
 
@@ -27,14 +29,18 @@ def rule_blocks(text: str) -> list[tuple[str, str]]:
 def test_every_rule_logs_benchmarks_and_declares_its_resources(root):
     rules = [r for p in sorted((root / "workflow" / "rules").glob("*.smk")) for r in rule_blocks(p.read_text())]
     assert len(rules) >= 12
-    envs = set()
+    envs, names = set(), set()
     for name, body in rules:
         for directive in ("log:", "benchmark:", "threads:", "resources:", "conda:"):
             assert f"\n    {directive}" in f"\n{body}" or f"\n        {directive}" in f"\n{body}", (name, directive)
         res = body.split("resources:", 1)[1]
         assert "mem_mb=" in res and "runtime=" in res, name
         envs |= set(re.findall(r'conda:\s*\n\s*"([^"]+)"', body))
+        names |= set(re.findall(r"conda:\s*\n\s*([A-Z_]+)", body))
     assert envs == {"../../envs/base.yaml"}
+    # Rules that may run a VLA take their environment from config.conda_env (base or vla) via common.smk.
+    assert names == {"POLICY_ENV", "ONLINE_ENV"} | {"BACKBONE_ENVS"}, names
+    envs |= {conda_env("scripted_expert"), conda_env("pi05")}
     for env in envs:
         assert (root / "workflow" / "rules" / env).resolve().is_file()
 

@@ -129,13 +129,34 @@ def tasks_of(cfg: dict) -> list[str]:
 
 
 def policy_options(cfg: dict, task: str) -> dict[str, Any]:
-    """Constructor options of the configured policy for ``task`` (per-task temperature applied)."""
+    """Constructor options of the configured policy for ``task`` (per-task temperature applied): the
+    ``policy`` keys that this policy's config dataclass has (the scripted expert's knobs are not a VLA's)."""
+    from .policies import policy_option_names
+
     p = dict(cfg["policy"])
-    p.pop("name")
+    name = p.pop("name")
     overrides = p.pop("task_temperature")
     if task in overrides:
         p["temperature"] = overrides[task]
-    return p
+    names = policy_option_names(name)
+    return {k: v for k, v in p.items() if k in names}
+
+
+def is_vla(kind: str) -> bool:
+    """Whether a policy name or backbone kind runs a LeRobot VLA (the `vla` extra and envs/vla.yaml)."""
+    from .policies import VLA_KINDS
+
+    return kind in VLA_KINDS
+
+
+def conda_env(*kinds: str) -> str:
+    """The environment file (relative to a rule file) that jobs running these policies/backbones need."""
+    return "../../envs/vla.yaml" if any(is_vla(k) for k in kinds) else "../../envs/base.yaml"
+
+
+def policy_gpus(cfg: dict) -> int:
+    """``gpu`` resource of a job that runs the configured policy: 1 for a VLA on a CUDA device."""
+    return int(is_vla(cfg["policy"]["name"]) and str(cfg["policy"].get("device", "cpu")).startswith("cuda"))
 
 
 def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
@@ -275,10 +296,18 @@ def online_probe(cfg: dict) -> dict[str, Any]:
 
 
 def online_gpus(cfg: dict) -> int:
-    """``gpu`` resource of an online job: the scoring probe's backbone on CUDA needs one."""
+    """``gpu`` resource of an online job: a VLA policy or the scoring probe's backbone on CUDA needs one."""
     if not probe_backbones(cfg):
-        return 0
-    return backbone_gpus(backbone_entry(cfg, online_probe(cfg)["backbone"]))
+        return policy_gpus(cfg)
+    return max(policy_gpus(cfg), backbone_gpus(backbone_entry(cfg, online_probe(cfg)["backbone"])))
+
+
+def online_env(cfg: dict) -> str:
+    """The environment file of online jobs: the VLA one where the policy or the scoring backbone is a VLA."""
+    kinds = [cfg["policy"]["name"]]
+    if probe_backbones(cfg):
+        kinds.append(backbone_entry(cfg, online_probe(cfg)["backbone"])["kind"])
+    return conda_env(*kinds)
 
 
 def check_online(cfg: dict) -> None:

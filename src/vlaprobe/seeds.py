@@ -16,6 +16,8 @@ import numpy as np
 STREAM_PERCEPTION = 1
 STREAM_ROLLOUT_CHUNK = 2
 STREAM_CANDIDATE = 3
+STREAM_RANDOM_CHOICE = 4  # the random strategy's pick among K candidates
+STREAM_GREEDY_NOISE = 5  # a VLA's standard decode: its flow-matching noise per (episode, step)
 
 
 def name_key(name: str) -> int:

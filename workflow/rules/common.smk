@@ -6,7 +6,9 @@ from vlaprobe.config import (
     backbone_gpu_counts,
     backbone_layers,
     backbone_thread_counts,
+    conda_env,
     goal_swap_backbones,
+    online_env,
     online_gpus,
     online_job,
     online_probe,
@@ -14,6 +16,7 @@ from vlaprobe.config import (
     probe_backbones,
     probe_info,
     probe_settings,
+    policy_gpus,
     rollout_job,
     suite_instructions,
     tasks_of,
@@ -32,6 +35,10 @@ BLOCKS = list(range(config["rollouts"]["blocks"]))
 LAYERS = backbone_layers(config)
 THREADS = backbone_thread_counts(config)
 GPUS = backbone_gpu_counts(config)
+# Environment files: envs/vla.yaml for the jobs that run a LeRobot VLA, envs/base.yaml for the rest.
+POLICY_ENV = conda_env(config["policy"]["name"])
+ONLINE_ENV = online_env(config)
+BACKBONE_ENVS = {b["name"]: conda_env(b["kind"]) for b in config["backbones"]}
 PRIMARY = primary_probe(config) if probe_backbones(config) else None
 
 

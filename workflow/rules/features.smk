@@ -22,7 +22,7 @@ for _name, _layers in LAYERS.items():
         group:
             "features_{suite}_{task}_{block}"
         conda:
-            "../../envs/base.yaml"
+            BACKBONE_ENVS[_name]
         threads: THREADS[_name]
         resources:
             mem_mb=3000,
@@ -58,7 +58,7 @@ for _name in goal_swap_backbones(config):
         group:
             "features_{suite}_{task}_{block}"
         conda:
-            "../../envs/base.yaml"
+            BACKBONE_ENVS[_name]
         threads: THREADS[_name]
         resources:
             mem_mb=3000,

@@ -15,7 +15,7 @@ rule online_episodes:
     group:
         "online_{family}_{server}"
     conda:
-        "../../envs/base.yaml"
+        ONLINE_ENV
     threads: config["online"]["threads"]
     resources:
         mem_mb=3000,

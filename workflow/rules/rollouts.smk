@@ -9,11 +9,12 @@ rule rollout_shard:
     benchmark:
         "results/benchmarks/rollouts/{suite}/{task}/block{block}.tsv"
     conda:
-        "../../envs/base.yaml"
+        POLICY_ENV
     threads: 1
     resources:
         mem_mb=3000,
         runtime=60,
+        gpu=policy_gpus(config),
     params:
         job=lambda w: rollout_job(config, w.suite, w.task, int(w.block)),
     script:

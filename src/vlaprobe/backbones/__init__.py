@@ -1,5 +1,5 @@
 """Feature extractors ("backbones") and their registry: the paper's baselines, frozen vision encoders and
-language-conditioned features. A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
+language-conditioned features, and LeRobot VLAs (Pi0.5). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from .baselines import ObjectState, Progress, Proprio, RandomProjection, TaskOne
 from .efficientnet import EfficientNetLite
 from .hf_vision import FAMILIES, HFVisionEncoder, ModelNotFoundError
 from .language import GoalConditioned, InstructionEmbedding
+from .lerobot_vla import VLAFeatures
 
 BACKBONE_KINDS: dict[str, type] = {
     "proprio": Proprio,
@@ -22,6 +23,7 @@ BACKBONE_KINDS: dict[str, type] = {
     **{family: HFVisionEncoder for family in FAMILIES},
     "minilm": InstructionEmbedding,
     "goal_conditioned": GoalConditioned,
+    "pi05": VLAFeatures,
 }
 
 

@@ -12,8 +12,13 @@ from ..backbones import make_backbone
 from ..probes import load_probe
 from ..rollouts import encode_png
 
-# Observation fields a backbone can read online; progress and time-to-go need the episode's length.
+# Observation fields a backbone can read online (plus ``image_<camera>`` for further cameras); progress and
+# time-to-go need the episode's length.
 ONLINE_COLUMNS = {"image", "proprio", "object_state", "instruction", "suite", "task"}
+
+
+def online_column(column: str) -> bool:
+    return column in ONLINE_COLUMNS or column.startswith("image_")
 
 
 def observation_frames(columns, observations: list[dict[str, Any]], camera: str,
@@ -21,8 +26,9 @@ def observation_frames(columns, observations: list[dict[str, Any]], camera: str,
     """Observations as rollout-style frame rows with the given columns (PNG images, float32 lists)."""
     cols: dict[str, Any] = {}
     for c in columns:
-        if c == "image":
-            cols[c] = pa.array([encode_png(o["images"][camera]) for o in observations], pa.binary())
+        if c == "image" or c.startswith("image_"):
+            cam = camera if c == "image" else c[len("image_"):]
+            cols[c] = pa.array([encode_png(o["images"][cam]) for o in observations], pa.binary())
         elif c in ("proprio", "object_state"):
             cols[c] = pa.array([np.asarray(o[c], np.float32) for o in observations], pa.list_(pa.float32()))
         else:
@@ -40,7 +46,7 @@ class ProbeScorer:
     def __init__(self, backbone: dict[str, Any], layer: str, probe_path: str, suite: str, task: str,
                  instruction: str, camera: str = "agentview", threads: int = 1):
         self.backbone = make_backbone(backbone)
-        unknown = set(self.backbone.columns) - ONLINE_COLUMNS
+        unknown = [c for c in self.backbone.columns if not online_column(c)]
         if unknown:
             raise ValueError(f"backbone {self.backbone.spec.name!r} reads {sorted(unknown)}, which an online "
                              f"observation does not have; choose another probe for selection")

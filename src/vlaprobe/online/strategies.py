@@ -18,9 +18,6 @@ import numpy as np
 
 from .. import seeds
 
-STREAM_RANDOM_CHOICE = 4
-
-
 def zscore(v: np.ndarray) -> np.ndarray:
     """Standardize within the candidate set; a set with no spread maps to zeros (it cannot rank)."""
     v = np.asarray(v, np.float64)
@@ -59,9 +56,12 @@ class Greedy:
 
 
 def sample_candidates(policy, obs, ep_seed: int, r: int, K: int, h: int) -> list[np.ndarray]:
-    """K candidate prefixes, candidate k drawn from the generator of (episode seed, replan r, k)."""
-    return [np.asarray(policy.sample_chunk(obs, seeds.generator(seeds.candidate_seed(ep_seed, r, k))),
-                       np.float32)[:h] for k in range(K)]
+    """K candidate prefixes, candidate k drawn from the generator of (episode seed, replan r, k); in one
+    batched call where the policy has ``sample_chunks`` (the VLAs), else K calls of ``sample_chunk``."""
+    rngs = [seeds.generator(seeds.candidate_seed(ep_seed, r, k)) for k in range(K)]
+    if hasattr(policy, "sample_chunks"):
+        return [np.asarray(c, np.float32)[:h] for c in policy.sample_chunks(obs, rngs)]
+    return [np.asarray(policy.sample_chunk(obs, rng), np.float32)[:h] for rng in rngs]
 
 
 class RandomChoice:
@@ -73,7 +73,7 @@ class RandomChoice:
     def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None) -> Replan:
         t0 = time.perf_counter()
         cands = sample_candidates(policy, obs, ep_seed, r, K, h)
-        k = int(seeds.generator(ep_seed, STREAM_RANDOM_CHOICE, r).integers(K))
+        k = int(seeds.generator(ep_seed, seeds.STREAM_RANDOM_CHOICE, r).integers(K))
         return Replan(prefix=cands[k], chosen=k, times={"policy_s": time.perf_counter() - t0})
 
 

@@ -1,0 +1,69 @@
+"""Frozen features of a LeRobot VLA (Pi0.5) through its own model and pre-processing (the ``vla`` extra).
+
+Layers: ``vision`` (the SigLIP tower's patch tokens before the projector, mean-pooled, one block per
+camera, concatenated in the policy's camera order), ``vlm.N`` (the residual stream after VLM layer N of the
+prefix pass over images, instruction and discretised state; ``vlm.0`` is the input embedding) and
+``vlm_final`` (the VLM's normed final output, the paper's ``vlm_final_output``). VLM layers are pooled as
+the mean over valid prefix tokens: image tokens of present cameras and the instruction's non-padding tokens.
+The prefix pass does not depend on the action noise, so features are deterministic.
+
+Frames supply the cameras: the rollouts' first camera is the ``image`` column and must be the policy's
+first camera (``cameras[0]``); later cameras come from ``image_<camera>`` columns. The state is the first 8
+entries of ``proprio``.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pyarrow as pa
+
+from .base import BackboneSpec, TorchEncoder, check_options
+
+_LAYER = re.compile(r"^(vision|vlm_final|vlm\.(\d+))$")
+
+
+class VLAFeatures(TorchEncoder):
+    """Features of a LeRobot VLA; the model is shared with the online policy of the same config."""
+
+    def __init__(self, spec: BackboneSpec):
+        from ..policies.lerobot_vla import VLAConfig
+
+        check_options(spec, ("model", "layers", "cameras", "tokenizer", "revision", "allow_random_weights"))
+        self.spec = spec
+        self.layers = tuple(spec.options.get("layers", ("vlm_final",)))
+        bad = [la for la in self.layers if not _LAYER.match(str(la))]
+        if bad or not self.layers:
+            raise ValueError(f"backbone {spec.name!r}: layers must be 'vision', 'vlm_final' or 'vlm.N', got {bad or 'none'}")
+        self.cfg = VLAConfig(kind=spec.kind, model=str(spec.options.get("model") or ""), device=self.device,
+                             cameras=tuple(spec.options.get("cameras", ("agentview",))),
+                             tokenizer=spec.options.get("tokenizer"), revision=spec.options.get("revision"),
+                             allow_random_weights=bool(spec.options.get("allow_random_weights", False)))
+        self.columns = ("image", "proprio", "instruction", *(f"image_{c}" for c in self.cfg.cameras[1:]))
+        self._vla = None
+
+    def load(self):
+        if self._vla is None:
+            from ..policies.lerobot_vla import load_vla
+
+            vla = load_vla(self.cfg)
+            depth = vla.vlm_depth()
+            for layer in self.layers:
+                m = _LAYER.match(layer)
+                if m.group(2) is not None and not 0 <= int(m.group(2)) < depth:
+                    raise ValueError(f"backbone {self.spec.name!r}: {layer} out of range: vlm.0..vlm.{depth - 1} "
+                                     f"(vlm_final is the normed output after layer {depth - 1})")
+            self._vla = vla
+        return self._vla
+
+    def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
+        from ..rollouts import decode_png
+
+        vla = self.load()
+        cols = {cam: ("image" if i == 0 else f"image_{cam}") for i, cam in enumerate(self.cfg.cameras)}
+        decoded = {cam: [decode_png(b) for b in frames.column(col).to_pylist()] for cam, col in cols.items()}
+        images = [{cam: decoded[cam][i] for cam in cols} for i in range(frames.num_rows)]
+        states = np.asarray(frames.column("proprio").to_pylist(), np.float32)
+        batch = vla.batch(images, states, frames.column("instruction").to_pylist())
+        return vla.features(batch, self.layers)
