@@ -57,7 +57,7 @@ properties:
         default: {}
         additionalProperties: {type: number, minimum: 0}
         description: Per-task temperature overrides (task name -> temperature).
-      model: {type: string, description: "VLA policies (pi05): a local LeRobot checkpoint directory or a model id in the local HF cache."}
+      model: {type: string, description: "VLA policies (pi05, smolvla): a local LeRobot checkpoint directory or a model id in the local HF cache."}
       device: {type: string, description: "VLA policies: torch device (cpu, cuda, cuda:1); cuda makes its jobs ask for a GPU."}
       cameras:
         type: array
@@ -65,6 +65,7 @@ properties:
         items: {type: string}
         description: "VLA policies: env cameras in the order of the policy's image features (default [agentview])."
       tokenizer: {type: string, description: "VLA policies: a local tokenizer directory replacing the checkpoint's."}
+      vlm: {type: string, description: "SmolVLA: a local SmolVLM directory replacing the checkpoint's vlm_model_name."}
       num_inference_steps: {type: integer, minimum: 1, description: "VLA policies: flow-matching steps (else the checkpoint's)."}
       revision: {type: string}
       allow_random_weights: {type: boolean, description: "VLA policies: accept a checkpoint whose weights did not load (tests only)."}

@@ -1,5 +1,6 @@
-"""The real LeRobot Pi0.5 code on a tiny random checkpoint built locally: loading and its refusals, seeded and
-batched chunk sampling, every feature layer, and one value-guided online episode on LIBERO.
+"""The real LeRobot Pi0.5 and SmolVLA code on tiny random checkpoints built locally: loading and its refusals,
+seeded and batched chunk sampling, every feature layer against LeRobot's own prefix pass, feature shards of a
+real rollout, and one value-guided Pi0.5 online episode on LIBERO.
 
 Runs in the `vla` environment (Python >= 3.12, `pip install -e '.[vla,test]'`); skipped where LeRobot is not
 installed, unless VLAPROBE_REQUIRE_VLA=1 (CI's second environment), where a missing LeRobot fails.
@@ -17,7 +18,7 @@ import pytest
 if os.environ.get("VLAPROBE_REQUIRE_VLA") != "1":
     pytest.importorskip("lerobot", reason="the `vla` extra (LeRobot 0.6.1, Python >= 3.12) is not installed")
 
-from vla_tiny import DEPTH, WIDTH, build_tiny_pi05, tiny_pi05_arch  # noqa: E402
+from vla_tiny import DEPTH, WIDTH, build_tiny_pi05, build_tiny_smolvla, tiny_pi05_arch  # noqa: E402
 
 from vlaprobe import seeds  # noqa: E402
 from vlaprobe.backbones import ModelNotFoundError, make_backbone  # noqa: E402
@@ -28,11 +29,27 @@ TASK = "open_the_middle_drawer_of_the_cabinet"
 CAMS = ["agentview", "robot0_eye_in_hand"]
 
 
+BUILDERS = {"pi05": build_tiny_pi05, "smolvla": build_tiny_smolvla}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def tiny_arch():
+    """Pi0.5's tiny architecture stays patched while its checkpoints are built and loaded."""
+    with tiny_pi05_arch():
+        yield
+
+
+@pytest.fixture(scope="module", params=sorted(BUILDERS))
+def tiny(request, tmp_path_factory):
+    """(kind, directory) of a tiny random checkpoint with two cameras."""
+    kind = request.param
+    return kind, BUILDERS[kind](tmp_path_factory.mktemp(kind) / f"tiny_{kind}", cameras=2)
+
+
 @pytest.fixture(scope="module")
 def tiny_dir(tmp_path_factory):
-    """A tiny random Pi0.5 checkpoint with two cameras; the tiny architecture stays patched while loading."""
-    with tiny_pi05_arch():
-        yield build_tiny_pi05(tmp_path_factory.mktemp("pi05") / "tiny_pi05", cameras=2)
+    """The tiny Pi0.5 of the online test."""
+    return build_tiny_pi05(tmp_path_factory.mktemp("pi05_online") / "tiny_pi05", cameras=2)
 
 
 @pytest.fixture(scope="module")
@@ -41,16 +58,12 @@ def obs(env_factory):
     return env.reset(0, 7)
 
 
-def policy(tiny_dir, cameras=CAMS):
-    p = make_policy("pi05", TASK, model=str(tiny_dir), cameras=cameras)
-    p.reset(EpisodeContext("libero_goal", TASK, "open the middle drawer of the cabinet", 0, 123))
-    return p
-
-
-def test_chunks_are_seeded_explicit_and_batched(tiny_dir, obs):
+def test_chunks_are_seeded_explicit_and_batched(tiny, obs):
     import torch
 
-    p = policy(tiny_dir)
+    kind, directory = tiny
+    p = make_policy(kind, TASK, model=str(directory), cameras=CAMS)
+    p.reset(EpisodeContext("libero_goal", TASK, "open the middle drawer of the cabinet", 0, 123))
     torch.manual_seed(0)
     a = p.sample_chunk(obs, seeds.generator(1))
     torch.manual_seed(1)  # the noise comes from the given generator, never from torch's global RNG
@@ -66,18 +79,20 @@ def test_chunks_are_seeded_explicit_and_batched(tiny_dir, obs):
     assert len({round(float(x[0, 0]), 6) for x in batched}) == 4  # four distinct candidates
     g = p.greedy_chunk(obs)
     assert np.array_equal(g, p.greedy_chunk(obs))  # the standard decode is reproducible per (episode, step)
-    # The unnormalised actions are the post-processor's: quantile bounds [-1, 1] map model outputs linearly.
+    # A chunk is LeRobot's own decode of exactly that noise, unnormalised by the checkpoint's post-processor.
     vla = load_vla(p.cfg)
     raw = vla.policy.predict_action_chunk(vla.batch([obs["images"]], obs["state"][None], [obs["instruction"]]),
                                           noise=torch.as_tensor(vla.noise(seeds.generator(1)))[None])
-    np.testing.assert_allclose(a, raw[0].numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a, vla.post(raw)[0].numpy(), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(a, p.sample_chunks(obs, [seeds.generator(1)], temperature=0.5)[0])
 
 
-def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny_dir, obs):
+def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny, obs):
     import torch
 
+    kind, directory = tiny
     layers = ["vision", "vlm.0", f"vlm.{DEPTH - 1}", "vlm_final"]
-    bb = make_backbone({"name": "pi05_tiny", "kind": "pi05", "model": str(tiny_dir), "layers": layers,
+    bb = make_backbone({"name": f"{kind}_tiny", "kind": kind, "model": str(directory), "layers": layers,
                         "cameras": CAMS})
     assert bb.columns == ("image", "proprio", "instruction", "image_robot0_eye_in_hand")
     vla = bb.load()
@@ -89,14 +104,24 @@ def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny_dir, obs):
     assert np.allclose(feats["vision"][0], feats["vision"][1])
     assert not np.allclose(feats["vlm_final"][0], feats["vlm_final"][1])
 
-    # Reference: the inputs of each VLM layer during LeRobot's own action sampling (its prefix pass).
-    lm = vla.policy.model.paligemma_with_expert.paligemma.model.language_model
+    # Reference: the inputs of each VLM layer during LeRobot's own action sampling (its prefix pass), pooled
+    # over the valid tokens of LeRobot's own prefix embedding.
+    model = vla.policy.model
+    tokens, masks = batch["observation.language.tokens"], batch["observation.language.attention_mask"]
+    if kind == "pi05":
+        lm = model.paligemma_with_expert.paligemma.model.language_model
+        pad = model.embed_prefix(*vla.policy._preprocess_images(batch), tokens, masks)[1]
+    else:
+        lm = model.vlm_with_expert.get_vlm_model().text_model
+        pad = model.embed_prefix(*vla.policy.prepare_images(batch), tokens, masks,
+                                 state=vla.policy.prepare_state(batch))[1]
     seen: dict[int, torch.Tensor] = {}
 
     def keep(i):
         def hook(module, inputs, output):  # the first call is the prefix pass; returns None: output unchanged
             if i not in seen:
-                seen[i] = (output[0] if i < 0 else inputs[0]).detach().clone()
+                value = inputs[0] if i >= 0 else output[0] if isinstance(output, tuple) else output  # Pi0.5: (x, gate)
+                seen[i] = value.detach().clone()
         return hook
 
     hooks = [lm.layers[i].input_layernorm.register_forward_hook(keep(i)) for i in range(DEPTH)]
@@ -106,20 +131,20 @@ def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny_dir, obs):
     finally:
         for h in hooks:
             h.remove()
-    pad = torch.cat([torch.ones(2, 16 * 2, dtype=torch.bool), batch["observation.language.attention_mask"]], dim=1)
     w = pad.unsqueeze(-1).float()
     pool = lambda h: ((h.float() * w).sum(1) / w.sum(1)).numpy()  # noqa: E731
     np.testing.assert_allclose(feats["vlm.0"], pool(seen[0]), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(feats[f"vlm.{DEPTH - 1}"], pool(seen[DEPTH - 1]), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(feats["vlm_final"], pool(seen[-1]), rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="out of range"):
-        make_backbone({"name": "x", "kind": "pi05", "model": str(tiny_dir), "layers": [f"vlm.{DEPTH}"]}).load()
+        make_backbone({"name": "x", "kind": kind, "model": str(directory), "layers": [f"vlm.{DEPTH}"]}).load()
 
 
-def test_feature_shard_of_a_real_rollout(tiny_dir, rollout, tmp_path):
+def test_feature_shard_of_a_real_rollout(tiny, rollout, tmp_path):
     from vlaprobe.features import run_feature_shard
 
-    entry = {"name": "pi05_tiny", "kind": "pi05", "model": str(tiny_dir), "layers": ["vision", "vlm_final"]}
+    kind, directory = tiny
+    entry = {"name": f"{kind}_tiny", "kind": kind, "model": str(directory), "layers": ["vision", "vlm_final"]}
     outs = {la: str(tmp_path / f"{la}.parquet") for la in entry["layers"]}
     run_feature_shard(entry, str(rollout), outs, batch_size=5)
     n = pq.read_metadata(rollout).num_rows
@@ -132,21 +157,31 @@ def test_feature_shard_of_a_real_rollout(tiny_dir, rollout, tmp_path):
                                np.stack(shard["feature"].to_numpy()), rtol=1e-4, atol=1e-5)
 
 
-def test_loading_never_downloads_and_refuses_random_weights(tiny_dir, tmp_path):
+def test_loading_never_downloads_and_refuses_random_weights(tiny, tmp_path):
     import shutil
 
+    from safetensors.torch import load_file, save_file
+
+    kind, directory = tiny
     with pytest.raises(ModelNotFoundError, match="no LeRobot checkpoint"):
-        load_vla(VLAConfig(kind="pi05", model=str(tmp_path / "absent")))
+        load_vla(VLAConfig(kind=kind, model=str(tmp_path / "absent")))
     with pytest.raises(ModelNotFoundError, match="never downloads"):
-        load_vla(VLAConfig(kind="pi05", model="lerobot/pi05_libero_not_cached"))
-    broken = tmp_path / "no_weights"
-    shutil.copytree(tiny_dir, broken)
-    (broken / "model.safetensors").unlink()
+        load_vla(VLAConfig(kind=kind, model=f"lerobot/{kind}_libero_not_cached"))
+    no_file = tmp_path / "no_weights"
+    shutil.copytree(directory, no_file)
+    (no_file / "model.safetensors").unlink()
     with pytest.raises(RandomWeightsError, match="refusing a randomly initialised model"):
-        load_vla(VLAConfig(kind="pi05", model=str(broken)))
-    assert load_vla(VLAConfig(kind="pi05", model=str(broken), allow_random_weights=True)).chunk_size == 10
+        load_vla(VLAConfig(kind=kind, model=str(no_file)))
+    assert load_vla(VLAConfig(kind=kind, model=str(no_file), allow_random_weights=True)).chunk_size == 10
+    partial = tmp_path / "partial"  # a checkpoint lacking one tensor would load partly random
+    shutil.copytree(directory, partial)
+    state = load_file(partial / "model.safetensors")
+    state.pop(sorted(k for k in state if "action_out_proj" in k)[0])
+    save_file(state, partial / "model.safetensors")
+    with pytest.raises(RandomWeightsError, match="did not load"):
+        load_vla(VLAConfig(kind=kind, model=str(partial)))
     with pytest.raises(ValueError, match="2 image features"):
-        load_vla(VLAConfig(kind="pi05", model=str(tiny_dir), cameras=("a", "b", "c")))
+        load_vla(VLAConfig(kind=kind, model=str(directory), cameras=("a", "b", "c")))
 
 
 def test_value_guided_online_episode_with_pi05(tiny_dir, rollout, tmp_path):

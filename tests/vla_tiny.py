@@ -1,9 +1,12 @@
-"""Tiny randomly initialised Pi0.5 checkpoints built locally, for the VLA tests (no hub, seconds on a CPU).
+"""Tiny randomly initialised Pi0.5 and SmolVLA checkpoints built locally, for the VLA tests (no hub, seconds
+on a CPU).
 
 LeRobot's Pi0.5 builds its PaliGemma and action expert from fixed variant tables (``get_gemma_config``) and a
-SigLIP so400m vision config; :func:`tiny_pi05_arch` patches both to a few thousand-wide layers while every
+SigLIP so400m vision config; :func:`tiny_pi05_arch` patches both to a few dozen-wide layers while every
 other line of LeRobot's model, processors and loader runs unchanged. It must stay active while such a
 checkpoint is loaded (the loader rebuilds the architecture from the variant names in config.json).
+SmolVLA builds its VLM from a SmolVLM directory (``vlm_model_name``): :func:`build_tiny_smolvla` writes a
+tiny SmolVLM config, weights and processor beside the policy, so nothing needs patching.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from unittest import mock
 
 import numpy as np
 
-WIDTH, DEPTH = 32, 3
+WIDTH, DEPTH = 32, 3  # both tiny VLMs: hidden width and number of layers
 INSTRUCTION_WORDS = ("task state action put the bowl on stove open middle top drawer of cabinet wine bottle and "
                      "inside push plate to front cream cheese in turn rack").split()
 
@@ -37,20 +40,44 @@ def tiny_pi05_arch():
         yield
 
 
-def word_tokenizer(directory: Path) -> Path:
+# SmolVLM's processor and SmolVLA read these from the tokenizer (``tokenizer.fake_image_token_id``, ...).
+SMOLVLM_SPECIAL = {"fake_image_token": "<fake_token_around_image>", "image_token": "<image>",
+                   "global_image_token": "<global-img>", "end_of_utterance_token": "<end_of_utterance>"}
+
+
+def word_tokenizer(extra: dict[str, str] | None = None):
     """A word-level tokenizer over the LIBERO-Goal instruction words, the 256 state bins and punctuation."""
     from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
     from transformers import PreTrainedTokenizerFast
 
     vocab = {"<pad>": 0, "<unk>": 1, "<bos>": 2, "<eos>": 3}
-    for w in (*INSTRUCTION_WORDS, *map(str, range(256)), ",", ":", ";"):
+    for w in (*(extra or {}).values(), *INSTRUCTION_WORDS, *map(str, range(256)), ",", ":", ";"):
         vocab.setdefault(w, len(vocab))
     tok = Tokenizer(models.WordLevel(vocab, unk_token="<unk>"))
     tok.normalizer = normalizers.Lowercase()
     tok.pre_tokenizer = pre_tokenizers.Sequence([pre_tokenizers.WhitespaceSplit(), pre_tokenizers.Punctuation()])
-    PreTrainedTokenizerFast(tokenizer_object=tok, pad_token="<pad>", unk_token="<unk>", bos_token="<bos>",
-                            eos_token="<eos>").save_pretrained(directory)
-    return directory
+    return PreTrainedTokenizerFast(tokenizer_object=tok, pad_token="<pad>", unk_token="<unk>", bos_token="<bos>",
+                                   eos_token="<eos>", extra_special_tokens=extra or {})
+
+
+def quantile_stats() -> dict:
+    """Normalisation statistics of LIBERO-like state and action ranges (every field LeRobot may ask for)."""
+    def q(lo, hi):
+        lo, hi = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+        return {"q01": lo, "q99": hi, "min": lo, "max": hi, "mean": (lo + hi) / 2, "std": (hi - lo) / 4}
+
+    return {"observation.state": q([-0.3, -0.3, 0.8, -3.2, -3.2, -3.2, -0.01, -0.05],
+                                   [0.3, 0.3, 1.3, 3.2, 3.2, 3.2, 0.05, 0.01]),
+            "action": q([-1.0] * 7, [1.0] * 7)}
+
+
+def _features(cameras: int, size: int) -> dict:
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    images = {f"observation.images.image{'' if i == 0 else i + 1}": PolicyFeature(FeatureType.VISUAL, (3, size, size))
+              for i in range(cameras)}
+    return {"input_features": {**images, "observation.state": PolicyFeature(FeatureType.STATE, (8,))},
+            "output_features": {"action": PolicyFeature(FeatureType.ACTION, (7,))}}
 
 
 def build_tiny_pi05(directory: Path, cameras: int = 2, chunk_size: int = 10, seed: int = 0) -> Path:
@@ -58,34 +85,57 @@ def build_tiny_pi05(directory: Path, cameras: int = 2, chunk_size: int = 10, see
     quantile statistics of LIBERO-like state and action ranges, and a local tokenizer. Call inside
     :func:`tiny_pi05_arch`."""
     import torch
-    from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot.policies.factory import make_pre_post_processors
     from lerobot.policies.pi05 import PI05Config, PI05Policy
     import lerobot.policies.pi05.processor_pi05 as processor
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    tokenizer = word_tokenizer(directory / "tokenizer")
-    images = {f"observation.images.image{'' if i == 0 else i + 1}": PolicyFeature(FeatureType.VISUAL, (3, 56, 56))
-              for i in range(cameras)}
+    tokenizer = directory / "tokenizer"
+    word_tokenizer().save_pretrained(tokenizer)
     cfg = PI05Config(device="cpu", image_resolution=(56, 56), chunk_size=chunk_size, n_action_steps=chunk_size,
-                     num_inference_steps=2, tokenizer_max_length=40,
-                     input_features={**images, "observation.state": PolicyFeature(FeatureType.STATE, (8,))},
-                     output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))})
+                     num_inference_steps=2, tokenizer_max_length=40, **_features(cameras, 56))
     torch.manual_seed(seed)
     PI05Policy(cfg).save_pretrained(directory)
-
-    def quantiles(lo, hi):
-        lo, hi = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
-        return {"q01": lo, "q99": hi, "min": lo, "max": hi, "mean": (lo + hi) / 2, "std": (hi - lo) / 4}
-
-    stats = {"observation.state": quantiles([-0.3, -0.3, 0.8, -3.2, -3.2, -3.2, -0.01, -0.05],
-                                            [0.3, 0.3, 1.3, 3.2, 3.2, 3.2, 0.05, 0.01]),
-             "action": quantiles([-1.0] * 6 + [-1.0], [1.0] * 6 + [1.0])}
-    step = processor.TokenizerProcessorStep
+    step = processor.TokenizerProcessorStep  # the stock one names the hub's PaliGemma tokenizer
     with mock.patch.object(processor, "TokenizerProcessorStep",
                            lambda **kw: step(**{**kw, "tokenizer_name": str(tokenizer)})):
-        pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+        pre, post = make_pre_post_processors(cfg, dataset_stats=quantile_stats())
+    pre.save_pretrained(directory)
+    post.save_pretrained(directory)
+    return directory
+
+
+def build_tiny_smolvla(directory: Path, cameras: int = 2, chunk_size: int = 10, seed: int = 0) -> Path:
+    """Save a tiny random SmolVLA checkpoint and, in ``directory/vlm``, the tiny SmolVLM it is built on
+    (config, weights, processor with SmolVLM's special tokens)."""
+    import torch
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.policies.smolvla import SmolVLAConfig, SmolVLAPolicy
+    from transformers import (SmolVLMConfig, SmolVLMForConditionalGeneration, SmolVLMImageProcessor,
+                              SmolVLMProcessor, SmolVLMVideoProcessor)
+
+    directory = Path(directory)
+    vlm = directory / "vlm"
+    vlm.mkdir(parents=True, exist_ok=True)
+    tok = word_tokenizer(SMOLVLM_SPECIAL)
+    text = {"model_type": "llama", "hidden_size": WIDTH, "intermediate_size": 64, "num_hidden_layers": DEPTH,
+            "num_attention_heads": 4, "num_key_value_heads": 2, "head_dim": 8, "vocab_size": len(tok),
+            "max_position_embeddings": 512}
+    vision = {"hidden_size": 48, "intermediate_size": 64, "num_hidden_layers": 2, "num_attention_heads": 2,
+              "image_size": 64, "patch_size": 8}
+    torch.manual_seed(seed)
+    SmolVLMForConditionalGeneration(SmolVLMConfig(text_config=text, vision_config=vision, scale_factor=2,
+                                                  image_token_id=tok.image_token_id)).save_pretrained(vlm)
+    size = {"longest_edge": 64}
+    SmolVLMProcessor(image_processor=SmolVLMImageProcessor(size=size, max_image_size=size, do_image_splitting=False),
+                     video_processor=SmolVLMVideoProcessor(size=size, max_image_size=size), tokenizer=tok,
+                     image_seq_len=4).save_pretrained(vlm)
+    cfg = SmolVLAConfig(device="cpu", vlm_model_name=str(vlm), load_vlm_weights=False, num_vlm_layers=DEPTH,
+                        resize_imgs_with_padding=(64, 64), chunk_size=chunk_size, n_action_steps=chunk_size,
+                        num_steps=2, **_features(cameras, 64))
+    SmolVLAPolicy(cfg).save_pretrained(directory)
+    pre, post = make_pre_post_processors(cfg, dataset_stats=quantile_stats())
     pre.save_pretrained(directory)
     post.save_pretrained(directory)
     return directory

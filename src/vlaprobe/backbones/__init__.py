@@ -1,5 +1,5 @@
 """Feature extractors ("backbones") and their registry: the paper's baselines, frozen vision encoders and
-language-conditioned features, and LeRobot VLAs (Pi0.5). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
+language-conditioned features, and LeRobot VLAs (Pi0.5, SmolVLA). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ BACKBONE_KINDS: dict[str, type] = {
     "minilm": InstructionEmbedding,
     "goal_conditioned": GoalConditioned,
     "pi05": VLAFeatures,
+    "smolvla": VLAFeatures,
 }
 
 

@@ -1,11 +1,12 @@
-"""Frozen features of a LeRobot VLA (Pi0.5) through its own model and pre-processing (the ``vla`` extra).
+"""Frozen features of a LeRobot VLA (Pi0.5, SmolVLA) through its own model and pre-processing (the ``vla`` extra).
 
-Layers: ``vision`` (the SigLIP tower's patch tokens before the projector, mean-pooled, one block per
-camera, concatenated in the policy's camera order), ``vlm.N`` (the residual stream after VLM layer N of the
-prefix pass over images, instruction and discretised state; ``vlm.0`` is the input embedding) and
-``vlm_final`` (the VLM's normed final output, the paper's ``vlm_final_output``). VLM layers are pooled as
-the mean over valid prefix tokens: image tokens of present cameras and the instruction's non-padding tokens.
-The prefix pass does not depend on the action noise, so features are deterministic.
+Layers: ``vision`` (the vision tower's patch tokens before the projector, mean-pooled, one block per
+camera, concatenated in the policy's camera order), ``vlm.N`` (the residual stream after N VLM layers, i.e.
+the input of layer N, in the policy's own prefix pass; ``vlm.0`` is the input embedding) and ``vlm_final``
+(the VLM's normed final output, the paper's ``vlm_final_output``). The prefix is what the policy's action
+expert attends to: images, the instruction (Pi0.5: with the discretised state), SmolVLA's state token. VLM
+layers are pooled as the mean over its valid tokens (no padding, no empty camera). The prefix pass does not
+depend on the action noise, so features are deterministic.
 
 Frames supply the cameras: the rollouts' first camera is the ``image`` column and must be the policy's
 first camera (``cameras[0]``); later cameras come from ``image_<camera>`` columns. The state is the first 8
@@ -30,7 +31,7 @@ class VLAFeatures(TorchEncoder):
     def __init__(self, spec: BackboneSpec):
         from ..policies.lerobot_vla import VLAConfig
 
-        check_options(spec, ("model", "layers", "cameras", "tokenizer", "revision", "allow_random_weights"))
+        check_options(spec, ("model", "layers", "cameras", "tokenizer", "vlm", "revision", "allow_random_weights"))
         self.spec = spec
         self.layers = tuple(spec.options.get("layers", ("vlm_final",)))
         bad = [la for la in self.layers if not _LAYER.match(str(la))]
@@ -38,7 +39,8 @@ class VLAFeatures(TorchEncoder):
             raise ValueError(f"backbone {spec.name!r}: layers must be 'vision', 'vlm_final' or 'vlm.N', got {bad or 'none'}")
         self.cfg = VLAConfig(kind=spec.kind, model=str(spec.options.get("model") or ""), device=self.device,
                              cameras=tuple(spec.options.get("cameras", ("agentview",))),
-                             tokenizer=spec.options.get("tokenizer"), revision=spec.options.get("revision"),
+                             tokenizer=spec.options.get("tokenizer"), vlm=spec.options.get("vlm"),
+                             revision=spec.options.get("revision"),
                              allow_random_weights=bool(spec.options.get("allow_random_weights", False)))
         self.columns = ("image", "proprio", "instruction", *(f"image_{c}" for c in self.cfg.cameras[1:]))
         self._vla = None

@@ -1,10 +1,12 @@
-"""Pi0.5 (and SmolVLA) through LeRobot 0.6.1, the ``vla`` extra: one loaded model serves as an online policy
+"""Pi0.5 and SmolVLA through LeRobot 0.6.1, the ``vla`` extra: one loaded model serves as an online policy
 (:class:`VLAPolicy`) and as a feature extractor (``backbones.lerobot_vla``).
 
 Loading goes through LeRobot's own ``from_pretrained`` and its saved pre/post-processor pipelines (LIBERO
 image keys, the tokenizer, quantile normalisation), from a local directory or the local Hugging Face cache
 only. LeRobot's Pi0.5 loader returns a randomly initialised model when its weights fail to load, printing
-a message only: :func:`load_vla` detects that and refuses, unless ``allow_random_weights`` is set (tests).
+a message only, and its generic loader (SmolVLA) loads non-strictly: :func:`load_vla` loads strictly, detects
+both and refuses, unless ``allow_random_weights`` is set (tests). SmolVLA also builds its VLM from
+``vlm_model_name`` (config and processor files): option ``vlm`` points it at a local SmolVLM directory.
 
 Observations follow the env's conventions, which are LeRobot's for LIBERO: images already rotated 180
 degrees, the 8-d state (eef position, axis-angle, two gripper joints). ``cameras`` lists the env cameras in
@@ -29,9 +31,57 @@ from .base import EpisodeContext
 
 log = logging.getLogger(__name__)
 
-# kind -> (LeRobot module, policy class)
-VLA_KINDS: dict[str, tuple[str, str]] = {
-    "pi05": ("lerobot.policies.pi05", "PI05Policy"),
+@dataclass(frozen=True)
+class VLAKind:
+    """Where one LeRobot VLA keeps the parts vlaprobe reads: its policy class, its image preprocessing, its
+    vision tower, its VLM text stack (``layers``, ``norm``) and the prefix pass that fills the VLM's cache."""
+
+    module: str
+    policy_class: str
+
+    def images(self, policy, batch):
+        if self.policy_class == "PI05Policy":
+            return policy._preprocess_images(batch)
+        return policy.prepare_images(batch)
+
+    def vision_tower(self, model):
+        if self.policy_class == "PI05Policy":
+            return model.paligemma_with_expert.paligemma.model.vision_tower
+        return model.vlm_with_expert.get_vlm_model().vision_model
+
+    def text_model(self, model):
+        if self.policy_class == "PI05Policy":
+            return model.paligemma_with_expert.paligemma.model.language_model
+        return model.vlm_with_expert.get_vlm_model().text_model
+
+    def prefix_pass(self, policy, batch, images, img_masks):
+        """Run the VLM over the prefix exactly as the policy's ``sample_actions`` does; returns its pad mask."""
+        import torch
+
+        tokens, masks = batch["observation.language.tokens"], batch["observation.language.attention_mask"]
+        model = policy.model
+        if self.policy_class == "PI05Policy":
+            from lerobot.policies.pi05 import modeling_pi05 as m
+
+            embs, pad, att = model.embed_prefix(images, img_masks, tokens, masks)
+            self.text_model(model).config._attn_implementation = "eager"  # as LeRobot's prefix pass sets it
+            model.paligemma_with_expert.forward(
+                attention_mask=m.prepare_attention_masks_4d(m.make_att_2d_masks(pad, att)),
+                position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None, inputs_embeds=[embs, None],
+                use_cache=True)
+        else:
+            from lerobot.policies.smolvla import modeling_smolvla as m
+
+            embs, pad, att = model.embed_prefix(images, img_masks, tokens, masks, state=policy.prepare_state(batch))
+            model.vlm_with_expert.forward(attention_mask=m.make_att_2d_masks(pad, att),
+                                          position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None,
+                                          inputs_embeds=[embs, None], use_cache=True)
+        return pad
+
+
+VLA_KINDS: dict[str, VLAKind] = {
+    "pi05": VLAKind("lerobot.policies.pi05", "PI05Policy"),
+    "smolvla": VLAKind("lerobot.policies.smolvla", "SmolVLAPolicy"),
 }
 STATE_DIM = 8  # the LIBERO state of openpi/LeRobot, the first 8 entries of the rollouts' proprio
 # Lines LeRobot's Pi0.5 loader prints when it keeps (part of) a random initialisation.
@@ -67,6 +117,7 @@ class VLAConfig:
     device: str = "cpu"
     cameras: tuple[str, ...] = ("agentview",)
     tokenizer: str | None = None          # a local tokenizer directory replacing the checkpoint's
+    vlm: str | None = None                # SmolVLA: a local SmolVLM directory replacing ``vlm_model_name``
     temperature: float = 1.0              # scale of the sampled candidates' noise (greedy keeps 1: the standard decode)
     num_inference_steps: int | None = None
     revision: str | None = None
@@ -104,9 +155,11 @@ def _resolve(cfg: VLAConfig) -> str:
     return cfg.model
 
 
-def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig) -> None:
+def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig, error: Exception | None = None) -> None:
     """Refuse a model that LeRobot left (partly) randomly initialised."""
     problems = [m for m in _RANDOM_WEIGHT_MARKERS if m in printed]
+    if error is not None:
+        problems.append(f"{type(error).__name__}: {str(error).splitlines()[0][:300]}")
     if not problems:
         from safetensors import safe_open
         from transformers.utils import cached_file
@@ -135,19 +188,30 @@ def load_vla(cfg: VLAConfig) -> "LoadedVLA":
     from lerobot.policies.factory import make_pre_post_processors
 
     path = _resolve(cfg)
-    module, cls_name = VLA_KINDS[cfg.kind]
-    cls = getattr(importlib.import_module(module), cls_name)
+    kind = VLA_KINDS[cfg.kind]
+    cls = getattr(importlib.import_module(kind.module), kind.policy_class)
     config = PreTrainedConfig.from_pretrained(path, local_files_only=True, revision=cfg.revision)
     config.device = cfg.device
-    if cfg.num_inference_steps:
-        config.num_inference_steps = int(cfg.num_inference_steps)
+    if cfg.num_inference_steps:  # Pi0.5 calls them num_inference_steps, SmolVLA num_steps
+        setattr(config, "num_inference_steps" if hasattr(config, "num_inference_steps") else "num_steps",
+                int(cfg.num_inference_steps))
+    if cfg.vlm:
+        config.vlm_model_name = str(Path(cfg.vlm).expanduser())
     printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        policy = cls.from_pretrained(path, config=config, local_files_only=True, revision=cfg.revision)
-    _check_loaded(policy, path, printed.getvalue(), cfg)
+    try:
+        with contextlib.redirect_stdout(printed):
+            policy = cls.from_pretrained(path, config=config, local_files_only=True, revision=cfg.revision,
+                                         strict=True)
+    except Exception as exc:  # strict loading: a missing weights file, missing or mismatched tensors
+        _check_loaded(None, path, printed.getvalue(), cfg, exc)  # raises unless random weights are allowed
+        with contextlib.redirect_stdout(io.StringIO()):
+            policy = cls(config).to(cfg.device)
+    else:
+        _check_loaded(policy, path, printed.getvalue(), cfg)
     overrides: dict[str, Any] = {"device_processor": {"device": cfg.device}}
-    if cfg.tokenizer:
-        overrides["tokenizer_processor"] = {"tokenizer_name": str(Path(cfg.tokenizer).expanduser())}
+    tokenizer = cfg.tokenizer or cfg.vlm
+    if tokenizer:
+        overrides["tokenizer_processor"] = {"tokenizer_name": str(Path(tokenizer).expanduser())}
     pre, post = make_pre_post_processors(policy.config, pretrained_path=path, pretrained_revision=cfg.revision,
                                          preprocessor_overrides=overrides)
     return LoadedVLA(cfg, policy.eval(), pre, post)
@@ -205,39 +269,53 @@ class LoadedVLA:
             actions = self.post(actions)
         return actions.float().cpu().numpy()
 
-    def features(self, batch: dict, layers: tuple[str, ...]) -> dict[str, np.ndarray]:
-        """Pooled features per layer (see ``backbones.lerobot_vla``); the prefix pass ignores the action noise."""
-        import torch
-
-        from lerobot.policies.pi05 import modeling_pi05 as m
-
-        model = self.policy.model
-        out: dict[str, np.ndarray] = {}
-        with torch.inference_mode():
-            images, img_masks = self.policy._preprocess_images(batch)
-            if "vision" in layers:  # SigLIP's patch tokens before the projector, mean-pooled, cameras concatenated
-                tower = model.paligemma_with_expert.paligemma.model.vision_tower
-                pooled = [tower(pixel_values=img.float()).last_hidden_state.mean(dim=1)
-                          for img, mask in zip(images[: len(self.image_keys)], img_masks)]
-                out["vision"] = torch.cat(pooled, dim=1).float().cpu().numpy()
-            vlm = [la for la in layers if la != "vision"]
-            if vlm:
-                tokens = batch["observation.language.tokens"]
-                masks = batch["observation.language.attention_mask"]
-                embs, pad, att = model.embed_prefix(images, img_masks, tokens, masks)
-                att4 = m.prepare_attention_masks_4d(m.make_att_2d_masks(pad, att))
-                lm = model.paligemma_with_expert.paligemma.model.language_model
-                lm.config._attn_implementation = "eager"  # as LeRobot's own prefix pass does
-                res = lm.forward(inputs_embeds=embs, attention_mask=att4, position_ids=torch.cumsum(pad, dim=1) - 1,
-                                 output_hidden_states=True)
-                w = pad.unsqueeze(-1).to(torch.float32)  # mean over valid prefix tokens (no padding, no empty camera)
-                for layer in vlm:
-                    h = res.last_hidden_state if layer == "vlm_final" else res.hidden_states[int(layer.split(".")[1])]
-                    out[layer] = ((h.float() * w).sum(dim=1) / w.sum(dim=1)).cpu().numpy()
-        return {k: v.astype(np.float32) for k, v in out.items()}
+    @property
+    def kind(self) -> VLAKind:
+        return VLA_KINDS[self.cfg.kind]
 
     def vlm_depth(self) -> int:
-        return len(self.policy.model.paligemma_with_expert.paligemma.model.language_model.layers)
+        return len(self.kind.text_model(self.policy.model).layers)
+
+    def features(self, batch: dict, layers: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Pooled features per layer (see ``backbones.lerobot_vla``); the prefix pass ignores the action noise.
+
+        VLM layers are read with forward hooks during the policy's own prefix pass: ``vlm.N`` is the input of
+        layer N's first norm (the residual stream after N layers), ``vlm_final`` the final norm's output.
+        """
+        import torch
+
+        model, kind = self.policy.model, self.kind
+        out: dict[str, np.ndarray] = {}
+        with torch.inference_mode():
+            images, img_masks = kind.images(self.policy, batch)
+            if "vision" in layers:  # the tower's patch tokens before the projector, mean-pooled, cameras concatenated
+                tower = kind.vision_tower(model)
+                dtype = next(tower.parameters()).dtype
+                pooled = [tower(pixel_values=img.to(dtype)).last_hidden_state.float().mean(dim=1)
+                          for img in images[: len(self.image_keys)]]
+                out["vision"] = torch.cat(pooled, dim=1).cpu().numpy()
+            vlm = [la for la in layers if la != "vision"]
+            if vlm:
+                text = kind.text_model(model)
+                seen: dict[str, Any] = {}
+
+                def keep(layer: str, use_input: bool):
+                    def hook(module, inputs, output):
+                        value = inputs[0] if use_input else (output[0] if isinstance(output, tuple) else output)
+                        seen.setdefault(layer, value.detach())
+                    return hook
+
+                hooks = [(text.norm if la == "vlm_final" else text.layers[int(la.split(".")[1])].input_layernorm)
+                         .register_forward_hook(keep(la, la != "vlm_final")) for la in vlm]
+                try:
+                    pad = kind.prefix_pass(self.policy, batch, images, img_masks)
+                finally:
+                    for h in hooks:
+                        h.remove()
+                w = pad.unsqueeze(-1).to(torch.float32)  # mean over valid prefix tokens (no padding, no empty camera)
+                for layer in vlm:
+                    out[layer] = ((seen[layer].float() * w).sum(dim=1) / w.sum(dim=1)).cpu().numpy()
+        return {k: v.astype(np.float32) for k, v in out.items()}
 
 
 class VLAPolicy:
