@@ -139,3 +139,46 @@ def build_tiny_smolvla(directory: Path, cameras: int = 2, chunk_size: int = 10, 
     pre.save_pretrained(directory)
     post.save_pretrained(directory)
     return directory
+
+
+def build_tiny_llava(directory: Path, own_code: bool = False, seed: int = 0) -> Path:
+    """Save a tiny random LLaVA (CLIP vision tower, Llama LLM) with its processor: the layout of a transformers
+    VLM checkpoint. ``own_code`` adds what OpenVLA's checkpoints have instead of a native class: a modelling
+    file in the directory named by ``config.json``'s ``auto_map``."""
+    import json
+
+    import torch
+    from transformers import CLIPImageProcessor, LlavaConfig, LlavaForConditionalGeneration, LlavaProcessor
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    tok = word_tokenizer({"image_token": "<image>"})
+    cfg = LlavaConfig(
+        vision_config={"model_type": "clip_vision_model", "hidden_size": 48, "intermediate_size": 64,
+                       "num_hidden_layers": 2, "num_attention_heads": 2, "image_size": 32, "patch_size": 8},
+        text_config={"model_type": "llama", "hidden_size": WIDTH, "intermediate_size": 64, "num_hidden_layers": DEPTH,
+                     "num_attention_heads": 4, "num_key_value_heads": 2, "vocab_size": len(tok),
+                     "max_position_embeddings": 512},
+        image_token_index=tok.image_token_id, vision_feature_layer=-1, vision_feature_select_strategy="default")
+    cls = LlavaForConditionalGeneration
+    if own_code:  # the model class comes from a file in the checkpoint, and saves its own key layout
+        import importlib.util
+
+        (directory / "modeling_tiny_vla.py").write_text(
+            "from transformers import LlavaForConditionalGeneration\n\n\n"
+            "class TinyVLAForActionPrediction(LlavaForConditionalGeneration):\n"
+            "    \"\"\"A checkpoint's own model class, as OpenVLA ships modeling_prismatic.py.\"\"\"\n")
+        spec = importlib.util.spec_from_file_location("modeling_tiny_vla", directory / "modeling_tiny_vla.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        cls = module.TinyVLAForActionPrediction
+    torch.manual_seed(seed)
+    cls(cfg).save_pretrained(directory)
+    LlavaProcessor(image_processor=CLIPImageProcessor(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32}),
+                   tokenizer=tok, patch_size=8, vision_feature_select_strategy="default",
+                   num_additional_image_tokens=1).save_pretrained(directory)
+    if own_code:
+        config = json.loads((directory / "config.json").read_text())
+        config["auto_map"] = {"AutoModelForVision2Seq": "modeling_tiny_vla.TinyVLAForActionPrediction"}
+        (directory / "config.json").write_text(json.dumps(config, indent=2))
+    return directory

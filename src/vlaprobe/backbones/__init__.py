@@ -1,5 +1,6 @@
 """Feature extractors ("backbones") and their registry: the paper's baselines, frozen vision encoders and
-language-conditioned features, and LeRobot VLAs (Pi0.5, SmolVLA). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
+language-conditioned features, transformers VLMs/VLAs (OpenVLA), and LeRobot VLAs
+(Pi0.5, SmolVLA). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from .base import Backbone, BackboneSpec
 from .baselines import ObjectState, Progress, Proprio, RandomProjection, TaskOneHot, TimeToGo
 from .efficientnet import EfficientNetLite
 from .hf_vision import FAMILIES, HFVisionEncoder, ModelNotFoundError
+from .hf_vlm import KINDS as VLM_KINDS
+from .hf_vlm import HFVLMFeatures
 from .language import GoalConditioned, InstructionEmbedding
 from .lerobot_vla import VLAFeatures
 
@@ -23,6 +26,7 @@ BACKBONE_KINDS: dict[str, type] = {
     **{family: HFVisionEncoder for family in FAMILIES},
     "minilm": InstructionEmbedding,
     "goal_conditioned": GoalConditioned,
+    **{kind: HFVLMFeatures for kind in VLM_KINDS},
     "pi05": VLAFeatures,
     "smolvla": VLAFeatures,
 }

@@ -36,22 +36,24 @@ FAMILIES: dict[str, tuple[str, tuple[float, ...], tuple[float, ...], bool]] = {
 }
 
 
-def load_pretrained(cls_name: str, model: str, who: str, revision: str | None = None):
+def load_pretrained(cls_name, model: str, who: str, revision: str | None = None, **kwargs):
     """``cls.from_pretrained`` from a local directory or the local HF cache only; refuses partial weights.
 
-    A missing model raises :class:`ModelNotFoundError` naming the id and how to supply a local copy.
+    ``cls_name`` is a transformers class name or a class (e.g. one from a checkpoint's own code). A missing
+    model raises :class:`ModelNotFoundError` naming the id and how to supply a local copy.
     """
     import transformers
 
     transformers.utils.logging.disable_progress_bar()
-    cls = getattr(transformers, cls_name)
+    cls = getattr(transformers, cls_name) if isinstance(cls_name, str) else cls_name
+    cls_name = cls.__name__
     path = Path(model).expanduser()
     looks_local = path.is_absolute() or model.startswith(".") or path.exists()
     if looks_local and not path.is_dir():
         raise ModelNotFoundError(f"{who}: model directory {str(path)!r} does not exist")
     try:
         net, info = cls.from_pretrained(str(path) if looks_local else model, local_files_only=True,
-                                        revision=revision, output_loading_info=True)
+                                        revision=revision, output_loading_info=True, **kwargs)
     except OSError as exc:
         raise ModelNotFoundError(
             f"{who}: model {model!r} is not on this machine and vlaprobe never downloads. Put a copy on disk "
