@@ -98,6 +98,8 @@ properties:
         kind: {type: string}
         batch_size: {type: integer, minimum: 1, description: Frames per call of this backbone (else features.batch_size).}
         threads: {type: integer, minimum: 1, description: Threads of this backbone's jobs (else its kind's default).}
+        mem_mb: {type: integer, minimum: 100, description: "Memory (MB) its jobs ask for (else 3000; 32000 for VLA/VLM kinds)."}
+        runtime: {type: integer, minimum: 1, description: "Minutes its jobs ask for (else 30; 120 for VLA/VLM kinds)."}
         device: {type: string, description: "torch device of a model backbone (cpu, cuda, cuda:1, ...)."}
   features:
     type: object

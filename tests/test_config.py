@@ -81,3 +81,28 @@ def test_cli_reports_config_errors(tmp_path, cfg):
 def test_missing_config_file(tmp_path):
     with pytest.raises(ConfigError, match="not found"):
         load_config(tmp_path / "nope.yaml")
+
+
+def test_paper_config_builds_the_full_dag_with_gpu_jobs(root, tmp_path):
+    """config/paper.yaml validates and plans the paper's DAG on this CPU machine, without touching a model."""
+    from smk import planned_jobs, smk
+
+    from vlaprobe import config as c
+
+    cfg = load_config(root / "config" / "paper.yaml")
+    assert cfg["policy"]["name"] == "pi05" and c.policy_gpus(cfg) == 1 and c.online_gpus(cfg) == 1
+    assert c.online_probe(cfg)["layer"] == "vlm_final" and c.online_env(cfg).endswith("vla.yaml")
+    gpus, res = c.backbone_gpu_counts(cfg), c.backbone_resources(cfg)
+    assert gpus["pi05"] == gpus["openvla"] == 1 and gpus["proprio"] == 0
+    assert res["openvla"]["mem_mb"] > res["proprio"]["mem_mb"]
+    job = c.online_job(cfg, "hard3", "s2", "push_the_plate_to_the_front_of_the_stove", "value")
+    assert (job["K"], job["h"], job["server_seed"], job["episodes"]) == (16, 5, 2222, 50)
+    from vlaprobe.policies import policy_option_names
+
+    assert set(job["policy_options"]) <= policy_option_names("pi05") and "chunk_size" not in job["policy_options"]
+    plan = planned_jobs(smk(root, tmp_path, "-n", "--configfile", str(root / "config" / "paper.yaml")).stdout)
+    assert plan["rollout_shard"] == 140  # 1,400 trajectories: 10 tasks x 14 blocks x 10 episodes
+    # hard-3 (3 tasks) and two follow-ups (1 task each), 3 servers x 3 strategies; K and temperature sweeps
+    assert plan["online_episodes"] == 3 * 3 * 3 + 2 * 3 * 3 + 4 * 2 * 2
+    assert plan["feature_shard_pi05"] == plan["goal_swap_shard_pi05"] == 140
+    assert plan["probe_fit"] == 5 * 2 * sum(len(b.get("layers", [None])) for b in cfg["backbones"])

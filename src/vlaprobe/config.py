@@ -198,6 +198,28 @@ def backbone_thread_counts(cfg: dict) -> dict[str, int]:
     return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
 
 
+# Scheduler resources of a job: light (baselines, CPU encoders) or one that holds a multi-billion-parameter
+# model in host memory while it moves to the GPU (the VLA/VLM kinds). A backbone's mem_mb/runtime override.
+LIGHT_JOB = {"mem_mb": 3000, "runtime": 30}
+HEAVY_JOB = {"mem_mb": 32000, "runtime": 120}
+HEAVY_KINDS = ("pi05", "smolvla", "openvla", "hf_vlm")
+
+
+def backbone_resources(cfg: dict) -> dict[str, dict[str, int]]:
+    """``mem_mb`` and ``runtime`` of every configured backbone's feature and goal-swap jobs, by name."""
+    out = {}
+    for b in cfg["backbones"]:
+        kinds = [b["kind"], (b.get("image") or {}).get("kind", "")]
+        base = HEAVY_JOB if any(k in HEAVY_KINDS for k in kinds) else LIGHT_JOB
+        out[b["name"]] = {k: int(b.get(k, v)) for k, v in base.items()}
+    return out
+
+
+def policy_mem_mb(cfg: dict) -> int:
+    """``mem_mb`` of the jobs that run the configured policy (rollouts, online): a VLA holds its weights."""
+    return HEAVY_JOB["mem_mb"] if is_vla(cfg["policy"]["name"]) else LIGHT_JOB["mem_mb"]
+
+
 def backbone_gpus(entry: dict) -> int:
     """GPUs a backbone's job asks the scheduler for (the ``gpu`` resource): 1 on a CUDA device, else 0."""
     devices = [entry.get("device", "cpu"), (entry.get("image") or {}).get("device", "cpu")]
@@ -302,6 +324,14 @@ def online_gpus(cfg: dict) -> int:
     return max(policy_gpus(cfg), backbone_gpus(backbone_entry(cfg, online_probe(cfg)["backbone"])))
 
 
+def online_mem_mb(cfg: dict) -> int:
+    """``mem_mb`` of an online job: the policy's and the scoring backbone's, whichever is larger."""
+    mem = policy_mem_mb(cfg)
+    if probe_backbones(cfg):
+        mem = max(mem, backbone_resources(cfg)[online_probe(cfg)["backbone"]]["mem_mb"])
+    return mem
+
+
 def online_env(cfg: dict) -> str:
     """The environment file of online jobs: the VLA one where the policy or the scoring backbone is a VLA."""
     kinds = [cfg["policy"]["name"]]
@@ -310,14 +340,24 @@ def online_env(cfg: dict) -> str:
     return conda_env(*kinds)
 
 
+# Family keys that override the policy's options of that family's jobs.
+FAMILY_POLICY_KEYS = ("temperature", "perception_temperature")
+
+
 def check_online(cfg: dict) -> None:
+    from .policies import policy_option_names
     from .sim import list_tasks
 
     valid = list_tasks(cfg["suite"])
     names = [f["name"] for f in cfg["online"]["families"]]
     if len(set(names)) != len(names):
         raise ConfigError(f"online.families: names must be unique, got {names}")
+    accepted = policy_option_names(cfg["policy"]["name"])
     for fam in cfg["online"]["families"]:
+        for key in FAMILY_POLICY_KEYS:
+            if key in fam and key not in accepted:
+                raise ConfigError(f"online.families[{fam['name']}].{key}: policy {cfg['policy']['name']!r} has no "
+                                  f"option {key!r}")
         for task in fam["tasks"]:
             if task not in valid:
                 raise ConfigError(f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}")
@@ -344,7 +384,7 @@ def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) ->
         raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
     f, s = fams[family], cfg["sim"]
     opts = policy_options(cfg, task)
-    for key in ("temperature", "perception_temperature"):
+    for key in FAMILY_POLICY_KEYS:
         if key in f:
             opts[key] = f[key]
     probe = None

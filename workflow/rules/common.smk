@@ -5,18 +5,21 @@ from vlaprobe.config import (
     backbone_entry,
     backbone_gpu_counts,
     backbone_layers,
+    backbone_resources,
     backbone_thread_counts,
     conda_env,
     goal_swap_backbones,
     online_env,
     online_gpus,
     online_job,
+    online_mem_mb,
     online_probe,
     primary_probe,
     probe_backbones,
     probe_info,
     probe_settings,
     policy_gpus,
+    policy_mem_mb,
     rollout_job,
     suite_instructions,
     tasks_of,
@@ -35,6 +38,7 @@ BLOCKS = list(range(config["rollouts"]["blocks"]))
 LAYERS = backbone_layers(config)
 THREADS = backbone_thread_counts(config)
 GPUS = backbone_gpu_counts(config)
+RESOURCES = backbone_resources(config)
 # Environment files: envs/vla.yaml for the jobs that run a LeRobot VLA, envs/base.yaml for the rest.
 POLICY_ENV = conda_env(config["policy"]["name"])
 ONLINE_ENV = online_env(config)

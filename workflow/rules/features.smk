@@ -25,8 +25,8 @@ for _name, _layers in LAYERS.items():
             BACKBONE_ENVS[_name]
         threads: THREADS[_name]
         resources:
-            mem_mb=3000,
-            runtime=30,
+            mem_mb=RESOURCES[_name]["mem_mb"],
+            runtime=RESOURCES[_name]["runtime"],
             gpu=GPUS[_name],
         params:
             backbone=backbone_entry(config, _name),
@@ -61,8 +61,8 @@ for _name in goal_swap_backbones(config):
             BACKBONE_ENVS[_name]
         threads: THREADS[_name]
         resources:
-            mem_mb=3000,
-            runtime=30,
+            mem_mb=RESOURCES[_name]["mem_mb"],
+            runtime=RESOURCES[_name]["runtime"],
             gpu=GPUS[_name],
         params:
             backbone=backbone_entry(config, _name),

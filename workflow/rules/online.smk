@@ -18,7 +18,7 @@ rule online_episodes:
         ONLINE_ENV
     threads: config["online"]["threads"]
     resources:
-        mem_mb=3000,
+        mem_mb=online_mem_mb(config),
         runtime=240,
         gpu=online_gpus(config),
     params:

@@ -12,7 +12,7 @@ rule rollout_shard:
         POLICY_ENV
     threads: 1
     resources:
-        mem_mb=3000,
+        mem_mb=policy_mem_mb(config),
         runtime=60,
         gpu=policy_gpus(config),
     params:

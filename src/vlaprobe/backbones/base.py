@@ -23,8 +23,9 @@ class BackboneSpec:
         return cls(name=entry["name"], kind=entry["kind"], options=rest)
 
 
-# Options every backbone accepts: its job's frames per call, torch threads and device.
-COMMON_OPTIONS = ("batch_size", "threads", "device")
+# Options every backbone accepts: its job's frames per call, torch threads and device, and the memory (MB)
+# and runtime (minutes) its jobs ask a scheduler for.
+COMMON_OPTIONS = ("batch_size", "threads", "device", "mem_mb", "runtime")
 
 
 def check_options(spec: BackboneSpec, allowed: tuple[str, ...] | set[str]) -> None:
