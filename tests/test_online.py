@@ -130,6 +130,10 @@ def test_merge_statistics_and_refusals():
     t3 = tables["table3"].filter(pl.col("task") == "t").row(0, named=True)
     assert t3["value"] == f"{v.sum()}/60 ({100 * v.mean():.1f}%)" and np.isclose(t3["wall_value_over_random"], 2.0)
     assert tables["regime"]["ceiling"].to_list() == [False]
+    # A K sweep is a set of families: Table 3 tells them apart by K (and temperature).
+    sweep = pl.concat([df, records({"random": r, "value": g}, family="k8").with_columns(pl.lit(8, pl.Int64).alias("K"))])
+    t3 = online_tables(sweep.drop("file"), n_boot=200)["table3"].filter(pl.col("task") == "t")
+    assert dict(zip(t3["family"], t3["K"])) == {"f": 16, "k8": 8} and t3["temperature"].to_list() == [1.0, 1.0]
     with pytest.raises(MergeError, match="duplicated paired unit"):
         check_pairing(pl.concat([df, df.head(1)]))
     with pytest.raises(MergeError, match="lacks paired units"):
@@ -137,3 +141,45 @@ def test_merge_statistics_and_refusals():
     with pytest.raises(MergeError, match="episode seeds differ"):
         check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.col("episode_seed") + 1)
                                       .otherwise(pl.col("episode_seed")).alias("episode_seed")))
+
+
+def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
+    """`snakemake` killed with SIGKILL mid-job (no cleanup at all), then rerun: the job resumes after its
+    journaled episodes, and its tables equal an uninterrupted run's."""
+    import yaml
+
+    from smk import SNAKEMAKE, smk
+
+    cfg = yaml.safe_load(tiny_config.read_text())
+    cfg["online"]["families"][0].update(episodes_per_server=3, strategies=["random"])
+    config = tmp_path / "three.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    target = "results/online/tiny/s1/turn_on_the_stove/random.parquet"
+    args = ["--cores", "1", "--configfile", str(config), target]
+    whole = tmp_path / "whole"
+    smk(root, whole, *args)
+
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    proc = subprocess.Popen([*SNAKEMAKE, "-s", str(root / "Snakefile"), "--directory", str(killed), *args],
+                            cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    journal = killed / f"{target}.journal"
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(journal.glob("episode_*.parquet"))) < 1 and proc.poll() is None:
+        time.sleep(0.2)
+    time.sleep(0.5)  # into the next episode
+    os.killpg(proc.pid, signal.SIGKILL)  # snakemake and its job: nothing gets to clean up
+    proc.wait()
+    kept = len(list(journal.glob("episode_*.parquet")))
+    assert 1 <= kept < 3 and not (killed / target).exists()
+
+    smk(root, killed, "--unlock", *args)  # a killed snakemake leaves its lock, as after a crash
+    smk(root, killed, *args)  # the workflow profile's rerun-incomplete reruns the job; it resumes
+    log = (killed / "results/logs/online/tiny/s1/turn_on_the_stove/random.log").read_text()
+    assert f"resuming: {kept} of 3 episodes already journaled" in log
+    for suffix in ("", ".replans"):
+        path = target.replace(".parquet", f"{suffix}.parquet")
+        got, want = pl.read_parquet(killed / path), pl.read_parquet(whole / path)
+        drop = [c for c in TIMING if c in got.columns]
+        assert got.drop(drop).equals(want.drop(drop)), path
+    assert pl.read_parquet(killed / target)["episode_index"].to_list() == [0, 1, 2]

@@ -115,7 +115,9 @@ def online_tables(df: pl.DataFrame, ceiling: float = 0.9, n_boot: int = 10000,
 
     main, compute = [], []
     for family, task in per.select("family", "task").unique(maintain_order=True).iter_rows():
-        row = {"family": family, "task": task}
+        first = per.filter((pl.col("family") == family) & (pl.col("task") == task)).row(0, named=True)
+        # K and temperature: a K or temperature sweep is a set of families, told apart in these columns
+        row = {"family": family, "task": task, "K": first["K"], "temperature": first["temperature"]}
         for s in ("greedy", "random", "value"):
             k, n = cell(family, task, s, "successes"), cell(family, task, s, "episodes")
             row[s] = _rate(k, n) if n else None
