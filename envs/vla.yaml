@@ -1,4 +1,4 @@
-# Software of the rules that run LeRobot policies (Pi0.5, SmolVLA), for `--sdm conda`; mirrors
+# Software of the rules that run LeRobot policies (Pi0.5, SmolVLA) and OpenVLA, for `--sdm conda`; mirrors
 # pyproject.toml's dependencies plus its `vla` extra. LeRobot 0.6.1 needs Python >=3.12.
 channels:
   - conda-forge
@@ -28,4 +28,5 @@ dependencies:
       - lerobot[pi,smolvla]==0.6.1
       - torch>=2.7,<2.12
       - transformers>=5.4,<5.6
+      - timm>=0.9.10,<0.9.17
       - -e ../

@@ -106,3 +106,17 @@ def test_paper_config_builds_the_full_dag_with_gpu_jobs(root, tmp_path):
     assert plan["online_episodes"] == 3 * 3 * 3 + 2 * 3 * 3 + 4 * 2 * 2
     assert plan["feature_shard_pi05"] == plan["goal_swap_shard_pi05"] == 140
     assert plan["probe_fit"] == 5 * 2 * sum(len(b.get("layers", [None])) for b in cfg["backbones"])
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda c: c["policy"].update(chunk_size=20), "has no option 'chunk_size'"),
+    (lambda c: c["policy"].update(temperature=0.0), "temperature must be > 0"),
+    (lambda c: c["policy"].update(cameras=["robot0_eye_in_hand", "agentview"]), "must be sim.cameras"),
+    (lambda c: c["backbones"][0].update(cameras=["agentview", "frontview"]), "every camera must be in sim.cameras"),
+    (lambda c: c["online"]["families"][0].update(perception_temperature=2.0), "has no option 'perception_temperature'"),
+])
+def test_paper_config_refuses_what_a_vla_cannot_take(root, mutate, message):
+    cfg = yaml.safe_load((root / "config" / "paper.yaml").read_text())
+    mutate(cfg)
+    with pytest.raises(ConfigError, match=message):
+        validate_config(cfg)

@@ -76,9 +76,22 @@ def test_openvla_kind_loads_the_checkpoints_own_code(tmp_path, llava):
     bb = make_backbone({"name": "vla", "kind": "openvla", "model": str(own), "layers": ["llm.1"],
                         "prompt": "<image>\nIn: What action should the robot take to {instruction}?\nOut:"})
     assert type(bb.load()).__name__ == "TinyVLAForActionPrediction"
+    assert bb._processor.tokenizer.padding_side == "right"
+    # OpenVLA's prompt ends with the empty token its predict_action appends, right after each row's prompt.
+    from vlaprobe.backbones.hf_vlm import OPENVLA_ACTION_START
+
+    texts = ["put the bowl on the stove", "open the top drawer of the cabinet and put the bowl inside"]
+    enc = bb._processor.tokenizer([bb.prompt.format(instruction=t) for t in texts], return_tensors="pt",
+                                  padding=True)
+    n = enc["attention_mask"].sum(1).tolist()
+    out = bb._with_action_start(dict(enc))
+    for row, length in enumerate(n):
+        assert out["input_ids"][row, length] == OPENVLA_ACTION_START and out["attention_mask"][row].sum() == length + 1
+        assert out["input_ids"][row, :length].tolist() == enc["input_ids"][row, :length].tolist()
+    feats = bb.extract(frames(texts))["llm.1"]
+    assert feats.shape == (2, WIDTH) and np.isfinite(feats).all()
     ref = make_backbone({"name": "ref", "kind": "hf_vlm", "model": str(own), "layers": ["llm.1"]})
-    batch = frames(["put the bowl on the stove"])
-    np.testing.assert_allclose(bb.extract(batch)["llm.1"], ref.extract(batch)["llm.1"], rtol=1e-5, atol=1e-6)
+    assert not np.allclose(feats, ref.extract(frames(texts))["llm.1"])  # the appended token is attended
     with pytest.raises(ModelNotFoundError, match="no OpenVLA modelling code"):
         make_backbone({"name": "vla", "kind": "openvla", "model": str(llava)}).load()
 

@@ -157,7 +157,7 @@ def build_tiny_llava(directory: Path, own_code: bool = False, seed: int = 0) -> 
         vision_config={"model_type": "clip_vision_model", "hidden_size": 48, "intermediate_size": 64,
                        "num_hidden_layers": 2, "num_attention_heads": 2, "image_size": 32, "patch_size": 8},
         text_config={"model_type": "llama", "hidden_size": WIDTH, "intermediate_size": 64, "num_hidden_layers": DEPTH,
-                     "num_attention_heads": 4, "num_key_value_heads": 2, "vocab_size": len(tok),
+                     "num_attention_heads": 4, "num_key_value_heads": 2, "vocab_size": 32000,  # Llama's: has 29871
                      "max_position_embeddings": 512},
         image_token_index=tok.image_token_id, vision_feature_layer=-1, vision_feature_select_strategy="default")
     cls = LlavaForConditionalGeneration

@@ -104,6 +104,7 @@ def check_names(cfg: dict) -> None:
             raise ConfigError(f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
     if probe_backbones(cfg):
         primary_probe(cfg)
+    check_policy(cfg)
     check_online(cfg)
     swap = cfg["goal_swap"]["backbones"]
     if swap != "all":
@@ -150,8 +151,10 @@ def is_vla(kind: str) -> bool:
 
 
 def conda_env(*kinds: str) -> str:
-    """The environment file (relative to a rule file) that jobs running these policies/backbones need."""
-    return "../../envs/vla.yaml" if any(is_vla(k) for k in kinds) else "../../envs/base.yaml"
+    """The environment file (relative to a rule file) that jobs running these policies/backbones need: the
+    `vla` one for LeRobot VLAs and for OpenVLA (its checkpoints' code needs the extra's timm)."""
+    vla = any(is_vla(k) or k == "openvla" for k in kinds)
+    return "../../envs/vla.yaml" if vla else "../../envs/base.yaml"
 
 
 def policy_gpus(cfg: dict) -> int:
@@ -338,6 +341,42 @@ def online_env(cfg: dict) -> str:
     if probe_backbones(cfg):
         kinds.append(backbone_entry(cfg, online_probe(cfg)["backbone"])["kind"])
     return conda_env(*kinds)
+
+
+def _check_cameras(where: str, cameras: list[str], rendered: list[str]) -> None:
+    """A VLA's cameras must be rendered, its first one first: that one is the rollouts' ``image`` column."""
+    missing = [c for c in cameras if c not in rendered]
+    if missing or cameras[0] != rendered[0]:
+        raise ConfigError(f"{where}.cameras {cameras}: every camera must be in sim.cameras {rendered} and the first "
+                          f"must be sim.cameras[0] (the frames' `image` column)")
+
+
+def check_policy(cfg: dict) -> None:
+    """Options the policy does not have are refused unless left at their defaults (the schema fills in the
+    scripted expert's knobs for every policy); a VLA's options must build its config for every task and
+    family, and its cameras must be rendered."""
+    from .policies import VLA_KINDS, VLAConfig, policy_option_names
+
+    name, pol = cfg["policy"]["name"], cfg["policy"]
+    names = policy_option_names(name)
+    props = load_schema()["properties"]["policy"]["properties"]
+    for key, value in pol.items():
+        if key not in ("name", "task_temperature") and key not in names and value != props[key].get("default"):
+            raise ConfigError(f"policy.{key}: policy {name!r} has no option {key!r}; its options: {sorted(names)}")
+    if name in VLA_KINDS:
+        _check_cameras("policy", list(pol.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
+        fams = cfg["online"]["families"]
+        for task in tasks_of(cfg):
+            variants = [{}] + [{k: f[k] for k in FAMILY_POLICY_KEYS if k in f and k in names} for f in fams
+                               if task in f["tasks"]]
+            for extra in variants:
+                try:
+                    VLAConfig(kind=name, **{**policy_options(cfg, task), **extra})
+                except ValueError as exc:
+                    raise ConfigError(f"policy: {exc}") from exc
+    for b in cfg["backbones"]:
+        if b["kind"] in VLA_KINDS:
+            _check_cameras(f"backbones[{b['name']}]", list(b.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
 
 
 # Family keys that override the policy's options of that family's jobs.

@@ -7,7 +7,10 @@ LLM's residual stream after N layers, over the image tokens and the prompt; ``ll
 embedding) and ``llm_final`` (the LLM's normed output). ``pooling``: ``mean`` over attended tokens (default)
 or ``last``, the last prompt token, from which OpenVLA decodes its first action token. The prompt is
 OpenVLA's (``In: What action should the robot take to {instruction}?\\nOut:``) unless ``prompt`` says
-otherwise. OpenVLA's released code targets transformers 4.40; whether a checkpoint's code runs under this
+otherwise; for ``openvla`` each prompt ends with the empty token 29871 that OpenVLA's ``predict_action``
+appends. Images go through the checkpoint's processor as they are (OpenVLA's LIBERO checkpoints were
+trained with a 90% center crop, which is not applied). OpenVLA's released code targets transformers 4.40
+and needs timm 0.9.10-0.9.16 (in the ``vla`` extra); whether a checkpoint's code runs under this
 environment's transformers is that checkpoint's matter, and a failure names it.
 """
 
@@ -25,6 +28,7 @@ from .hf_vision import ModelNotFoundError, load_pretrained
 
 _LAYER = re.compile(r"^(vision|llm_final|llm\.(\d+))$")
 OPENVLA_PROMPT = "In: What action should the robot take to {instruction}?\nOut:"
+OPENVLA_ACTION_START = 29871  # the empty token OpenVLA's predict_action appends before decoding
 # kind -> (default prompt, the checkpoint's own code via auto_map)
 KINDS = {"openvla": (OPENVLA_PROMPT, True), "hf_vlm": ("<image>\n" + OPENVLA_PROMPT, False)}
 
@@ -83,6 +87,8 @@ class HFVLMFeatures(TorchEncoder):
                                   trust_remote_code=self.remote_code, dtype=getattr(torch, self.dtype))
             self._processor = AutoProcessor.from_pretrained(str(path), local_files_only=True,
                                                             trust_remote_code=self.remote_code)
+            # Right padding: Prismatic inserts the patch tokens after column 0 and asserts BOS there.
+            self._processor.tokenizer.padding_side = "right"
             depth = len(self._text_layers(net))
             for layer in self.layers:
                 m = _LAYER.match(layer)
@@ -107,6 +113,22 @@ class HFVLMFeatures(TorchEncoder):
         tower = getattr(net, "vision_tower", None) or net.model.vision_tower
         return tower(pixel_values=pixel_values).last_hidden_state
 
+    @staticmethod
+    def _with_action_start(inputs):
+        """Append OpenVLA's empty token (29871) after each prompt, as its ``predict_action`` does before it
+        decodes: the position ``pooling: last`` reads is the one the first action token comes from."""
+        import torch
+
+        ids, mask = inputs["input_ids"], inputs["attention_mask"]
+        n = mask.sum(dim=1)
+        new_ids = torch.cat([ids, torch.zeros_like(ids[:, :1])], dim=1)
+        new_mask = torch.cat([mask, torch.zeros_like(mask[:, :1])], dim=1)
+        for row, length in enumerate(n.tolist()):  # right padding: position `length` is the first pad
+            if not (length and ids[row, length - 1] == OPENVLA_ACTION_START):
+                new_ids[row, length], new_mask[row, length] = OPENVLA_ACTION_START, 1
+        inputs["input_ids"], inputs["attention_mask"] = new_ids, new_mask
+        return inputs
+
     def _pool(self, h, mask):
         if self.pooling == "last":  # the last attended position of each row
             idx = (mask * np.arange(mask.shape[1])[None]).argmax(axis=1)
@@ -123,7 +145,10 @@ class HFVLMFeatures(TorchEncoder):
         net = self.load()
         images = [Image.fromarray(decode_png(b)) for b in frames.column("image").to_pylist()]
         prompts = [self.prompt.format(instruction=str(t).lower().rstrip(".")) for t in frames.column("instruction").to_pylist()]
-        inputs = self._processor(text=prompts, images=images, return_tensors="pt", padding=True).to(self.device)
+        inputs = self._processor(text=prompts, images=images, return_tensors="pt", padding=True)
+        if self.spec.kind == "openvla":
+            inputs = self._with_action_start(inputs)
+        inputs = inputs.to(self.device)
         pixel_values = inputs["pixel_values"].to(getattr(torch, self.dtype))
         feats: dict[str, np.ndarray] = {}
         with torch.inference_mode():

@@ -17,6 +17,7 @@ the policy pads them as masked empty images (LeRobot's behaviour).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import io
 import logging
@@ -137,22 +138,29 @@ class VLAConfig:
 
 
 def _resolve(cfg: VLAConfig) -> str:
-    """The checkpoint's local directory or cached model id; a missing one fails naming it (never downloads)."""
+    """The checkpoint's local directory: the configured one, or a cached model id's snapshot at its revision.
+
+    Everything downstream reads that directory, so no loader (LeRobot's Pi0.5 ``from_pretrained`` ignores
+    ``local_files_only`` for its weights) can reach the hub or mix revisions. A missing model fails naming it.
+    """
     from ..backbones.hf_vision import ModelNotFoundError
 
     path = Path(cfg.model).expanduser()
-    if path.is_absolute() or cfg.model.startswith(".") or path.exists():
-        if not (path / "config.json").is_file():
-            raise ModelNotFoundError(f"{cfg.kind}: no LeRobot checkpoint at {str(path)!r} (config.json missing)")
-        return str(path)
-    from huggingface_hub import try_to_load_from_cache
+    if not (path.is_absolute() or cfg.model.startswith(".") or path.exists()):
+        from huggingface_hub import snapshot_download
+        from huggingface_hub.errors import LocalEntryNotFoundError
 
-    if not isinstance(try_to_load_from_cache(cfg.model, "config.json", revision=cfg.revision), str):
-        raise ModelNotFoundError(
-            f"{cfg.kind}: model {cfg.model!r} is not in the local Hugging Face cache and vlaprobe never downloads. "
-            f"On a machine with hub access run `hf download {cfg.model} --local-dir /path/to/{Path(cfg.model).name}` "
-            f"and set `model:` to that directory (its tokenizer too: option `tokenizer:`).")
-    return cfg.model
+        try:
+            path = Path(snapshot_download(cfg.model, revision=cfg.revision, local_files_only=True))
+        except (LocalEntryNotFoundError, FileNotFoundError, ValueError) as exc:
+            raise ModelNotFoundError(
+                f"{cfg.kind}: model {cfg.model!r} is not in the local Hugging Face cache and vlaprobe never "
+                f"downloads. On a machine with hub access run `hf download {cfg.model} --local-dir "
+                f"/path/to/{Path(cfg.model).name}` and set `model:` to that directory (its tokenizer too: option "
+                f"`tokenizer:`).") from exc
+    if not (path / "config.json").is_file():
+        raise ModelNotFoundError(f"{cfg.kind}: no LeRobot checkpoint at {str(path)!r} (config.json missing)")
+    return str(path)
 
 
 def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig, error: Exception | None = None) -> None:
@@ -164,13 +172,17 @@ def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig, error: Except
         from safetensors import safe_open
         from transformers.utils import cached_file
 
-        weights = cached_file(path, "model.safetensors", local_files_only=True, revision=cfg.revision)
+        weights = cached_file(path, "model.safetensors", local_files_only=True)
         state = policy.state_dict()
-        with safe_open(weights, "pt") as f:  # spot-check: the file's first tensor is the model's
-            key = next(iter(f.keys()))
-            name = key if key in state else f"model.{key}"
-            if name in state and not bool((f.get_tensor(key).to(state[name].dtype) == state[name].cpu()).all()):
-                problems.append(f"tensor {key} differs from the checkpoint")
+        with safe_open(weights, "pt") as f:  # spot-check: a tensor of the file is the model's
+            keys = [k for k in f.keys() if k in state or f"model.{k}" in state]
+            if not keys:
+                problems.append("no tensor name of the checkpoint is the model's")
+            else:
+                key = keys[len(keys) // 2]
+                name = key if key in state else f"model.{key}"
+                if not bool((f.get_tensor(key).to(state[name].dtype) == state[name].cpu()).all()):
+                    problems.append(f"tensor {key} differs from the checkpoint")
     if problems and not cfg.allow_random_weights:
         raise RandomWeightsError(f"{cfg.kind}: the weights of {cfg.model!r} did not load ({'; '.join(problems)}); "
                                  f"refusing a randomly initialised model. LeRobot said:\n{printed.strip()}")
@@ -187,22 +199,28 @@ def load_vla(cfg: VLAConfig) -> "LoadedVLA":
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import make_pre_post_processors
 
+    import torch
+
     path = _resolve(cfg)
     kind = VLA_KINDS[cfg.kind]
     cls = getattr(importlib.import_module(kind.module), kind.policy_class)
-    config = PreTrainedConfig.from_pretrained(path, local_files_only=True, revision=cfg.revision)
+    config = PreTrainedConfig.from_pretrained(path, local_files_only=True)
     config.device = cfg.device
     if cfg.num_inference_steps:  # Pi0.5 calls them num_inference_steps, SmolVLA num_steps
         setattr(config, "num_inference_steps" if hasattr(config, "num_inference_steps") else "num_steps",
                 int(cfg.num_inference_steps))
     if cfg.vlm:
         config.vlm_model_name = str(Path(cfg.vlm).expanduser())
+    if hasattr(config, "load_vlm_weights"):  # SmolVLA: the VLM's weights are in the checkpoint, not fetched
+        config.load_vlm_weights = False
     printed = io.StringIO()
     try:
         with contextlib.redirect_stdout(printed):
-            policy = cls.from_pretrained(path, config=config, local_files_only=True, revision=cfg.revision,
-                                         strict=True)
-    except Exception as exc:  # strict loading: a missing weights file, missing or mismatched tensors
+            policy = cls.from_pretrained(path, config=config, local_files_only=True, strict=True)
+    except torch.cuda.OutOfMemoryError:
+        raise
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:  # strict loading: a missing weights file,
+        # missing or mismatched tensors
         _check_loaded(None, path, printed.getvalue(), cfg, exc)  # raises unless random weights are allowed
         with contextlib.redirect_stdout(io.StringIO()):
             policy = cls(config).to(cfg.device)
@@ -212,8 +230,7 @@ def load_vla(cfg: VLAConfig) -> "LoadedVLA":
     tokenizer = cfg.tokenizer or cfg.vlm
     if tokenizer:
         overrides["tokenizer_processor"] = {"tokenizer_name": str(Path(tokenizer).expanduser())}
-    pre, post = make_pre_post_processors(policy.config, pretrained_path=path, pretrained_revision=cfg.revision,
-                                         preprocessor_overrides=overrides)
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=path, preprocessor_overrides=overrides)
     return LoadedVLA(cfg, policy.eval(), pre, post)
 
 
@@ -335,8 +352,8 @@ class VLAPolicy:
 
     @property
     def vla(self) -> LoadedVLA:
-        if self._vla is None:
-            self._vla = load_vla(self.cfg)
+        if self._vla is None:  # temperature only scales sampling noise: the model is shared across it
+            self._vla = load_vla(dataclasses.replace(self.cfg, temperature=1.0))
         return self._vla
 
     @property

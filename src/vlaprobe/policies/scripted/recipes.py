@@ -26,6 +26,8 @@ KNOB_SD = (0.003, 0.003, 0.002)
 BOWL = "akita_black_bowl_1_main"
 PLATE = "plate_1_main"
 CHEESE = "cream_cheese_1_main"
+WINE = "wine_bottle_1_main"
+WINE_NECK = 0.125  # neck grasp height above the body origin: its barrel tops out at 0.063, the neck at 0.158
 
 
 def up(dz: float) -> np.ndarray:
@@ -167,6 +169,13 @@ def turn_on_the_stove() -> list[Phase]:
     ]
 
 
+def put_the_wine_bottle_on_top_of_the_cabinet() -> list[Phase]:
+    """Top-down pinch of the standing bottle's neck, climb above the cabinet, carry, lower onto the top."""
+    return pick_top_down(WINE, side=(0.0, 0.0), reach=0.0, height=WINE_NECK, lift=0.16) + place_at(
+        WINE, goal=lambda c: c.site("wooden_cabinet_1_top_side") + up(0.01), raise_first=True
+    )
+
+
 RECIPES: dict[str, Recipe] = {
     "open_the_middle_drawer_of_the_cabinet": open_the_middle_drawer_of_the_cabinet,
     "put_the_bowl_on_the_stove": put_the_bowl_on_the_stove,
@@ -174,4 +183,5 @@ RECIPES: dict[str, Recipe] = {
     "put_the_cream_cheese_in_the_bowl": put_the_cream_cheese_in_the_bowl,
     "put_the_bowl_on_top_of_the_cabinet": put_the_bowl_on_top_of_the_cabinet,
     "turn_on_the_stove": turn_on_the_stove,
+    "put_the_wine_bottle_on_top_of_the_cabinet": put_the_wine_bottle_on_top_of_the_cabinet,
 }

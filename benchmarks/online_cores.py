@@ -1,0 +1,59 @@
+"""How the online stage scales with Snakemake's cores: the same online jobs run with `--cores 1` and with
+`--cores N` in fresh work directories, in one run, and the wall-time ratio is reported (target >= 1.7x at
+N = 2 on a 2-core machine).
+
+The jobs are one family's (server, task, strategy) combinations from a config, cut to strategies that need
+no probe (greedy, random) so that only online jobs run; each job is single-threaded (`online.threads`).
+
+    python benchmarks/online_cores.py --config config/config.yaml --family drawer --strategies greedy random
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(config: Path, workdir: Path, cores: int, targets: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "--directory", str(workdir),
+                    "--cores", str(cores), "--configfile", str(config), *targets],
+                   check=True, capture_output=True, cwd=ROOT)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default="config/config.yaml")
+    ap.add_argument("--family", default="drawer")
+    ap.add_argument("--strategies", nargs="+", default=["greedy", "random"])
+    ap.add_argument("--episodes", type=int, default=1, help="episodes per server (overrides the family's)")
+    ap.add_argument("--cores", type=int, default=2)
+    args = ap.parse_args()
+
+    cfg = yaml.safe_load((ROOT / args.config).read_text())
+    fam = next(f for f in cfg["online"]["families"] if f["name"] == args.family)
+    fam.update(strategies=list(args.strategies), episodes_per_server=args.episodes)
+    cfg["online"]["families"] = [fam]
+    targets = [f"results/online/{fam['name']}/{server}/{task}/{strategy}.parquet"
+               for server in fam["servers"] for task in fam["tasks"] for strategy in fam["strategies"]]
+    with tempfile.TemporaryDirectory() as tmp:
+        config = Path(tmp) / "config.yaml"
+        config.write_text(yaml.safe_dump(cfg))
+        walls = {cores: run(config, Path(tmp) / f"cores{cores}", cores, targets) for cores in (1, args.cores)}
+    print(json.dumps({"jobs": len(targets), "episodes_per_job": args.episodes,
+                      "wall_s": {str(k): round(v, 1) for k, v in walls.items()},
+                      "speedup": round(walls[1] / walls[args.cores], 2)}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
