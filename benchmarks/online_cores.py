@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run(config: Path, workdir: Path, cores: int, targets: list[str]) -> float:
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "--directory", str(workdir),
-                    "--cores", str(cores), "--configfile", str(config), *targets],
+                    *targets, "--cores", str(cores), "--configfile", str(config)],  # targets first: --configfile takes a list
                    check=True, capture_output=True, cwd=ROOT)
     return time.perf_counter() - t0
 

@@ -155,7 +155,7 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     config = tmp_path / "three.yaml"
     config.write_text(yaml.safe_dump(cfg))
     target = "results/online/tiny/s1/turn_on_the_stove/random.parquet"
-    args = ["--cores", "1", "--configfile", str(config), target]
+    args = [target, "--cores", "1", "--configfile", str(config)]  # target first: --configfile takes a list
     whole = tmp_path / "whole"
     smk(root, whole, *args)
 

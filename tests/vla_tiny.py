@@ -12,6 +12,7 @@ tiny SmolVLM config, weights and processor beside the policy, so nothing needs p
 from __future__ import annotations
 
 import contextlib
+import sys
 from pathlib import Path
 from unittest import mock
 
@@ -172,8 +173,12 @@ def build_tiny_llava(directory: Path, own_code: bool = False, seed: int = 0) -> 
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         cls = module.TinyVLAForActionPrediction
+        sys.modules[spec.name] = module  # transformers looks a model's module up while building it
     torch.manual_seed(seed)
-    cls(cfg).save_pretrained(directory)
+    try:
+        cls(cfg).save_pretrained(directory)
+    finally:  # the loader under test must find the class through auto_map, not this import
+        sys.modules.pop("modeling_tiny_vla", None)
     LlavaProcessor(image_processor=CLIPImageProcessor(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32}),
                    tokenizer=tok, patch_size=8, vision_feature_select_strategy="default",
                    num_additional_image_tokens=1).save_pretrained(directory)
