@@ -184,6 +184,31 @@ def test_loading_never_downloads_and_refuses_random_weights(tiny, tmp_path):
         load_vla(VLAConfig(kind=kind, model=str(directory), cameras=("a", "b", "c")))
 
 
+def test_a_model_id_loads_from_its_cached_snapshot_only(tiny, tmp_path, monkeypatch):
+    """A model id resolves to its snapshot in the local HF cache at the asked revision; a cached config
+    without cached weights is refused, never completed from the hub."""
+    import shutil
+
+    import huggingface_hub.constants
+
+    kind, directory = tiny
+    cache = tmp_path / "hub"
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
+    repo = cache / f"models--lab--tiny_{kind}"
+    for rev, commit, weights in (("main", "a" * 40, True), ("v0", "b" * 40, False)):
+        shutil.copytree(directory, repo / "snapshots" / commit)
+        if not weights:
+            (repo / "snapshots" / commit / "model.safetensors").unlink()
+        (repo / "refs").mkdir(parents=True, exist_ok=True)
+        (repo / "refs" / rev).write_text(commit)
+    vla = load_vla(VLAConfig(kind=kind, model=f"lab/tiny_{kind}"))
+    assert vla.chunk_size == 10
+    with pytest.raises(RandomWeightsError):
+        load_vla(VLAConfig(kind=kind, model=f"lab/tiny_{kind}", revision="v0"))
+    with pytest.raises(ModelNotFoundError, match="never downloads"):
+        load_vla(VLAConfig(kind=kind, model=f"lab/tiny_{kind}", revision="v1"))
+
+
 def test_value_guided_online_episode_with_pi05(tiny_dir, rollout, tmp_path):
     """Pi0.5 as the online policy and a probe on its own vlm_final features: one short value episode."""
     from vlaprobe.features import run_feature_shard
