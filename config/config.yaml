@@ -22,11 +22,13 @@ policy:
     # Measured with `vlaprobe calibrate` (10 initial states, sampled chunks): at 1.0 these three succeed in
     # 10/10 sampled episodes; bowl on stove 9/10 at 2.0, cream cheese 5/10 at 2.0, stove knob 9/10 at 3.0,
     # so their rollout sets mix outcomes too. The others mix at 1.0 (drawer 5/10, plate 7/10, cabinet 7/10).
-    # Wine bottle on the cabinet: 9/10 sampled at 1.0, 7/10 at 2.0, 3/10 at 3.0 (greedy 10/10, 10/10, 9/10).
+    # Wine bottle on the cabinet: 9/10 sampled at 1.0, 7/10 at 2.0, 3/10 at 3.0 (greedy 10/10, 10/10, 9/10);
+    # wine bottle on the rack: 9/10 at 1.0, 4/10 at 2.0 (greedy 10/10 at both).
     put_the_bowl_on_the_stove: 2.0
     put_the_cream_cheese_in_the_bowl: 2.0
     turn_on_the_stove: 3.0
     put_the_wine_bottle_on_top_of_the_cabinet: 2.0
+    put_the_wine_bottle_on_the_rack: 2.0
 
 rollouts:
   seed: 0

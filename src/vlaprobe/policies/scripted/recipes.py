@@ -27,6 +27,9 @@ BOWL = "akita_black_bowl_1_main"
 PLATE = "plate_1_main"
 CHEESE = "cream_cheese_1_main"
 WINE = "wine_bottle_1_main"
+RACK = "wine_rack_1_top_region"
+RACK_TILT = 0.48  # rad: the region's y axis is 27.5 deg from vertical
+RACK_SEAT = np.array([0.0, -0.0355, 0.0185])  # the bottle base 4 cm above the region along its normal
 WINE_NECK = 0.125  # neck grasp height above the body origin: its barrel tops out at 0.063, the neck at 0.158
 
 
@@ -176,6 +179,14 @@ def put_the_wine_bottle_on_top_of_the_cabinet() -> list[Phase]:
     )
 
 
+def put_the_wine_bottle_on_the_rack() -> list[Phase]:
+    """Neck pinch as for the cabinet; tilt the hand so the bottle leans like the rack's slot (its axis along
+    the region's -y axis, 27.5 deg from vertical toward +y), carry, lower its base into the slot, release."""
+    return pick_top_down(WINE, side=(0.0, 0.0), reach=0.0, height=WINE_NECK, lift=0.16) + place_at(
+        WINE, goal=lambda c: c.site(RACK) + RACK_SEAT, rot=lambda c: rotx(-RACK_TILT) @ c.R0, raise_first=True
+    )
+
+
 RECIPES: dict[str, Recipe] = {
     "open_the_middle_drawer_of_the_cabinet": open_the_middle_drawer_of_the_cabinet,
     "put_the_bowl_on_the_stove": put_the_bowl_on_the_stove,
@@ -184,4 +195,5 @@ RECIPES: dict[str, Recipe] = {
     "put_the_bowl_on_top_of_the_cabinet": put_the_bowl_on_top_of_the_cabinet,
     "turn_on_the_stove": turn_on_the_stove,
     "put_the_wine_bottle_on_top_of_the_cabinet": put_the_wine_bottle_on_top_of_the_cabinet,
+    "put_the_wine_bottle_on_the_rack": put_the_wine_bottle_on_the_rack,
 }
