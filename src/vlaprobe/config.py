@@ -159,7 +159,7 @@ def conda_env(*kinds: str) -> str:
 
 def policy_gpus(cfg: dict) -> int:
     """``gpu`` resource of a job that runs the configured policy: 1 for a VLA on a CUDA device."""
-    return int(is_vla(cfg["policy"]["name"]) and str(cfg["policy"].get("device", "cpu")).startswith("cuda"))
+    return int(is_vla(cfg["policy"]["name"]) and bool(backbone_gpus(cfg["policy"])))
 
 
 def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
@@ -205,7 +205,14 @@ def backbone_thread_counts(cfg: dict) -> dict[str, int]:
 # model in host memory while it moves to the GPU (the VLA/VLM kinds). A backbone's mem_mb/runtime override.
 LIGHT_JOB = {"mem_mb": 3000, "runtime": 30}
 HEAVY_JOB = {"mem_mb": 32000, "runtime": 120}
-HEAVY_KINDS = ("pi05", "smolvla", "openvla", "hf_vlm")
+
+
+
+def _heavy(kind: str) -> bool:
+    """The VLA/VLM kinds: LeRobot's (policies.VLA_KINDS) and transformers' (backbones.hf_vlm.KINDS)."""
+    from .backbones.hf_vlm import KINDS
+
+    return is_vla(kind) or kind in KINDS
 
 
 def backbone_resources(cfg: dict) -> dict[str, dict[str, int]]:
@@ -213,7 +220,7 @@ def backbone_resources(cfg: dict) -> dict[str, dict[str, int]]:
     out = {}
     for b in cfg["backbones"]:
         kinds = [b["kind"], (b.get("image") or {}).get("kind", "")]
-        base = HEAVY_JOB if any(k in HEAVY_KINDS for k in kinds) else LIGHT_JOB
+        base = HEAVY_JOB if any(_heavy(k) for k in kinds) else LIGHT_JOB
         out[b["name"]] = {k: int(b.get(k, v)) for k, v in base.items()}
     return out
 
