@@ -63,6 +63,11 @@ class Perceived:
     def site_mat(self, name: str) -> np.ndarray:
         return self._scene.site_mat(name)
 
+    def geom_offset(self, geom: str, body: str) -> Vec:
+        """Where ``geom`` sits relative to ``body`` (world axes): the object's shape, which the expert knows
+        exactly; only the object's position is perceived with error."""
+        return self._scene.geom_pos(geom) - self._scene.body_pos(body)
+
     def qpos(self, joint: str) -> float:
         return self._scene.joint_qpos(joint)
 
