@@ -225,3 +225,12 @@ properties:
             h: {type: integer, minimum: 1, default: 5}
             temperature: {type: number, minimum: 0, description: "Policy temperature of this family (else the policy temperature)."}
             perception_temperature: {type: number, minimum: 0, description: "Perception-error scale of this family (else the policy's)."}
+            task_overrides:
+              type: object
+              description: "Task -> its own temperature / perception_temperature in this family (per-task regimes)."
+              additionalProperties:
+                type: object
+                additionalProperties: false
+                properties:
+                  temperature: {type: number, minimum: 0}
+                  perception_temperature: {type: number, minimum: 0}

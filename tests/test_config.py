@@ -14,6 +14,9 @@ from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 from vlaprobe.sim import RenderBackendError
 
 
+SPATIAL_TASK = "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate"
+
+
 @pytest.fixture()
 def cfg(tiny_config) -> dict:
     return yaml.safe_load(tiny_config.read_text())
@@ -30,8 +33,9 @@ def test_defaults_fill_in(cfg):
     [
         (lambda c: c.update(suite="libero_gaol"), "unknown LIBERO suite 'libero_gaol'; known suites: libero_spatial"),
         (lambda c: c.update(tasks=["turn_on_the_oven"]), "unknown task 'turn_on_the_oven'"),
-        (lambda c: c.update(tasks=["push_the_plate_to_the_front_of_the_stove"]),
-         "no scripted expert for 'push_the_plate_to_the_front_of_the_stove'"),
+        (lambda c: c.update(suite="libero_spatial", tasks=[SPATIAL_TASK]), f"no scripted expert for '{SPATIAL_TASK}'"),
+        (lambda c: c["online"]["families"][0].update(task_overrides={"put_the_bowl_on_the_stove": {"temperature": 2.0}}),
+         "'put_the_bowl_on_the_stove' is not one of the family's tasks"),
         (lambda c: c["rollouts"].update(episodes_per_block=-2), "rollouts.episodes_per_block: -2 is less than"),
         (lambda c: c["sim"].update(height="64"), "sim.height: '64' is not of type 'integer'"),
         (lambda c: c.pop("suite"), "'suite' is a required property"),
@@ -46,6 +50,21 @@ def test_bad_configs_are_rejected_with_a_clear_message(cfg, mutate, message):
     with pytest.raises(ConfigError) as err:
         validate_config(bad)
     assert message in str(err.value)
+
+
+def test_a_family_sets_each_task_its_own_regime(cfg):
+    from vlaprobe import config as c
+
+    fam = cfg["online"]["families"][0]
+    task = fam["tasks"][0]
+    fam.update(temperature=3.0, perception_temperature=5.0, tasks=[task, "put_the_bowl_on_the_stove"],
+               task_overrides={task: {"perception_temperature": 8.5}})
+    full = validate_config(cfg)
+    mine = c.online_job(full, fam["name"], next(iter(fam["servers"])), task, "greedy")["policy_options"]
+    other = c.online_job(full, fam["name"], next(iter(fam["servers"])), "put_the_bowl_on_the_stove",
+                         "greedy")["policy_options"]
+    assert (mine["temperature"], mine["perception_temperature"]) == (3.0, 8.5)
+    assert (other["temperature"], other["perception_temperature"]) == (3.0, 5.0)
 
 
 def test_block_out_of_range(cfg):

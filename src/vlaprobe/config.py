@@ -374,7 +374,7 @@ def check_policy(cfg: dict) -> None:
         _check_cameras("policy", list(pol.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
         fams = cfg["online"]["families"]
         for task in tasks_of(cfg):
-            variants = [{}] + [{k: f[k] for k in FAMILY_POLICY_KEYS if k in f and k in names} for f in fams
+            variants = [{}] + [{k: v for k, v in family_policy(f, task).items() if k in names} for f in fams
                                if task in f["tasks"]]
             for extra in variants:
                 try:
@@ -388,6 +388,13 @@ def check_policy(cfg: dict) -> None:
 
 # Family keys that override the policy's options of that family's jobs.
 FAMILY_POLICY_KEYS = ("temperature", "perception_temperature")
+
+
+def family_policy(fam: dict, task: str) -> dict[str, Any]:
+    """The policy options an online family sets for one of its tasks: the family's own keys, then that task's
+    ``task_overrides`` (each hard task can sit in its own regime inside one pooled family)."""
+    opts = {k: fam[k] for k in FAMILY_POLICY_KEYS if k in fam}
+    return {**opts, **fam.get("task_overrides", {}).get(task, {})}
 
 
 def check_online(cfg: dict) -> None:
@@ -404,6 +411,14 @@ def check_online(cfg: dict) -> None:
             if key in fam and key not in accepted:
                 raise ConfigError(f"online.families[{fam['name']}].{key}: policy {cfg['policy']['name']!r} has no "
                                   f"option {key!r}")
+        for task, over in fam.get("task_overrides", {}).items():
+            if task not in fam["tasks"]:
+                raise ConfigError(f"online.families[{fam['name']}].task_overrides: {task!r} is not one of the "
+                                  f"family's tasks {fam['tasks']}")
+            for key in over:
+                if key not in accepted:
+                    raise ConfigError(f"online.families[{fam['name']}].task_overrides[{task}].{key}: policy "
+                                      f"{cfg['policy']['name']!r} has no option {key!r}")
         for task in fam["tasks"]:
             if task not in valid:
                 raise ConfigError(f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}")
@@ -429,10 +444,7 @@ def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) ->
     if family not in fams:
         raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
     f, s = fams[family], cfg["sim"]
-    opts = policy_options(cfg, task)
-    for key in FAMILY_POLICY_KEYS:
-        if key in f:
-            opts[key] = f[key]
+    opts = {**policy_options(cfg, task), **family_policy(f, task)}
     probe = None
     if strategy in ("value", "probe_only"):
         p = online_probe(cfg)
