@@ -5,7 +5,8 @@ N = 2 on a 2-core machine).
 The jobs are one family's (server, task, strategy) combinations from a config, cut to strategies that need
 no probe (greedy, random) so that only online jobs run; each job is single-threaded (`online.threads`).
 
-    python benchmarks/online_cores.py --config config/config.yaml --family drawer --strategies greedy random
+    python benchmarks/online_cores.py --config config/config.yaml --family hard3 \
+        --tasks open_the_middle_drawer_of_the_cabinet --strategies greedy random
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ def run(config: Path, workdir: Path, cores: int, targets: list[str]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="config/config.yaml")
-    ap.add_argument("--family", default="drawer")
+    ap.add_argument("--family", default="hard3")
+    ap.add_argument("--tasks", nargs="+", help="a subset of the family's tasks (default: all of them)")
     ap.add_argument("--strategies", nargs="+", default=["greedy", "random"])
     ap.add_argument("--episodes", type=int, default=1, help="episodes per server (overrides the family's)")
     ap.add_argument("--cores", type=int, default=2)
@@ -42,7 +44,12 @@ def main() -> None:
 
     cfg = yaml.safe_load((ROOT / args.config).read_text())
     fam = next(f for f in cfg["online"]["families"] if f["name"] == args.family)
-    fam.update(strategies=list(args.strategies), episodes_per_server=args.episodes)
+    tasks = list(args.tasks or fam["tasks"])
+    unknown = sorted(set(tasks) - set(fam["tasks"]))
+    if unknown:
+        ap.error(f"tasks {unknown} are not in family {args.family!r}: {fam['tasks']}")
+    fam.update(strategies=list(args.strategies), episodes_per_server=args.episodes, tasks=tasks)
+    fam["task_overrides"] = {t: o for t, o in fam.get("task_overrides", {}).items() if t in tasks}
     cfg["online"]["families"] = [fam]
     targets = [f"results/online/{fam['name']}/{server}/{task}/{strategy}.parquet"
                for server in fam["servers"] for task in fam["tasks"] for strategy in fam["strategies"]]

@@ -77,23 +77,28 @@ controls:
   min_gap: 0.2
   rows: test
 
-# Online selection, laptop-sized: one family on the drawer task, 3 servers x 1 episode, K=8, h=5 (the
-# paper: 3 servers, 50-100 episodes per server and task, K=16). The scripted expert is the CPU stand-in for
-# Pi0.5; at its default temperature greedy decoding is near ceiling (see the regime table).
+# Online selection, laptop-sized: the paper's hard-3 (drawer, push plate, wine rack) as one family, 3 servers
+# x 2 episodes per task and strategy, K=8, h=5 (the paper: 3 servers, 50-100 episodes per server and task,
+# K=16). The scripted expert is the CPU stand-in for Pi0.5; at its default temperature greedy decoding is
+# near ceiling, so this family sets the non-ceiling regime per task (see the regime table).
 online:
   max_steps: 300
   families:
-    # The non-ceiling regime of the paper's hard tasks: a perception error that leaves greedy at ~30%
-    # (6/20 states: `vlaprobe rescue --perception-temperature 8.5 --K 0 --n-init 20`), and chunk noise at
-    # which sampled prefixes often rescue a failing greedy episode (`vlaprobe rescue
-    # --perception-temperature 8.5 --temperature 4`: states 0 and 1 fail greedy; 9/16 and 4/16 candidates
-    # succeed when branched at the first replan).
-    - name: drawer
-      tasks: [open_the_middle_drawer_of_the_cabinet]
+    # Each task's perception error leaves greedy in the paper's 25-45% (`vlaprobe rescue --task T
+    # --perception-temperature P --K 0 --n-init 20`: drawer 6/20 at 8.5, push plate 7/20 at 10.5, wine rack
+    # 7/20 at 9), and chunk temperature 4 lets sampled prefixes rescue failing greedy episodes (`vlaprobe
+    # rescue --task T --perception-temperature P --temperature 4 --K 16`; e.g. the drawer's states 0 and 1
+    # fail greedy, and 9/16 and 4/16 candidates succeed when branched at the first replan).
+    - name: hard3
+      tasks: [open_the_middle_drawer_of_the_cabinet, push_the_plate_to_the_front_of_the_stove,
+              put_the_wine_bottle_on_the_rack]
       strategies: [greedy, random, value]
       episodes_per_server: 2
       servers: {s1: 1111, s2: 2222, s3: 3333}
       K: 8
       h: 5
       temperature: 4.0
-      perception_temperature: 8.5
+      task_overrides:
+        open_the_middle_drawer_of_the_cabinet: {perception_temperature: 8.5}
+        push_the_plate_to_the_front_of_the_stove: {perception_temperature: 10.5}
+        put_the_wine_bottle_on_the_rack: {perception_temperature: 9.0}
