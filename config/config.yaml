@@ -85,7 +85,7 @@ online:
   max_steps: 300
   families:
     # Each task's perception error leaves greedy in the paper's 25-45% (`vlaprobe rescue --task T
-    # --perception-temperature P --K 0 --n-init 20`: drawer 6/20 at 8.5, push plate 7/20 at 10.5, wine rack
+    # --perception-temperature P --K 0 --n-init 20`: drawer 6/20 at 8.5, push plate 9/20 at 10.5, wine rack
     # 7/20 at 9), and chunk temperature 4 lets sampled prefixes rescue failing greedy episodes (`vlaprobe
     # rescue --task T --perception-temperature P --temperature 4 --K 16`; e.g. the drawer's states 0 and 1
     # fail greedy, and 9/16 and 4/16 candidates succeed when branched at the first replan).
