@@ -13,9 +13,12 @@ from vlaprobe.stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wil
 RNG = np.random.default_rng(0)
 
 
-@pytest.mark.parametrize("k,n", [(int(k), int(n)) for n in RNG.integers(1, 400, 8) for k in [0, RNG.integers(0, n + 1), n]])
+@pytest.mark.parametrize("k,n", [(int(k), int(n)) for n in RNG.integers(1, 400, 8) for k in [0, RNG.integers(0, n + 1), n]]
+                         + [(0, 18)])
 def test_wilson_matches_statsmodels(k, n):
     assert np.allclose(wilson_interval(k, n), proportion_confint(k, n, method="wilson"))
+    lo, hi = wilson_interval(k, n)
+    assert lo <= k / n <= hi  # exactly, although statsmodels puts 0/18's lower bound at 1.4e-17
     lo, hi = wilson_interval(k, n, alpha=0.1)
     assert 0 <= lo <= k / n + 1e-12 and k / n - 1e-12 <= hi <= 1
 

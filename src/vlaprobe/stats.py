@@ -10,13 +10,16 @@ import numpy as np
 
 
 def wilson_interval(k: int, n: int, alpha: float = 0.05) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n at level 1 - alpha."""
+    """Wilson score interval of a binomial proportion k/n at level 1 - alpha. The interval always contains
+    k/n; statsmodels' floating-point bounds can miss it by ~1e-17 (a lower bound above 0 at k = 0), so they
+    are clamped to it (plots draw rate - lo and hi - rate as error bars, which must not be negative)."""
     from statsmodels.stats.proportion import proportion_confint
 
     if n <= 0 or not 0 <= k <= n:
         raise ValueError(f"need 0 <= k <= n and n > 0, got k={k}, n={n}")
     lo, hi = proportion_confint(int(k), int(n), alpha=alpha, method="wilson")
-    return float(lo), float(hi)
+    rate = k / n
+    return min(float(lo), rate), max(float(hi), rate)
 
 
 def mcnemar_exact(b: int, c: int) -> float:
