@@ -207,7 +207,6 @@ LIGHT_JOB = {"mem_mb": 3000, "runtime": 30}
 HEAVY_JOB = {"mem_mb": 32000, "runtime": 120}
 
 
-
 def _heavy(kind: str) -> bool:
     """The VLA/VLM kinds: LeRobot's (policies.VLA_KINDS) and transformers' (backbones.hf_vlm.KINDS)."""
     from .backbones.hf_vlm import KINDS
@@ -407,18 +406,16 @@ def check_online(cfg: dict) -> None:
         raise ConfigError(f"online.families: names must be unique, got {names}")
     accepted = policy_option_names(cfg["policy"]["name"])
     for fam in cfg["online"]["families"]:
-        for key in FAMILY_POLICY_KEYS:
-            if key in fam and key not in accepted:
-                raise ConfigError(f"online.families[{fam['name']}].{key}: policy {cfg['policy']['name']!r} has no "
-                                  f"option {key!r}")
-        for task, over in fam.get("task_overrides", {}).items():
-            if task not in fam["tasks"]:
-                raise ConfigError(f"online.families[{fam['name']}].task_overrides: {task!r} is not one of the "
-                                  f"family's tasks {fam['tasks']}")
-            for key in over:
-                if key not in accepted:
-                    raise ConfigError(f"online.families[{fam['name']}].task_overrides[{task}].{key}: policy "
-                                      f"{cfg['policy']['name']!r} has no option {key!r}")
+        where = f"online.families[{fam['name']}]"
+        overrides = fam.get("task_overrides", {})
+        outside = [t for t in overrides if t not in fam["tasks"]]
+        if outside:
+            raise ConfigError(f"{where}.task_overrides: {outside[0]!r} is not one of the family's tasks {fam['tasks']}")
+        keys = [(f"{where}.{k}", k) for k in FAMILY_POLICY_KEYS if k in fam]
+        keys += [(f"{where}.task_overrides[{t}].{k}", k) for t, over in overrides.items() for k in over]
+        for path, key in keys:
+            if key not in accepted:
+                raise ConfigError(f"{path}: policy {cfg['policy']['name']!r} has no option {key!r}")
         for task in fam["tasks"]:
             if task not in valid:
                 raise ConfigError(f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}")

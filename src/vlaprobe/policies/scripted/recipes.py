@@ -24,6 +24,7 @@ TIMING_SD = 2.0
 KNOB_SD = (0.003, 0.003, 0.002)
 
 BOWL = "akita_black_bowl_1_main"
+BOWL_RIM = 0.047  # m from the bowl's centre to its rim
 PLATE = "plate_1_main"
 CHEESE = "cream_cheese_1_main"
 WINE = "wine_bottle_1_main"
@@ -47,7 +48,7 @@ def up(dz: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- shared pieces
-def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: float = 0.047,
+def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: float = BOWL_RIM,
                   height: float = 0.042, lift: float = 0.12,
                   rot: Callable[[Ctx], np.ndarray] | None = None) -> list[Phase]:
     """Pinch a thin wall (bowl rim) from above on ``side`` of ``body``, then lift straight up. ``rot`` sets
@@ -93,8 +94,7 @@ def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], 
         Phase("carry", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(carry_height), enter=offset,
               tol=0.015, max_steps=90, confirm=True, perturb={"goal": PLACE_SD}),  # re-measure the in-hand offset on a real observation
         Phase("approach", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(min(0.04, carry_height)),
-              enter=offset,
-              tol=0.008, max_steps=40),
+              enter=offset, tol=0.008, max_steps=40),
         Phase("lower", target=lambda c: c.anchor["goal"] - c.anchor["offset"], tol=0.006, vmax=0.5,
               max_steps=30, jitter=0.5, confirm=True),
         Phase("release", grip=-1.0, steps=8, jitter=0.0, timing=TIMING_SD),
@@ -105,7 +105,7 @@ def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], 
     return phases
 
 
-def pinch_plate_rim(toward: Callable[[Ctx], np.ndarray], lift: float = 0.03) -> list[Phase]:
+def pinch_plate_rim(toward: Callable[[Ctx], np.ndarray], lift: float = PLATE_LIFT) -> list[Phase]:
     """Pinch the plate's rim at the corner between two of its nine rim boxes that faces ``toward`` (an xy
     point), fingers radial, then lift the plate a few cm. Measured: a pinch across the middle of one
     tilted box slips (0/10); across a corner, where two boxes meet in a V, it holds an 11 g plate. Pushing
@@ -189,7 +189,7 @@ def open_the_top_drawer_and_put_the_bowl_inside() -> list[Phase]:
         Phase("let_go", grip=-1.0, steps=6, jitter=0.0, timing=TIMING_SD),
         Phase("back_off", target=lambda c: c.anchor["backed_off"], rot=lambda c: c.R0,
               enter=lambda c: {"backed_off": c.eef + np.array([0.0, 0.03, 0.07])}, tol=0.03, max_steps=30),
-        Phase("around_drawer", target=lambda c: np.array([c.body(BOWL)[0] - 0.047, c.eef[1], 1.15]),
+        Phase("around_drawer", target=lambda c: np.array([c.body(BOWL)[0] - BOWL_RIM, c.eef[1], 1.15]),
               rot=sideways, tol=0.02, vmax=0.7, max_steps=40),
     ] + pick_top_down(BOWL, side=(-1.0, 0.0), lift=0.01, rot=sideways) + [
         Phase("slide_clear", target=lambda c: c.anchor["clear"], enter=clear, tol=0.01, max_steps=30),
@@ -273,7 +273,7 @@ def push_the_plate_to_the_front_of_the_stove() -> list[Phase]:
         g = c.site(STOVE_FRONT) + PLATE_GOAL
         return np.array([g[0], g[1], c.anchor.get("rest_z", c.body(PLATE)[2])])
 
-    return pinch_plate_rim(goal, lift=PLATE_LIFT) + place_at(PLATE, goal=goal, carry_height=PLATE_LIFT)
+    return pinch_plate_rim(goal) + place_at(PLATE, goal=goal, carry_height=PLATE_LIFT)
 
 
 RECIPES: dict[str, Recipe] = {
