@@ -30,8 +30,9 @@ def test_expert_implements_the_policy_protocol():
 
 @pytest.mark.parametrize("task", sorted(RECIPES))
 def test_greedy_expert_solves_its_task(env_factory, task):
+    """At temperature 0 every draw is the noise-free recipe: it solves its task."""
     env = env_factory(task, cameras=(), max_steps=300)
-    expert = ScriptedExpert(task)
+    expert = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0))
     ep = run_episode(env, expert, suite="libero_goal", task=task, episode_index=0, ep_seed=7, init_index=1,
                      replan_every=5, mode="greedy", record=False)
     assert ep.success, f"greedy expert failed {task} from initial state 1"
@@ -102,15 +103,18 @@ def test_perception_error_changes_greedy_chunks_between_episodes(env_factory):
 
 
 def test_perception_temperature_scales_only_the_perception_error(env_factory):
-    """perception_temperature sets the greedy chunk's error alone: with it at 0 the greedy chunk is the
-    noise-free recipe whatever the chunk temperature; sampled chunks keep the chunk temperature."""
+    """perception_temperature sets the perception error alone: with it at 0 the noise-free chunk is the
+    exact recipe whatever the chunk temperature; the chunk temperature still drives every draw."""
     task = "put_the_bowl_on_the_stove"
     env = env_factory(task, cameras=())
     exact = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0))
+    plan = exact.greedy_chunk(start(env, exact, task))
+    assert np.array_equal(plan, exact.noise_free_chunk(start(env, exact, task)))  # temperature 0: every draw is the plan
     hot = ScriptedExpert(task, ScriptedExpertConfig(temperature=3.0, perception_temperature=0.0))
-    assert np.array_equal(exact.greedy_chunk(start(env, exact, task)), hot.greedy_chunk(start(env, hot, task)))
+    assert np.array_equal(hot.noise_free_chunk(start(env, hot, task)), plan)
+    assert not np.array_equal(hot.greedy_chunk(start(env, hot, task)), plan)
     blind = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0, perception_temperature=5.0))
-    assert not np.array_equal(blind.greedy_chunk(start(env, blind, task)), exact.greedy_chunk(start(env, exact, task)))
+    assert not np.array_equal(blind.greedy_chunk(start(env, blind, task)), plan)
     assert ScriptedExpertConfig(temperature=2.0).perception_scale == pytest.approx(0.004)
     assert ScriptedExpertConfig(temperature=2.0, perception_temperature=5.0).perception_scale == pytest.approx(0.01)
     with pytest.raises(ValueError, match="perception_temperature"):
@@ -149,6 +153,86 @@ def test_saved_state_and_snapshot_replay_a_branch_exactly(env_factory):
     assert not np.array_equal(first[0], other[0])
 
 
+def test_greedy_is_one_seeded_draw_of_the_sampler(env_factory):
+    """greedy_chunk is sample_chunk with the generator of (episode seed, greedy stream, step), bit for bit,
+    at the policy's own temperature; the noise-free plan is none of the draws an online strategy makes."""
+    from vlaprobe.online.strategies import Greedy, sample_candidates
+
+    task = "put_the_wine_bottle_on_the_rack"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task, ScriptedExpertConfig(temperature=2.0))
+    obs = start(env, expert, task, ep_seed=41)
+    for _ in range(2):  # at t = 0 and after an executed greedy prefix
+        t = int(obs["t"])
+        draw = expert.sample_chunk(obs, seeds.generator(41, seeds.STREAM_GREEDY_NOISE, t))
+        assert np.array_equal(expert.greedy_chunk(obs), draw)
+        plan = expert.noise_free_chunk(obs)[:5]
+        prefix = Greedy().replan(env, expert, obs, 41, t // 5, 8, 5).prefix
+        assert np.array_equal(prefix, draw[:5]) and not np.array_equal(prefix, plan)
+        assert all(not np.array_equal(c, plan) for c in sample_candidates(expert, obs, 41, t // 5, 8, 5))
+        for a in prefix:
+            obs, _, _, _ = env.step(a, render=False)
+
+
+def test_greedy_and_a_candidate_draw_have_the_same_first_action_marginals(env_factory):
+    """Over 200 episode seeds from one initial state, greedy's first action and candidate 0's are draws of
+    one distribution (two-sample KS p > 0.01 on every action dimension); each pair shares the episode's
+    perception, and the two differ within an episode."""
+    from scipy.stats import ks_2samp
+
+    task = "push_the_plate_to_the_front_of_the_stove"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task, ScriptedExpertConfig(temperature=3.0))
+    obs = start(env, expert, task, ep_seed=0)
+    greedy, cand = [], []
+    for ep_seed in range(200):
+        expert.reset(EpisodeContext("libero_goal", task, env.instruction, 0, ep_seed, env))
+        greedy.append(expert.greedy_chunk(obs)[0])
+        cand.append(expert.sample_chunk(obs, seeds.generator(seeds.candidate_seed(ep_seed, 0, 0)))[0])
+    greedy, cand = np.array(greedy), np.array(cand)
+    assert not np.array_equal(greedy, cand)
+    for d in range(7):
+        p = ks_2samp(greedy[:, d], cand[:, d]).pvalue
+        assert p > 0.01, f"action dimension {d}: KS p = {p:.4f}"
+
+
+def test_perception_is_redone_at_every_replan_until_a_gripper_event_commits(env_factory):
+    """The perceived grasp point moves between replans (a fresh error each observation, the same for every
+    chunk of one observation); once the gripper closes, the grasp anchor stays put."""
+    task = "put_the_bowl_on_the_stove"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task, ScriptedExpertConfig(temperature=1.0, perception_bias_share=0.0))
+    obs = start(env, expert, task, ep_seed=5)
+    grasps, phases = [], []
+    while env.t < 200 and not obs["success"]:
+        chunk = expert.greedy_chunk(obs)
+        phases.append(expert.phase)
+        grasps.append(np.array(expert._runner.state.anchor.get("grasp", np.full(3, np.nan))))
+        for a in chunk[:5]:
+            obs, _, _, _ = env.step(a, render=False)
+    phases, grasps = np.array(phases), np.array(grasps)
+    before = grasps[np.isin(phases, ["above_object", "descend"])]
+    after = grasps[np.isin(phases, ["lift", "carry", "approach", "lower"])]
+    assert len(before) >= 3 and len(after) >= 3
+    assert np.all(np.linalg.norm(np.diff(before, axis=0), axis=1) > 0)  # re-derived at every replan
+    assert np.all(after == after[0])  # committed by the grasp
+    # one observation, one perception: the error of an object is a function of (episode, step, object)
+    expert.greedy_chunk(obs)
+    e1 = expert._error("akita_black_bowl_1_main").copy()
+    expert.sample_chunk(obs, np.random.default_rng(0))
+    assert np.array_equal(expert._error("akita_black_bowl_1_main"), e1)
+    fixed = ScriptedExpert(task, ScriptedExpertConfig(temperature=1.0, perception_bias_share=1.0))
+    o = start(env, fixed, task, ep_seed=5)
+    fixed.greedy_chunk(o)
+    first = fixed._error("akita_black_bowl_1_main").copy()
+    for a in fixed.greedy_chunk(o)[:5]:
+        o, _, _, _ = env.step(a, render=False)
+    fixed.greedy_chunk(o)
+    assert np.array_equal(fixed._error("akita_black_bowl_1_main"), first)  # all bias: the same every replan
+    with pytest.raises(ValueError, match="perception_bias_share"):
+        ScriptedExpertConfig(perception_bias_share=1.5)
+
+
 def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
     from vlaprobe.calibration import rescue_table
 
@@ -158,7 +242,8 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
                          max_steps=120, temperature=1.0, perception_temperature=12.0)
     row = table.row(0, named=True)
     assert table.height == 1 and row["K"] == 3
-    assert not row["greedy_success"] and row["replan"] == 0 and 0 <= row["rescued"] <= 3
+    assert not row["greedy_success"] and row["replan"] == 0 and len(row["outcomes"]) == 3
+    assert row["rescued"] == sum(row["outcomes"]) and row["phase"] == "tilt_and_approach"
     again = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
                          max_steps=120, temperature=1.0, perception_temperature=12.0)
     assert again.equals(table)
@@ -167,5 +252,5 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
                            temperature=1.0, perception_temperature=12.0)
     assert entries.height >= 3 and entries["replan"].is_sorted() and entries["replan"].n_unique() == entries.height
     clean = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
-                         temperature=1.0, perception_temperature=0.0)
+                         temperature=0.0)
     assert clean["greedy_success"].to_list() == [True] and clean["rescued"].to_list() == [None]

@@ -17,7 +17,8 @@ STREAM_PERCEPTION = 1
 STREAM_ROLLOUT_CHUNK = 2
 STREAM_CANDIDATE = 3
 STREAM_RANDOM_CHOICE = 4  # the random strategy's pick among K candidates
-STREAM_GREEDY_NOISE = 5  # a VLA's standard decode: its flow-matching noise per (episode, step)
+STREAM_GREEDY_NOISE = 5  # a policy's standard decode: its noise per (episode, step)
+STREAM_REPERCEPTION = 6  # the scripted expert's fresh perception error per (episode, step, object)
 
 
 def name_key(name: str) -> int:

@@ -1,16 +1,22 @@
-"""Scripted stochastic experts behind the Policy protocol.
+"""Scripted stochastic experts behind the Policy protocol, shaped like a sampled VLA.
 
-Randomness lives where success is decided rather than in per-step jitter (which the closed loop absorbs).
-One temperature scales all of it:
+Like Pi0.5, whose standard decode is one flow-matching draw with unit noise, the expert has one sampler:
+``greedy_chunk`` is one draw of it from the episode's greedy stream (episode seed, step), exactly as
+``VLAPolicy.greedy_chunk``, and ``sample_chunk`` a draw from the generator it is given. Random choice among
+K samples is then greedy's equal in distribution, and selection can only help by finding the better
+draws. The noise-free recipe (``noise_free_chunk``) is for calibration and tests: no online strategy
+executes it (at temperature 0 every draw equals it).
 
-* a per-episode perception error: every object or site the recipe looks at is perceived with a fixed
-  Gaussian offset (``perception_sigma * temperature``, or ``perception_sigma * perception_temperature``
-  where that is set), drawn from the episode seed; the greedy chunk is the noise-free recipe under that
-  error. A separate perception scale puts greedy into a non-ceiling regime without making every sampled
-  chunk worse: the regime the paper's best-of-K selection works in;
-* per-chunk perturbations drawn by ``sample_chunk`` from the generator it is given: the anchors of every
-  phase the chunk enters (grasp offsets, approach heights: each phase's ``perturb``) and the duration of
-  timed phases (``timing``), which persist once the chunk is executed; plus a transient waypoint offset
+Randomness sits where success is decided rather than in per-step jitter (which the closed loop absorbs);
+``temperature`` scales all of it (``perception_temperature``, where set, the perception part alone):
+
+* perception, re-done at every replan: every object or site the recipe looks at is perceived with an error
+  of standard deviation ``perception_sigma * temperature``, of which a share ``perception_bias_share`` of
+  the variance is a per-episode bias and the rest is re-drawn from (episode seed, step, object) at every
+  observation. Greedy and the K candidates of one replan see the same observation, so the same error;
+* the chunk's own draw: offsets of every perceived anchor not yet committed by a gripper event (grasp
+  points, placement goals: each phase's ``perturb``, re-derived from the current perception at every
+  replan), the duration of timed phases it enters (``timing``), a transient waypoint offset
   (``waypoint_sigma``) and per-step action noise (``action_sigma``), scaled per phase by ``jitter``.
 """
 
@@ -41,6 +47,7 @@ class ScriptedExpertConfig:
     action_sigma: float = 0.05
     perception_sigma: float = 0.002
     perception_temperature: float | None = None  # scale of the perception error; None: ``temperature``
+    perception_bias_share: float = 0.5  # share of the perception variance fixed per episode; the rest per replan
 
     def __post_init__(self) -> None:
         if self.chunk_size < 1:
@@ -48,10 +55,12 @@ class ScriptedExpertConfig:
         for k in ("temperature", "waypoint_sigma", "action_sigma", "perception_sigma", "perception_temperature"):
             if (getattr(self, k) or 0) < 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
+        if not 0.0 <= self.perception_bias_share <= 1.0:
+            raise ValueError(f"perception_bias_share must be in [0, 1], got {self.perception_bias_share}")
 
     @property
     def perception_scale(self) -> float:
-        """Standard deviation (m) of the per-episode perception error."""
+        """Standard deviation (m) of the perception error of one observation (bias and fresh part together)."""
         scale = self.temperature if self.perception_temperature is None else self.perception_temperature
         return self.perception_sigma * scale
 
@@ -86,19 +95,26 @@ class ScriptedExpert:
         self._scene = episode.env.scene
         self._seed = episode.episode_seed
         self._errors: dict[str, np.ndarray] = {}
+        self._seen_t: int | None = None
         self._R0: np.ndarray | None = None
         self._runner = RecipeRunner(RECIPES[self.task](), self._gains)
 
     def _error(self, name: str) -> np.ndarray:
+        """This observation's perception error of ``name``: the episode's bias plus a fresh draw for the step."""
         if name not in self._errors:
-            rng = seeds.generator(self._seed, seeds.STREAM_PERCEPTION, seeds.name_key(name))
-            self._errors[name] = rng.normal(0.0, self.config.perception_scale, 3)
+            cfg, key = self.config, seeds.name_key(name)
+            share = cfg.perception_bias_share
+            bias = seeds.generator(self._seed, seeds.STREAM_PERCEPTION, key).normal(0.0, 1.0, 3)
+            fresh = seeds.generator(self._seed, seeds.STREAM_REPERCEPTION, int(self._seen_t or 0), key).normal(0.0, 1.0, 3)
+            self._errors[name] = cfg.perception_scale * (np.sqrt(share) * bias + np.sqrt(1.0 - share) * fresh)
         return self._errors[name]
 
     def _ctx(self, obs: dict[str, Any]) -> Ctx:
         if self._runner is None:
             raise RuntimeError("reset() the expert before asking for chunks")
         R = Rotation.from_quat(obs["eef_quat"]).as_matrix()  # xyzw, as the env reports it
+        if int(obs["t"]) != self._seen_t:  # a new observation: perceive again
+            self._seen_t, self._errors = int(obs["t"]), {}
         if self._R0 is None:
             self._R0 = R.copy()
         ctx = Ctx(Perceived(self._scene, self._error), np.asarray(obs["eef_pos"], float), R, int(obs["t"]),
@@ -112,18 +128,23 @@ class ScriptedExpert:
         env snapshot, what a branch needs to continue from the same point (``load_state``)."""
         if self._runner is None:
             raise RuntimeError("reset() the expert before saving its state")
-        return self._runner.save(), copy.deepcopy((self._errors, self._R0))
+        return self._runner.save(), copy.deepcopy((self._errors, self._seen_t, self._R0))
 
     def load_state(self, state: Any) -> None:
-        runner, (errors, R0) = state
+        runner, (errors, seen_t, R0) = state
         self._runner.load(runner)
-        self._errors, self._R0 = copy.deepcopy(errors), copy.deepcopy(R0)
+        self._errors, self._seen_t, self._R0 = copy.deepcopy(errors), seen_t, copy.deepcopy(R0)
 
     @property
     def phase(self) -> str:
         return self._runner.phase_name if self._runner is not None else "start"
 
     def greedy_chunk(self, obs: dict[str, Any]) -> np.ndarray:
+        """The standard decode: one draw of the sampler from the stream of (episode seed, greedy, step)."""
+        return self._runner_plan(obs, seeds.generator(self._seed, seeds.STREAM_GREEDY_NOISE, int(obs["t"])))
+
+    def noise_free_chunk(self, obs: dict[str, Any]) -> np.ndarray:
+        """The recipe with no chunk noise (perception error still applies): calibration and tests only."""
         return self._runner_plan(obs, None)
 
     def sample_chunk(self, obs: dict[str, Any], rng: np.random.Generator) -> np.ndarray:

@@ -45,7 +45,8 @@ def rot_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
 
 
 class Perceived:
-    """The scene as the expert perceives it: true poses plus a fixed per-object error for the episode."""
+    """The scene as the expert perceives it: true poses plus a per-object error (the expert's current
+    observation's error: re-drawn at every replan, see ``ScriptedExpert``)."""
 
     def __init__(self, scene: Any, error: Callable[[str], np.ndarray]):
         self._scene = scene
@@ -110,12 +111,18 @@ class Phase:
     anchors (values frozen when the phase starts, e.g. an object's offset in the hand); ``rot`` sets the
     orientation target at entry; ``grip`` sets the gripper command from this phase on. ``jitter`` scales
     the chunk-level perturbation in this phase: high where the outcome is decided (grasp points), low in
-    committed motions (pulling a grasped handle), zero while holding still. ``perturb`` maps anchor names
-    to per-axis standard deviations (m, at temperature 1) of the offset a sampled chunk adds to that anchor
-    when it enters the phase (grasp offsets, approach heights); ``timing`` is the standard deviation of the
-    extra steps a timed phase lasts. Entry perturbations are what decide outcomes: they persist.
+    committed motions (pulling a grasped handle), zero while holding still. ``perturb`` maps perceived
+    anchor names to per-axis standard deviations (m, at temperature 1) of the offset each chunk draws for
+    that anchor (grasp and placement offsets) while it is open; ``timing`` is the standard deviation of the
+    extra steps a timed phase lasts, drawn by the chunk that enters it. These offsets decide outcomes: the
+    chunk executed when a gripper event fires has fixed the grasp or placement point.
     A ``confirm`` phase ends only on a real observation, never inside a predicted chunk: for precise
     positioning right before a gripper event (grasp, release).
+
+    ``sense`` computes the anchors that come from perception (where the object is), after ``enter``:
+    they are re-derived from the current observation's perception at every replan, with the planning
+    chunk's own draw of their ``perturb`` offsets, until a gripper event (a timed phase that sets
+    ``grip``: close, release) commits them. Anchors from ``enter`` (e.g. where the hand was) stay as set.
     """
 
     name: str
@@ -133,6 +140,12 @@ class Phase:
     perturb: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     timing: float = 0.0
     confirm: bool = False
+    sense: Callable[[Ctx], dict[str, Any]] | None = None
+
+    @property
+    def commits(self) -> bool:
+        """A gripper event (close, release): it commits every perceived anchor before it."""
+        return self.grip is not None and self.steps is not None
 
 
 @dataclass
@@ -147,6 +160,7 @@ class PlanState:
     anchor: dict[str, Any] = field(default_factory=dict)
     steps: int | None = None  # this entry's duration of a timed phase (perturbed by ``timing``)
     ready: bool = False  # a real observation confirmed the current phase is done; the next chunk moves on
+    open: list[int] = field(default_factory=list)  # phases entered since the last gripper event
 
 
 @dataclass(frozen=True)
@@ -215,18 +229,43 @@ class RecipeRunner:
         if st.index >= len(self.phases):
             return
         ph = self.phases[st.index]
+        st.open = [] if ph.commits else [*st.open, st.index]
         if ph.grip is not None:
             st.grip = ph.grip
         if ph.enter is not None:
             st.anchor.update(ph.enter(ctx))
+        if ph.sense is not None:
+            st.anchor.update(self._sensed(ph, ctx, self._open_perturb(st), noise))
         st.steps = ph.steps
         if noise is not None:
-            for key, sd in ph.perturb.items():
-                st.anchor[key] = st.anchor[key] + noise.offset(sd)
             if ph.steps is not None and ph.timing > 0:
                 st.steps = max(1, ph.steps + noise.steps(ph.timing))
         if ph.rot is not None:
             st.R_target = ph.rot(ctx)
+
+    def _open_perturb(self, st: PlanState) -> dict[str, tuple[float, float, float]]:
+        """Perturbation scales of the perceived anchors still open (later phases override earlier ones)."""
+        out: dict[str, tuple[float, float, float]] = {}
+        for j in st.open:
+            out.update(self.phases[j].perturb)
+        return out
+
+    @staticmethod
+    def _sensed(ph: Phase, ctx: Ctx, perturb: dict, noise: "EntryNoise | None") -> dict[str, Any]:
+        vals = ph.sense(ctx)
+        if noise is not None:
+            vals = {k: v + noise.offset(k, perturb[k]) if k in perturb else v for k, v in vals.items()}
+        return vals
+
+    def _reperceive(self, st: PlanState, ctx: Ctx, noise: "EntryNoise | None") -> None:
+        """Re-derive the open phases' perceived anchors from this observation (closed-loop perception), each
+        with this chunk's draw of its perturbation."""
+        ctx.anchor = st.anchor
+        perturb = self._open_perturb(st)
+        for j in st.open:
+            ph = self.phases[j]
+            if ph.sense is not None:
+                st.anchor.update(self._sensed(ph, ctx, perturb, noise))
 
     def _target(self, st: PlanState, ctx: Ctx) -> Vec:
         ph = self.phases[st.index]
@@ -288,6 +327,7 @@ class RecipeRunner:
         """
         g = self.gains
         st = copy.deepcopy(self.state)
+        self._reperceive(st, Ctx(ctx.scene, ctx.eef, ctx.R, ctx.t, ctx.R0, st.anchor, ctx.vel), noise)
         states: list[PlanState] = []
         eef, R, t = ctx.eef.copy(), ctx.R.copy(), ctx.t
         lin, ang = _Response(ctx.vel[:3], g), _Response(ctx.vel[3:], g)
@@ -319,14 +359,18 @@ class RecipeRunner:
 
 
 class EntryNoise:
-    """Draws the perturbations of phase entries for one sampled chunk (scaled by the temperature)."""
+    """Draws one chunk's perturbations (scaled by the temperature): one offset per perceived anchor, the
+    same wherever the chunk uses that anchor, and the extra steps of the timed phases it enters."""
 
     def __init__(self, rng: np.random.Generator, temperature: float):
         self.rng = rng
         self.temperature = temperature
+        self._offsets: dict[str, Vec] = {}
 
-    def offset(self, sd: tuple[float, float, float]) -> Vec:
-        return self.rng.normal(0.0, 1.0, 3) * np.asarray(sd, float) * self.temperature
+    def offset(self, key: str, sd: tuple[float, float, float]) -> Vec:
+        if key not in self._offsets:
+            self._offsets[key] = self.rng.normal(0.0, 1.0, 3) * self.temperature
+        return self._offsets[key] * np.asarray(sd, float)
 
     def steps(self, sd: float) -> int:
         return int(round(self.rng.normal(0.0, sd * self.temperature)))

@@ -60,7 +60,7 @@ def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: flo
         return {"grasp": np.array([b[0] + reach * side[0], b[1] + reach * side[1], b[2] + height])}
 
     return [
-        Phase("above_object", target=lambda c: c.anchor["grasp"] + up(0.10), enter=grasp, grip=-1.0, rot=rot,
+        Phase("above_object", target=lambda c: c.anchor["grasp"] + up(0.10), sense=grasp, grip=-1.0, rot=rot,
               tol=0.015, rot_tol=None if rot is None else 0.1, max_steps=70, perturb={"grasp": GRASP_SD}),
         Phase("descend", target=lambda c: c.anchor["grasp"], tol=0.006, vmax=0.6, max_steps=40, jitter=0.5,
               confirm=True),
@@ -91,10 +91,10 @@ def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], 
         return {"goal": goal(c), "offset": c.body(body) - c.eef}
 
     phases += [
-        Phase("carry", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(carry_height), enter=offset,
+        Phase("carry", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(carry_height), sense=offset,
               tol=0.015, max_steps=90, confirm=True, perturb={"goal": PLACE_SD}),  # re-measure the in-hand offset on a real observation
         Phase("approach", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(min(0.04, carry_height)),
-              enter=offset, tol=0.008, max_steps=40),
+              sense=offset, tol=0.008, max_steps=40),
         Phase("lower", target=lambda c: c.anchor["goal"] - c.anchor["offset"], tol=0.006, vmax=0.5,
               max_steps=30, jitter=0.5, confirm=True),
         Phase("release", grip=-1.0, steps=8, jitter=0.0, timing=TIMING_SD),
@@ -113,19 +113,22 @@ def pinch_plate_rim(toward: Callable[[Ctx], np.ndarray], lift: float = PLATE_LIF
     arm is at full reach and meets the cabinet; dragging it on the table lets the cream cheese pull it
     out of the pinch."""
 
-    def corner(c: Ctx) -> dict:
+    def corner(c: Ctx) -> dict:  # chosen once, at entry: the hand's yaw follows it
         p = c.body(PLATE)
         want = np.arctan2(*(toward(c)[:2] - p[:2])[::-1])
         ang = np.sort([np.arctan2(*c.scene.geom_offset(g, PLATE)[1::-1]) for g in PLATE_RIM])
         corners = (ang + np.r_[ang[1:], ang[0] + 2 * np.pi]) / 2  # between angular neighbours
         best = corners[np.argmin(np.abs(np.angle(np.exp(1j * (corners - want)))))]
+        # Fingers open along the hand's y axis: yaw it onto the corner's direction.
+        return {"corner": best, "yaw": best - np.pi / 2}
+
+    def pinch(c: Ctx) -> dict:  # where that corner is, as perceived now
+        p, best = c.body(PLATE), c.anchor["corner"]
         w = np.array([np.cos(best), np.sin(best), 0.0])
-        # Fingers open along the hand's y axis: yaw it onto w.
-        return {"pinch": np.array([p[0], p[1], PLATE_PINCH_Z]) + PLATE_PINCH_R * w, "yaw": best - np.pi / 2,
-                "rest_z": p[2]}
+        return {"pinch": np.array([p[0], p[1], PLATE_PINCH_Z]) + PLATE_PINCH_R * w, "rest_z": p[2]}
 
     return [
-        Phase("above_rim", target=lambda c: c.anchor["pinch"] + up(0.10), enter=corner,
+        Phase("above_rim", target=lambda c: c.anchor["pinch"] + up(0.10), enter=corner, sense=pinch,
               rot=lambda c: rotz(c.anchor["yaw"]) @ c.R0, grip=-1.0, tol=0.015, rot_tol=0.05, max_steps=90,
               perturb={"pinch": GRASP_SD}),
         Phase("descend", target=lambda c: c.anchor["pinch"], tol=0.005, vmax=0.5, max_steps=40, jitter=0.5,
@@ -151,7 +154,7 @@ def open_drawer(handle_geom: str, joint: str | None = None) -> list[Phase]:
         return bool(np.linalg.norm(c.anchor["handle"] - c.eef) < 0.025 and np.linalg.norm(c.vel[:3]) < 5e-4)
 
     return [
-        Phase("tilt_and_approach", target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03), enter=handle,
+        Phase("tilt_and_approach", target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03), sense=handle,
               rot=lambda c: rotx(-th) @ c.R0, grip=-1.0, tol=0.02, rot_tol=0.1, max_steps=80,
               perturb={"handle": HANDLE_SD}),
         Phase("line_up", target=lambda c: c.anchor["handle"] - 0.08 * p, tol=0.01, rot_tol=0.06, max_steps=60),
@@ -237,7 +240,7 @@ def turn_on_the_stove() -> list[Phase]:
         return {"pinch": np.array([k[0], k[1], 0.958])}  # the hand rests on the lever about here
 
     return [
-        Phase("above_knob", target=lambda c: c.anchor["pinch"] + up(0.06), enter=over, grip=-1.0, tol=0.015,
+        Phase("above_knob", target=lambda c: c.anchor["pinch"] + up(0.06), sense=over, grip=-1.0, tol=0.015,
               max_steps=70, perturb={"pinch": KNOB_SD}),
         Phase("descend", target=lambda c: c.anchor["pinch"], tol=0.006, vmax=0.5, max_steps=40, jitter=0.5,
               confirm=True),
