@@ -29,4 +29,5 @@ rule all:
         feature_shards("goal_swap", goal_swap_backbones(config)),
         table_outputs(),
         online_outputs(),
+        diagnostic_outputs(),
         report_outputs(),

@@ -79,16 +79,21 @@ controls:
 
 # Online selection, laptop-sized: the paper's hard-3 (drawer, push plate, wine rack) as one family, 3 servers
 # x 2 episodes per task and strategy, K=8, h=5 (the paper: 3 servers, 50-100 episodes per server and task,
-# K=16). The scripted expert is the CPU stand-in for Pi0.5; at its default temperature greedy decoding is
-# near ceiling, so this family sets the non-ceiling regime per task (see the regime table).
+# K=16). The scripted expert is the CPU stand-in for Pi0.5: greedy is one seeded draw of its sampler, as
+# Pi0.5's decode is one flow-matching draw, so random is greedy's equal in distribution. A task of a family
+# rolls out under the family's settings, so the scoring probe is trained on the policy it scores.
 online:
   max_steps: 300
+  # Rescue branches and the scorer diagnostic on the hard-3: greedy from 4 states per task (its own seeds);
+  # where it fails, K candidates at every phase entry and at 25/50/75% of the episode, continued greedily.
+  diagnostic:
+    families: [hard3]
+    states: 4
   families:
-    # Each task's perception error leaves greedy in the paper's 25-45% (`vlaprobe rescue --task T
-    # --perception-temperature P --K 0 --n-init 20`: drawer 6/20 at 8.5, push plate 9/20 at 10.5, wine rack
-    # 7/20 at 9), and chunk temperature 4 lets sampled prefixes rescue failing greedy episodes (`vlaprobe
-    # rescue --task T --perception-temperature P --temperature 4 --K 16`; e.g. the drawer's states 0 and 1
-    # fail greedy, and 9/16 and 4/16 candidates succeed when branched at the first replan).
+    # One knob per task, the temperature (perception and chunk noise together), set so that greedy succeeds
+    # 25-45%, screened on 20 states by greedy alone before any value episode (`vlaprobe regime --family hard3
+    # --strategies greedy --units 20`, Wilson 95%): drawer 7/20 at 1.25 (1.0: 11/20, 1.5: 2/20), push plate
+    # 6/20 at 1.5 (2.5: 4/20), wine rack 9/20 at 3.0 (2.5: 10/20, 3.5: 4/20).
     - name: hard3
       tasks: [open_the_middle_drawer_of_the_cabinet, push_the_plate_to_the_front_of_the_stove,
               put_the_wine_bottle_on_the_rack]
@@ -97,8 +102,7 @@ online:
       servers: {s1: 1111, s2: 2222, s3: 3333}
       K: 8
       h: 5
-      temperature: 4.0
       task_overrides:
-        open_the_middle_drawer_of_the_cabinet: {perception_temperature: 8.5}
-        push_the_plate_to_the_front_of_the_stove: {perception_temperature: 10.5}
-        put_the_wine_bottle_on_the_rack: {perception_temperature: 9.0}
+        open_the_middle_drawer_of_the_cabinet: {temperature: 1.25}
+        push_the_plate_to_the_front_of_the_stove: {temperature: 1.5}
+        put_the_wine_bottle_on_the_rack: {temperature: 3.0}

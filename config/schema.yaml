@@ -50,8 +50,9 @@ properties:
       temperature: {type: number, minimum: 0, default: 1.0}
       waypoint_sigma: {type: number, minimum: 0, default: 0.01, description: Per-chunk target offset (m) at temperature 1.}
       action_sigma: {type: number, minimum: 0, default: 0.05, description: Per-step arm action noise at temperature 1.}
-      perception_sigma: {type: number, minimum: 0, default: 0.002, description: Per-episode object pose error (m).}
+      perception_sigma: {type: number, minimum: 0, default: 0.002, description: "Object pose error (m) of one observation at temperature 1: a per-episode bias plus a fresh draw at every replan."}
       perception_temperature: {type: number, minimum: 0, description: "Scale of the perception error alone (else the temperature)."}
+      perception_bias_share: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "Share of the perception error's variance that is fixed per episode; the rest is re-drawn at every replan (shared by greedy and the K candidates of that replan)."}
       task_temperature:
         type: object
         default: {}
@@ -190,6 +191,23 @@ properties:
       ceiling: {type: number, minimum: 0, maximum: 1, default: 0.9, description: Greedy rate flagged as a ceiling task.}
       bootstrap: {type: integer, minimum: 100, default: 10000, description: Paired bootstrap resamples.}
       threads: {type: integer, minimum: 1, default: 1, description: Torch threads of a job that scores candidates.}
+      diagnostic:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: >
+          Rescue branches and the scorer diagnostic per task of the listed families: where greedy fails, the K
+          candidates of chosen replans continued by the policy's greedy decode to the end, each branch's end
+          observation scored by the online probe (AUC of score vs branch success, top pick vs mean).
+        properties:
+          families: {type: array, items: {type: string}, default: [], description: Families to diagnose (none by default).}
+          states: {type: integer, minimum: 1, default: 4, description: "Official initial states (greedy episodes) per task."}
+          points:
+            type: array
+            default: [phases, 0.25, 0.5, 0.75]
+            items: {anyOf: [{const: phases}, {type: number, minimum: 0, maximum: 1}]}
+            description: "Replans to branch at: 'phases' (each replan entering a recipe phase) and fractions of the failed episode."
+          seed: {type: integer, default: 0, description: Episode seeds of the diagnostic (kept apart from the server seeds).}
       probe:
         type: object
         additionalProperties: false

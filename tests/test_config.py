@@ -67,6 +67,36 @@ def test_a_family_sets_each_task_its_own_regime(cfg):
     assert (other["temperature"], other["perception_temperature"]) == (3.0, 5.0)
 
 
+def test_a_family_task_rolls_out_under_the_family_policy(cfg):
+    """The probe that scores a family's candidates is trained on rollouts of the family's policy: a family task
+    rolls out with its settings, another task with the policy section's; a family whose settings differ from
+    its tasks' rollouts (a second family, a sweep) is reported, not hidden."""
+    from vlaprobe import config as c
+
+    fam = cfg["online"]["families"][0]
+    task = fam["tasks"][0]
+    fam["task_overrides"] = {task: {"temperature": 2.5}}
+    sweep = {**copy.deepcopy(fam), "name": "sweep", "temperature": 0.5, "task_overrides": {}}
+    cfg["online"]["families"].append(sweep)
+    full = validate_config(cfg)
+    assert rollout_job(full, "libero_goal", task, 0)["policy_options"]["temperature"] == 2.5
+    other = next(t for t in full["tasks"] if t not in fam["tasks"])
+    assert rollout_job(full, "libero_goal", other, 0)["policy_options"]["temperature"] == full["policy"]["temperature"]
+    assert c.probe_data_mismatches(full) == {("sweep", task): "rollouts (probe data) vs family: temperature 2.5 vs 0.5"}
+    out = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "check-config", "--config", str(_dump(full, cfg))],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and f"online family 'sweep', task '{task}'" in out.stdout
+
+
+def _dump(full: dict, cfg: dict):
+    import tempfile
+    from pathlib import Path
+
+    path = Path(tempfile.mkdtemp()) / "cfg.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
 def test_block_out_of_range(cfg):
     with pytest.raises(ConfigError, match="block 5 out of range"):
         rollout_job(validate_config(cfg), "libero_goal", "put_the_bowl_on_the_stove", 5)

@@ -143,6 +143,70 @@ def test_merge_statistics_and_refusals():
                                       .otherwise(pl.col("episode_seed")).alias("episode_seed")))
 
 
+def test_regime_summary_matches_the_library_statistics():
+    """The regime screening's per-task and pooled numbers against statsmodels (Wilson) and scipy (McNemar as
+    a binomial test), the bootstrap against numpy on the paired differences."""
+    from scipy.stats import binomtest
+    from statsmodels.stats.proportion import proportion_confint
+
+    from vlaprobe.calibration import regime_lines, regime_summary
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for task, (pg, pr) in {"a": (0.3, 0.4), "b": (0.5, 0.2)}.items():
+        g, r = rng.random(40) < pg, rng.random(40) < pr
+        rows += [{"task": task, "episode_index": i, "strategy": s, "success": bool(v[i])}
+                 for i in range(40) for s, v in (("greedy", g), ("random", r))]
+    table = pl.DataFrame(rows)
+    out = regime_summary(table, n_boot=2000)
+    assert out["task"].to_list() == ["all", "a", "b"] and out["units"].to_list() == [80, 40, 40]
+    for row in out.iter_rows(named=True):
+        sub = table if row["task"] == "all" else table.filter(pl.col("task") == row["task"])
+        g = sub.filter(pl.col("strategy") == "greedy").sort("task", "episode_index")["success"].to_numpy()
+        r = sub.filter(pl.col("strategy") == "random").sort("task", "episode_index")["success"].to_numpy()
+        assert row["greedy_successes"] == g.sum() and row["random_successes"] == r.sum()
+        lo, hi = proportion_confint(int(r.sum()), len(r), method="wilson")
+        assert np.isclose(row["random_lo"], lo) and np.isclose(row["random_hi"], hi)
+        assert np.isclose(row["random_minus_greedy_pts"], 100 * (r.mean() - g.mean()))
+        b, c = int((g & ~r).sum()), int((~g & r).sum())
+        assert np.isclose(row["random_mcnemar_p"], binomtest(b, b + c, 0.5).pvalue if b + c else 1.0)
+        d = r.astype(float) - g.astype(float)
+        se = d.std(ddof=1) / np.sqrt(len(d))  # the percentile interval is close to the normal one here
+        assert abs(row["random_minus_greedy_lo"] - 100 * (d.mean() - 1.96 * se)) < 100 * se * 0.3
+        assert abs(row["random_minus_greedy_hi"] - 100 * (d.mean() + 1.96 * se)) < 100 * se * 0.3
+    assert regime_lines(out)[1].startswith("a: 40 units; greedy ")
+
+
+def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
+    """AUC of probe scores against branch success on mixed replans equals scikit-learn's roc_auc_score (ties
+    included); all-success or all-failure replans are left out; the top pick is the highest score's branch."""
+    from sklearn.metrics import roc_auc_score
+
+    from vlaprobe.calibration import diagnostic_summary, scorer_diagnostic
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for r in range(6):
+        y = list(rng.random(8) < 0.4) if r != 2 else [True] * 8
+        s = list(np.round(rng.normal(size=8), 1))  # rounding makes ties
+        rows.append({"task": "t", "init_index": 0, "greedy_success": False, "replan": r, "phase": f"p{r % 2}",
+                     "K": 8, "rescued": int(sum(y)), "outcomes": y, "scores": s})
+    table = pl.DataFrame(rows)
+    diag = scorer_diagnostic(table)
+    per = diag.filter(pl.col("phase") != "all")
+    mixed = [row for row in rows if 0 < sum(row["outcomes"]) < 8]
+    assert per.height == len(mixed) and 2 not in per["replan"].to_list()
+    for got, row in zip(per.iter_rows(named=True), mixed):
+        assert np.isclose(got["auc"], roc_auc_score(row["outcomes"], row["scores"]))
+        assert got["top_pick_success"] == row["outcomes"][int(np.argmax(row["scores"]))]
+        assert np.isclose(got["mean_success"], np.mean(row["outcomes"]))
+    pooled = diag.filter(pl.col("phase") == "all").row(0, named=True)
+    assert np.isclose(pooled["auc"], per["auc"].mean()) and pooled["replan"] == len(mixed)
+    summary = diagnostic_summary({("f", "t"): table}).row(0, named=True)
+    assert summary["replans_branched"] == 6 and summary["mixed_replans"] == len(mixed)
+    assert summary["replans_rescuing"] == sum(sum(r["outcomes"]) > 0 for r in rows)
+
+
 def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     """`snakemake` killed with SIGKILL mid-job (no cleanup at all), then rerun: the job resumes after its
     journaled episodes, and its tables equal an uninterrupted run's."""

@@ -52,6 +52,11 @@ def test_plots_carry_the_numbers_of_their_tables(tiny_run):
     compute = plot_data(res / "plots" / "online_compute.svg")
     assert sorted(compute["mean_wall_s"]) == pytest.approx(sorted(strategies["mean_wall_s"]))
 
+    diag = pl.read_csv(res / "tables" / "scorer_diagnostic.csv")
+    drawn = plot_data(res / "plots" / "scorer_diagnostic.svg")
+    assert drawn["task"].to_list() == diag["task"].to_list() == ["turn_on_the_stove"]
+    assert drawn["mixed_replans"].to_list() == diag["mixed_replans"].to_list()
+
 
 def test_layer_plot_is_the_seed_mean_per_layer(tiny_run, tiny_config):
     res = tiny_run / "results"
@@ -88,9 +93,9 @@ def test_summary_markdown_and_html(tiny_run):
     rep_md = (res / "tables" / "representation.md").read_text().strip()
     assert rep_md in md
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
-    assert len(links) == 6 and all((res / "report" / link).resolve().exists() for link in links)
+    assert len(links) == 7 and all((res / "report" / link).resolve().exists() for link in links)
     html = (res / "report" / "summary.html").read_text()
-    assert html.count("<svg") == 6 and "<table>" in html
+    assert html.count("<svg") == 7 and "<table>" in html and "scorer diagnostic" in html
     assert "rollouts" in html and "seed 3" in html
 
 

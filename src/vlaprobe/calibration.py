@@ -1,9 +1,11 @@
-"""Temperature calibration of a stochastic policy: success rate against temperature, per task.
+"""Regime measurements of a stochastic policy, physics only (no rendering unless a scorer needs it).
 
-Physics only (no rendering), first ``n_init`` official initial states, one episode each, for both decodes:
-``greedy`` (the noise-free recipe under the episode's perception error, which the temperature scales) and
-``sample`` (every chunk drawn with ``sample_chunk``). A config can then ask for a regime ("greedy about 35%
-on the hard tasks") by reading the table.
+``calibrate``: success rate against temperature per task, for both decodes (``greedy``, the policy's
+seeded standard draw, and ``sample``, every chunk from the rollout stream; one distribution, two streams).
+``regime_table``/``regime_summary``: paired greedy vs random units of an online family, exactly as its
+online jobs run them, with Wilson intervals, the paired bootstrap CI and the McNemar p. ``rescue_table``:
+where greedy fails, how many of the K candidates of a replan lead to success when the policy's own greedy
+decoding continues them; with a probe scorer, ``scorer_diagnostic`` says how well the probe ranks them.
 """
 
 from __future__ import annotations
@@ -75,18 +77,25 @@ def _finish_greedy(env, pol, obs, h: int) -> bool:
 
 
 def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int = 5,
-                 points: str | Iterable[float] = "phases", seed: int = 0, max_steps: int | None = None,
-                 policy: str = "scripted_expert", **policy_options) -> pl.DataFrame:
+                 points: str | Iterable[str | float] = ("phases", 0.25, 0.5, 0.75), seed: int = 0,
+                 max_steps: int | None = None, policy: str = "scripted_expert", scorer=None,
+                 camera: str = "agentview", height: int = 128, width: int = 128,
+                 **policy_options) -> pl.DataFrame:
     """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
-    greedy episode at the online cadence (the first ``h`` actions of each greedy chunk); where it fails, at
-    the chosen replans each of the K candidate prefixes the online selector would sample there (same
-    candidate seeds) is executed from an exact snapshot and followed by greedy decoding to the end. One row
-    per (state, replan): ``rescued`` = branches that end in success. Replans: ``"phases"``, those whose greedy
-    prefix enters a new recipe phase (where a sampled chunk's grasp, placement and timing perturbations take
-    hold), or fractions of the failed episode. Physics only, no rendering."""
+    greedy episode at the online cadence (the first ``h`` actions of each greedy chunk, the policy's own
+    sampled decode); where it fails, at the chosen replans each of the K candidate prefixes the online
+    selector would sample there (same candidate seeds) is executed from an exact snapshot and followed by
+    the policy's greedy decoding to the end, as a ``random`` or ``value`` episode would continue. One row per
+    (state, replan): ``rescued`` = branches that end in success, ``outcomes`` per branch, the recipe
+    ``phase`` the replan is in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
+    recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
+    each branch's end observation after its prefix is rendered and scored as the value strategy scores it
+    (``scores``); else physics only, no rendering."""
     from .sim import make_env
 
-    env = make_env(suite, task, cameras=(), max_steps=max_steps)
+    points = [points] if isinstance(points, str) else list(points)
+    env = make_env(suite, task, cameras=(camera,) if scorer is not None else (), height=height, width=width,
+                   max_steps=max_steps)
     pol = make_policy(policy, task, **policy_options)
     rows = []
     for i in range(n_init):
@@ -103,41 +112,225 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
             phases.append(getattr(pol, "phase", ""))
         base = {"task": task, "init_index": init, "episode_seed": ep_seed, "greedy_success": ok,
                 "greedy_steps": env.t}
+        empty = {"replan": None, "t": None, "phase": None, "K": K, "rescued": None, "outcomes": None, "scores": None}
         if ok:
-            rows.append(base | {"replan": None, "t": None, "K": K, "rescued": None})
+            rows.append(base | empty)
             continue
-        if points == "phases":
-            # the expert commits an executed prefix when asked for the next chunk: phases[r + 2] is the
-            # phase after replan r's prefix, phases[r + 1] the one before it
-            replans = [r for r in range(len(saved) - 1) if r + 2 < len(phases) and phases[r + 2] != phases[r + 1]]
-        else:
-            replans = sorted({min(int(p * (len(saved) - 1)), len(saved) - 2) for p in points})
+        # the expert commits an executed prefix when asked for the next chunk: phases[r + 2] is the phase
+        # after replan r's prefix, phases[r + 1] the one it starts in
+        replans: set[int] = set()
+        for p in points:
+            if p == "phases":
+                replans |= {r for r in range(len(saved) - 1) if r + 2 < len(phases) and phases[r + 2] != phases[r + 1]}
+            else:
+                replans.add(min(int(float(p) * (len(saved) - 1)), len(saved) - 2))
         if not replans:
-            rows.append(base | {"replan": None, "t": None, "K": K, "rescued": None})
+            rows.append(base | empty)
         rescued = []
-        for r in replans:
+        for r in sorted(replans):
             snap, state, obs_r = saved[r]
-            wins = 0
+            outcomes, scores, ends = [], [], []
             for k in range(K):
                 env.restore(snap, render=False)
                 pol.load_state(state)
                 cand = np.asarray(pol.sample_chunk(obs_r, seeds.generator(seeds.candidate_seed(ep_seed, r, k))),
                                   np.float32)[:h]
                 obs, done, ok = _run_prefix(env, obs_r, cand)
-                wins += ok or (not done and _finish_greedy(env, pol, obs, h))
-            rows.append(base | {"replan": r, "t": r * h, "K": K, "rescued": wins})
-            rescued.append(wins)
+                if scorer is not None:
+                    ends.append({**obs, "images": env.render()})
+                outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
+            if scorer is not None and ends:
+                scores = [float(v) for v in scorer.score(ends)[0]]
+            rows.append(base | {"replan": r, "t": r * h, "phase": phases[r + 1], "K": K, "rescued": sum(outcomes),
+                                "outcomes": outcomes, "scores": scores or None})
+            rescued.append(sum(outcomes))
         log.info("%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)", task, init,
-                 K, replans, rescued, time.perf_counter() - t0)
+                 K, sorted(replans), rescued, time.perf_counter() - t0)
     env.close()
     return pl.DataFrame(rows, infer_schema_length=None)
 
 
 def rescue_summary(table: pl.DataFrame) -> str:
-    """One line over a ``rescue_table``: greedy successes, and where greedy fails, the branches that succeed."""
+    """One line over a ``rescue_table``: greedy successes, and where greedy fails, the branches that succeed,
+    the share of replans with at least one rescuing candidate, and those replans beyond the first by phase."""
     states = table["init_index"].n_unique()
-    failed = table.filter(~pl.col("greedy_success"))
-    branches = int((failed["K"] * failed["rescued"].is_not_null()).sum())
-    return (f"greedy {states - failed['init_index'].n_unique()}/{states} successes; where greedy fails, "
-            f"{int(failed['rescued'].sum() or 0)}/{branches} candidate branches succeed "
-            f"({(failed['rescued'] > 0).sum()}/{failed.height} replans with at least one)")
+    failed = table.filter(~pl.col("greedy_success") & pl.col("rescued").is_not_null())
+    branches = int(failed["K"].sum()) if failed.height else 0
+    hit = failed.filter(pl.col("rescued") > 0)
+    later = hit.filter(pl.col("replan") > 0)
+    by_phase = ", ".join(f"{p} {n}" for p, n in later.group_by("phase", maintain_order=True).len().iter_rows())
+    share = f"{hit.height}/{failed.height} replans ({100 * hit.height / failed.height:.0f}%)" if failed.height \
+        else "0/0 replans"
+    return (f"greedy {states - table.filter(~pl.col('greedy_success'))['init_index'].n_unique()}/{states} "
+            f"successes; where greedy fails, {int(failed['rescued'].sum() or 0)}/{branches} candidate branches "
+            f"succeed; {share} with at least one; beyond the first replan by phase: {by_phase or 'none'}")
+
+
+def scorer_diagnostic(table: pl.DataFrame) -> pl.DataFrame:
+    """How well the probe ranks a replan's candidates, from a scored ``rescue_table``: on replans whose branch
+    outcomes are mixed, the AUC of the probe score against branch success (Mann-Whitney U / n1 n0; ties
+    count half) and whether the probe's top pick succeeds, against the candidates' mean success. One row
+    per such replan plus a pooled ``all`` row per task (the mean AUC, top-pick and mean success rates)."""
+    from scipy.stats import mannwhitneyu
+
+    rows = []
+    for r in table.filter(pl.col("scores").is_not_null()).iter_rows(named=True):
+        y, s = np.asarray(r["outcomes"], bool), np.asarray(r["scores"], float)
+        if y.all() or not y.any():
+            continue
+        auc = float(mannwhitneyu(s[y], s[~y], alternative="two-sided").statistic) / (y.sum() * (~y).sum())
+        rows.append({"task": r["task"], "init_index": r["init_index"], "replan": r["replan"], "phase": r["phase"],
+                     "K": len(y), "successes": int(y.sum()), "auc": auc,
+                     "top_pick_success": bool(y[int(np.argmax(s))]), "mean_success": float(y.mean())})
+    if not rows:
+        return pl.DataFrame(schema={"task": pl.String, "init_index": pl.Int64, "replan": pl.Int64, "phase": pl.String,
+                                    "K": pl.Int64, "successes": pl.Int64, "auc": pl.Float64,
+                                    "top_pick_success": pl.Float64, "mean_success": pl.Float64})
+    per = pl.DataFrame(rows).with_columns(pl.col("top_pick_success").cast(pl.Float64))
+    pooled = (per.group_by("task", maintain_order=True)
+              .agg(pl.len().alias("replans"), pl.col("successes").sum(), pl.col("auc").mean(),
+                   pl.col("top_pick_success").mean(), pl.col("mean_success").mean())
+              .select("task", pl.lit(None, pl.Int64).alias("init_index"), pl.col("replans").cast(pl.Int64).alias("replan"),
+                      pl.lit("all").alias("phase"), pl.lit(None, pl.Int64).alias("K"),
+                      pl.col("successes").cast(pl.Int64), "auc", "top_pick_success", "mean_success"))
+    return pl.concat([per.with_columns(pl.col("K").cast(pl.Int64), pl.col("successes").cast(pl.Int64)), pooled],
+                     how="vertical_relaxed")
+
+
+def _regime_part(args: tuple) -> list[dict]:
+    """One worker's share of ``regime_table``: some units of one (task, strategy), physics only."""
+    from .online.job import OnlineJob, run_online_episode
+    from .online.strategies import make_strategy
+    from .sim import make_env
+
+    suite, task, strategy, units, seed, K, h, max_steps, policy, options = args
+    job = OnlineJob(family="regime", server="screen", server_seed=seed, suite=suite, task=task, strategy=strategy,
+                    episodes=max(units) + 1, K=K, h=h, policy=policy, policy_options=options, cameras=(),
+                    max_steps=max_steps)
+    env = make_env(suite, task, cameras=(), max_steps=max_steps)
+    pol, strat, rows = make_policy(policy, task, **options), make_strategy(strategy), []
+    for i in units:
+        t0 = time.perf_counter()
+        record, _ = run_online_episode(env, pol, strat, job, i)
+        rows.append({k: record[k] for k in ("task", "episode_index", "episode_seed", "init_index", "strategy",
+                                            "success", "steps")} | {"wall_s": time.perf_counter() - t0})
+        log.info("%s %s unit %d: success=%s steps=%d (%.1f s)", task, strategy, i, record["success"],
+                 record["steps"], rows[-1]["wall_s"])
+    env.close()
+    return rows
+
+
+def regime_table(suite: str, task_options: dict[str, dict], *, units: int = 50, seed: int = 0, K: int = 16,
+                 h: int = 5, strategies: Iterable[str] = ("greedy", "random"), max_steps: int = 300,
+                 policy: str = "scripted_expert", jobs: int = 1) -> pl.DataFrame:
+    """Paired units of strategies that need no probe, physics only: unit i of a task is episode seed
+    (``seed``, suite/task, i) from official state ``i % 50`` under every strategy, exactly as an online
+    job runs it (same replan cadence, same candidate seeds). ``task_options`` maps each task to its policy
+    options. One row per (task, unit, strategy); ``jobs`` worker processes share the work."""
+    strategies = list(strategies)
+    if units < 1:
+        raise ValueError(f"units must be >= 1, got {units}")
+    if "value" in strategies or "probe_only" in strategies:
+        raise ValueError("the regime screening runs strategies without a probe (greedy, random, reward_only)")
+    n_split = max(1, -(-2 * jobs // (len(task_options) * len(strategies))))  # enough parts to keep workers busy
+    parts = [(suite, task, s, list(range(units))[j::n_split], seed, K, h, max_steps, policy, opts)
+             for task, opts in task_options.items() for s in strategies for j in range(n_split) if j < units]
+    if jobs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(jobs) as pool:
+            out = pool.map(_regime_part, parts, chunksize=1)
+    else:
+        out = [_regime_part(p) for p in parts]
+    rows = [r for part in out for r in part]
+    return pl.DataFrame(rows).sort("task", "episode_index", "strategy")
+
+
+def regime_summary(table: pl.DataFrame, baseline: str = "greedy", n_boot: int = 10000, seed: int = 0) -> pl.DataFrame:
+    """Per task and pooled (``all``): each strategy's successes with a Wilson 95% interval, and each other
+    strategy minus ``baseline`` over paired units (points, paired bootstrap 95% CI, exact McNemar p)."""
+    from .stats import mcnemar_exact, paired_bootstrap_ci, wilson_interval
+
+    wide = table.pivot(on="strategy", index=["task", "episode_index"], values="success").drop_nulls()
+    others = [s for s in table["strategy"].unique(maintain_order=True) if s != baseline]
+    out = []
+    for task in ["all", *wide["task"].unique(maintain_order=True)]:
+        sub = wide if task == "all" else wide.filter(pl.col("task") == task)
+        n = sub.height
+        row: dict = {"task": task, "units": n}
+        base = sub[baseline].to_numpy().astype(float)
+        for s in [baseline, *others]:
+            k = int(sub[s].sum())
+            lo, hi = wilson_interval(k, n)
+            row |= {f"{s}_successes": k, f"{s}_rate": k / n, f"{s}_lo": lo, f"{s}_hi": hi}
+        for s in others:
+            x = sub[s].to_numpy().astype(float)
+            lo, hi = paired_bootstrap_ci(x, base, n_boot=n_boot, seed=seed)
+            b = int(((base == 1) & (x == 0)).sum())
+            c = int(((base == 0) & (x == 1)).sum())
+            row |= {f"{s}_minus_{baseline}_pts": 100 * (x.mean() - base.mean()), f"{s}_minus_{baseline}_lo": 100 * lo,
+                    f"{s}_minus_{baseline}_hi": 100 * hi, f"{s}_mcnemar_p": mcnemar_exact(b, c)}
+        out.append(row)
+    return pl.DataFrame(out)
+
+
+def regime_lines(summary: pl.DataFrame, baseline: str = "greedy") -> list[str]:
+    """A ``regime_summary`` as one readable line per task."""
+    strategies = [c[: -len("_successes")] for c in summary.columns if c.endswith("_successes")]
+    lines = []
+    for r in summary.iter_rows(named=True):
+        parts = [f"{r['task']}: {r['units']} units"]
+        for s in strategies:
+            parts.append(f"{s} {r[f'{s}_successes']}/{r['units']} ({100 * r[f'{s}_rate']:.0f}%, Wilson "
+                         f"[{100 * r[f'{s}_lo']:.0f}, {100 * r[f'{s}_hi']:.0f}])")
+        for s in strategies:
+            if s != baseline:
+                parts.append(f"{s} - {baseline} {r[f'{s}_minus_{baseline}_pts']:+.1f} pts (bootstrap 95% "
+                             f"[{r[f'{s}_minus_{baseline}_lo']:+.1f}, {r[f'{s}_minus_{baseline}_hi']:+.1f}], McNemar "
+                             f"p = {r[f'{s}_mcnemar_p']:.3g})")
+        lines.append("; ".join(parts))
+    return lines
+
+
+def run_scorer_diagnostic(settings: dict, probe_path: str, out: str, threads: int = 1) -> pl.DataFrame:
+    """One (family, task) diagnostic job: the scored ``rescue_table`` (``config.diagnostic_job`` settings) as
+    Parquet at ``out``, one row per (state, replan) with each branch's outcome and probe score."""
+    from .journal import atomic_outputs
+    from .online.scorer import ProbeScorer
+    from .sim import get_task
+
+    s = dict(settings)
+    probe = s.pop("probe")
+    scorer = ProbeScorer(probe["backbone"], probe["layer"], probe_path, s["suite"], s["task"],
+                         get_task(s["suite"], s["task"]).instruction, camera=s["camera"], threads=threads)
+    table = rescue_table(s["suite"], s["task"], n_init=s["n_init"], K=s["K"], h=s["h"], points=s["points"],
+                         seed=s["seed"], max_steps=s["max_steps"], policy=s["policy"], scorer=scorer,
+                         camera=s["camera"], height=s["height"], width=s["width"], **s["policy_options"])
+    log.info("%s", rescue_summary(table))
+    with atomic_outputs({"out": out}) as tmp:
+        table.write_parquet(tmp["out"])
+    return table
+
+
+def diagnostic_summary(tables: dict[tuple[str, str], pl.DataFrame]) -> pl.DataFrame:
+    """One row per (family, task) of scored rescue tables: greedy failures, replans branched, the share with
+    at least one rescuing candidate (and beyond the first replan), and on mixed replans the mean AUC of the
+    probe score against branch success, the probe's top-pick success and the candidates' mean success."""
+    rows = []
+    for (family, task), t in tables.items():
+        branched = t.filter(pl.col("rescued").is_not_null())
+        diag = scorer_diagnostic(t)
+        pooled = diag.filter(pl.col("phase") == "all")
+        p = pooled.row(0, named=True) if pooled.height else {}
+        rows.append({
+            "family": family, "task": task, "states": t["init_index"].n_unique(),
+            "greedy_failures": t.filter(~pl.col("greedy_success"))["init_index"].n_unique(),
+            "replans_branched": branched.height, "K": int(t["K"][0]) if t.height else None,
+            "replans_rescuing": branched.filter(pl.col("rescued") > 0).height,
+            "later_replans_rescuing": branched.filter((pl.col("rescued") > 0) & (pl.col("replan") > 0)).height,
+            "later_phases_rescuing": ", ".join(sorted(set(
+                branched.filter((pl.col("rescued") > 0) & (pl.col("replan") > 0))["phase"].to_list()))),
+            "mixed_replans": int(p.get("replan") or 0), "mean_auc": p.get("auc"),
+            "top_pick_success": p.get("top_pick_success"), "mean_candidate_success": p.get("mean_success"),
+        })
+    return pl.DataFrame(rows, infer_schema_length=None)

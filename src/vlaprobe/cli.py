@@ -22,8 +22,13 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
+    from .config import probe_data_mismatches
+
     cfg = load_config(args.config)
     print(f"config OK: suite {cfg['suite']}, tasks: {', '.join(tasks_of(cfg))}")
+    for (family, task), what in probe_data_mismatches(cfg).items():
+        print(f"warning: online family {family!r}, task {task!r}: the scoring probe is trained on another policy "
+              f"setting ({what})")
     return 0
 
 
@@ -117,10 +122,16 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
 
 
 def _write_and_print(table, out: str) -> None:
-    """A result table to CSV at ``out``, and all of its rows to stdout."""
+    """A result table to ``out`` (Parquet if it ends in .parquet, else CSV with list cells as JSON), and all
+    of its rows to stdout."""
     import polars as pl
 
-    table.write_csv(out)
+    if out.endswith(".parquet"):
+        table.write_parquet(out)
+    else:
+        lists = [c for c, t in table.schema.items() if isinstance(t, pl.List)]
+        table.with_columns(pl.col(c).map_elements(lambda v: json.dumps(list(v)), return_dtype=pl.String)
+                           for c in lists).write_csv(out)
     with pl.Config(tbl_rows=200):
         print(table)
 
@@ -135,7 +146,7 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
     for key in ("temperature", "perception_temperature"):
         if getattr(args, key) is not None:
             opts[key] = getattr(args, key)
-    points = "phases" if args.points == ["phases"] else [float(p) for p in args.points]
+    points = [p if p == "phases" else float(p) for p in args.points]
     table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=points,
                          seed=args.seed, max_steps=cfg["online"]["max_steps"], policy=cfg["policy"]["name"], **opts)
     _write_and_print(table, args.out)
@@ -157,6 +168,37 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     import polars as pl
 
     _write_and_print(pl.concat(frames), args.out)
+    return 0
+
+
+def _cmd_regime(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .calibration import regime_lines, regime_summary, regime_table
+    from .config import online_job
+
+    cfg = load_config(args.config)
+    setup_logging(args.log)
+    fams = {f["name"]: f for f in cfg["online"]["families"]}
+    if args.family not in fams:
+        raise ConfigError(f"no online family {args.family!r}; configured: {', '.join(fams)}")
+    fam = fams[args.family]
+    tasks = args.task or fam["tasks"]
+    outside = [t for t in tasks if t not in fam["tasks"]]
+    if outside:
+        raise ConfigError(f"--task {outside[0]!r} is not a task of family {args.family!r}: {fam['tasks']}")
+    options = {}
+    for t in tasks:
+        opts = online_job(cfg, args.family, next(iter(fam["servers"])), t, "greedy")["policy_options"]
+        options[t] = opts | ({"temperature": args.temperature} if args.temperature is not None else {})
+    table = regime_table(cfg["suite"], options, units=args.units, seed=args.seed, K=fam["K"], h=fam["h"],
+                         strategies=args.strategies, max_steps=cfg["online"]["max_steps"],
+                         policy=cfg["policy"]["name"], jobs=args.jobs)
+    table.write_csv(args.out)
+    summary = regime_summary(table)
+    summary.write_csv(str(Path(args.out).with_suffix("")) + "_summary.csv")
+    for line in regime_lines(summary):
+        print(line)
     return 0
 
 
@@ -233,14 +275,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception-error scale (default: the config's, else the temperature)")
     s.add_argument("--K", type=int, default=16)
     s.add_argument("--h", type=int, default=5)
-    s.add_argument("--points", nargs="+", default=["phases"],
-                   help="where to branch: 'phases' (every replan entering a recipe phase) or fractions of the "
-                        "failed greedy episode")
+    s.add_argument("--points", nargs="+", default=["phases", "0.25", "0.5", "0.75"],
+                   help="where to branch: 'phases' (every replan entering a recipe phase) and/or fractions of "
+                        "the failed greedy episode")
     s.add_argument("--n-init", type=int, default=10)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="CSV table")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_rescue)
+
+    s = sub.add_parser("regime", help="paired greedy vs random of an online family, physics only: rates, Wilson "
+                                      "intervals, paired bootstrap CI and McNemar p")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--family", required=True)
+    s.add_argument("--task", action="append", help="repeatable; default: the family's tasks")
+    s.add_argument("--units", type=int, default=50, help="paired units (episodes per strategy) per task")
+    s.add_argument("--strategies", nargs="+", default=["greedy", "random"])
+    s.add_argument("--temperature", type=float, default=None, help="override the family's temperature")
+    s.add_argument("--seed", type=int, default=0, help="screening seed (keep it apart from the server seeds)")
+    s.add_argument("--jobs", type=int, default=1, help="worker processes")
+    s.add_argument("--out", required=True, help="per-unit CSV; the summary goes to <out>_summary.csv")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_regime)
 
     s = sub.add_parser("check-rollouts", help="check rollout shards against the frame-table contract")
     s.add_argument("paths", nargs="+")

@@ -162,6 +162,34 @@ def policy_gpus(cfg: dict) -> int:
     return int(is_vla(cfg["policy"]["name"]) and bool(backbone_gpus(cfg["policy"])))
 
 
+def rollout_policy_options(cfg: dict, task: str) -> dict[str, Any]:
+    """The policy options ``task`` rolls out with: a task of an online family takes the first such family's
+    settings (its temperature and per-task overrides), so that the probe scoring that family's candidates
+    is trained on trajectories of the policy it scores; any other task the ``policy`` section's."""
+    from .policies import policy_option_names
+
+    names = policy_option_names(cfg["policy"]["name"])
+    for fam in cfg["online"]["families"]:
+        if task in fam["tasks"]:
+            return {**policy_options(cfg, task), **{k: v for k, v in family_policy(fam, task).items() if k in names}}
+    return policy_options(cfg, task)
+
+
+def probe_data_mismatches(cfg: dict) -> dict[tuple[str, str], str]:
+    """(family, task) -> how the family's policy settings differ from those the task's rollouts (the probe's
+    training data) were made with; absent where they agree. Reported by check-config and the regime table."""
+    out = {}
+    for fam in cfg["online"]["families"]:
+        for task in fam["tasks"]:
+            mine = {**policy_options(cfg, task), **family_policy(fam, task)}
+            data = rollout_policy_options(cfg, task)
+            diff = [f"{k} {data.get(k)} vs {mine.get(k)}" for k in sorted(set(mine) | set(data))
+                    if mine.get(k) != data.get(k)]
+            if diff:
+                out[(fam["name"], task)] = "rollouts (probe data) vs family: " + ", ".join(diff)
+    return out
+
+
 def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
     """Plain-dict settings of one rollout shard (a Snakemake ``params`` value and ``RolloutJob`` kwargs)."""
     r, s = cfg["rollouts"], cfg["sim"]
@@ -177,7 +205,7 @@ def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
         "replan_every": r["replan_every"],
         "mode": r["mode"],
         "policy": cfg["policy"]["name"],
-        "policy_options": policy_options(cfg, task),
+        "policy_options": rollout_policy_options(cfg, task),
         "cameras": list(s["cameras"]),
         "height": s["height"],
         "width": s["width"],
@@ -424,7 +452,11 @@ def check_online(cfg: dict) -> None:
 
                 if task not in expert_tasks():
                     raise ConfigError(f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}")
-    if any(s in ("value", "probe_only") for f in cfg["online"]["families"] for s in f["strategies"]):
+    unknown = [f for f in cfg["online"]["diagnostic"]["families"] if f not in names]
+    if unknown:
+        raise ConfigError(f"online.diagnostic.families: unknown family {unknown[0]!r}; configured: {names}")
+    if any(s in ("value", "probe_only") for f in cfg["online"]["families"] for s in f["strategies"]) \
+            or cfg["online"]["diagnostic"]["families"]:
         if not probe_backbones(cfg):
             raise ConfigError("online: value/probe_only strategies need a probe, but no backbone is probed")
         p = online_probe(cfg)
@@ -432,6 +464,20 @@ def check_online(cfg: dict) -> None:
         if p["backbone"] not in probe_backbones(cfg) or p["target"] not in probes["targets"] \
                 or p["split"] not in probes["splits"] or p["seed"] not in probes["seeds"]:
             raise ConfigError(f"online.probe: {p} is not among the configured probe runs")
+
+
+def diagnostic_job(cfg: dict, family: str, task: str) -> dict[str, Any]:
+    """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
+    probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""
+    job = online_job(cfg, family, next(iter({f["name"]: f for f in cfg["online"]["families"]}[family]["servers"])),
+                     task, "value")
+    d = cfg["online"]["diagnostic"]
+    return canonical({
+        "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
+        "points": list(d["points"]), "seed": d["seed"], "max_steps": job["max_steps"], "policy": job["policy"],
+        "policy_options": job["policy_options"], "camera": job["cameras"][0], "height": job["height"],
+        "width": job["width"], "probe": job["probe"],
+    })
 
 
 def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:

@@ -273,6 +273,28 @@ def online_compute_figure(strategies: pl.DataFrame, compute: pl.DataFrame):
     return fig, data
 
 
+def scorer_diagnostic_figure(table: pl.DataFrame):
+    """The scorer diagnostic per (family, task): mean AUC of the probe score against branch success on mixed
+    replans, and the probe's top-pick success beside the candidates' mean success (chance level)."""
+    data = table.select("family", "task", "mixed_replans", "mean_auc", "top_pick_success", "mean_candidate_success")
+    fig, ax = _bar_figure(3 * data.height, data, "diagnosed tasks")
+    if ax is None:
+        return fig, data
+    series = (("mean_auc", "AUC (score vs branch success)"), ("top_pick_success", "probe's top pick succeeds"),
+              ("mean_candidate_success", "mean candidate success"))
+    x, w, offsets = _grouped_bars(data.height, len(series))
+    for (col, label), off in zip(series, offsets):
+        vals = [np.nan if v is None else v for v in data[col].to_list()]
+        _label_bars(ax, ax.bar(x + off, np.nan_to_num(vals), w, label=label), vals, 2)
+    ax.axhline(0.5, color="grey", lw=0.6, ls="--")
+    ax.set_xticks(x, [f"{f}\n{t}\n({n} mixed replans)" for f, t, n in
+                      zip(data["family"], data["task"], data["mixed_replans"])], rotation=30, ha="right", fontsize=7)
+    ax.set_ylim(0, 1.1)
+    ax.set_title("Scorer diagnostic on rescue branches")
+    ax.legend(fontsize=8)
+    return fig, data
+
+
 def _figure_from_files(name: str, inputs: dict[str, list[str]], layer_order: dict[str, list[str]] | None):
     from .tables import read_metrics
 
@@ -289,10 +311,13 @@ def _figure_from_files(name: str, inputs: dict[str, list[str]], layer_order: dic
         return online_success_figure(csv("strategies"))
     if name == "online_compute":
         return online_compute_figure(csv("strategies"), csv("table"))
+    if name == "scorer_diagnostic":
+        return scorer_diagnostic_figure(csv("table"))
     raise ValueError(f"unknown plot {name!r}; known: {', '.join(PLOTS)}")
 
 
-PLOTS = ("representation", "probe_layers", "matched_pairs", "goal_swap", "online_success", "online_compute")
+PLOTS = ("representation", "probe_layers", "matched_pairs", "goal_swap", "online_success", "online_compute",
+         "scorer_diagnostic")
 
 
 def write_plot(name: str, inputs: dict[str, list[str]], out: str | Path,

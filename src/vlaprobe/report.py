@@ -23,6 +23,7 @@ SECTIONS = {
     "online": "Table 3: online best-of-K selection",
     "online_compute": "Online compute accounting",
     "online_regime": "Online task regimes",
+    "scorer_diagnostic": "Rescue branches and the scorer diagnostic",
 }
 
 

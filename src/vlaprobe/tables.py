@@ -159,21 +159,38 @@ def write_goal_swap_tables(score_paths: list[str], stem: str, tasks_stem: str) -
 
 
 def write_online_tables(episode_paths: list[str], stems: dict[str, str], strategies_csv: str, contrasts_csv: str,
-                        ceiling: float = 0.9, n_boot: int = 10000) -> dict[str, pl.DataFrame]:
-    """Table 3, the compute table and the task-regime table from online episode files (paired, checked)."""
+                        ceiling: float = 0.9, n_boot: int = 10000,
+                        probe_data: list[list[str]] | None = None) -> dict[str, pl.DataFrame]:
+    """Table 3, the compute table and the task-regime table from online episode files (paired, checked).
+    ``probe_data``: [family, task, difference] rows where a family's policy is not the probe's data policy."""
     from .online.merge import load_episodes, online_tables
 
-    tables = online_tables(load_episodes(episode_paths), ceiling=ceiling, n_boot=n_boot)
+    mismatch = {(f, t): what for f, t, what in (probe_data or [])}
+    tables = online_tables(load_episodes(episode_paths), ceiling=ceiling, n_boot=n_boot, probe_data=mismatch)
     write_table(tables["table3"], stems["table3"], "Online selection: successes/episodes (rate) per strategy, "
                 "value minus random and minus greedy in points, exact McNemar p of value vs random on paired "
                 "units, and the value/random wall-time ratio.")
     write_table(tables["compute"], stems["compute"], "Compute of online selection: success rate and mean wall "
                 "time per episode, wall-time ratios, and extra minutes of compute per extra success over random.")
     write_table(tables["regime"], stems["regime"], f"Task regime: greedy success per task; ceiling = greedy "
-                f"rate >= {ceiling}.")
+                f"rate >= {ceiling}; probe_trained_on: whether the scoring probe's rollouts used this family's "
+                f"policy settings.")
     tables["strategies"].write_csv(strategies_csv)
     if tables["contrasts"].height:
         tables["contrasts"].write_csv(contrasts_csv)
     else:
         Path(contrasts_csv).write_text("")
     return tables
+
+
+def write_diagnostic_table(paths: list[str], units: list[list[str]], stem: str) -> pl.DataFrame:
+    """The scorer-diagnostic table from scored rescue tables (``paths``, one per [family, task] of ``units``)."""
+    from .calibration import diagnostic_summary
+
+    table = diagnostic_summary({(f, t): pl.read_parquet(p) for p, (f, t) in zip(paths, units, strict=True)})
+    write_table(table, stem, "Rescue and scorer diagnostic: where greedy fails, K candidates of each branched "
+                "replan continued by the policy's greedy decode; replans with at least one rescuing candidate "
+                "(beyond the first replan, and their recipe phases); on replans with mixed branch outcomes, the "
+                "mean AUC of the probe score against branch success, the probe's top-pick success and the "
+                "candidates' mean success.")
+    return table

@@ -32,6 +32,7 @@ controls:
 online:
   max_steps: 30
   bootstrap: 200
+  diagnostic: {families: [tiny], states: 1, points: [0.5]}
   families:
     - name: tiny
       tasks: [turn_on_the_stove]

@@ -8,6 +8,7 @@ from vlaprobe.config import (
     backbone_resources,
     backbone_thread_counts,
     conda_env,
+    diagnostic_job,
     goal_swap_backbones,
     online_env,
     online_gpus,
@@ -16,6 +17,7 @@ from vlaprobe.config import (
     online_probe,
     primary_probe,
     probe_backbones,
+    probe_data_mismatches,
     probe_info,
     probe_settings,
     policy_gpus,
@@ -158,6 +160,22 @@ def online_probe_input(wildcards):
     return [probe_path(online_probe(config), "probe")]
 
 
+def diagnostic_units():
+    """[family, task] of every scorer-diagnostic job (online.diagnostic.families)."""
+    fams = {f["name"]: f for f in config["online"]["families"]}
+    return [
+        [f, t]
+        for f in config["online"]["diagnostic"]["families"]
+        for t in fams[f]["tasks"]
+    ]
+
+
+def diagnostic_outputs():
+    if not diagnostic_units():
+        return []
+    return [f"results/tables/scorer_diagnostic.{ext}" for ext in ("csv", "md", "tex")]
+
+
 def online_outputs():
     if not config["online"]["families"]:
         return []
@@ -185,6 +203,8 @@ def plot_inputs():
             "strategies": ["results/online/strategies.csv"],
             "table": ["results/tables/online_compute.csv"],
         }
+    if diagnostic_units():
+        plots["scorer_diagnostic"] = {"table": ["results/tables/scorer_diagnostic.csv"]}
     return plots
 
 

@@ -51,5 +51,55 @@ rule online_tables:
     params:
         ceiling=config["online"]["ceiling"],
         bootstrap=config["online"]["bootstrap"],
+        probe_data=[
+            [f, t, what] for (f, t), what in probe_data_mismatches(config).items()
+        ],
     script:
         "../scripts/online_tables.py"
+
+
+rule scorer_diagnostic:
+    input:
+        probe=lambda w: [probe_path(online_probe(config), "probe")],
+    output:
+        "results/online/diagnostic/{family}/{task}.parquet",
+    log:
+        "results/logs/online/diagnostic/{family}/{task}.log",
+    benchmark:
+        "results/benchmarks/online/diagnostic/{family}/{task}.tsv"
+    group:
+        "diagnostic_{family}"
+    conda:
+        ONLINE_ENV
+    threads: config["online"]["threads"]
+    resources:
+        mem_mb=online_mem_mb(config),
+        runtime=240,
+        gpu=online_gpus(config),
+    params:
+        job=lambda w: diagnostic_job(config, w.family, w.task),
+    script:
+        "../scripts/scorer_diagnostic.py"
+
+
+rule scorer_diagnostic_table:
+    input:
+        [f"results/online/diagnostic/{f}/{t}.parquet" for f, t in diagnostic_units()],
+    output:
+        multiext("results/tables/scorer_diagnostic", ".csv", ".md", ".tex"),
+    log:
+        "results/logs/online/scorer_diagnostic_table.log",
+    benchmark:
+        "results/benchmarks/online/scorer_diagnostic_table.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    params:
+        units=diagnostic_units(),
+    script:
+        "../scripts/scorer_diagnostic_table.py"

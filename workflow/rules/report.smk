@@ -34,7 +34,7 @@ for _plot, _inputs in plot_inputs().items():
 
 rule report_summary:
     input:
-        tables=table_outputs() + online_outputs(),
+        tables=table_outputs() + online_outputs() + diagnostic_outputs(),
         plots=[f"results/plots/{name}.svg" for name in plot_inputs()],
     output:
         md="results/report/summary.md",

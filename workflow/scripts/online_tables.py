@@ -13,4 +13,5 @@ write_online_tables(
     snakemake.output.contrasts,
     ceiling=snakemake.params.ceiling,
     n_boot=snakemake.params.bootstrap,
+    probe_data=snakemake.params.probe_data,
 )

@@ -91,9 +91,11 @@ def contrast(df: pl.DataFrame, a: str, b: str, n_boot: int = 10000, seed: int = 
     return pl.DataFrame(rows) if rows else pl.DataFrame()
 
 
-def online_tables(df: pl.DataFrame, ceiling: float = 0.9, n_boot: int = 10000,
-                  seed: int = 0) -> dict[str, pl.DataFrame]:
-    """All merged tables: per strategy, contrasts, Table 3, compute and task regime."""
+def online_tables(df: pl.DataFrame, ceiling: float = 0.9, n_boot: int = 10000, seed: int = 0,
+                  probe_data: dict[tuple[str, str], str] | None = None) -> dict[str, pl.DataFrame]:
+    """All merged tables: per strategy, contrasts, Table 3, compute and task regime. ``probe_data`` maps
+    (family, task) to how the family's policy differs from the one the scoring probe was trained on
+    (``config.probe_data_mismatches``); the regime table shows it."""
     per = strategy_table(df)
     strategies = set(df["strategy"])
     contrasts = [contrast(df, "value", other, n_boot, seed) for other in ("random", "greedy")
@@ -143,5 +145,9 @@ def online_tables(df: pl.DataFrame, ceiling: float = 0.9, n_boot: int = 10000,
     regime = (per.filter((pl.col("strategy") == "greedy") & (pl.col("task") != "all"))
               .select("family", "task", "episodes", pl.col("rate").alias("greedy_rate"))
               .with_columns((pl.col("greedy_rate") >= ceiling).alias("ceiling")))
+    probe_data = probe_data or {}
+    regime = regime.with_columns(pl.struct("family", "task").map_elements(
+        lambda r: probe_data.get((r["family"], r["task"]), "same policy"), return_dtype=pl.String)
+        .alias("probe_trained_on"))
     return {"strategies": per, "contrasts": con, "table3": pl.DataFrame(main, infer_schema_length=None),
             "compute": pl.DataFrame(compute, infer_schema_length=None), "regime": regime}
