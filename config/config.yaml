@@ -19,16 +19,14 @@ policy:
   action_sigma: 0.05
   perception_sigma: 0.002
   task_temperature:
-    # Measured with `vlaprobe calibrate` (10 initial states, sampled chunks): at 1.0 these three succeed in
-    # 10/10 sampled episodes; bowl on stove 9/10 at 2.0, cream cheese 5/10 at 2.0, stove knob 9/10 at 3.0,
-    # so their rollout sets mix outcomes too. The others mix at 1.0 (drawer 5/10, plate 7/10, cabinet 7/10).
-    # Wine bottle on the cabinet: 9/10 sampled at 1.0, 7/10 at 2.0, 3/10 at 3.0 (greedy 10/10, 10/10, 9/10);
-    # wine bottle on the rack: 9/10 at 1.0, 4/10 at 2.0 (greedy 10/10 at both).
+    # Rollout temperatures, so that every task's rollout set mixes outcomes (greedy successes out of 10 states,
+    # physics only, at 1 / 2 / 3): bowl on stove 8 / 6 / 4, wine bottle on cabinet 9 / 7 / 4, top drawer + bowl
+    # 6 / 0 / 0, bowl on cabinet 6 / 4 / 3, cream cheese 10 / 8 / 2, stove knob 9 / 9 / 8, bowl on plate
+    # 6 / 4 / 3. The online family's tasks (drawer, push plate, wine rack) roll out under the family's settings.
     put_the_bowl_on_the_stove: 2.0
     put_the_cream_cheese_in_the_bowl: 2.0
     turn_on_the_stove: 3.0
     put_the_wine_bottle_on_top_of_the_cabinet: 2.0
-    put_the_wine_bottle_on_the_rack: 2.0
 
 rollouts:
   seed: 0

@@ -12,6 +12,7 @@ import numpy as np
 import polars as pl
 import pytest
 
+from vlaprobe import seeds
 from vlaprobe.online import MergeError, OnlineJob, check_pairing, make_strategy, online_tables, run_online_job, zscore
 from vlaprobe.online.strategies import sample_candidates
 from vlaprobe.probes import RidgeProbe
@@ -141,6 +142,22 @@ def test_merge_statistics_and_refusals():
     with pytest.raises(MergeError, match="episode seeds differ"):
         check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.col("episode_seed") + 1)
                                       .otherwise(pl.col("episode_seed")).alias("episode_seed")))
+
+
+def test_regime_screening_is_reproducible_and_paired_like_online_jobs():
+    """Same seed, same units: greedy and random give identical outcomes and steps on a rerun; unit i is the
+    online job's episode i (its seed and initial state)."""
+    from vlaprobe.calibration import regime_table
+
+    opts = {"turn_on_the_stove": {"temperature": 2.0}}
+    a = regime_table("libero_goal", opts, units=2, seed=1111, K=3, h=5, max_steps=25)
+    b = regime_table("libero_goal", opts, units=2, seed=1111, K=3, h=5, max_steps=25)
+    assert a.drop("wall_s").equals(b.drop("wall_s")) and a.height == 4
+    assert a["episode_seed"].to_list() == [seeds.episode_seed(1111, "libero_goal", "turn_on_the_stove", i)
+                                           for i in (0, 0, 1, 1)]
+    assert a["init_index"].to_list() == [0, 0, 1, 1] and set(a["strategy"]) == {"greedy", "random"}
+    with pytest.raises(ValueError, match="without a probe"):
+        regime_table("libero_goal", opts, units=1, strategies=("greedy", "value"))
 
 
 def test_regime_summary_matches_the_library_statistics():
