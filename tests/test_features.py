@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import polars as pl
 import pyarrow.parquet as pq
@@ -30,8 +32,28 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     frames = pl.read_parquet(rollout)
     proprio = features(extract(tmp_path, rollout, {"name": "p", "kind": "proprio"}))
     assert np.array_equal(proprio, np.stack(frames["proprio"].to_numpy()).astype(np.float32))
-    objects = extract(tmp_path, rollout, {"name": "o", "kind": "object_state"})
-    assert pq.read_schema(objects).metadata[b"vlaprobe.oracle"] == b"true"
+    outs = {layer: str(tmp_path / f"o_{layer}.parquet") for layer in ("relative", "raw")}
+    run_feature_shard({"name": "o", "kind": "object_state"}, str(rollout), outs, batch_size=5)
+    meta = pq.read_schema(outs["relative"]).metadata
+    assert meta[b"vlaprobe.oracle"] == b"true"
+    raw = np.stack(frames["object_state"].to_numpy()).astype(np.float32)
+    assert np.array_equal(features(outs["raw"]), raw)
+    # the relative layer, recomputed from the documented layout: bowl (object 0) relative to the gripper,
+    # cream cheese minus bowl, the fingers, and the drawer/knob joints rounded to 0.01
+    names = json.loads(pq.read_schema(rollout).metadata[b"vlaprobe.object_state"])
+    rel, cols = features(outs["relative"]), json.loads(meta[b"vlaprobe.feature_names"])
+    assert rel.shape[1] == len(cols)
+    eef = np.stack(frames["proprio"].to_numpy())[:, :3]
+    col = {n: i for i, n in enumerate(cols)}
+    bowl = names.index("akita_black_bowl_1/x")
+    cheese = names.index("cream_cheese_1/x")
+    assert np.allclose(rel[:, col["akita_black_bowl_1-gripper/x"]], raw[:, bowl] - eef[:, 0], atol=1e-6)
+    assert np.allclose(rel[:, col["|cream_cheese_1-gripper|"]],
+                       np.linalg.norm(raw[:, cheese:cheese + 3] - eef, axis=1), atol=1e-6)
+    assert np.allclose(rel[:, col["akita_black_bowl_1-cream_cheese_1/y"]], raw[:, bowl + 1] - raw[:, cheese + 1], atol=1e-6)
+    joint = names.index("wooden_cabinet_1/wooden_cabinet_1_middle_level")
+    assert np.allclose(rel[:, col["wooden_cabinet_1/wooden_cabinet_1_middle_level (rounded)"]],
+                       np.round(raw[:, joint] / 0.01) * 0.01, atol=1e-7)
     progress = features(extract(tmp_path, rollout, {"name": "g", "kind": "progress"}))
     assert np.allclose(progress[:, 0], frames["t"].to_numpy() / frames["T"].to_numpy())
     ttg = features(extract(tmp_path, rollout, {"name": "tt", "kind": "time_to_go"}))

@@ -214,3 +214,34 @@ def test_fold_constant_columns_and_a_constant_validation_target_score_like_sklea
         probe = RidgeProbe(alphas=alphas, cv=2).fit(X.astype(dtype), y, groups)
         assert np.allclose(probe.cv_scores_, ref.cv_results_["mean_test_score"], rtol=1e-5, atol=1e-6)
         assert probe.alpha_ == ref.best_params_["ridge__alpha"]
+
+
+def test_table1_flags_an_r2_blown_up_by_a_near_constant_training_column():
+    """A column nearly constant in the training rows that moves in the held-out rows: the standardized probe
+    (equal to StandardScaler + Ridge) extrapolates wildly, and Table 1 flags the R² instead of printing a
+    bare number; an ordinary feature is not flagged."""
+    from vlaprobe.probes import RidgeProbe
+    from vlaprobe.tables import representation_table, unstable_r2
+
+    rng = np.random.default_rng(0)
+    n = 400
+    y = rng.random(n)
+    groups = np.repeat(np.arange(40), 10)
+    good = np.c_[y + 0.1 * rng.normal(size=n), rng.normal(size=n)]
+    bad = good.copy()
+    train, test = np.arange(n) < 300, np.arange(n) >= 300
+    bad[train, 1] = 1e-6 * rng.normal(size=train.sum()) + 0.05 * (y[train] - 0.5) * 1e-5  # tiny, correlated
+    bad[test, 1] = rng.normal(size=test.sum())  # moves in the held-out rows
+    rows = []
+    for name, X in (("good", good), ("bad", bad)):
+        p = RidgeProbe(alphas=[1e-2, 1.0], cv=3).fit(X[train], y[train], groups[train])
+        pred = p.predict(X[test])
+        r2 = 1 - ((y[test] - pred) ** 2).sum() / ((y[test] - y[test].mean()) ** 2).sum()
+        rows += [{"backbone": name, "kind": "k", "layer": "l", "oracle": False, "target": "value_mc",
+                  "split": split, "seed": seed, "r2": r2 + 0.01 * seed} for split in ("demo", "task") for seed in (0, 1)]
+    table = representation_table(pl.DataFrame(rows))
+    by = {r["family"]: r for r in table.iter_rows(named=True)}
+    assert by["bad"]["task_r2"] < -1 and by["bad"]["flags"] == "demo unstable, task unstable"
+    assert by["good"]["task_r2"] > 0.5 and by["good"]["flags"] is None
+    assert by["bad"]["task_r2_worst_seed"] == pytest.approx(min(r["r2"] for r in rows if r["backbone"] == "bad"))
+    assert unstable_r2(0.3, -1.5) and not unstable_r2(-0.5, -0.9) and unstable_r2(float("nan"))

@@ -33,6 +33,22 @@ def test_generators_are_reproducible_streams():
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
+def test_greedy_and_candidate_streams_are_disjoint():
+    """The greedy decode's noise (episode seed, greedy tag, step) and the candidates' (candidate seed of
+    episode, replan, k) are different SeedSequence entropies, pinned here from SeedSequence directly, and no
+    first draw of one episode's 300 greedy steps equals any of its 60 x 16 candidates' first draws."""
+    ep = seeds.episode_seed(1111, "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0)
+    cand = np.random.SeedSequence([ep, seeds.STREAM_CANDIDATE, 2, 3]).generate_state(1, np.uint64)[0] >> np.uint64(1)
+    assert seeds.candidate_seed(ep, 2, 3) == int(cand)
+    g = seeds.generator(ep, seeds.STREAM_GREEDY_NOISE, 10).random(3)
+    assert np.array_equal(g, np.random.default_rng(np.random.SeedSequence([ep, seeds.STREAM_GREEDY_NOISE, 10])).random(3))
+    greedy = {seeds.generator(ep, seeds.STREAM_GREEDY_NOISE, t).integers(2**63) for t in range(300)}
+    cands = {seeds.generator(seeds.candidate_seed(ep, r, k)).integers(2**63) for r in range(60) for k in range(16)}
+    assert len(greedy) == 300 and len(cands) == 960 and not greedy & cands
+    assert len({seeds.STREAM_PERCEPTION, seeds.STREAM_ROLLOUT_CHUNK, seeds.STREAM_CANDIDATE, seeds.STREAM_RANDOM_CHOICE,
+                seeds.STREAM_GREEDY_NOISE, seeds.STREAM_REPERCEPTION}) == 6
+
+
 def test_value_mc_follows_the_paper():
     v = value_mc(4, True, gamma=0.5)
     assert np.array_equal(v, [0.125, 0.25, 0.5, 1.0])

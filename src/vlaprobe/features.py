@@ -59,6 +59,14 @@ def _metadata(bb, layer: str, dim: int, n_rows: int, **extra: str) -> dict[str, 
             "vlaprobe.rollout_rows": str(n_rows), **extra}
 
 
+def _layout(bb, layer: str, src: pq.ParquetFile) -> dict[str, str]:
+    """Column names of a layer that documents them (the oracle's ``relative`` layer), as shard metadata."""
+    names = (src.schema_arrow.metadata or {}).get(b"vlaprobe.object_state")
+    if layer == "relative" and hasattr(bb, "relative_names") and names:
+        return {"vlaprobe.feature_names": json.dumps(bb.relative_names(json.loads(names)))}
+    return {}
+
+
 def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
     if x.shape[0] != n or not np.all(np.isfinite(x)):
         raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
@@ -75,7 +83,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
     done, t_model, t0 = 0, 0.0, time.perf_counter()
     with atomic_outputs(outputs) as tmps:
         for batch in src.iter_batches(batch_size=batch_size, columns=["episode_id", "t", *bb.columns]):
-            frames = pa.Table.from_batches([batch])
+            frames = pa.Table.from_batches([batch]).replace_schema_metadata(src.schema_arrow.metadata)
             t1 = time.perf_counter()
             feats = bb.extract(frames)
             t_model += time.perf_counter() - t1
@@ -84,7 +92,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                 table = feature_table(frames.column("episode_id").combine_chunks(),
                                       frames.column("t").combine_chunks(), x)
                 if layer not in writers:
-                    meta = _metadata(bb, layer, x.shape[1], n_rows)
+                    meta = _metadata(bb, layer, x.shape[1], n_rows, **_layout(bb, layer, src))
                     writers[layer] = pq.ParquetWriter(tmps[layer], table.schema.with_metadata(meta),
                                                       compression="zstd")
                 writers[layer].write_table(table)
@@ -129,7 +137,8 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
         if len(local):
             picked.append(pa.Table.from_batches([batch]).take(pa.array(local)))
         start += batch.num_rows
-    subset = pa.concat_tables(picked) if picked else pa.Table.from_batches([], schema=src.schema_arrow)
+    subset = (pa.concat_tables(picked) if picked else pa.Table.from_batches([], schema=src.schema_arrow)) \
+        .replace_schema_metadata(src.schema_arrow.metadata)
     swaps = [(name, text) for name, text in instructions.items() if name != task]
     per_layer: dict[str, list[pa.Table]] = {layer: [] for layer in bb.layers}
     step, t0 = batch_size, time.perf_counter()

@@ -82,15 +82,18 @@ def plot_data(path: str | Path) -> pl.DataFrame:
 def representation_figure(rep: pl.DataFrame):
     """Table 1 as bars: R² of each feature family's best layer on the demo and task splits, error bars
     one standard deviation over probe seeds."""
+    from .tables import unstable_r2
+
     rows = []
     for r in rep.iter_rows(named=True):
         for split in ("demo", "task"):
             if r[f"{split}_r2"] is not None:
                 rows.append({"family": r["family"], "split": split, "layer": r[f"{split}_best_layer"],
                              "r2": r[f"{split}_r2"], "sd": r[f"{split}_r2_sd"] or 0.0,
-                             "seeds": r[f"{split}_seeds"]})
+                             "seeds": r[f"{split}_seeds"],
+                             "unstable": unstable_r2(r[f"{split}_r2"], r.get(f"{split}_r2_worst_seed"))})
     data = pl.DataFrame(rows, schema={"family": pl.String, "split": pl.String, "layer": pl.String,
-                                      "r2": pl.Float64, "sd": pl.Float64, "seeds": pl.Int64})
+                                      "r2": pl.Float64, "sd": pl.Float64, "seeds": pl.Int64, "unstable": pl.Boolean})
     families = list(dict.fromkeys(data["family"]))
     fig, ax = _bar_figure(2 * len(families), data, "probe results")
     if ax is None:
@@ -105,11 +108,16 @@ def representation_figure(rep: pl.DataFrame):
         bars = ax.bar(x + off, shown, w, yerr=sds, capsize=2, label=f"{split} split",
                       error_kw={"elinewidth": 0.8})
         _label_bars(ax, bars, vals)
+        for bar, f in zip(bars, families):
+            if f in s and s[f]["unstable"]:
+                bar.set_hatch("//")
+                ax.annotate("unstable", (bar.get_x() + bar.get_width() / 2, 0.02), ha="center", va="bottom",
+                            fontsize=6, rotation=90, color="tab:red")
     ax.axhline(0, color="black", lw=0.6)
     ax.set_xticks(x, families, rotation=30, ha="right")
     ax.set_ylabel("held-out R² (mean over seeds)")
     ax.set_ylim(max(R2_FLOOR, min(-0.1, float(np.nanmin(data["r2"])) - 0.1)) - 0.05, 1.05)
-    ax.set_title("Value-probe R² per feature family (best layer)")
+    ax.set_title("Value-probe R² per feature family (best layer; hatched: unstable, R² < -1)")
     ax.legend(fontsize=8)
     return fig, data
 

@@ -63,25 +63,42 @@ def read_metrics(paths: list[str]) -> pl.DataFrame:
     return df.with_columns(pl.col(c).cast(pl.Float64) for c in ("alpha", "r2", "spearman", "rmse", "mae"))
 
 
+R2_UNSTABLE = -1.0  # below this a held-out R² says the probe's inputs left the training range, not what it knows
+UNSTABLE_NOTE = ("unstable: R² below -1 on the mean or a seed. Held-out inputs lie far outside the training "
+                 "spread (a feature nearly constant in the training rows, standardized by that tiny spread), so "
+                 "the number measures the feature's scaling, not what it encodes.")
+
+
+def unstable_r2(mean: float | None, worst_seed: float | None = None) -> bool:
+    """Whether an R² (a seed mean and its worst seed) is flagged unstable in Table 1 and its plot."""
+    vals = [v for v in (mean, worst_seed) if v is not None]
+    return any(not math.isfinite(v) or v < R2_UNSTABLE for v in vals)
+
+
 def representation_table(metrics: pl.DataFrame, target: str = "value_mc") -> pl.DataFrame:
     """Table 1: per feature family, the best layer by mean demo-split R² and by mean task-split R² (over
-    seeds, with their standard deviation and count), ordered by task-split R²."""
+    seeds, with their standard deviation, worst seed and count), ordered by task-split R²; ``flags`` marks a
+    split whose R² is unstable (``unstable_r2``)."""
     m = metrics.filter(pl.col("target") == target)
     if m.is_empty():
         raise ValueError(f"no probe runs with target {target!r}")
     agg = m.group_by("backbone", "kind", "oracle", "layer", "split").agg(
-        pl.col("r2").mean().alias("r2"), pl.col("r2").std(ddof=0).alias("sd"), pl.len().alias("seeds"))
+        pl.col("r2").mean().alias("r2"), pl.col("r2").std(ddof=0).alias("sd"), pl.col("r2").min().alias("worst"),
+        pl.len().alias("seeds"))
     out = []
     for (backbone, kind, oracle), rows in agg.group_by("backbone", "kind", "oracle", maintain_order=True):
-        rec = {"family": backbone + (" (oracle)" if oracle else ""), "kind": kind}
+        rec, flags = {"family": backbone + (" (oracle)" if oracle else ""), "kind": kind}, []
         for split in ("demo", "task"):
             s = rows.filter(pl.col("split") == split).sort("r2", descending=True, nulls_last=True)
             best = s.row(0, named=True) if s.height else None
             rec |= {f"{split}_best_layer": best["layer"] if best else None,
                     f"{split}_r2": best["r2"] if best else None,
                     f"{split}_r2_sd": best["sd"] if best else None,
+                    f"{split}_r2_worst_seed": best["worst"] if best else None,
                     f"{split}_seeds": best["seeds"] if best else 0}
-        out.append(rec)
+            if best and unstable_r2(best["r2"], best["worst"]):
+                flags.append(f"{split} unstable")
+        out.append(rec | {"flags": ", ".join(flags) or None})
     return pl.DataFrame(out, infer_schema_length=None).sort("task_r2", "demo_r2", descending=True,
                                                             nulls_last=True)
 
@@ -132,7 +149,8 @@ def write_representation_table(metrics_paths: list[str], stem: str, target: str 
     table = representation_table(read_metrics(metrics_paths), target)
     write_table(table, stem, f"Offline {target} probing per feature family: best layer by demo-split and by "
                              f"task-split held-out R² (mean over seeds, sd = seed spread), ordered by task-split "
-                             f"R².{(' Config: ' + config_name + '.') if config_name else ''}")
+                             f"R²; worst seed = the lowest seed's R². Flags: {UNSTABLE_NOTE}"
+                             f"{(' Config: ' + config_name + '.') if config_name else ''}")
     return table
 
 

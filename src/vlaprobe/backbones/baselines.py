@@ -1,11 +1,13 @@
 """The paper's baseline feature families (Table 1) and a privileged oracle, computed from rollout columns.
 
 ``proprio`` (robot proprioception), ``random_projection`` (a fixed-seed Gaussian projection of the
-pixels), ``progress`` (t/T), ``time_to_go`` ((T-t)/T), ``task_onehot``, and ``object_state`` (simulator
-object poses: an oracle upper reference the paper does not have, labelled ``oracle``).
+pixels), ``progress`` (t/T), ``time_to_go`` ((T-t)/T), ``task_onehot``, and ``object_state`` (privileged
+simulator state: an oracle upper reference the paper does not have, labelled ``oracle``).
 """
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pyarrow as pa
@@ -46,14 +48,53 @@ class Proprio(_Baseline):
         return _list_column(frames, "proprio")
 
 
-class ObjectState(_Baseline):
-    """Privileged object poses and articulated fixture joints: an oracle reference, not a policy feature."""
+OBJECT_STATE_KEY = b"vlaprobe.object_state"  # the rollout shard's metadata: names of the object_state entries
+JOINT_STEP = 0.01  # fixture joints rounded to 1 cm / 0.01 rad: a joint at rest is exactly constant
 
-    columns = ("object_state",)
+
+def object_state_layout(names: list[str]) -> tuple[list[str], list[int]]:
+    """Movable objects (``obj/x`` ... ``obj/qw``, 7 entries each) and the indices of the fixture joints in an
+    ``object_state`` vector, from its names (the rollout shard's metadata)."""
+    objects = [n[:-2] for n in names if n.endswith("/x")]
+    pose = {f"{o}/{c}" for o in objects for c in ("x", "y", "z", "qx", "qy", "qz", "qw")}
+    return objects, [i for i, n in enumerate(names) if n not in pose]
+
+
+class ObjectState(_Baseline):
+    """Privileged scene state, an oracle reference and not a policy feature. Layer ``relative`` carries what
+    the state means for manipulation: every movable object's position relative to the gripper and its
+    distance, the objects' positions relative to each other, the gripper's finger joints and the fixture
+    joints (drawers, knob) rounded to ``JOINT_STEP``. Each of these moves in every training split, or is
+    exactly constant where nothing moved it, so standardizing by the training spread cannot blow up a
+    held-out value (the raw poses of resting objects have a near-zero training spread). Layer ``raw`` is the
+    raw poses and joints. The layout of ``relative`` is in the feature shard's metadata."""
+
+    columns = ("object_state", "proprio")
+    layers = ("relative", "raw")
     oracle = True
 
-    def _features(self, frames):
-        return _list_column(frames, "object_state")
+    def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
+        meta = frames.schema.metadata or {}
+        if OBJECT_STATE_KEY not in meta:
+            raise ValueError("object_state features need the rollout shard's object_state names "
+                             f"(metadata {OBJECT_STATE_KEY.decode()}); this frame table has none")
+        raw = _list_column(frames, "object_state")
+        proprio = _list_column(frames, "proprio")
+        objects, joints = object_state_layout(json.loads(meta[OBJECT_STATE_KEY]))
+        pos = np.stack([raw[:, 7 * i:7 * i + 3] for i in range(len(objects))], axis=1)  # (n, objects, 3)
+        to_grip = pos - proprio[:, None, :3]
+        pairs = [pos[:, i] - pos[:, j] for i in range(len(objects)) for j in range(i + 1, len(objects))]
+        parts = [to_grip.reshape(len(raw), -1), np.linalg.norm(to_grip, axis=2), *pairs, proprio[:, 6:8],
+                 np.round(raw[:, joints] / JOINT_STEP) * JOINT_STEP]
+        return {"relative": np.concatenate(parts, axis=1).astype(np.float32), "raw": raw}
+
+    @staticmethod
+    def relative_names(names: list[str]) -> list[str]:
+        """Names of the ``relative`` layer's columns, in order."""
+        objects, joints = object_state_layout(names)
+        out = [f"{o}-gripper/{c}" for o in objects for c in "xyz"] + [f"|{o}-gripper|" for o in objects]
+        out += [f"{a}-{b}/{c}" for i, a in enumerate(objects) for b in objects[i + 1:] for c in "xyz"]
+        return out + ["gripper/finger_left", "gripper/finger_right"] + [f"{names[j]} (rounded)" for j in joints]
 
 
 class Progress(_Baseline):
