@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 from vlaprobe.backbones import backbone_threads, make_backbone
 from vlaprobe.config import backbone_batch_size, load_config
 from vlaprobe.features import run_feature_shard
-from vlaprobe.rollouts import decode_png
+from vlaprobe.frames import decode_png
 
 
 def main() -> None:

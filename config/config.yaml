@@ -1,5 +1,5 @@
 # The embedded default: real LIBERO-Goal on the CPU, scripted stochastic experts (no VLA weights needed),
-# small sizes. `snakemake --cores 2` runs it end to end; see config/schema.yaml for every key.
+# small sizes. `snakemake --cores 2` runs it end to end; see config/README.md for every key.
 suite: libero_goal
 tasks: all            # every LIBERO-Goal task that has a scripted expert
 

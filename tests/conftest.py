@@ -14,6 +14,31 @@ TINY = ROOT / "tests" / "data" / "tiny.yaml"
 
 _ENVS: dict[tuple, object] = {}
 
+# Test tiers (markers, registered in pyproject.toml): ``workflow`` runs Snakemake (the tiny DAG and what reads
+# it, dry runs of the paper config, kill-and-resume runs), ``slurm`` submits to a real SLURM, ``vla`` needs the
+# vla extra, ``sim`` steps the real LIBERO simulator, ``unit`` needs neither; ``fast`` is every test outside
+# workflow, slurm and vla: `pytest -m fast` is the developer's tier, and `.ci/run` runs it first.
+SIM_MODULES = {"test_sim", "test_snapshot", "test_experts", "test_rollouts"}
+SIM_FIXTURES = {"env_factory", "rollout"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        if "tiny_run" in item.fixturenames:
+            item.add_marker(pytest.mark.workflow)
+        if module == "test_slurm":
+            item.add_marker(pytest.mark.slurm)
+        if module == "test_vla":
+            item.add_marker(pytest.mark.vla)
+        slow = {m.name for m in item.iter_markers()} & {"workflow", "slurm", "vla"}
+        if module in SIM_MODULES or SIM_FIXTURES & set(item.fixturenames):
+            item.add_marker(pytest.mark.sim)
+        elif not slow:
+            item.add_marker(pytest.mark.unit)
+        if not slow:
+            item.add_marker(pytest.mark.fast)
+
 
 @pytest.fixture(scope="session")
 def root() -> Path:

@@ -132,6 +132,7 @@ def test_missing_config_file(tmp_path):
         load_config(tmp_path / "nope.yaml")
 
 
+@pytest.mark.workflow
 def test_paper_config_builds_the_full_dag_with_gpu_jobs(root, tmp_path):
     """config/paper.yaml validates and plans the paper's DAG on this CPU machine, without touching a model."""
     from smk import planned_jobs, smk

@@ -79,3 +79,106 @@ def test_profiles_leave_machine_settings_to_the_run(root):
     declared = set(re.findall(r'group:\s*\n\s*"([^"]+)"', smk_text))
     assert groups == declared == {"features_{suite}_{task}_{block}", "online_{family}_{server}",
                                   "probes_{backbone}_{layer}_{target}_{split}", "diagnostic_{family}"}
+
+
+# The package's layer order, bottom first: a module may import only its own layer or the ones below it.
+LAYERS = [
+    {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "journal", "logs", "stats"},
+    {"sim"}, {"policies"}, {"rollouts"}, {"backbones"}, {"features"}, {"probes"}, {"controls"}, {"online"},
+    {"calibration"}, {"tables"}, {"plots"}, {"report"}, {"config"}, {"cli"},
+]
+
+
+def _imports(root):
+    """(module, imported vlaprobe module) for every import statement in src/vlaprobe, at any depth."""
+    import ast
+
+    pkg_root = root / "src"
+    for path in sorted((pkg_root / "vlaprobe").rglob("*.py")):
+        parts = list(path.relative_to(pkg_root).with_suffix("").parts)
+        is_pkg = parts[-1] == "__init__"
+        mod = parts[:-1] if is_pkg else parts
+        here = mod if is_pkg else mod[:-1]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                base = (here[:len(here) - node.level + 1] if node.level else []) + (node.module or "").split(".")
+                base = [b for b in base if b]
+                targets = [base + [a.name] for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name.split(".") for a in node.names]
+            else:
+                continue
+            for t in targets:
+                if t and t[0] == "vlaprobe":
+                    yield ".".join(mod), ".".join(t)
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    name = parts[1] if len(parts) > 1 else "vlaprobe"
+    for i, layer in enumerate(LAYERS):
+        if name in layer:
+            return i
+    if len(parts) > 2 or name[:1].isupper() or name.startswith("__"):  # an attribute of the package itself
+        return 0
+    raise AssertionError(f"module vlaprobe.{name} has no place in the layer order of tests/test_conventions.py")
+
+
+def test_imports_only_point_down_the_layer_order(root):
+    """Every import in src/vlaprobe points to its own layer or one below (seeds/frames/hub -> sim -> policies
+    -> rollouts -> backbones -> features -> probes -> controls -> online -> calibration -> tables -> plots ->
+    report -> config -> cli), function-level imports included; within a subpackage the modules form no cycle."""
+    known = {m.split(".")[1] for m, _ in _imports(root) if "." in m}
+    assert known <= set().union(*LAYERS), known - set().union(*LAYERS)
+    up = [(m, t) for m, t in _imports(root) if _layer(t) > _layer(m)]
+    assert not up, f"imports against the layer order: {up}"
+    src = root / "src"
+    modules = {".".join(p.relative_to(src).with_suffix("").parts).removesuffix(".__init__")
+               for p in (src / "vlaprobe").rglob("*.py")}
+
+    def module_of(target: str) -> str:  # the longest prefix that is a module (a package's attribute: the package)
+        parts = target.split(".")
+        return next(".".join(parts[:k]) for k in range(len(parts), 0, -1) if ".".join(parts[:k]) in modules)
+
+    graph: dict[str, set[str]] = {}
+    for m, t in _imports(root):
+        dst = module_of(t)
+        if m.split(".")[:2] == dst.split(".")[:2] and dst != m and len(m.split(".")) > 1:
+            graph.setdefault(m, set()).add(dst)
+
+    def cycle_from(node, path):
+        for nxt in graph.get(node, ()):
+            if nxt in path:
+                return path[path.index(nxt):] + [nxt]
+            found = cycle_from(nxt, path + [nxt])
+            if found:
+                return found
+        return None
+
+    for start in graph:
+        assert not cycle_from(start, [start]), f"import cycle: {' -> '.join(cycle_from(start, [start]))}"
+
+
+def test_config_reference_and_schema_enums_match_their_sources(root):
+    """config/README.md is the schema's reference as `vlaprobe config-docs` writes it (regenerate it when the
+    schema changes), and every enum of the schema equals the registry that the code checks against."""
+    from vlaprobe.config import load_schema
+    from vlaprobe.config.docs import config_reference
+    from vlaprobe.online.strategies import STRATEGIES
+    from vlaprobe.probes.ridge import DEFAULT_ALPHAS
+    from vlaprobe.probes.splits import SPLITS
+    from vlaprobe.rollouts import ROLLOUT_MODES
+    from vlaprobe.sim.render import BACKENDS
+    from vlaprobe.targets import TARGETS
+
+    assert (root / "config" / "README.md").read_text() == config_reference(), "run `vlaprobe config-docs --out config/README.md`"
+    props = load_schema()["properties"]
+    assert props["sim"]["properties"]["render_backend"]["enum"] == list(BACKENDS)
+    assert props["rollouts"]["properties"]["mode"]["enum"] == list(ROLLOUT_MODES)
+    probes = props["probes"]["properties"]
+    assert probes["targets"]["items"]["enum"] == list(TARGETS)
+    assert probes["splits"]["items"]["enum"] == list(SPLITS)
+    assert probes["alphas"]["default"] == list(DEFAULT_ALPHAS)
+    fam = props["online"]["properties"]["families"]["items"]["properties"]
+    assert fam["strategies"]["items"]["enum"] == list(STRATEGIES)
+    assert (root / ".snakemake-workflow-catalog.yml").exists()

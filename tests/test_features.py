@@ -13,7 +13,7 @@ from vlaprobe.backbones import BACKBONE_KINDS, make_backbone
 from vlaprobe.config import ConfigError, validate_config
 from vlaprobe.contracts import ContractError, check_feature_shard
 from vlaprobe.features import run_feature_shard
-from vlaprobe.rollouts import decode_png
+from vlaprobe.frames import decode_png
 from vlaprobe.sim import list_tasks
 
 

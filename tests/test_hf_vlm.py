@@ -10,7 +10,7 @@ import pytest
 
 from vla_tiny import DEPTH, WIDTH, build_tiny_llava
 from vlaprobe.backbones import ModelNotFoundError, make_backbone
-from vlaprobe.rollouts import encode_png
+from vlaprobe.frames import encode_png
 
 LAYERS = ["vision", "llm.0", f"llm.{DEPTH - 1}", "llm_final"]
 
@@ -38,7 +38,7 @@ def test_layers_are_the_llms_own_layer_inputs(llava):
     net, proc = bb.load(), bb._processor
     prompts = [bb.prompt.format(instruction=t) for t in batch.column("instruction").to_pylist()]
     from PIL import Image
-    from vlaprobe.rollouts import decode_png
+    from vlaprobe.frames import decode_png
 
     inputs = proc(text=prompts, images=[Image.fromarray(decode_png(b)) for b in batch.column("image").to_pylist()],
                   return_tensors="pt", padding=True)

@@ -13,7 +13,8 @@ import polars as pl
 import pytest
 
 from vlaprobe import seeds
-from vlaprobe.online import MergeError, OnlineJob, check_pairing, make_strategy, online_tables, run_online_job, zscore
+from vlaprobe.online import MergeError, OnlineJob, check_pairing, make_strategy, run_online_job, zscore
+from vlaprobe.tables import online_tables
 from vlaprobe.online.strategies import sample_candidates
 from vlaprobe.probes import RidgeProbe
 from vlaprobe.stats import mcnemar_exact
@@ -83,6 +84,7 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
         job("value")
 
 
+@pytest.mark.workflow
 def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, root):
     whole = tmp_path / "whole.parquet"
     run_online_job(job("random", episodes=3), str(whole), str(tmp_path / "whole.replans.parquet"))
@@ -224,6 +226,7 @@ def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
     assert summary["replans_rescuing"] == sum(sum(r["outcomes"]) > 0 for r in rows)
 
 
+@pytest.mark.workflow
 def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     """`snakemake` killed with SIGKILL mid-job (no cleanup at all), then rerun: the job resumes after its
     journaled episodes, and its tables equal an uninterrupted run's."""

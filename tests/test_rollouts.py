@@ -12,7 +12,8 @@ import pytest
 from vlaprobe import rollouts
 from vlaprobe.config import load_config, rollout_job
 from vlaprobe.contracts import ROLLOUT_COLUMNS, TIMING_COLUMNS, ContractError, check_rollout_table
-from vlaprobe.rollouts import RolloutJob, decode_png, run_rollout_shard
+from vlaprobe.frames import decode_png
+from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 
 
 @pytest.fixture(scope="module")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 import shutil
 import subprocess
 import sys
@@ -11,6 +13,8 @@ import polars as pl
 import yaml
 
 from smk import planned_jobs, smk
+
+pytestmark = pytest.mark.workflow  # every test here runs Snakemake
 from vlaprobe.contracts import check_feature_shard, check_rollout_table
 
 

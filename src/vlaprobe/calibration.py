@@ -55,18 +55,15 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
     return pl.DataFrame(rows)
 
 
-def _run_prefix(env, obs, actions):
+def _run_prefix(env, actions):
     """Execute ``actions`` until success or the episode cap; returns (obs, done, success)."""
-    for action in actions:
-        obs, _, ok, _ = env.step(action, render=False)
-        if ok or env.t >= env.max_steps:
-            return obs, True, bool(ok)
-    return obs, False, False
+    obs, _, ok, done = env.run_prefix(actions)
+    return obs, done, ok
 
 
 def _greedy_step(env, pol, obs, h: int):
     """Execute the first ``h`` actions of the greedy chunk; returns (obs, done, success)."""
-    return _run_prefix(env, obs, np.asarray(pol.greedy_chunk(obs), np.float32)[:h])
+    return _run_prefix(env, np.asarray(pol.greedy_chunk(obs), np.float32)[:h])
 
 
 def _finish_greedy(env, pol, obs, h: int) -> bool:
@@ -87,10 +84,11 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     selector would sample there (same candidate seeds) is executed from an exact snapshot and followed by
     the policy's greedy decoding to the end, as a ``random`` or ``value`` episode would continue. One row per
     (state, replan): ``rescued`` = branches that end in success, ``outcomes`` per branch, the recipe
-    ``phase`` the replan is in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
+    ``phase`` its greedy prefix runs in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
     recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
     each branch's end observation after its prefix is rendered and scored as the value strategy scores it
     (``scores``); else physics only, no rendering."""
+    from .online.strategies import sample_candidates
     from .sim import make_env
 
     points = [points] if isinstance(points, str) else list(points)
@@ -130,18 +128,20 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
         for r in sorted(replans):
             snap, state, obs_r = saved[r]
             outcomes, scores, ends = [], [], []
-            for k in range(K):
+            pol.load_state(state)
+            cands = sample_candidates(pol, obs_r, ep_seed, r, K, h)  # the online selector's K, seeds and all
+            planned = pol.save_state()  # with every candidate's plan, as a value replan has it
+            for cand in cands:
                 env.restore(snap, render=False)
-                pol.load_state(state)
-                cand = np.asarray(pol.sample_chunk(obs_r, seeds.generator(seeds.candidate_seed(ep_seed, r, k))),
-                                  np.float32)[:h]
-                obs, done, ok = _run_prefix(env, obs_r, cand)
+                pol.load_state(planned)
+                obs, done, ok = _run_prefix(env, cand)
                 if scorer is not None:
                     ends.append({**obs, "images": env.render()})
                 outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
             if scorer is not None and ends:
                 scores = [float(v) for v in scorer.score(ends)[0]]
-            rows.append(base | {"replan": r, "t": r * h, "phase": phases[r + 1], "K": K, "rescued": sum(outcomes),
+            phase = phases[r + 2] if r + 2 < len(phases) else phases[r + 1]  # the phase replan r's prefix runs in
+            rows.append(base | {"replan": r, "t": r * h, "phase": phase, "K": K, "rescued": sum(outcomes),
                                 "outcomes": outcomes, "scores": scores or None})
             rescued.append(sum(outcomes))
         log.info("%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)", task, init,

@@ -202,6 +202,19 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_config_docs(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .config.docs import config_reference
+
+    text = config_reference()
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        print(text, end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vlaprobe", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -210,7 +223,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--suite", default="libero_goal")
     s.set_defaults(func=_cmd_tasks)
 
-    s = sub.add_parser("check-config", help="validate a config against config/schema.yaml and LIBERO")
+    s = sub.add_parser("config-docs", help="the Markdown reference of every config key (config/README.md)")
+    s.add_argument("--out", default=None, help="write it here instead of stdout")
+    s.set_defaults(func=_cmd_config_docs)
+
+    s = sub.add_parser("check-config", help="validate a config against the schema and LIBERO")
     s.add_argument("--config", default="config/config.yaml")
     s.set_defaults(func=_cmd_check_config)
 

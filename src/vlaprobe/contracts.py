@@ -1,4 +1,4 @@
-"""Parquet column contracts between stages (DESIGN.md): names and types that later stages rely on."""
+"""Parquet column contracts between stages (the README, "Opening the artifacts"): names and types that later stages rely on."""
 
 from __future__ import annotations
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 import logging
 import time
@@ -19,16 +18,17 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-from PIL import Image
 
 from . import __version__, seeds, targets
 from .contracts import rollout_schema
+from .frames import IMAGE_CONVENTION, decode_png, encode_png  # noqa: F401  (decode_png: kept importable here)
 from .journal import EpisodeJournal
 from .policies import EpisodeContext, Policy, make_policy
 
 log = logging.getLogger(__name__)
 
-IMAGE_CONVENTION = "openpi/LeRobot LIBERO: MuJoCo's bottom-up buffer rotated 180 degrees (raw[::-1, ::-1])"
+ROLLOUT_MODES = ("sample", "greedy")  # every chunk from the rollout stream, or the policy's greedy decode
+
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class RolloutJob:
         if self.block < 0 or self.episodes_per_block < 1:
             raise ValueError(f"need block >= 0 and episodes_per_block >= 1, got {self.block}, "
                              f"{self.episodes_per_block}")
-        if self.mode not in ("sample", "greedy"):
+        if self.mode not in ROLLOUT_MODES:
             raise ValueError(f"mode must be 'sample' or 'greedy', got {self.mode!r}")
         if not self.cameras:
             raise ValueError("a rollout needs at least one camera (the 'image' column)")
@@ -72,18 +72,6 @@ class RolloutJob:
     def fingerprint(self) -> str:
         blob = json.dumps(dataclasses.asdict(self), sort_keys=True, default=list)
         return hashlib.sha256(f"{__version__}|{blob}".encode()).hexdigest()[:16]
-
-
-def encode_png(image: np.ndarray) -> bytes:
-    """Lossless PNG bytes of an HxWx3 uint8 image (fast compression; deterministic)."""
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
-
-
-def decode_png(data: bytes) -> np.ndarray:
-    """The HxWx3 uint8 image of a PNG cell of a rollout table."""
-    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
 
 
 def episode_id(suite: str, task: str, episode_index: int) -> str:

@@ -27,6 +27,7 @@ from vlaprobe.config import (
     tasks_of,
     validate_config,
 )
+from vlaprobe.online.strategies import needs_probe
 from vlaprobe.report import config_facts
 
 try:
@@ -155,7 +156,7 @@ def online_episode_files():
 
 def online_probe_input(wildcards):
     """The scoring probe's file, for the strategies that score candidates."""
-    if wildcards.strategy not in ("value", "probe_only"):
+    if not needs_probe(wildcards.strategy):
         return []
     return [probe_path(online_probe(config), "probe")]
 

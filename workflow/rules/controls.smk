@@ -1,32 +1,5 @@
-# Stage 4: shortcut controls of the probes: matched pairs with a label-shuffle control, goal swaps.
-
-
-rule matched_pair_table:
-    input:
-        primary=lambda w: probe_path(PRIMARY, "predictions"),
-        runs=lambda w: [probe_path(r, "predictions") for r in robustness_runs()],
-    output:
-        multiext("results/tables/matched_pairs", ".csv", ".md", ".tex"),
-        runs="results/controls/matched_pair_runs.csv",
-    log:
-        "results/logs/controls/matched_pair_table.log",
-    benchmark:
-        "results/benchmarks/controls/matched_pair_table.tsv"
-    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
-    localrule: True
-    conda:
-        "../../envs/base.yaml"
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=10,
-    params:
-        names=[probe_name(r) for r in robustness_runs()],
-        min_gap=config["controls"]["min_gap"],
-        seed=config["controls"]["shuffle_seed"],
-        rows=config["controls"]["rows"],
-    script:
-        "../scripts/matched_pair_table.py"
+# Stage 4: shortcut controls of the probes: goal-swap scores per probed layer (Table 2 and the goal-swap
+# tables are built in tables.smk).
 
 
 rule goal_swap_scores:
@@ -56,25 +29,3 @@ rule goal_swap_scores:
         ],
     script:
         "../scripts/goal_swap_scores.py"
-
-
-rule goal_swap_tables:
-    input:
-        goal_swap_score_files(),
-    output:
-        multiext("results/tables/goal_swap", ".csv", ".md", ".tex"),
-        multiext("results/tables/goal_swap_tasks", ".csv", ".md", ".tex"),
-    log:
-        "results/logs/controls/goal_swap_tables.log",
-    benchmark:
-        "results/benchmarks/controls/goal_swap_tables.tsv"
-    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
-    localrule: True
-    conda:
-        "../../envs/base.yaml"
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=10,
-    script:
-        "../scripts/goal_swap_tables.py"

@@ -1,4 +1,5 @@
-# Stage 6: best-of-K online selection, one job per (family, server, task, strategy), merged into tables.
+# Stage 6: best-of-K online selection, one job per (family, server, task, strategy), and the rescue-branch
+# scorer diagnostic per (family, task); their tables are built in tables.smk.
 
 
 rule online_episodes:
@@ -27,37 +28,6 @@ rule online_episodes:
         "../scripts/online_episodes.py"
 
 
-rule online_tables:
-    input:
-        online_episode_files(),
-    output:
-        multiext("results/tables/online", ".csv", ".md", ".tex"),
-        multiext("results/tables/online_compute", ".csv", ".md", ".tex"),
-        multiext("results/tables/online_regime", ".csv", ".md", ".tex"),
-        strategies="results/online/strategies.csv",
-        contrasts="results/online/contrasts.csv",
-    log:
-        "results/logs/online/online_tables.log",
-    benchmark:
-        "results/benchmarks/online/online_tables.tsv"
-    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
-    localrule: True
-    conda:
-        "../../envs/base.yaml"
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=10,
-    params:
-        ceiling=config["online"]["ceiling"],
-        bootstrap=config["online"]["bootstrap"],
-        probe_data=[
-            [f, t, what] for (f, t), what in probe_data_mismatches(config).items()
-        ],
-    script:
-        "../scripts/online_tables.py"
-
-
 rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
@@ -80,26 +50,3 @@ rule scorer_diagnostic:
         job=lambda w: diagnostic_job(config, w.family, w.task),
     script:
         "../scripts/scorer_diagnostic.py"
-
-
-rule scorer_diagnostic_table:
-    input:
-        [f"results/online/diagnostic/{f}/{t}.parquet" for f, t in diagnostic_units()],
-    output:
-        multiext("results/tables/scorer_diagnostic", ".csv", ".md", ".tex"),
-    log:
-        "results/logs/online/scorer_diagnostic_table.log",
-    benchmark:
-        "results/benchmarks/online/scorer_diagnostic_table.tsv"
-    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
-    localrule: True
-    conda:
-        "../../envs/base.yaml"
-    threads: 1
-    resources:
-        mem_mb=1000,
-        runtime=5,
-    params:
-        units=diagnostic_units(),
-    script:
-        "../scripts/scorer_diagnostic_table.py"

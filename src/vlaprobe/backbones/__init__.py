@@ -9,7 +9,8 @@ from typing import Any
 from .base import Backbone, BackboneSpec
 from .baselines import ObjectState, Progress, Proprio, RandomProjection, TaskOneHot, TimeToGo
 from .efficientnet import EfficientNetLite
-from .hf_vision import FAMILIES, HFVisionEncoder, ModelNotFoundError
+from ..hub import ModelNotFoundError
+from .hf_vision import FAMILIES, HFVisionEncoder
 from .hf_vlm import KINDS as VLM_KINDS
 from .hf_vlm import HFVLMFeatures
 from .language import GoalConditioned, InstructionEmbedding
@@ -38,7 +39,8 @@ def make_backbone(entry: dict[str, Any] | BackboneSpec) -> Backbone:
     if spec.kind not in BACKBONE_KINDS:
         raise KeyError(f"unknown backbone kind {spec.kind!r} (backbone {spec.name!r}); "
                        f"known kinds: {', '.join(BACKBONE_KINDS)}")
-    return BACKBONE_KINDS[spec.kind](spec)
+    cls = BACKBONE_KINDS[spec.kind]
+    return cls(spec, make_backbone) if getattr(cls, "composite", False) else cls(spec)
 
 
 def takes_instruction(backbone: Backbone) -> bool:

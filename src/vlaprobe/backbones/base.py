@@ -37,6 +37,42 @@ def check_options(spec: BackboneSpec, allowed: tuple[str, ...] | set[str]) -> No
                          f"allowed: {sorted(known)}")
 
 
+@dataclass(frozen=True)
+class LayerNames:
+    """The layer names a backbone kind accepts: fixed names and ``<prefix>.N``. Names are checked from the
+    config alone (no weights needed); N against the model's depth once it is loaded."""
+
+    fixed: tuple[str, ...]
+    prefix: str
+
+    def _parse(self, layer: str) -> tuple[bool, int | None]:
+        layer = str(layer)
+        if layer in self.fixed:
+            return True, None
+        head, _, n = layer.partition(".")
+        return (head == self.prefix and n.isdigit()), (int(n) if n.isdigit() else None)
+
+    def check(self, who: str, layers) -> tuple[str, ...]:
+        """``layers`` as a tuple; refuses an empty list or a name of another form, listing the valid forms."""
+        layers = tuple(layers)
+        bad = [la for la in layers if not self._parse(la)[0]]
+        if bad or not layers:
+            forms = ", ".join([*(f"'{f}'" for f in self.fixed), f"'{self.prefix}.N'"])
+            raise ValueError(f"{who}: layers must be {forms}; got {bad or 'none'}")
+        return layers
+
+    def index(self, layer: str) -> int | None:
+        """N of a ``<prefix>.N`` layer; None for a fixed name."""
+        return self._parse(layer)[1]
+
+    def check_depth(self, who: str, layers, top: int, note: str = "") -> None:
+        """Refuse ``<prefix>.N`` outside 0..top (the loaded model's range)."""
+        for layer in layers:
+            n = self.index(layer)
+            if n is not None and not 0 <= n <= top:
+                raise ValueError(f"{who}: {layer} out of range: {self.prefix}.0..{self.prefix}.{top}{note}")
+
+
 @runtime_checkable
 class Backbone(Protocol):
     """Maps a batch of rollout frames to one float32 feature matrix per layer.
@@ -76,7 +112,7 @@ class TorchEncoder:
         bilinearly resized to ``size`` x ``size`` when given."""
         import torch
 
-        from ..rollouts import decode_png
+        from ..frames import decode_png
 
         images = np.stack([decode_png(b) for b in frames.column("image").to_pylist()])
         x = torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))).to(self.device)

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from .. import seeds
-from ..rollouts import decode_png
+from ..frames import decode_png
 from .base import BackboneSpec, check_options
 
 

@@ -11,20 +11,16 @@ statistics (``preprocessor_config.json`` when the directory has one, else the fa
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
-from .base import BackboneSpec, TorchEncoder, check_options
+from ..hub import load_pretrained
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
 
-_LAYER = re.compile(r"^(last|pooled|hidden\.(\d+))$")
-
-
-class ModelNotFoundError(FileNotFoundError):
-    """A configured model id or directory that is not on this machine."""
+_LAYERS = LayerNames(("last", "pooled"), "hidden")
 
 
 # kind -> (transformers class, image mean, image std, has a CLS token)
@@ -34,41 +30,6 @@ FAMILIES: dict[str, tuple[str, tuple[float, ...], tuple[float, ...], bool]] = {
                     (0.26862954, 0.26130258, 0.27577711), True),
     "siglip_vision": ("SiglipVisionModel", (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), False),
 }
-
-
-def load_pretrained(cls_name, model: str, who: str, revision: str | None = None, **kwargs):
-    """``cls.from_pretrained`` from a local directory or the local HF cache only; refuses partial weights.
-
-    ``cls_name`` is a transformers class name or a class (e.g. one from a checkpoint's own code). A missing
-    model raises :class:`ModelNotFoundError` naming the id and how to supply a local copy.
-    """
-    import transformers
-
-    transformers.utils.logging.disable_progress_bar()
-    cls = getattr(transformers, cls_name) if isinstance(cls_name, str) else cls_name
-    cls_name = cls.__name__
-    path = Path(model).expanduser()
-    looks_local = path.is_absolute() or model.startswith(".") or path.exists()
-    if looks_local and not path.is_dir():
-        raise ModelNotFoundError(f"{who}: model directory {str(path)!r} does not exist")
-    try:
-        net, info = cls.from_pretrained(str(path) if looks_local else model, local_files_only=True,
-                                        revision=revision, output_loading_info=True, **kwargs)
-    except OSError as exc:
-        raise ModelNotFoundError(
-            f"{who}: model {model!r} is not on this machine and vlaprobe never downloads. Put a copy on disk "
-            f"(on a machine with hub access: `hf download {model} --local-dir /path/to/{Path(model).name}`, or "
-            f"`{cls_name}.from_pretrained(...).save_pretrained(dir)`) and set the backbone's `model:` to that local "
-            f"directory, or fill the Hugging Face cache (HF_HOME) with it."
-        ) from exc
-    except RuntimeError as exc:  # e.g. tensor shapes of another architecture
-        raise ModelNotFoundError(f"{who}: checkpoint {model!r} does not fit {cls_name}: refusing a partly "
-                                 f"random model ({str(exc).splitlines()[0]})") from exc
-    missing = sorted(info.get("missing_keys") or [])
-    if missing:
-        raise ModelNotFoundError(f"{who}: checkpoint {model!r} lacks {len(missing)} weight(s) of "
-                                 f"{cls_name} (e.g. {missing[:3]}); refusing a partly random model")
-    return net
 
 
 class HFVisionEncoder(TorchEncoder):
@@ -84,11 +45,7 @@ class HFVisionEncoder(TorchEncoder):
         self.spec = spec
         self.cls_name, mean, std, self.has_cls = FAMILIES[spec.kind]
         self.model_ref = str(spec.options["model"])
-        self.layers = tuple(spec.options.get("layers", ("last",)))
-        bad = [layer for layer in self.layers if not _LAYER.match(str(layer))]
-        if bad or not self.layers:
-            raise ValueError(f"backbone {spec.name!r}: layers must be 'last', 'pooled' or 'hidden.N', "
-                             f"got {bad or 'none'}")
+        self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("last",)))
         self.pooling = spec.options.get("pooling", "cls" if self.has_cls else "mean")
         if self.pooling not in ("cls", "mean"):
             raise ValueError(f"backbone {spec.name!r}: pooling must be 'cls' or 'mean', got {self.pooling!r}")
@@ -104,10 +61,7 @@ class HFVisionEncoder(TorchEncoder):
                                   self.spec.options.get("revision"))
             cfg = net.config
             n = int(cfg.num_hidden_layers)
-            for layer in self.layers:
-                m = _LAYER.match(layer)
-                if m.group(2) is not None and not 0 <= int(m.group(2)) <= n:
-                    raise ValueError(f"backbone {self.spec.name!r}: {layer} out of range: hidden.0..hidden.{n}")
+            _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, n)
             self._size = int(self._size or cfg.image_size)
             proc = Path(self.model_ref).expanduser() / "preprocessor_config.json"
             if proc.is_file():
@@ -134,6 +88,6 @@ class HFVisionEncoder(TorchEncoder):
                 elif layer == "last":
                     h = self._pool(out.last_hidden_state)
                 else:
-                    h = self._pool(out.hidden_states[int(layer.split(".")[1])])
+                    h = self._pool(out.hidden_states[_LAYERS.index(layer)])
                 feats[layer] = h.float().cpu().numpy().astype(np.float32)
         return feats

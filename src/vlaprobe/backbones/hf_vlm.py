@@ -17,16 +17,15 @@ environment's transformers is that checkpoint's matter, and a failure names it.
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 
-from .base import BackboneSpec, TorchEncoder, check_options
-from .hf_vision import ModelNotFoundError, load_pretrained
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
+from ..hub import ModelNotFoundError, load_pretrained, local_checkpoint
 
-_LAYER = re.compile(r"^(vision|llm_final|llm\.(\d+))$")
+_LAYERS = LayerNames(("vision", "llm_final"), "llm")
 OPENVLA_PROMPT = "In: What action should the robot take to {instruction}?\nOut:"
 OPENVLA_ACTION_START = 29871  # the empty token OpenVLA's predict_action appends before decoding
 # kind -> (default prompt, the checkpoint's own code via auto_map)
@@ -45,10 +44,7 @@ class HFVLMFeatures(TorchEncoder):
             raise ValueError(f"backbone {spec.name!r} ({spec.kind}): option `model` (a local checkpoint directory) "
                              f"is required")
         self.model_ref = str(spec.options["model"])
-        self.layers = tuple(spec.options.get("layers", ("llm_final",)))
-        bad = [la for la in self.layers if not _LAYER.match(str(la))]
-        if bad or not self.layers:
-            raise ValueError(f"backbone {spec.name!r}: layers must be 'vision', 'llm_final' or 'llm.N', got {bad or 'none'}")
+        self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("llm_final",)))
         self.pooling = spec.options.get("pooling", "mean")
         if self.pooling not in ("mean", "last"):
             raise ValueError(f"backbone {spec.name!r}: pooling must be 'mean' or 'last', got {self.pooling!r}")
@@ -77,12 +73,8 @@ class HFVLMFeatures(TorchEncoder):
             import torch
             from transformers import AutoProcessor
 
-            path = Path(self.model_ref).expanduser()
-            if not (path / "config.json").is_file():
-                raise ModelNotFoundError(f"backbone {self.spec.name!r}: no checkpoint at {str(path)!r} (config.json "
-                                         f"missing); vlaprobe never downloads: `hf download <id> --local-dir DIR` on a "
-                                         f"machine with hub access and set `model:` to DIR")
             who = f"backbone {self.spec.name!r}"
+            path = Path(local_checkpoint(str(Path(self.model_ref).expanduser()), who))
             net = load_pretrained(self._model_class(path), str(path), who, self.spec.options.get("revision"),
                                   trust_remote_code=self.remote_code, dtype=getattr(torch, self.dtype))
             self._processor = AutoProcessor.from_pretrained(str(path), local_files_only=True,
@@ -90,11 +82,7 @@ class HFVLMFeatures(TorchEncoder):
             # Right padding: Prismatic inserts the patch tokens after column 0 and asserts BOS there.
             self._processor.tokenizer.padding_side = "right"
             depth = len(self._text_layers(net))
-            for layer in self.layers:
-                m = _LAYER.match(layer)
-                if m.group(2) is not None and not 0 <= int(m.group(2)) < depth:
-                    raise ValueError(f"{who}: {layer} out of range: llm.0..llm.{depth - 1} (llm_final is the normed "
-                                     f"output after layer {depth - 1})")
+            _LAYERS.check_depth(who, self.layers, depth - 1, f" (llm_final is the normed output after layer {depth - 1})")
             self._model = net.eval().to(self.device)
         return self._model
 
@@ -140,7 +128,7 @@ class HFVLMFeatures(TorchEncoder):
         import torch
         from PIL import Image
 
-        from ..rollouts import decode_png
+        from ..frames import decode_png
 
         net = self.load()
         images = [Image.fromarray(decode_png(b)) for b in frames.column("image").to_pylist()]
@@ -163,6 +151,6 @@ class HFVLMFeatures(TorchEncoder):
                 if extra > 0:  # Prismatic inserts the patch tokens after BOS, outside the text mask
                     mask = np.concatenate([mask[:, :1], np.ones((mask.shape[0], extra), bool), mask[:, 1:]], axis=1)
                 for layer in llm:
-                    h = hs[-1] if layer == "llm_final" else hs[int(layer.split(".")[1])]
+                    h = hs[-1] if layer == "llm_final" else hs[_LAYERS.index(layer)]
                     feats[layer] = self._pool(h.float().cpu().numpy(), mask)
         return {k: v.astype(np.float32) for k, v in feats.items()}

@@ -44,7 +44,7 @@ class SentenceEncoder:
         if self._net is None:
             from transformers import AutoTokenizer
 
-            from .hf_vision import load_pretrained
+            from ..hub import load_pretrained
 
             self._net = load_pretrained("AutoModel", self.model_ref, self.who).eval().to(self.device)
             self._tok = AutoTokenizer.from_pretrained(self.model_ref, local_files_only=True)
@@ -91,9 +91,9 @@ class GoalConditioned(TorchEncoder):
     so that a linear probe can read goal-dependent image evidence, not only an additive goal offset.
     """
 
-    def __init__(self, spec: BackboneSpec):
-        from . import make_backbone
+    composite = True  # built from another backbone: the registry hands it its own factory (no import cycle)
 
+    def __init__(self, spec: BackboneSpec, make_backbone):
         check_options(spec, ("image", "text_model", "fusion", "seed"))
         image: dict[str, Any] = dict(spec.options.get("image") or {})
         if "kind" not in image:

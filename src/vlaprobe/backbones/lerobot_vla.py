@@ -15,14 +15,13 @@ entries of ``proprio``.
 
 from __future__ import annotations
 
-import re
 
 import numpy as np
 import pyarrow as pa
 
-from .base import BackboneSpec, TorchEncoder, check_options
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
 
-_LAYER = re.compile(r"^(vision|vlm_final|vlm\.(\d+))$")
+_LAYERS = LayerNames(("vision", "vlm_final"), "vlm")
 
 
 class VLAFeatures(TorchEncoder):
@@ -33,10 +32,7 @@ class VLAFeatures(TorchEncoder):
 
         check_options(spec, ("model", "layers", "cameras", "tokenizer", "vlm", "revision", "allow_random_weights"))
         self.spec = spec
-        self.layers = tuple(spec.options.get("layers", ("vlm_final",)))
-        bad = [la for la in self.layers if not _LAYER.match(str(la))]
-        if bad or not self.layers:
-            raise ValueError(f"backbone {spec.name!r}: layers must be 'vision', 'vlm_final' or 'vlm.N', got {bad or 'none'}")
+        self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("vlm_final",)))
         self.cfg = VLAConfig(kind=spec.kind, model=str(spec.options.get("model") or ""), device=self.device,
                              cameras=tuple(spec.options.get("cameras", ("agentview",))),
                              tokenizer=spec.options.get("tokenizer"), vlm=spec.options.get("vlm"),
@@ -51,16 +47,13 @@ class VLAFeatures(TorchEncoder):
 
             vla = load_vla(self.cfg)
             depth = vla.vlm_depth()
-            for layer in self.layers:
-                m = _LAYER.match(layer)
-                if m.group(2) is not None and not 0 <= int(m.group(2)) < depth:
-                    raise ValueError(f"backbone {self.spec.name!r}: {layer} out of range: vlm.0..vlm.{depth - 1} "
-                                     f"(vlm_final is the normed output after layer {depth - 1})")
+            _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, depth - 1,
+                                f" (vlm_final is the normed output after layer {depth - 1})")
             self._vla = vla
         return self._vla
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
-        from ..rollouts import decode_png
+        from ..frames import decode_png
 
         vla = self.load()
         cols = {cam: ("image" if i == 0 else f"image_{cam}") for i, cam in enumerate(self.cfg.cameras)}

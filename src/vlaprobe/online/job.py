@@ -101,10 +101,7 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
             success = bool(obs["success"])
             times["sim_s"] += time.perf_counter() - t1
         else:
-            for action in plan.prefix:
-                obs, _, success, _ = env.step(action, render=False)
-                if success or env.t >= env.max_steps:
-                    break
+            obs, _, success, _ = env.run_prefix(plan.prefix)
             times["sim_s"] += time.perf_counter() - t1
             if not success and env.t < env.max_steps:
                 t2 = time.perf_counter()

@@ -1,4 +1,5 @@
-"""Merge per-server online episodes into the paper's tables (Table 3, the compute and task-regime tables).
+"""Merge per-server online episodes into paired units: pairing checks, per-strategy rates and the paired
+contrasts (exact McNemar, paired bootstrap, Fisher). The tables built from them live in ``vlaprobe.tables``.
 
 Paired units are (family, server, task, episode_index). The merge refuses duplicated units, units
 missing from one strategy, and units whose episode seeds differ across strategies: a paired statistic on
@@ -49,10 +50,6 @@ def check_pairing(df: pl.DataFrame) -> None:
                          f"{tuple(seeds.row(0, named=True)[k] for k in UNIT)}")
 
 
-def _rate(k: int, n: int) -> str:
-    return f"{k}/{n} ({100 * k / n:.1f}%)"
-
-
 def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
     """Per (family, task, strategy), with a pooled "all" task per family: successes, episodes, rate,
     Wilson 95% interval, mean steps and mean wall time per episode."""
@@ -89,65 +86,3 @@ def contrast(df: pl.DataFrame, a: str, b: str, n_boot: int = 10000, seed: int = 
                      "a_only": only_a, "b_only": only_b, "mcnemar_p": mcnemar_exact(only_a, only_b),
                      "fisher_p": fisher_exact(int(xa.sum()), n, int(xb.sum()), n)})
     return pl.DataFrame(rows) if rows else pl.DataFrame()
-
-
-def online_tables(df: pl.DataFrame, ceiling: float = 0.9, n_boot: int = 10000, seed: int = 0,
-                  probe_data: dict[tuple[str, str], str] | None = None) -> dict[str, pl.DataFrame]:
-    """All merged tables: per strategy, contrasts, Table 3, compute and task regime. ``probe_data`` maps
-    (family, task) to how the family's policy differs from the one the scoring probe was trained on
-    (``config.probe_data_mismatches``); the regime table shows it."""
-    per = strategy_table(df)
-    strategies = set(df["strategy"])
-    contrasts = [contrast(df, "value", other, n_boot, seed) for other in ("random", "greedy")
-                 if {"value", other} <= strategies]
-    contrasts += [contrast(df, abl, "random", n_boot, seed) for abl in ("probe_only", "reward_only")
-                  if {abl, "random"} <= strategies]
-    con = pl.concat([c for c in contrasts if c.height]) if any(c.height for c in contrasts) else pl.DataFrame()
-
-    def cell(family, task, strategy, key):
-        r = per.filter((pl.col("family") == family) & (pl.col("task") == task) & (pl.col("strategy") == strategy))
-        return r[key][0] if r.height else None
-
-    def con_cell(family, task, a, b, key):
-        if not con.height:
-            return None
-        r = con.filter((pl.col("family") == family) & (pl.col("task") == task) & (pl.col("a") == a)
-                       & (pl.col("b") == b))
-        return r[key][0] if r.height else None
-
-    main, compute = [], []
-    for family, task in per.select("family", "task").unique(maintain_order=True).iter_rows():
-        first = per.filter((pl.col("family") == family) & (pl.col("task") == task)).row(0, named=True)
-        # K and temperature: a K or temperature sweep is a set of families, told apart in these columns
-        row = {"family": family, "task": task, "K": first["K"], "temperature": first["temperature"]}
-        for s in ("greedy", "random", "value"):
-            k, n = cell(family, task, s, "successes"), cell(family, task, s, "episodes")
-            row[s] = _rate(k, n) if n else None
-        wv, wr, wg = (cell(family, task, s, "mean_wall_s") for s in ("value", "random", "greedy"))
-        row |= {"d_value_random_pts": con_cell(family, task, "value", "random", "diff_pts"),
-                "d_value_greedy_pts": con_cell(family, task, "value", "greedy", "diff_pts"),
-                "p_value_random": con_cell(family, task, "value", "random", "mcnemar_p"),
-                "wall_value_over_random": wv / wr if wv and wr else None}
-        main.append(row)
-        extra = None
-        kv, kr = cell(family, task, "value", "successes"), cell(family, task, "random", "successes")
-        tv, tr = cell(family, task, "value", "total_wall_s"), cell(family, task, "random", "total_wall_s")
-        if None not in (kv, kr, tv, tr) and kv > kr:
-            extra = (tv - tr) / (kv - kr) / 60.0
-        compute.append({"family": family, "task": task, "n": cell(family, task, "greedy", "episodes")
-                        or cell(family, task, "value", "episodes"),
-                        **{f"{s}": (f"{100 * cell(family, task, s, 'rate'):.2f}%, "
-                                    f"{cell(family, task, s, 'mean_wall_s'):.1f}s")
-                           if cell(family, task, s, "episodes") else None for s in ("greedy", "random", "value")},
-                        "wall_value_over_random": wv / wr if wv and wr else None,
-                        "wall_value_over_greedy": wv / wg if wv and wg else None,
-                        "extra_min_per_extra_success": extra})
-    regime = (per.filter((pl.col("strategy") == "greedy") & (pl.col("task") != "all"))
-              .select("family", "task", "episodes", pl.col("rate").alias("greedy_rate"))
-              .with_columns((pl.col("greedy_rate") >= ceiling).alias("ceiling")))
-    probe_data = probe_data or {}
-    regime = regime.with_columns(pl.struct("family", "task").map_elements(
-        lambda r: probe_data.get((r["family"], r["task"]), "same policy"), return_dtype=pl.String)
-        .alias("probe_trained_on"))
-    return {"strategies": per, "contrasts": con, "table3": pl.DataFrame(main, infer_schema_length=None),
-            "compute": pl.DataFrame(compute, infer_schema_length=None), "regime": regime}

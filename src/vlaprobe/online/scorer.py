@@ -10,7 +10,7 @@ import pyarrow as pa
 
 from ..backbones import make_backbone
 from ..probes import load_probe
-from ..rollouts import encode_png
+from ..frames import encode_png
 
 # Observation fields a backbone can read online (plus ``image_<camera>`` for further cameras); progress and
 # time-to-go need the episode's length.

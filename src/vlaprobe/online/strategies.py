@@ -77,7 +77,7 @@ class RandomChoice:
         return Replan(prefix=cands[k], chosen=k, times={"policy_s": time.perf_counter() - t0})
 
 
-class SimulatorSelector:
+class ValueGuided:
     """Procedure 1: every candidate branched from the same snapshot, scored, and the choice committed by
     restoring the chosen branch's end state (bit-identical to re-executing it: snapshots are exact)."""
 
@@ -100,12 +100,7 @@ class SimulatorSelector:
             t1 = time.perf_counter()
             if k:
                 env.restore(snap, render=False)
-            for action in prefix:
-                o, reward, ok, _ = env.step(action, render=False)
-                rewards[k] += reward
-                if ok or env.t >= env.max_steps:
-                    success[k] = ok
-                    break
+            o, rewards[k], success[k], _ = env.run_prefix(prefix)
             times["sim_s"] += time.perf_counter() - t1
             t2 = time.perf_counter()
             o["images"] = env.render()
@@ -122,7 +117,7 @@ class SimulatorSelector:
                       rewards=rewards.tolist(), end_state=(ends[k], observations[k]), times=times)
 
 
-class ProbeOnly(SimulatorSelector):
+class ProbeOnly(ValueGuided):
     """Ablation: successful candidates first, then the largest probe score alone."""
 
     name = "probe_only"
@@ -132,7 +127,7 @@ class ProbeOnly(SimulatorSelector):
         return int(np.flatnonzero(pool)[first_argmax(scores[pool])])
 
 
-class RewardOnly(SimulatorSelector):
+class RewardOnly(ValueGuided):
     """Ablation: successful candidates first, then the largest accumulated reward; no probe."""
 
     name = "reward_only"
@@ -143,7 +138,12 @@ class RewardOnly(SimulatorSelector):
         return int(np.flatnonzero(pool)[first_argmax(rewards[pool])])
 
 
-STRATEGIES = {cls.name: cls for cls in (Greedy, RandomChoice, SimulatorSelector, ProbeOnly, RewardOnly)}
+STRATEGIES = {cls.name: cls for cls in (Greedy, RandomChoice, ValueGuided, ProbeOnly, RewardOnly)}
+
+
+def needs_probe(name: str) -> bool:
+    """Whether strategy ``name`` scores candidates with a probe (its jobs need the probe file)."""
+    return make_strategy(name).needs_probe
 
 
 def make_strategy(name: str):

@@ -138,29 +138,12 @@ class VLAConfig:
 
 
 def _resolve(cfg: VLAConfig) -> str:
-    """The checkpoint's local directory: the configured one, or a cached model id's snapshot at its revision.
+    """The checkpoint's local directory (``hub.local_checkpoint``): LeRobot's Pi0.5 ``from_pretrained`` ignores
+    ``local_files_only`` for its weights, so everything downstream reads this directory instead."""
+    from ..hub import local_checkpoint
 
-    Everything downstream reads that directory, so no loader (LeRobot's Pi0.5 ``from_pretrained`` ignores
-    ``local_files_only`` for its weights) can reach the hub or mix revisions. A missing model fails naming it.
-    """
-    from ..backbones.hf_vision import ModelNotFoundError
-
-    path = Path(cfg.model).expanduser()
-    if not (path.is_absolute() or cfg.model.startswith(".") or path.exists()):
-        from huggingface_hub import snapshot_download
-        from huggingface_hub.errors import LocalEntryNotFoundError
-
-        try:
-            path = Path(snapshot_download(cfg.model, revision=cfg.revision, local_files_only=True))
-        except (LocalEntryNotFoundError, FileNotFoundError, ValueError) as exc:
-            raise ModelNotFoundError(
-                f"{cfg.kind}: model {cfg.model!r} is not in the local Hugging Face cache and vlaprobe never "
-                f"downloads. On a machine with hub access run `hf download {cfg.model} --local-dir "
-                f"/path/to/{Path(cfg.model).name}` and set `model:` to that directory (its tokenizer too: option "
-                f"`tokenizer:`).") from exc
-    if not (path / "config.json").is_file():
-        raise ModelNotFoundError(f"{cfg.kind}: no LeRobot checkpoint at {str(path)!r} (config.json missing)")
-    return str(path)
+    return local_checkpoint(cfg.model, cfg.kind, cfg.revision, " (its tokenizer too: option `tokenizer:`)",
+                            what="LeRobot checkpoint")
 
 
 def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig, error: Exception | None = None) -> None:

@@ -195,6 +195,20 @@ class LiberoEnv:
         info = {"step_s": step_s, "render_s": self.last_render_s}
         return obs, float(reward), self._success, info
 
+    def run_prefix(self, actions) -> tuple[dict[str, Any], float, bool, bool]:
+        """Execute an action prefix without rendering until success or the episode cap: (last observation,
+        summed reward, success, ended). The one loop that greedy steps, candidate branches, rollouts' callers
+        and calibration share."""
+        if len(actions) == 0:
+            raise ValueError("an action prefix needs at least one action")
+        total = 0.0
+        for action in actions:
+            obs, reward, ok, _ = self.step(action, render=False)
+            total += reward
+            if ok or self._t >= self.max_steps:
+                return obs, total, bool(ok), True
+        return obs, total, False, False
+
     @property
     def success(self) -> bool:
         """LIBERO's success predicate at the current state."""

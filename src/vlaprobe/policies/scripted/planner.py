@@ -111,9 +111,10 @@ class Phase:
     anchors (values frozen when the phase starts, e.g. an object's offset in the hand); ``rot`` sets the
     orientation target at entry; ``grip`` sets the gripper command from this phase on. ``jitter`` scales
     the chunk-level perturbation in this phase: high where the outcome is decided (grasp points), low in
-    committed motions (pulling a grasped handle), zero while holding still. ``perturb`` maps perceived
-    anchor names to per-axis standard deviations (m, at temperature 1) of the offset each chunk draws for
-    that anchor (grasp and placement offsets) while it is open; ``timing`` is the standard deviation of the
+    committed motions (pulling a grasped handle), zero while holding still. ``perturb`` maps anchor names to
+    per-axis standard deviations (m, at temperature 1) of a chunk's offset to that anchor (grasp and
+    placement offsets): each chunk draws its own for a perceived (``sense``) anchor while it is open, and
+    an anchor set only by ``enter`` gets the offset of the chunk that entered the phase; ``timing`` is the standard deviation of the
     extra steps a timed phase lasts, drawn by the chunk that enters it. These offsets decide outcomes: the
     chunk executed when a gripper event fires has fixed the grasp or placement point.
     A ``confirm`` phase ends only on a real observation, never inside a predicted chunk: for precise
@@ -234,8 +235,12 @@ class RecipeRunner:
             st.grip = ph.grip
         if ph.enter is not None:
             st.anchor.update(ph.enter(ctx))
-        if ph.sense is not None:
-            st.anchor.update(self._sensed(ph, ctx, self._open_perturb(st), noise))
+        sensed = self._sensed(ph, ctx, self._open_perturb(st), noise) if ph.sense is not None else {}
+        st.anchor.update(sensed)
+        if noise is not None:  # an anchor set once at entry draws its offset once, from the entering chunk
+            for key, sd in ph.perturb.items():
+                if key not in sensed and key in st.anchor:
+                    st.anchor[key] = st.anchor[key] + noise.offset(key, sd)
         st.steps = ph.steps
         if noise is not None:
             if ph.steps is not None and ph.timing > 0:

@@ -1,7 +1,7 @@
 """Task recipes for LIBERO-Goal: each task is a short list of phases over perceived object and site poses.
 
-Adding a task is adding one function here and one line in ``RECIPES``. Geometry facts (measured, see
-FIELD-NOTES): the gripper starts pointing straight down with its fingers opening along world y; the hand is
+Adding a task is adding one function here and one line in ``RECIPES``. Geometry facts (measured in the
+simulator): the gripper starts pointing straight down with its fingers opening along world y; the hand is
 about +-0.105 m wide along that axis, so near the cabinet it is yawed -90 degrees; the bowl rim is 0.047 m
 from its centre and its top sits 0.042 m above the body origin.
 """
@@ -109,7 +109,7 @@ def pinch_plate_rim(toward: Callable[[Ctx], np.ndarray], lift: float = PLATE_LIF
     """Pinch the plate's rim at the corner between two of its nine rim boxes that faces ``toward`` (an xy
     point), fingers radial, then lift the plate a few cm. Measured: a pinch across the middle of one
     tilted box slips (0/10); across a corner, where two boxes meet in a V, it holds an 11 g plate. Pushing
-    fails here (FIELD-NOTES): the fingertips ride up the shallow rim from inside, and from behind the
+    fails here (measured): the fingertips ride up the shallow rim from inside, and from behind the
     arm is at full reach and meets the cabinet; dragging it on the table lets the cream cheese pull it
     out of the pinch."""
 

@@ -36,8 +36,8 @@ properties:
         uniqueItems: true
         default: [agentview]
         description: Cameras to render; the first is the policy camera (column `image`).
-      height: {type: integer, minimum: 16, maximum: 1024, default: 128}
-      width: {type: integer, minimum: 16, maximum: 1024, default: 128}
+      height: {type: integer, minimum: 16, maximum: 1024, default: 128, description: "Rendered image height (px); VLA checkpoints want what they were trained on (256 for LIBERO)."}
+      width: {type: integer, minimum: 16, maximum: 1024, default: 128, description: "Rendered image width (px)."}
       max_steps: {type: integer, minimum: 1, default: 300, description: Episode cap (LIBERO-Goal 300).}
       settle_steps: {type: integer, minimum: 0, default: 10, description: No-op steps after set_init_state.}
   policy:
@@ -45,9 +45,9 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      name: {type: string, default: scripted_expert}
-      chunk_size: {type: integer, minimum: 1, default: 10}
-      temperature: {type: number, minimum: 0, default: 1.0}
+      name: {type: string, default: scripted_expert, description: "Policy registry name: scripted_expert (CPU default), pi05 or smolvla (vla extra)."}
+      chunk_size: {type: integer, minimum: 1, default: 10, description: "Actions per chunk the scripted expert plans (h of them execute per replan)."}
+      temperature: {type: number, minimum: 0, default: 1.0, description: "Scale of all of the policys sampling noise (scripted expert: perception and chunk noise; VLA: the candidates flow-matching noise)."}
       waypoint_sigma: {type: number, minimum: 0, default: 0.01, description: Per-chunk target offset (m) at temperature 1.}
       action_sigma: {type: number, minimum: 0, default: 0.05, description: Per-step arm action noise at temperature 1.}
       perception_sigma: {type: number, minimum: 0, default: 0.002, description: "Object pose error (m) of one observation at temperature 1: a per-episode bias plus a fresh draw at every replan."}
@@ -68,18 +68,18 @@ properties:
       tokenizer: {type: string, description: "VLA policies: a local tokenizer directory replacing the checkpoint's."}
       vlm: {type: string, description: "SmolVLA: a local SmolVLM directory replacing the checkpoint's vlm_model_name."}
       num_inference_steps: {type: integer, minimum: 1, description: "VLA policies: flow-matching steps (else the checkpoint's)."}
-      revision: {type: string}
+      revision: {type: string, description: "VLA policies: the model revision in the local HF cache."}
       allow_random_weights: {type: boolean, description: "VLA policies: accept a checkpoint whose weights did not load (tests only)."}
   rollouts:
     type: object
     additionalProperties: false
     default: {}
     properties:
-      seed: {type: integer, minimum: 0, default: 0}
+      seed: {type: integer, minimum: 0, default: 0, description: "Base seed of the rollout episodes (episode seed from it, suite/task and episode index)."}
       blocks: {type: integer, minimum: 1, default: 2, description: Seed blocks (jobs) per task.}
-      episodes_per_block: {type: integer, minimum: 1, default: 5}
+      episodes_per_block: {type: integer, minimum: 1, default: 5, description: "Episodes per rollout shard (one job per suite, task and block)."}
       replan_every: {type: integer, minimum: 1, default: 5, description: Actions executed from each chunk.}
-      gamma: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.99}
+      gamma: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.99, description: "Discount of the Monte-Carlo value target value_mc = gamma**(T-1-t) on success."}
       mode:
         type: string
         enum: [sample, greedy]
@@ -117,7 +117,7 @@ properties:
       instruction of the suite (vision-only backbones must not move: the negative control).
     properties:
       frames: {type: integer, minimum: 1, default: 8, description: Frames per rollout shard.}
-      seed: {type: integer, minimum: 0, default: 0}
+      seed: {type: integer, minimum: 0, default: 0, description: "Seed of the frames picked per rollout shard."}
       backbones:
         description: Backbone names that get goal-swap shards, or "all".
         default: all
@@ -144,15 +144,15 @@ properties:
         type: array
         items: {type: string, enum: [demo, task]}
         default: [demo, task]
-      seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, default: [0, 1, 2, 3, 4]}
-      test_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.2}
+      seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, default: [0, 1, 2, 3, 4], description: "Probe seeds: each draws its own held-out demo groups."}
+      test_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.2, description: "Share of each tasks demo groups held out (demo split)."}
       cv: {type: integer, minimum: 2, default: 5, description: Grouped CV folds for the ridge penalty.}
       alphas:
         type: array
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
         default: [0.01, 0.0316, 0.1, 0.316, 1.0, 3.16, 10.0, 31.6, 100.0, 316.0, 1000.0, 3160.0, 10000.0]
-      threads: {type: integer, minimum: 1, default: 1}
+      threads: {type: integer, minimum: 1, default: 1, description: "BLAS threads of one probe job."}
       primary:
         type: object
         additionalProperties: false
@@ -173,7 +173,7 @@ properties:
     default: {}
     properties:
       min_gap: {type: number, exclusiveMinimum: 0, default: 0.2, description: Label gap of a matched pair.}
-      shuffle_seed: {type: integer, minimum: 0, default: 0}
+      shuffle_seed: {type: integer, minimum: 0, default: 0, description: "Seed of the label-shuffle controls coin flips."}
       rows:
         type: string
         enum: [test, all]

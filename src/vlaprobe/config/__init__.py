@@ -1,0 +1,18 @@
+"""Workflow configuration: the schema (package data), semantic checks, per-job settings and scheduler
+resources. The same functions serve the Snakefile (at parse time, before any job runs) and the ``vlaprobe``
+CLI, so a bad config fails the same way from both, naming the key and what is valid.
+
+Modules: ``schema`` (loading, defaults, ``ConfigError``), ``checks`` (``validate_config``, ``load_config``),
+``selection`` (accessors), ``jobs`` (job params), ``resources`` (memory, GPUs, threads, environments),
+``paths`` (result file paths shared by the rules and the CLI).
+"""
+
+from __future__ import annotations
+
+from .schema import ConfigError, SCHEMA_PATH, apply_schema, load_schema
+from .selection import FAMILY_POLICY_KEYS, backbone_batch_size, backbone_entry, backbone_layers, canonical, family_policy, goal_swap_backbones, online_probe, policy_options, primary_probe, probe_backbones, probe_data_mismatches, probe_info, probe_settings, rollout_policy_options, suite_instructions, tasks_of
+from .checks import check_config, check_online, check_policy, load_config, validate_config
+from .jobs import diagnostic_job, online_job, rollout_job
+from .resources import HEAVY_JOB, LIGHT_JOB, backbone_gpu_counts, backbone_gpus, backbone_resources, backbone_thread_counts, conda_env, is_vla, online_env, online_gpus, online_mem_mb, policy_gpus, policy_mem_mb
+
+__all__ = ["ConfigError", "FAMILY_POLICY_KEYS", "HEAVY_JOB", "LIGHT_JOB", "SCHEMA_PATH", "apply_schema", "backbone_batch_size", "backbone_entry", "backbone_gpu_counts", "backbone_gpus", "backbone_layers", "backbone_resources", "backbone_thread_counts", "canonical", "check_config", "check_online", "check_policy", "conda_env", "diagnostic_job", "family_policy", "goal_swap_backbones", "is_vla", "load_config", "load_schema", "online_env", "online_gpus", "online_job", "online_mem_mb", "online_probe", "policy_gpus", "policy_mem_mb", "policy_options", "primary_probe", "probe_backbones", "probe_data_mismatches", "probe_info", "probe_settings", "rollout_job", "rollout_policy_options", "suite_instructions", "tasks_of", "validate_config"]

@@ -1,0 +1,158 @@
+"""Semantic checks of a validated config, before any job: suite, tasks, policy, backbones, probes and online
+families must exist and fit together; each failure names the key and what is valid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from .schema import ConfigError, apply_schema, load_schema
+from .selection import FAMILY_POLICY_KEYS, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
+
+
+def check_config(cfg: dict) -> None:
+    """Everything a job would later fail on, before any job: suite, tasks, policy, backbones, probes, goal
+    swaps and online families exist and fit together (``check_policy``, ``check_online``)."""
+    from ..policies import POLICIES, expert_tasks
+    from ..sim import UnknownTaskError, get_task, list_tasks
+
+    try:
+        valid = list_tasks(cfg["suite"])
+    except UnknownTaskError as exc:
+        raise ConfigError(f"suite: {exc}") from exc
+    policy = cfg["policy"]["name"]
+    if policy not in POLICIES:
+        raise ConfigError(f"policy.name: unknown policy {policy!r}; known policies: {', '.join(POLICIES)}")
+    for task in tasks_of(cfg):
+        try:
+            get_task(cfg["suite"], task)
+        except UnknownTaskError as exc:
+            raise ConfigError(f"tasks: {exc}") from exc
+        if policy == "scripted_expert" and task not in expert_tasks():
+            raise ConfigError(
+                f"tasks: no scripted expert for {task!r} yet; tasks with experts: {', '.join(expert_tasks())}"
+            )
+    from ..backbones import make_backbone
+
+    names = [b["name"] for b in cfg["backbones"]]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ConfigError(f"backbones: names must be unique; repeated: {', '.join(dupes)}")
+    for entry in cfg["backbones"]:
+        try:
+            make_backbone(entry)
+        except (KeyError, ValueError) as exc:
+            raise ConfigError(f"backbones: {exc.args[0]}") from exc
+    for key in ("goal_swap", "probes"):
+        sel = cfg[key]["backbones"]
+        unknown = [] if sel == "all" else [n for n in sel if n not in names]
+        if unknown:
+            raise ConfigError(f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
+    if probe_backbones(cfg):
+        primary_probe(cfg)
+    check_policy(cfg)
+    check_online(cfg)
+    swap = cfg["goal_swap"]["backbones"]
+    if swap != "all":
+        unknown = [n for n in swap if n not in names]
+        if unknown:
+            raise ConfigError(f"goal_swap.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
+    for task in cfg["policy"]["task_temperature"]:
+        if task not in valid:
+            raise ConfigError(f"policy.task_temperature: unknown task {task!r}; valid tasks: {', '.join(valid)}")
+
+
+def _check_cameras(where: str, cameras: list[str], rendered: list[str]) -> None:
+    """A VLA's cameras must be rendered, its first one first: that one is the rollouts' ``image`` column."""
+    missing = [c for c in cameras if c not in rendered]
+    if missing or cameras[0] != rendered[0]:
+        raise ConfigError(f"{where}.cameras {cameras}: every camera must be in sim.cameras {rendered} and the first "
+                          f"must be sim.cameras[0] (the frames' `image` column)")
+
+
+def check_policy(cfg: dict) -> None:
+    """Options the policy does not have are refused unless left at their defaults (the schema fills in the
+    scripted expert's knobs for every policy); a VLA's options must build its config for every task and
+    family, and its cameras must be rendered."""
+    from ..policies import VLA_KINDS, VLAConfig, policy_option_names
+
+    name, pol = cfg["policy"]["name"], cfg["policy"]
+    names = policy_option_names(name)
+    props = load_schema()["properties"]["policy"]["properties"]
+    for key, value in pol.items():
+        if key not in ("name", "task_temperature") and key not in names and value != props[key].get("default"):
+            raise ConfigError(f"policy.{key}: policy {name!r} has no option {key!r}; its options: {sorted(names)}")
+    if name in VLA_KINDS:
+        _check_cameras("policy", list(pol.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
+        fams = cfg["online"]["families"]
+        for task in tasks_of(cfg):
+            variants = [{}] + [{k: v for k, v in family_policy(f, task).items() if k in names} for f in fams
+                               if task in f["tasks"]]
+            for extra in variants:
+                try:
+                    VLAConfig(kind=name, **{**policy_options(cfg, task), **extra})
+                except ValueError as exc:
+                    raise ConfigError(f"policy: {exc}") from exc
+    for b in cfg["backbones"]:
+        if b["kind"] in VLA_KINDS:
+            _check_cameras(f"backbones[{b['name']}]", list(b.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
+
+
+def check_online(cfg: dict) -> None:
+    from ..policies import policy_option_names
+    from ..sim import list_tasks
+
+    valid = list_tasks(cfg["suite"])
+    names = [f["name"] for f in cfg["online"]["families"]]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"online.families: names must be unique, got {names}")
+    accepted = policy_option_names(cfg["policy"]["name"])
+    for fam in cfg["online"]["families"]:
+        where = f"online.families[{fam['name']}]"
+        overrides = fam.get("task_overrides", {})
+        outside = [t for t in overrides if t not in fam["tasks"]]
+        if outside:
+            raise ConfigError(f"{where}.task_overrides: {outside[0]!r} is not one of the family's tasks {fam['tasks']}")
+        keys = [(f"{where}.{k}", k) for k in FAMILY_POLICY_KEYS if k in fam]
+        keys += [(f"{where}.task_overrides[{t}].{k}", k) for t, over in overrides.items() for k in over]
+        for path, key in keys:
+            if key not in accepted:
+                raise ConfigError(f"{path}: policy {cfg['policy']['name']!r} has no option {key!r}")
+        for task in fam["tasks"]:
+            if task not in valid:
+                raise ConfigError(f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}")
+            if cfg["policy"]["name"] == "scripted_expert":
+                from ..policies import expert_tasks
+
+                if task not in expert_tasks():
+                    raise ConfigError(f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}")
+    unknown = [f for f in cfg["online"]["diagnostic"]["families"] if f not in names]
+    if unknown:
+        raise ConfigError(f"online.diagnostic.families: unknown family {unknown[0]!r}; configured: {names}")
+    from ..online.strategies import needs_probe
+
+    if any(needs_probe(s) for f in cfg["online"]["families"] for s in f["strategies"]) \
+            or cfg["online"]["diagnostic"]["families"]:
+        if not probe_backbones(cfg):
+            raise ConfigError("online: value/probe_only strategies need a probe, but no backbone is probed")
+        p = online_probe(cfg)
+        probes = cfg["probes"]
+        if p["backbone"] not in probe_backbones(cfg) or p["target"] not in probes["targets"] \
+                or p["split"] not in probes["splits"] or p["seed"] not in probes["seeds"]:
+            raise ConfigError(f"online.probe: {p} is not among the configured probe runs")
+
+
+
+def validate_config(config: dict, schema: dict | None = None) -> dict:
+    """Validate against the schema and fill defaults (in a copy); then the semantic checks. Returns the config."""
+    cfg = apply_schema(config, schema)
+    check_config(cfg)
+    return cfg
+
+
+def load_config(path: str | Path) -> dict:
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"config file not found: {p}")
+    return validate_config(yaml.safe_load(p.read_text()) or {})

@@ -1,0 +1,71 @@
+"""Plain-dict settings of one job (Snakemake ``params`` and the job dataclasses' kwargs): rollout shards,
+online jobs and scorer-diagnostic jobs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .schema import ConfigError
+from .selection import backbone_entry, canonical, family_policy, online_probe, policy_options, rollout_policy_options
+
+
+def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
+    """Plain-dict settings of one rollout shard (a Snakemake ``params`` value and ``RolloutJob`` kwargs)."""
+    r, s = cfg["rollouts"], cfg["sim"]
+    if not 0 <= block < r["blocks"]:
+        raise ConfigError(f"block {block} out of range: rollouts.blocks = {r['blocks']}")
+    return canonical({
+        "suite": suite,
+        "task": task,
+        "block": int(block),
+        "episodes_per_block": r["episodes_per_block"],
+        "seed": r["seed"],
+        "gamma": r["gamma"],
+        "replan_every": r["replan_every"],
+        "mode": r["mode"],
+        "policy": cfg["policy"]["name"],
+        "policy_options": rollout_policy_options(cfg, task),
+        "cameras": list(s["cameras"]),
+        "height": s["height"],
+        "width": s["width"],
+        "max_steps": s["max_steps"],
+        "settle_steps": s["settle_steps"],
+        "render_backend": s["render_backend"],
+    })
+
+
+def diagnostic_job(cfg: dict, family: str, task: str) -> dict[str, Any]:
+    """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
+    probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""
+    job = online_job(cfg, family, next(iter({f["name"]: f for f in cfg["online"]["families"]}[family]["servers"])),
+                     task, "value")
+    d = cfg["online"]["diagnostic"]
+    return canonical({
+        "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
+        "points": list(d["points"]), "seed": d["seed"], "max_steps": job["max_steps"], "policy": job["policy"],
+        "policy_options": job["policy_options"], "camera": job["cameras"][0], "height": job["height"],
+        "width": job["width"], "probe": job["probe"],
+    })
+
+
+def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:
+    """Plain-dict settings of one online job (Snakemake params and ``OnlineJob`` kwargs, minus the probe
+    file, which is the rule's input)."""
+    fams = {f["name"]: f for f in cfg["online"]["families"]}
+    if family not in fams:
+        raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
+    f, s = fams[family], cfg["sim"]
+    opts = {**policy_options(cfg, task), **family_policy(f, task)}
+    probe = None
+    from ..online.strategies import needs_probe
+
+    if needs_probe(strategy):
+        p = online_probe(cfg)
+        probe = {"backbone": backbone_entry(cfg, p["backbone"]), "layer": p["layer"]}
+    return canonical({
+        "family": family, "server": server, "server_seed": f["servers"][server], "suite": cfg["suite"],
+        "task": task, "strategy": strategy, "episodes": f["episodes_per_server"], "K": f["K"], "h": f["h"],
+        "policy": cfg["policy"]["name"], "policy_options": opts, "cameras": list(s["cameras"]),
+        "height": s["height"], "width": s["width"], "max_steps": cfg["online"]["max_steps"],
+        "settle_steps": s["settle_steps"], "render_backend": s["render_backend"], "probe": probe,
+    })

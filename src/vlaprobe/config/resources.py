@@ -1,0 +1,96 @@
+"""Scheduler settings derived from a config: memory, runtime, threads and GPUs per job, and the environment
+file (base or vla) a rule runs in."""
+
+from __future__ import annotations
+
+from .selection import backbone_entry, online_probe, probe_backbones
+
+
+def is_vla(kind: str) -> bool:
+    """Whether a policy name or backbone kind runs a LeRobot VLA (the `vla` extra and envs/vla.yaml)."""
+    from ..policies import VLA_KINDS
+
+    return kind in VLA_KINDS
+
+
+def conda_env(*kinds: str) -> str:
+    """The environment file (relative to a rule file) that jobs running these policies/backbones need: the
+    `vla` one for LeRobot VLAs and for OpenVLA (its checkpoints' code needs the extra's timm)."""
+    vla = any(is_vla(k) or k == "openvla" for k in kinds)
+    return "../../envs/vla.yaml" if vla else "../../envs/base.yaml"
+
+
+def policy_gpus(cfg: dict) -> int:
+    """``gpu`` resource of a job that runs the configured policy: 1 for a VLA on a CUDA device."""
+    return int(is_vla(cfg["policy"]["name"]) and bool(backbone_gpus(cfg["policy"])))
+
+
+def backbone_thread_counts(cfg: dict) -> dict[str, int]:
+    """Threads of every configured backbone's feature job, by backbone name."""
+    from ..backbones import backbone_threads, make_backbone
+
+    return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
+
+
+# Scheduler resources of a job: light (baselines, CPU encoders) or one that holds a multi-billion-parameter
+# model in host memory while it moves to the GPU (the VLA/VLM kinds). A backbone's mem_mb/runtime override.
+LIGHT_JOB = {"mem_mb": 3000, "runtime": 30}
+
+
+HEAVY_JOB = {"mem_mb": 32000, "runtime": 120}
+
+
+def _heavy(kind: str) -> bool:
+    """The VLA/VLM kinds: LeRobot's (policies.VLA_KINDS) and transformers' (backbones.hf_vlm.KINDS)."""
+    from ..backbones.hf_vlm import KINDS
+
+    return is_vla(kind) or kind in KINDS
+
+
+def backbone_resources(cfg: dict) -> dict[str, dict[str, int]]:
+    """``mem_mb`` and ``runtime`` of every configured backbone's feature and goal-swap jobs, by name."""
+    out = {}
+    for b in cfg["backbones"]:
+        kinds = [b["kind"], (b.get("image") or {}).get("kind", "")]
+        base = HEAVY_JOB if any(_heavy(k) for k in kinds) else LIGHT_JOB
+        out[b["name"]] = {k: int(b.get(k, v)) for k, v in base.items()}
+    return out
+
+
+def policy_mem_mb(cfg: dict) -> int:
+    """``mem_mb`` of the jobs that run the configured policy (rollouts, online): a VLA holds its weights."""
+    return HEAVY_JOB["mem_mb"] if is_vla(cfg["policy"]["name"]) else LIGHT_JOB["mem_mb"]
+
+
+def backbone_gpus(entry: dict) -> int:
+    """GPUs a backbone's job asks the scheduler for (the ``gpu`` resource): 1 on a CUDA device, else 0."""
+    devices = [entry.get("device", "cpu"), (entry.get("image") or {}).get("device", "cpu")]
+    return int(any(str(d).startswith("cuda") for d in devices))
+
+
+def backbone_gpu_counts(cfg: dict) -> dict[str, int]:
+    """``gpu`` resource of every configured backbone's feature job, by backbone name."""
+    return {b["name"]: backbone_gpus(b) for b in cfg["backbones"]}
+
+
+def online_gpus(cfg: dict) -> int:
+    """``gpu`` resource of an online job: a VLA policy or the scoring probe's backbone on CUDA needs one."""
+    if not probe_backbones(cfg):
+        return policy_gpus(cfg)
+    return max(policy_gpus(cfg), backbone_gpus(backbone_entry(cfg, online_probe(cfg)["backbone"])))
+
+
+def online_mem_mb(cfg: dict) -> int:
+    """``mem_mb`` of an online job: the policy's and the scoring backbone's, whichever is larger."""
+    mem = policy_mem_mb(cfg)
+    if probe_backbones(cfg):
+        mem = max(mem, backbone_resources(cfg)[online_probe(cfg)["backbone"]]["mem_mb"])
+    return mem
+
+
+def online_env(cfg: dict) -> str:
+    """The environment file of online jobs: the VLA one where the policy or the scoring backbone is a VLA."""
+    kinds = [cfg["policy"]["name"]]
+    if probe_backbones(cfg):
+        kinds.append(backbone_entry(cfg, online_probe(cfg)["backbone"])["kind"])
+    return conda_env(*kinds)

@@ -1,0 +1,26 @@
+"""Frame images as rollout tables store them: lossless PNG cells, in the policy's image convention.
+
+A bottom-level module (it imports nothing of vlaprobe), so that feature extraction, online scoring and
+rollouts share one codec without any of them loading the others.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from PIL import Image
+
+IMAGE_CONVENTION = "openpi/LeRobot LIBERO: MuJoCo's bottom-up buffer rotated 180 degrees (raw[::-1, ::-1])"
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """Lossless PNG bytes of an HxWx3 uint8 image (fast compression; deterministic)."""
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """The HxWx3 uint8 image of a PNG cell of a rollout table."""
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
