@@ -57,7 +57,7 @@ class LayerNames:
         layers = tuple(layers)
         bad = [la for la in layers if not self._parse(la)[0]]
         if bad or not layers:
-            forms = ", ".join([*(f"'{f}'" for f in self.fixed), f"'{self.prefix}.N'"])
+            forms = ", ".join(f"'{f}'" for f in self.fixed) + f" or '{self.prefix}.N'"
             raise ValueError(f"{who}: layers must be {forms}; got {bad or 'none'}")
         return layers
 
