@@ -87,8 +87,14 @@ def check_tables(results: Path, cfg: dict) -> None:
     assert sorted(per_task["strategy"]) == sorted(fam["strategies"])
     assert (per_task["episodes"] == len(fam["servers"])).all()
     episodes = pl.concat([pl.read_parquet(p) for p in (results / "online").rglob("*.parquet")
-                          if not p.name.endswith(".replans.parquet")])
+                          if not p.name.endswith(".replans.parquet") and "diagnostic" not in p.parts])
     assert episodes.height == len(fam["servers"]) * len(fam["strategies"])
+    # the scorer diagnostic: one scored rescue table per task of the diagnosed family
+    diag = pl.read_parquet(results / "online" / "diagnostic" / fam["name"] / f"{fam['tasks'][0]}.parquet")
+    assert diag["init_index"].n_unique() == cfg["online"]["diagnostic"]["states"]
+    branched = diag.filter(pl.col("rescued").is_not_null())
+    assert (branched["outcomes"].list.len() == fam["K"]).all() and (branched["scores"].list.len() == fam["K"]).all()
+    assert (branched["rescued"] == branched["outcomes"].list.sum()).all()
 
 
 def test_bad_config_fails_at_parse_time(root, tiny_config, tmp_path):
