@@ -39,7 +39,7 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     raw = np.stack(frames["object_state"].to_numpy()).astype(np.float32)
     assert np.array_equal(features(outs["raw"]), raw)
     # the relative layer, recomputed from the documented layout: bowl (object 0) relative to the gripper,
-    # the fingers, and the drawer/knob joints rounded to 0.01
+    # cream cheese minus bowl, the fingers, and the drawer/knob joints rounded to 0.01
     names = json.loads(pq.read_schema(rollout).metadata[b"vlaprobe.object_state"])
     rel, cols = features(outs["relative"]), json.loads(meta[b"vlaprobe.feature_names"])
     assert rel.shape[1] == len(cols)
@@ -50,7 +50,7 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     assert np.allclose(rel[:, col["akita_black_bowl_1-gripper/x"]], raw[:, bowl] - eef[:, 0], atol=1e-6)
     assert np.allclose(rel[:, col["|cream_cheese_1-gripper|"]],
                        np.linalg.norm(raw[:, cheese:cheese + 3] - eef, axis=1), atol=1e-6)
-    assert not any("-cream_cheese_1/" in c and not c.startswith("cream") for c in cols)  # no object-object relation
+    assert np.allclose(rel[:, col["akita_black_bowl_1-cream_cheese_1/y"]], raw[:, bowl + 1] - raw[:, cheese + 1], atol=1e-6)
     joint = names.index("wooden_cabinet_1/wooden_cabinet_1_middle_level")
     assert np.allclose(rel[:, col["wooden_cabinet_1/wooden_cabinet_1_middle_level (rounded)"]],
                        np.round(raw[:, joint] / 0.01) * 0.01, atol=1e-7)

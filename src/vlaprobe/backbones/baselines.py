@@ -63,11 +63,10 @@ def object_state_layout(names: list[str]) -> tuple[list[str], list[int]]:
 class ObjectState(_Baseline):
     """Privileged scene state, an oracle reference and not a policy feature. Layer ``relative`` carries what
     the state means for manipulation: every movable object's position relative to the gripper and its
-    distance, the gripper's finger joints and the fixture joints (drawers, knob) rounded to ``JOINT_STEP``.
-    Each of these moves in every training split (the gripper always moves), or is exactly constant where
-    nothing moved it, so standardizing by the training spread cannot blow up a held-out value. Not here:
-    raw poses and object-to-object relations of resting objects, whose training spread is near zero (with
-    object-to-object relations the task split's worst seed was -1.35, cream cheese held out). Layer ``raw`` is the
+    distance, the objects' positions relative to each other, the gripper's finger joints and the fixture
+    joints (drawers, knob) rounded to ``JOINT_STEP``. Each of these moves in every training split, or is
+    exactly constant where nothing moved it, so standardizing by the training spread cannot blow up a
+    held-out value (the raw poses of resting objects have a near-zero training spread). Layer ``raw`` is the
     raw poses and joints. The layout of ``relative`` is in the feature shard's metadata."""
 
     columns = ("object_state", "proprio")
@@ -84,7 +83,8 @@ class ObjectState(_Baseline):
         objects, joints = object_state_layout(json.loads(meta[OBJECT_STATE_KEY]))
         pos = np.stack([raw[:, 7 * i:7 * i + 3] for i in range(len(objects))], axis=1)  # (n, objects, 3)
         to_grip = pos - proprio[:, None, :3]
-        parts = [to_grip.reshape(len(raw), -1), np.linalg.norm(to_grip, axis=2), proprio[:, 6:8],
+        pairs = [pos[:, i] - pos[:, j] for i in range(len(objects)) for j in range(i + 1, len(objects))]
+        parts = [to_grip.reshape(len(raw), -1), np.linalg.norm(to_grip, axis=2), *pairs, proprio[:, 6:8],
                  np.round(raw[:, joints] / JOINT_STEP) * JOINT_STEP]
         return {"relative": np.concatenate(parts, axis=1).astype(np.float32), "raw": raw}
 
@@ -93,6 +93,7 @@ class ObjectState(_Baseline):
         """Names of the ``relative`` layer's columns, in order."""
         objects, joints = object_state_layout(names)
         out = [f"{o}-gripper/{c}" for o in objects for c in "xyz"] + [f"|{o}-gripper|" for o in objects]
+        out += [f"{a}-{b}/{c}" for i, a in enumerate(objects) for b in objects[i + 1:] for c in "xyz"]
         return out + ["gripper/finger_left", "gripper/finger_right"] + [f"{names[j]} (rounded)" for j in joints]
 
 
