@@ -227,10 +227,12 @@ def regime_table(suite: str, task_options: dict[str, dict], *, units: int = 50, 
     (``seed``, suite/task, i) from official state ``i % 50`` under every strategy, exactly as an online
     job runs it (same replan cadence, same candidate seeds). ``task_options`` maps each task to its policy
     options. One row per (task, unit, strategy); ``jobs`` worker processes share the work."""
+    from .online.strategies import needs_probe
+
     strategies = list(strategies)
     if units < 1:
         raise ValueError(f"units must be >= 1, got {units}")
-    if "value" in strategies or "probe_only" in strategies:
+    if any(needs_probe(s) for s in strategies):
         raise ValueError("the regime screening runs strategies without a probe (greedy, random, reward_only)")
     n_split = max(1, -(-2 * jobs // (len(task_options) * len(strategies))))  # enough parts to keep workers busy
     parts = [(suite, task, s, list(range(units))[j::n_split], seed, K, h, max_steps, policy, opts)
@@ -252,28 +254,28 @@ def regime_table(suite: str, task_options: dict[str, dict], *, units: int = 50, 
 
 def regime_summary(table: pl.DataFrame, baseline: str = "greedy", n_boot: int = 10000, seed: int = 0) -> pl.DataFrame:
     """Per task and pooled (``all``): each strategy's successes with a Wilson 95% interval, and each other
-    strategy minus ``baseline`` over paired units (points, paired bootstrap 95% CI, exact McNemar p)."""
-    from .stats import mcnemar_exact, paired_bootstrap_ci, wilson_interval
+    strategy minus ``baseline`` over paired units (points, paired bootstrap 95% CI, exact McNemar p), from
+    the online merge's own ``strategy_table`` and ``contrast``."""
+    from .online.merge import contrast, strategy_table
 
-    wide = table.pivot(on="strategy", index=["task", "episode_index"], values="success").drop_nulls()
+    df = table.with_columns(pl.lit("regime").alias("family"), pl.lit("screen").alias("server"),
+                            *(pl.lit(v).alias(c) for c, v in (("K", 0), ("temperature", float("nan")),
+                                                               ("steps", 0), ("wall_s", 0.0)) if c not in table.columns))
+    per = strategy_table(df)
     others = [s for s in table["strategy"].unique(maintain_order=True) if s != baseline]
+    cons = {s: contrast(df, s, baseline, n_boot, seed) for s in others}
     out = []
-    for task in ["all", *wide["task"].unique(maintain_order=True)]:
-        sub = wide if task == "all" else wide.filter(pl.col("task") == task)
-        n = sub.height
-        row: dict = {"task": task, "units": n}
-        base = sub[baseline].to_numpy().astype(float)
+    for task in ["all", *table["task"].unique(maintain_order=True)]:
+        rates = {r["strategy"]: r for r in per.filter(pl.col("task") == task).iter_rows(named=True)}
+        row: dict = {"task": task, "units": rates[baseline]["episodes"]}
         for s in [baseline, *others]:
-            k = int(sub[s].sum())
-            lo, hi = wilson_interval(k, n)
-            row |= {f"{s}_successes": k, f"{s}_rate": k / n, f"{s}_lo": lo, f"{s}_hi": hi}
+            r = rates[s]
+            row |= {f"{s}_successes": r["successes"], f"{s}_rate": r["rate"], f"{s}_lo": r["wilson_lo"],
+                    f"{s}_hi": r["wilson_hi"]}
         for s in others:
-            x = sub[s].to_numpy().astype(float)
-            lo, hi = paired_bootstrap_ci(x, base, n_boot=n_boot, seed=seed)
-            b = int(((base == 1) & (x == 0)).sum())
-            c = int(((base == 0) & (x == 1)).sum())
-            row |= {f"{s}_minus_{baseline}_pts": 100 * (x.mean() - base.mean()), f"{s}_minus_{baseline}_lo": 100 * lo,
-                    f"{s}_minus_{baseline}_hi": 100 * hi, f"{s}_mcnemar_p": mcnemar_exact(b, c)}
+            c = cons[s].filter(pl.col("task") == task).row(0, named=True)
+            row |= {f"{s}_minus_{baseline}_pts": c["diff_pts"], f"{s}_minus_{baseline}_lo": c["boot_lo_pts"],
+                    f"{s}_minus_{baseline}_hi": c["boot_hi_pts"], f"{s}_mcnemar_p": c["mcnemar_p"]}
         out.append(row)
     return pl.DataFrame(out)
 
@@ -323,6 +325,8 @@ def diagnostic_summary(tables: dict[tuple[str, str], pl.DataFrame]) -> pl.DataFr
     rows = []
     for (family, task), t in tables.items():
         branched = t.filter(pl.col("rescued").is_not_null())
+        rescuing = branched.filter(pl.col("rescued") > 0)
+        later = rescuing.filter(pl.col("replan") > 0)
         diag = scorer_diagnostic(t)
         pooled = diag.filter(pl.col("phase") == "all")
         p = pooled.row(0, named=True) if pooled.height else {}
@@ -330,10 +334,8 @@ def diagnostic_summary(tables: dict[tuple[str, str], pl.DataFrame]) -> pl.DataFr
             "family": family, "task": task, "states": t["init_index"].n_unique(),
             "greedy_failures": t.filter(~pl.col("greedy_success"))["init_index"].n_unique(),
             "replans_branched": branched.height, "K": int(t["K"][0]) if t.height else None,
-            "replans_rescuing": branched.filter(pl.col("rescued") > 0).height,
-            "later_replans_rescuing": branched.filter((pl.col("rescued") > 0) & (pl.col("replan") > 0)).height,
-            "later_phases_rescuing": ", ".join(sorted(set(
-                branched.filter((pl.col("rescued") > 0) & (pl.col("replan") > 0))["phase"].to_list()))),
+            "replans_rescuing": rescuing.height, "later_replans_rescuing": later.height,
+            "later_phases_rescuing": ", ".join(sorted(set(later["phase"].to_list()))),
             "mixed_replans": int(p.get("replan") or 0), "mean_auc": p.get("auc"),
             "top_pick_success": p.get("top_pick_success"), "mean_candidate_success": p.get("mean_success"),
         })

@@ -175,7 +175,7 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .calibration import regime_lines, regime_summary, regime_table
-    from .config import online_job
+    from .config import family_task_policy
 
     cfg = load_config(args.config)
     setup_logging(args.log)
@@ -189,7 +189,7 @@ def _cmd_regime(args: argparse.Namespace) -> int:
         raise ConfigError(f"--task {outside[0]!r} is not a task of family {args.family!r}: {fam['tasks']}")
     options = {}
     for t in tasks:
-        opts = online_job(cfg, args.family, next(iter(fam["servers"])), t, "greedy")["policy_options"]
+        opts = family_task_policy(cfg, fam, t)
         options[t] = opts | ({"temperature": args.temperature} if args.temperature is not None else {})
     table = regime_table(cfg["suite"], options, units=args.units, seed=args.seed, K=fam["K"], h=fam["h"],
                          strategies=args.strategies, max_steps=cfg["online"]["max_steps"],

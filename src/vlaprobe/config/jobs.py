@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from .schema import ConfigError
-from .selection import backbone_entry, canonical, family_policy, online_probe, policy_options, rollout_policy_options
+from .selection import backbone_entry, canonical, family_task_policy, online_probe, rollout_policy_options
 
 
 def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
@@ -37,8 +37,10 @@ def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
 def diagnostic_job(cfg: dict, family: str, task: str) -> dict[str, Any]:
     """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
     probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""
-    job = online_job(cfg, family, next(iter({f["name"]: f for f in cfg["online"]["families"]}[family]["servers"])),
-                     task, "value")
+    fams = {f["name"]: f for f in cfg["online"]["families"]}
+    if family not in fams:
+        raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
+    job = online_job(cfg, family, next(iter(fams[family]["servers"])), task, "value")  # any server: same settings
     d = cfg["online"]["diagnostic"]
     return canonical({
         "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
@@ -55,7 +57,7 @@ def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) ->
     if family not in fams:
         raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
     f, s = fams[family], cfg["sim"]
-    opts = {**policy_options(cfg, task), **family_policy(f, task)}
+    opts = family_task_policy(cfg, f, task)
     probe = None
     from ..online.strategies import needs_probe
 

@@ -54,7 +54,7 @@ def probe_data_mismatches(cfg: dict) -> dict[tuple[str, str], str]:
     out = {}
     for fam in cfg["online"]["families"]:
         for task in fam["tasks"]:
-            mine = {**policy_options(cfg, task), **family_policy(fam, task)}
+            mine = family_task_policy(cfg, fam, task)
             data = rollout_policy_options(cfg, task)
             diff = [f"{k} {data.get(k)} vs {mine.get(k)}" for k in sorted(set(mine) | set(data))
                     if mine.get(k) != data.get(k)]
@@ -165,3 +165,8 @@ def family_policy(fam: dict, task: str) -> dict[str, Any]:
     ``task_overrides`` (each hard task can sit in its own regime inside one pooled family)."""
     opts = {k: fam[k] for k in FAMILY_POLICY_KEYS if k in fam}
     return {**opts, **fam.get("task_overrides", {}).get(task, {})}
+
+
+def family_task_policy(cfg: dict, fam: dict, task: str) -> dict[str, Any]:
+    """The policy options an online family's jobs run ``task`` with: the policy's, then the family's."""
+    return {**policy_options(cfg, task), **family_policy(fam, task)}
