@@ -7,6 +7,7 @@ tasks in a config.
 
 from __future__ import annotations
 
+import hashlib
 import zlib
 
 import numpy as np
@@ -24,6 +25,12 @@ STREAM_REPERCEPTION = 6  # the scripted expert's fresh perception error per (epi
 def name_key(name: str) -> int:
     """A stable 32-bit integer for a name (CRC32 of its UTF-8 bytes)."""
     return zlib.crc32(name.encode("utf-8"))
+
+
+def history_key(previous: bytes, action) -> bytes:
+    """The key of an executed action history extended by ``action`` (16-byte BLAKE2b chain over float32
+    actions): equal keys mean the same actions since reset, so a planned branch is found by what ran."""
+    return hashlib.blake2b(previous + np.asarray(action, np.float32).tobytes(), digest_size=16).digest()
 
 
 def _seed_from(entropy: list[int]) -> int:

@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .. import seeds
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -120,6 +121,7 @@ class LiberoEnv:
         self._t = -1
         self.last_render_s = 0.0
         self._last_action: np.ndarray | None = None
+        self._history = b""  # seeds.history_key chain of the actions executed since reset
         self._token = 0
         self._success = False
         self._validate_cameras()
@@ -172,6 +174,7 @@ class LiberoEnv:
         self._t = 0
         self._token += 1
         self._last_action = None
+        self._history = b""
         self._success = bool(self.raw._check_success())
         return self.observe(render=True)
 
@@ -190,6 +193,7 @@ class LiberoEnv:
         step_s = time.perf_counter() - t0
         self._t += 1
         self._last_action = a
+        self._history = seeds.history_key(self._history, a)
         self._success = bool(done)
         obs = self.observe(render=render)
         info = {"step_s": step_s, "render_s": self.last_render_s}
@@ -292,6 +296,7 @@ class LiberoEnv:
             "object_state": object_state,
             "success": self._success,
             "last_action": None if self._last_action is None else self._last_action.copy(),
+            "action_history": self._history,  # identifies every action since reset (seeds.history_key)
         }
 
     # ------------------------------------------------------------------ state
@@ -352,7 +357,8 @@ class LiberoEnv:
             site_rgba=m.site_rgba.copy(),
             geom_rgba=m.geom_rgba.copy(),
             python_state=objects,
-            wrapper_state={"success": self._success, "last_action": self._last_action, "object_properties": props},
+            wrapper_state={"success": self._success, "last_action": self._last_action, "history": self._history,
+                           "object_properties": props},
         )
 
     def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
@@ -376,6 +382,7 @@ class LiberoEnv:
         self._t = snap.t
         self._success = snap.wrapper_state["success"]
         self._last_action = snap.wrapper_state["last_action"]
+        self._history = snap.wrapper_state["history"]
         return self.observe(render=render)
 
     def close(self) -> None:

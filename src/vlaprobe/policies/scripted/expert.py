@@ -119,7 +119,7 @@ class ScriptedExpert:
             self._R0 = R.copy()
         ctx = Ctx(Perceived(self._scene, self._error), np.asarray(obs["eef_pos"], float), R, int(obs["t"]),
                   self._R0, self._runner.state.anchor, np.asarray(obs["eef_vel"], float) * CONTROL_DT)
-        self._runner.sync(ctx, obs.get("last_action"))
+        self._runner.sync(ctx, obs["action_history"])
         ctx.anchor = self._runner.state.anchor
         return ctx
 
@@ -153,8 +153,9 @@ class ScriptedExpert:
     def _runner_plan(self, obs: dict[str, Any], rng: np.random.Generator | None) -> np.ndarray:
         ctx = self._ctx(obs)
         cfg = self.config
+        history = obs["action_history"]
         if rng is None or cfg.temperature == 0:
-            return self._runner.plan(ctx, cfg.chunk_size)
+            return self._runner.plan(ctx, history, cfg.chunk_size)
         offset = rng.normal(0.0, cfg.waypoint_sigma * cfg.temperature, 3)
         noise = rng.normal(0.0, cfg.action_sigma * cfg.temperature, (cfg.chunk_size, 6))
-        return self._runner.plan(ctx, cfg.chunk_size, offset, noise, EntryNoise(rng, cfg.temperature))
+        return self._runner.plan(ctx, history, cfg.chunk_size, offset, noise, EntryNoise(rng, cfg.temperature))

@@ -2,8 +2,9 @@
 
 A recipe is a list of :class:`Phase` objects (move to a target, close the gripper, wait, ...). Planning a
 chunk predicts the recipe's progress step by step; every predicted state is remembered under the action
-that leads to it. On the next call the observation's ``last_action`` says which chunk was executed (the
-greedy one, or whichever of K samples a selector chose), and that chunk's predicted progress is committed:
+history that leads to it (``seeds.history_key``). On the next call the observation's ``action_history`` says
+which chunk's prefix was executed (the greedy one, or whichever of K samples a selector chose; candidates
+that share actions but not plans stay apart), and that chunk's predicted progress is committed:
 a sampled chunk that closed the gripper at a perturbed grasp point has grasped there. The committed state
 then advances further on the real observation (``sync``). Calling the planner many times on one
 observation is harmless. A chunk is planned by rolling a model of the OSC controller's
@@ -25,6 +26,8 @@ from typing import Any, Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from ... import seeds
 
 Vec = np.ndarray
 
@@ -201,7 +204,8 @@ class RecipeRunner:
         self.phases = phases
         self.gains = gains
         self.state = PlanState()
-        self._predicted: dict[tuple[int, bytes], PlanState] = {}
+        # history key -> (t after it, t of the observation planned from, predicted state)
+        self._predicted: dict[bytes, tuple[int, int, PlanState]] = {}
 
     def save(self) -> tuple:
         """Committed progress and pending chunk plans, copied (``load`` puts them back)."""
@@ -299,16 +303,15 @@ class RecipeRunner:
         while st.index < len(self.phases) and self._done(st, ctx, real=False):
             self._enter(st, ctx, noise)
 
-    def sync(self, ctx: Ctx, last_action: np.ndarray | None) -> None:
+    def sync(self, ctx: Ctx, history: bytes) -> None:
         """Commit the progress of the chunk that was executed, then check the phase on the real observation.
 
-        Idempotent for the same observation; an action this runner did not plan commits nothing.
+        ``history`` is the observation's action-history key. Idempotent for the same observation; a history
+        this runner did not plan commits nothing.
         """
-        if last_action is not None:
-            key = (ctx.t, np.asarray(last_action, np.float32).tobytes())
-            if key in self._predicted:
-                self.state = copy.deepcopy(self._predicted[key])
-        self._predicted = {k: v for k, v in self._predicted.items() if k[0] > ctx.t}
+        if history in self._predicted:
+            self.state = copy.deepcopy(self._predicted[history][2])
+        self._predicted = {k: v for k, v in self._predicted.items() if v[0] > ctx.t}
         st = self.state
         ctx.anchor = st.anchor
         if 0 <= st.index < len(self.phases) and not st.ready:
@@ -319,12 +322,14 @@ class RecipeRunner:
     def plan(
         self,
         ctx: Ctx,
+        history: bytes,
         horizon: int,
         offset: Vec | None = None,
         action_noise: np.ndarray | None = None,
         noise: "EntryNoise | None" = None,
     ) -> np.ndarray:
-        """An (horizon, 7) float32 chunk from ``ctx`` (call ``sync`` with the same observation first).
+        """An (horizon, 7) float32 chunk from ``ctx`` and the observation's action-history key (call ``sync``
+        with the same observation first).
 
         ``offset`` (3,) shifts every target of the chunk and ``action_noise`` (horizon, 6) is added to the arm
         actions, both scaled by each phase's ``jitter``; ``noise`` perturbs the anchors and durations of the
@@ -358,8 +363,15 @@ class RecipeRunner:
             t += 1
             states.append(copy.deepcopy(st))
         chunk = np.clip(out, -1.0, 1.0).astype(np.float32)
-        for k, st_k in enumerate(states):  # the state after executing chunk[k], keyed by that action
-            self._predicted[(ctx.t + k + 1, chunk[k].tobytes())] = st_k
+        # The state after executing chunk[:k + 1], keyed by that history. Two chunks planned from one
+        # observation can share a prefix exactly (a jitter-free hold); the world cannot tell them apart, and
+        # the first planned keeps it (value's ties go to the lowest candidate too). A plan from a later
+        # observation replaces an older one.
+        for k, st_k in enumerate(states):
+            history = seeds.history_key(history, chunk[k])
+            old = self._predicted.get(history)
+            if old is None or old[1] < ctx.t:
+                self._predicted[history] = (ctx.t + k + 1, ctx.t, st_k)
         return chunk
 
 
