@@ -81,10 +81,10 @@ def env_factory():
 @pytest.fixture(scope="session")
 def rollout(tiny_config, tmp_path_factory):
     """A real rollout shard (drawer task, tiny config cut to 12 steps), shared by the feature tests."""
-    from vlaprobe.config import load_config, rollout_job
+    from vlaprobe.config import load_config, rollout_params
     from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 
-    settings = rollout_job(load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0)
+    settings = rollout_params(load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0)
     job = RolloutJob(**{**settings, "max_steps": 12})
     out = tmp_path_factory.mktemp("rollout") / "block0.parquet"
     run_rollout_shard(job, str(out))

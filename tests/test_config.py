@@ -9,7 +9,7 @@ import sys
 import pytest
 import yaml
 
-from vlaprobe.config import ConfigError, load_config, rollout_job, validate_config
+from vlaprobe.config import ConfigError, load_config, rollout_params, validate_config
 from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 from vlaprobe.sim import RenderBackendError
 
@@ -60,8 +60,8 @@ def test_a_family_sets_each_task_its_own_regime(cfg):
     fam.update(temperature=3.0, perception_temperature=5.0, tasks=[task, "put_the_bowl_on_the_stove"],
                task_overrides={task: {"perception_temperature": 8.5}})
     full = validate_config(cfg)
-    mine = c.online_job(full, fam["name"], next(iter(fam["servers"])), task, "greedy")["policy_options"]
-    other = c.online_job(full, fam["name"], next(iter(fam["servers"])), "put_the_bowl_on_the_stove",
+    mine = c.online_params(full, fam["name"], next(iter(fam["servers"])), task, "greedy")["policy_options"]
+    other = c.online_params(full, fam["name"], next(iter(fam["servers"])), "put_the_bowl_on_the_stove",
                          "greedy")["policy_options"]
     assert (mine["temperature"], mine["perception_temperature"]) == (3.0, 8.5)
     assert (other["temperature"], other["perception_temperature"]) == (3.0, 5.0)
@@ -79,9 +79,9 @@ def test_a_family_task_rolls_out_under_the_family_policy(cfg):
     sweep = {**copy.deepcopy(fam), "name": "sweep", "temperature": 0.5, "task_overrides": {}}
     cfg["online"]["families"].append(sweep)
     full = validate_config(cfg)
-    assert rollout_job(full, "libero_goal", task, 0)["policy_options"]["temperature"] == 2.5
+    assert rollout_params(full, "libero_goal", task, 0)["policy_options"]["temperature"] == 2.5
     other = next(t for t in full["tasks"] if t not in fam["tasks"])
-    assert rollout_job(full, "libero_goal", other, 0)["policy_options"]["temperature"] == full["policy"]["temperature"]
+    assert rollout_params(full, "libero_goal", other, 0)["policy_options"]["temperature"] == full["policy"]["temperature"]
     assert c.probe_data_mismatches(full) == {("sweep", task): "rollouts (probe data) vs family: temperature 2.5 vs 0.5"}
     out = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "check-config", "--config", str(_dump(full, cfg))],
                          capture_output=True, text=True)
@@ -99,14 +99,14 @@ def _dump(full: dict, cfg: dict):
 
 def test_block_out_of_range(cfg):
     with pytest.raises(ConfigError, match="block 5 out of range"):
-        rollout_job(validate_config(cfg), "libero_goal", "put_the_bowl_on_the_stove", 5)
+        rollout_params(validate_config(cfg), "libero_goal", "put_the_bowl_on_the_stove", 5)
 
 
 def test_unavailable_backend_stops_the_job_before_simulating(cfg, tmp_path, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     c = validate_config(cfg)
     c["sim"]["render_backend"] = "glfw"
-    job = RolloutJob(**rollout_job(c, "libero_goal", "put_the_bowl_on_the_stove", 0))
+    job = RolloutJob(**rollout_params(c, "libero_goal", "put_the_bowl_on_the_stove", 0))
     import vlaprobe.sim as sim
 
     built = []
@@ -145,7 +145,7 @@ def test_paper_config_builds_the_full_dag_with_gpu_jobs(root, tmp_path):
     gpus, res = c.backbone_gpu_counts(cfg), c.backbone_resources(cfg)
     assert gpus["pi05"] == gpus["openvla"] == 1 and gpus["proprio"] == 0
     assert res["openvla"]["mem_mb"] > res["proprio"]["mem_mb"]
-    job = c.online_job(cfg, "hard3", "s2", "push_the_plate_to_the_front_of_the_stove", "value")
+    job = c.online_params(cfg, "hard3", "s2", "push_the_plate_to_the_front_of_the_stove", "value")
     assert (job["K"], job["h"], job["server_seed"], job["episodes"]) == (16, 5, 2222, 50)
     from vlaprobe.policies import policy_option_names
 

@@ -33,7 +33,7 @@ def test_greedy_expert_solves_its_task(env_factory, task):
     """At temperature 0 every draw is the noise-free recipe: it solves its task."""
     env = env_factory(task, cameras=(), max_steps=300)
     expert = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0))
-    ep = run_episode(env, expert, suite="libero_goal", task=task, episode_index=0, ep_seed=7, init_index=1,
+    ep = run_episode(env, expert, suite="libero_goal", task=task, base_seed=7, episode_index=1,
                      replan_every=5, mode="greedy", record=False)
     assert ep.success, f"greedy expert failed {task} from initial state 1"
 
@@ -82,14 +82,14 @@ def test_same_seed_same_episode(env_factory):
     env = env_factory(task, cameras=(), max_steps=60)
     runs = []
     for _ in range(2):
-        ep = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, episode_index=3, ep_seed=99,
-                         init_index=3, replan_every=5, mode="sample", record=True)
+        ep = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, base_seed=99, episode_index=3,
+                         replan_every=5, mode="sample", record=True)
         runs.append(ep)
     assert runs[0].success == runs[1].success
     assert np.array_equal(np.stack(runs[0].frames["action"]), np.stack(runs[1].frames["action"]))
     assert np.array_equal(np.stack(runs[0].frames["sim_state"]), np.stack(runs[1].frames["sim_state"]))
-    other = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, episode_index=3, ep_seed=100,
-                        init_index=3, replan_every=5, mode="sample", record=True)
+    other = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, base_seed=100, episode_index=3,
+                        replan_every=5, mode="sample", record=True)
     assert not np.array_equal(np.stack(other.frames["action"]), np.stack(runs[0].frames["action"]))
 
 

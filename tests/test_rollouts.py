@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from vlaprobe import rollouts
-from vlaprobe.config import load_config, rollout_job
+from vlaprobe.config import load_config, rollout_params
 from vlaprobe.contracts import ROLLOUT_COLUMNS, TIMING_COLUMNS, ContractError, check_rollout_table
 from vlaprobe.frames import decode_png
 from vlaprobe.rollouts import RolloutJob, run_rollout_shard
@@ -18,7 +18,7 @@ from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 
 @pytest.fixture(scope="module")
 def job(tiny_config) -> RolloutJob:
-    settings = rollout_job(load_config(tiny_config), "libero_goal", "put_the_bowl_on_the_stove", 0)
+    settings = rollout_params(load_config(tiny_config), "libero_goal", "put_the_bowl_on_the_stove", 0)
     return RolloutJob(**{**settings, "max_steps": 12})  # short episodes: these tests are about the shard
 
 

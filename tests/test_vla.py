@@ -23,7 +23,7 @@ from vla_tiny import DEPTH, WIDTH, build_tiny_pi05, build_tiny_smolvla, tiny_pi0
 from vlaprobe import seeds  # noqa: E402
 from vlaprobe.backbones import ModelNotFoundError, make_backbone  # noqa: E402
 from vlaprobe.policies import EpisodeContext, make_policy  # noqa: E402
-from vlaprobe.policies.lerobot_vla import RandomWeightsError, VLAConfig, load_vla  # noqa: E402
+from vlaprobe.vla import RandomWeightsError, VLAConfig, load_vla  # noqa: E402
 
 TASK = "open_the_middle_drawer_of_the_cabinet"
 CAMS = ["agentview", "robot0_eye_in_hand"]

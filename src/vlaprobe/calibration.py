@@ -17,8 +17,8 @@ from typing import Iterable
 import numpy as np
 import polars as pl
 
-from . import seeds
-from .policies import EpisodeContext, make_policy
+from .episodes import start_episode
+from .policies import make_policy
 from .rollouts import run_episode
 
 log = logging.getLogger(__name__)
@@ -39,10 +39,8 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
                 t0 = time.perf_counter()
                 wins, steps = 0, []
                 for i in range(n_init):
-                    ep_seed = seeds.episode_seed(seed, suite, task, i)
-                    ep = run_episode(env, pol, suite=suite, task=task, episode_index=i, ep_seed=ep_seed,
-                                     init_index=i % env.n_init_states, replan_every=replan_every, mode=mode,
-                                     record=False)
+                    ep = run_episode(env, pol, suite=suite, task=task, base_seed=seed, episode_index=i,
+                                     replan_every=replan_every, mode=mode, record=False)
                     wins += ep.success
                     if ep.success:
                         steps.append(ep.T)
@@ -55,15 +53,10 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
     return pl.DataFrame(rows)
 
 
-def _run_prefix(env, actions):
-    """Execute ``actions`` until success or the episode cap; returns (obs, done, success)."""
-    obs, _, ok, done = env.run_prefix(actions)
-    return obs, done, ok
-
-
 def _greedy_step(env, pol, obs, h: int):
-    """Execute the first ``h`` actions of the greedy chunk; returns (obs, done, success)."""
-    return _run_prefix(env, np.asarray(pol.greedy_chunk(obs), np.float32)[:h])
+    """Execute the first ``h`` actions of the greedy chunk; returns (obs, ended, success)."""
+    obs, _, ok, done = env.run_prefix(np.asarray(pol.greedy_chunk(obs), np.float32)[:h])
+    return obs, done, ok
 
 
 def _finish_greedy(env, pol, obs, h: int) -> bool:
@@ -98,10 +91,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     rows = []
     for i in range(n_init):
         t0 = time.perf_counter()
-        ep_seed = seeds.episode_seed(seed, suite, task, i)
-        init = i % env.n_init_states
-        obs = env.reset(init, seeds.env_seed(ep_seed))
-        pol.reset(EpisodeContext(suite, task, env.instruction, init, ep_seed, env))
+        obs, ep_seed, init = start_episode(env, pol, suite, task, seed, i)
         saved, done, ok = [(env.snapshot(), pol.save_state(), obs)], False, bool(obs["success"])
         phases = [getattr(pol, "phase", "")]
         while not (done or ok):
@@ -134,7 +124,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
             for cand in cands:
                 env.restore(snap, render=False)
                 pol.load_state(planned)
-                obs, done, ok = _run_prefix(env, cand)
+                obs, _, ok, done = env.run_prefix(cand)
                 if scorer is not None:
                     ends.append({**obs, "images": env.render()})
                 outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
@@ -207,8 +197,8 @@ def _regime_part(args: tuple) -> list[dict]:
     job = OnlineJob(family="regime", server="screen", server_seed=seed, suite=suite, task=task, strategy=strategy,
                     episodes=max(units) + 1, K=K, h=h, policy=policy, policy_options=options, cameras=(),
                     max_steps=max_steps)
-    env = make_env(suite, task, cameras=(), max_steps=max_steps)
-    pol, strat, rows = make_policy(policy, task, **options), make_strategy(strategy), []
+    env = make_env(suite, task, cameras=(), max_steps=max_steps)  # physics only: no render backend to check
+    pol, strat, rows = job.make_policy(), make_strategy(strategy), []
     for i in units:
         t0 = time.perf_counter()
         record, _ = run_online_episode(env, pol, strat, job, i)
@@ -299,9 +289,9 @@ def regime_lines(summary: pl.DataFrame, baseline: str = "greedy") -> list[str]:
 
 
 def run_scorer_diagnostic(settings: dict, probe_path: str, out: str, threads: int = 1) -> pl.DataFrame:
-    """One (family, task) diagnostic job: the scored ``rescue_table`` (``config.diagnostic_job`` settings) as
+    """One (family, task) diagnostic job: the scored ``rescue_table`` (``config.diagnostic_params`` settings) as
     Parquet at ``out``, one row per (state, replan) with each branch's outcome and probe score."""
-    from .journal import atomic_outputs
+    from .atomic import atomic_outputs
     from .online.scorer import ProbeScorer
     from .sim import get_task
 

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from .config import ConfigError, load_config, rollout_job, tasks_of
+from .config import ConfigError, load_config, rollout_params, tasks_of
 from .logs import setup_logging
 
 
@@ -38,7 +38,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     suite = args.suite or cfg["suite"]
     setup_logging(args.log)
-    job = RolloutJob(**rollout_job(cfg, suite, args.task, args.block))
+    job = RolloutJob(**rollout_params(cfg, suite, args.task, args.block))
     summary = run_rollout_shard(job, args.out)
     print(json.dumps(summary))
     return 0
@@ -62,34 +62,19 @@ def _cmd_features(args: argparse.Namespace) -> int:
     return 0
 
 
-def _results_shards(cfg: dict, results: str, stage: str, backbone: str | None = None, layer: str | None = None):
-    from pathlib import Path
-
-    from .config import tasks_of
-
-    base = Path(results)
-    out = []
-    for task in tasks_of(cfg):
-        for block in range(cfg["rollouts"]["blocks"]):
-            rel = Path(cfg["suite"]) / task / f"block{block}.parquet"
-            out.append(str(base / "rollouts" / rel) if stage == "rollouts" else
-                       str(base / stage / backbone / layer / rel))
-    return out
-
-
 def _cmd_probe(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .config import probe_info, probe_settings
+    from .config import PROBE_OUTPUTS, probe_info, probe_settings, shard_paths
     from .probes import run_probe
 
     cfg = load_config(args.config)
     setup_logging(args.log)
     out = Path(args.out_dir)
-    outputs = {"probe": str(out / "probe.npz"), "metrics": str(out / "metrics.json"),
-               "predictions": str(out / "predictions.parquet")}
-    m = run_probe(_results_shards(cfg, args.results, "features", args.backbone, args.layer),
-                  _results_shards(cfg, args.results, "rollouts"), outputs, threads=args.threads,
+    outputs = {kind: str(out / f"{kind}.{ext}") for kind, ext in PROBE_OUTPUTS.items()}
+    m = run_probe(shard_paths(cfg, "feature_shard", args.results, stage="features", backbone=args.backbone,
+                              layer=args.layer),
+                  shard_paths(cfg, "rollout_shard", args.results), outputs, threads=args.threads,
                   info=probe_info(cfg, args.backbone, args.layer),
                   **probe_settings(cfg, args.target, args.split, args.seed))
     print(json.dumps({k: m[k] for k in ("alpha", "r2", "spearman", "rmse", "mae", "n_train", "n_test")}))
@@ -97,12 +82,12 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 
 
 def _cmd_online(args: argparse.Namespace) -> int:
-    from .config import online_job
+    from .config import online_params
     from .online import OnlineJob, run_online_job
 
     cfg = load_config(args.config)
     setup_logging(args.log)
-    settings = online_job(cfg, args.family, args.server, args.task, args.strategy)
+    settings = online_params(cfg, args.family, args.server, args.task, args.strategy)
     if settings["probe"] is not None:
         if not args.probe:
             raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")

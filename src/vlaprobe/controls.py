@@ -89,7 +89,7 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
     """
     import pyarrow.parquet as pq
 
-    from .journal import atomic_outputs
+    from .atomic import atomic_outputs
     from .probes import load_probe
 
     parts = []

@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from . import seeds
 from .backbones import make_backbone, takes_instruction
-from .journal import atomic_outputs
+from .atomic import atomic_outputs
 
 log = logging.getLogger(__name__)
 

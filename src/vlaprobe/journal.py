@@ -9,7 +9,6 @@ removes the journal.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
@@ -19,21 +18,7 @@ from typing import Iterator
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-
-@contextlib.contextmanager
-def atomic_outputs(outputs: dict[str, str | Path]) -> Iterator[dict[str, Path]]:
-    """Temporary paths beside ``outputs`` (key -> path) to write into; on success each is renamed onto its
-    output, on failure all are removed: a job's declared outputs appear together or not at all."""
-    tmps = {k: Path(p).with_name(f".{Path(p).name}.tmp-{os.getpid()}") for k, p in outputs.items()}
-    try:
-        for p in outputs.values():
-            Path(p).parent.mkdir(parents=True, exist_ok=True)
-        yield tmps
-        for k, p in outputs.items():
-            os.replace(tmps[k], p)
-    finally:
-        for t in tmps.values():
-            t.unlink(missing_ok=True)
+from .atomic import atomic_outputs
 
 
 def _atomic_write(table: pa.Table, path: Path) -> None:

@@ -92,7 +92,7 @@ def summary_html(facts: list[tuple[str, str]], tables_dir: str | Path, plots: li
 
 def write_summary(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str], md_out: str | Path,
                   html_out: str | Path) -> None:
-    from .journal import atomic_outputs
+    from .atomic import atomic_outputs
 
     with atomic_outputs({"md": md_out, "html": html_out}) as tmp:
         tmp["md"].write_text(summary_markdown(facts, tables_dir, plots, md_out))

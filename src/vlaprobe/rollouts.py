@@ -9,7 +9,6 @@ so a shard is reproducible bit for bit apart from its timing columns.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import time
@@ -21,39 +20,28 @@ import pyarrow as pa
 
 from . import __version__, seeds, targets
 from .contracts import rollout_schema
-from .frames import IMAGE_CONVENTION, decode_png, encode_png  # noqa: F401  (decode_png: kept importable here)
-from .journal import EpisodeJournal
-from .policies import EpisodeContext, Policy, make_policy
+from .episodes import EpisodeJob, JobJournals, start_episode
+from .frames import IMAGE_CONVENTION, encode_png
+from .policies import Policy
 
 log = logging.getLogger(__name__)
 
 ROLLOUT_MODES = ("sample", "greedy")  # every chunk from the rollout stream, or the policy's greedy decode
 
 
-
-@dataclass(frozen=True)
-class RolloutJob:
+@dataclass(frozen=True, kw_only=True)
+class RolloutJob(EpisodeJob):
     """Everything that determines one rollout shard (and nothing volatile, so it can be a rerun trigger)."""
 
-    suite: str
-    task: str
     block: int
     episodes_per_block: int
     seed: int = 0
     gamma: float = 0.99
     replan_every: int = 5
     mode: str = "sample"
-    policy: str = "scripted_expert"
-    policy_options: dict[str, Any] = field(default_factory=dict)
-    cameras: tuple[str, ...] = ("agentview",)
-    height: int = 128
-    width: int = 128
-    max_steps: int = 300
-    settle_steps: int = 10
-    render_backend: str = "egl"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "cameras", tuple(self.cameras))
+        super().__post_init__()
         if self.block < 0 or self.episodes_per_block < 1:
             raise ValueError(f"need block >= 0 and episodes_per_block >= 1, got {self.block}, "
                              f"{self.episodes_per_block}")
@@ -68,10 +56,6 @@ class RolloutJob:
     def episode_indices(self) -> range:
         start = self.block * self.episodes_per_block
         return range(start, start + self.episodes_per_block)
-
-    def fingerprint(self) -> str:
-        blob = json.dumps(dataclasses.asdict(self), sort_keys=True, default=list)
-        return hashlib.sha256(f"{__version__}|{blob}".encode()).hexdigest()[:16]
 
 
 def episode_id(suite: str, task: str, episode_index: int) -> str:
@@ -90,11 +74,11 @@ class Episode:
     frames: dict[str, list] = field(repr=False)
 
 
-def run_episode(env, policy: Policy, *, suite: str, task: str, episode_index: int, ep_seed: int,
-                init_index: int, replan_every: int, mode: str, record: bool = True) -> Episode:
-    """Run one episode to success or the cap, executing the first ``replan_every`` actions of each chunk."""
-    obs = env.reset(init_index, seeds.env_seed(ep_seed))
-    policy.reset(EpisodeContext(suite, task, env.instruction, init_index, ep_seed, env))
+def run_episode(env, policy: Policy, *, suite: str, task: str, base_seed: int, episode_index: int,
+                replan_every: int, mode: str, record: bool = True) -> Episode:
+    """Run episode ``episode_index`` of (``base_seed``, suite/task) to success or the cap, executing the first
+    ``replan_every`` actions of each chunk."""
+    obs, ep_seed, init_index = start_episode(env, policy, suite, task, base_seed, episode_index)
     cams = env.cameras
     frames: dict[str, list] = {k: [] for k in ("t", "action", "reward", "proprio", "object_state", "sim_state",
                                                 "step_s", "render_s", *(f"img:{c}" for c in cams))}
@@ -179,19 +163,14 @@ def shard_metadata(job: RolloutJob, env) -> dict[str, str]:
 
 def run_rollout_shard(job: RolloutJob, output: str) -> dict[str, Any]:
     """Run (or resume) one shard and write it to ``output``; returns a summary. Progress goes to the log."""
-    from .sim import check_backend, get_task, make_env, select_backend
+    from .sim import get_task
 
     spec = get_task(job.suite, job.task)  # unknown names fail here, before any simulation
-    policy = make_policy(job.policy, job.task, **job.policy_options)
-    select_backend(job.render_backend)
-    check_backend(job.render_backend)
-    journal = EpisodeJournal(output, job.fingerprint())
-    todo = [i for i in job.episode_indices if i not in journal.done()]
-    if len(todo) < job.episodes_per_block:
-        log.info("resuming: %d of %d episodes already journaled", job.episodes_per_block - len(todo),
-                 job.episodes_per_block)
+    policy = job.make_policy()
+    journals = JobJournals(job, {"frames": output})
+    todo = journals.todo(job.episode_indices)
     t0 = time.perf_counter()
-    env = make_env(job.suite, job.task, job.cameras, job.height, job.width, job.max_steps, job.settle_steps)
+    env = job.make_env()
     build_s = time.perf_counter() - t0
     log.info("built env for %s/%s in %.1f s (%d initial states)", job.suite, job.task, build_s,
              env.n_init_states)
@@ -199,17 +178,16 @@ def run_rollout_shard(job: RolloutJob, output: str) -> dict[str, Any]:
     wins = 0
     for n, index in enumerate(todo, 1):
         t1 = time.perf_counter()
-        ep_seed = seeds.episode_seed(job.seed, job.suite, job.task, index)
-        ep = run_episode(env, policy, suite=job.suite, task=job.task, episode_index=index, ep_seed=ep_seed,
-                         init_index=index % env.n_init_states, replan_every=job.replan_every, mode=job.mode)
-        journal.write(index, episode_table(ep, job, spec.instruction, schema))
+        ep = run_episode(env, policy, suite=job.suite, task=job.task, base_seed=job.seed, episode_index=index,
+                         replan_every=job.replan_every, mode=job.mode)
+        journals.write(index, {"frames": episode_table(ep, job, spec.instruction, schema)})
         wins += ep.success
         dt = time.perf_counter() - t1
         log.info("episode %d/%d (index %d, init %d): success=%s T=%d in %.1f s (%.1f frames/s); "
                  "successes so far %d/%d", n, len(todo), index, ep.init_index, ep.success, ep.T, dt,
                  ep.T / dt, wins, n)
     env.close()
-    rows = journal.finalize(schema)
+    rows = journals.finalize({"frames": schema})["frames"]
     wall_s = time.perf_counter() - t0
     log.info("wrote %s: %d frames, %d episodes in %.1f s", output, rows, job.episodes_per_block, wall_s)
     return {"output": output, "frames": rows, "episodes": job.episodes_per_block, "build_s": build_s,

@@ -1,5 +1,6 @@
 # Shared helpers: config validation (schema + LIBERO names, before any job runs) and target lists.
 from vlaprobe.config import (
+    PROBE_OUTPUTS,
     ConfigError,
     backbone_batch_size,
     backbone_entry,
@@ -8,11 +9,11 @@ from vlaprobe.config import (
     backbone_resources,
     backbone_thread_counts,
     conda_env,
-    diagnostic_job,
+    diagnostic_params,
     goal_swap_backbones,
     online_env,
     online_gpus,
-    online_job,
+    online_params,
     online_mem_mb,
     online_probe,
     primary_probe,
@@ -20,9 +21,10 @@ from vlaprobe.config import (
     probe_data_mismatches,
     probe_info,
     probe_settings,
+    result,
     policy_gpus,
     policy_mem_mb,
-    rollout_job,
+    rollout_params,
     suite_instructions,
     tasks_of,
     validate_config,
@@ -62,12 +64,7 @@ wildcard_constraints:
 
 
 def rollout_shards():
-    return expand(
-        "results/rollouts/{suite}/{task}/block{block}.parquet",
-        suite=SUITE,
-        task=TASKS,
-        block=BLOCKS,
-    )
+    return expand(result("rollout_shard"), suite=SUITE, task=TASKS, block=BLOCKS)
 
 
 def feature_shards(stage="features", backbones=None, layers=None):
@@ -76,9 +73,7 @@ def feature_shards(stage="features", backbones=None, layers=None):
         path
         for name in backbones or LAYERS
         for path in expand(
-            "results/{stage}/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",
-            stage=stage,
-            backbone=name,
+            result("feature_shard", stage=stage, backbone=name),
             layer=layers or LAYERS[name],
             suite=SUITE,
             task=TASKS,
@@ -104,10 +99,7 @@ def probe_runs(backbone=None, layer=None):
 
 def probe_path(run, kind):
     """Path of a probe run's output: kind is probe (.npz), metrics (.json) or predictions (.parquet)."""
-    ext = {"probe": "npz", "metrics": "json", "predictions": "parquet"}[kind]
-    return "results/probes/{backbone}/{layer}/{target}/{split}/seed{seed}/{kind}.{ext}".format(
-        kind=kind, ext=ext, **run
-    )
+    return result("probe_output", kind=kind, **run)
 
 
 def probe_name(run):
@@ -128,7 +120,7 @@ def robustness_runs():
 
 def goal_swap_score_files():
     return [
-        f"results/controls/goal_swap/{b}/{la}.parquet"
+        result("goal_swap_scores", backbone=b, layer=la)
         for b in goal_swap_backbones(config)
         if b in probe_backbones(config)
         for la in LAYERS[b]
@@ -146,7 +138,13 @@ def table_outputs():
 
 def online_episode_files():
     return [
-        f"results/online/{f['name']}/{server}/{task}/{strategy}.parquet"
+        result(
+            "online_episodes",
+            family=f["name"],
+            server=server,
+            task=task,
+            strategy=strategy,
+        )
         for f in config["online"]["families"]
         for server in f["servers"]
         for task in f["tasks"]

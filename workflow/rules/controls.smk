@@ -9,7 +9,7 @@ rule goal_swap_scores:
         ],
         shards=lambda w: feature_shards("goal_swap", [w.backbone], [w.layer]),
     output:
-        "results/controls/goal_swap/{backbone}/{layer}.parquet",
+        result("goal_swap_scores"),
     log:
         "results/logs/controls/goal_swap/{backbone}/{layer}.log",
     benchmark:

@@ -7,13 +7,12 @@ for _name, _layers in LAYERS.items():
         name:
             f"feature_shard_{_name}"
         input:
-            "results/rollouts/{suite}/{task}/block{block}.parquet",
+            result("rollout_shard"),
         output:
-            expand(
-                "results/features/{backbone}/{layer}/{{suite}}/{{task}}/block{{block}}.parquet",
-                backbone=_name,
-                layer=_layers,
-            ),
+            [
+                result("feature_shard", stage="features", backbone=_name, layer=la)
+                for la in _layers
+            ],
         log:
             f"results/logs/features/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:
@@ -43,13 +42,12 @@ for _name in goal_swap_backbones(config):
         name:
             f"goal_swap_shard_{_name}"
         input:
-            "results/rollouts/{suite}/{task}/block{block}.parquet",
+            result("rollout_shard"),
         output:
-            expand(
-                "results/goal_swap/{backbone}/{layer}/{{suite}}/{{task}}/block{{block}}.parquet",
-                backbone=_name,
-                layer=LAYERS[_name],
-            ),
+            [
+                result("feature_shard", stage="goal_swap", backbone=_name, layer=la)
+                for la in LAYERS[_name]
+            ],
         log:
             f"results/logs/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:

@@ -6,8 +6,8 @@ rule online_episodes:
     input:
         probe=online_probe_input,
     output:
-        episodes="results/online/{family}/{server}/{task}/{strategy}.parquet",
-        replans="results/online/{family}/{server}/{task}/{strategy}.replans.parquet",
+        episodes=result("online_episodes"),
+        replans=result("online_replans"),
     log:
         "results/logs/online/{family}/{server}/{task}/{strategy}.log",
     benchmark:
@@ -23,7 +23,7 @@ rule online_episodes:
         runtime=240,
         gpu=online_gpus(config),
     params:
-        job=lambda w: online_job(config, w.family, w.server, w.task, w.strategy),
+        job=lambda w: online_params(config, w.family, w.server, w.task, w.strategy),
     script:
         "../scripts/online_episodes.py"
 
@@ -32,7 +32,7 @@ rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
     output:
-        "results/online/diagnostic/{family}/{task}.parquet",
+        result("scorer_diagnostic"),
     log:
         "results/logs/online/diagnostic/{family}/{task}.log",
     benchmark:
@@ -47,6 +47,6 @@ rule scorer_diagnostic:
         runtime=240,
         gpu=online_gpus(config),
     params:
-        job=lambda w: diagnostic_job(config, w.family, w.task),
+        job=lambda w: diagnostic_params(config, w.family, w.task),
     script:
         "../scripts/scorer_diagnostic.py"

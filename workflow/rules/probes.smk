@@ -3,19 +3,10 @@
 
 rule probe_fit:
     input:
-        features=lambda w: expand(
-            "results/features/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",
-            backbone=w.backbone,
-            layer=w.layer,
-            suite=SUITE,
-            task=TASKS,
-            block=BLOCKS,
-        ),
+        features=lambda w: feature_shards(backbones=[w.backbone], layers=[w.layer]),
         rollouts=rollout_shards(),
     output:
-        probe="results/probes/{backbone}/{layer}/{target}/{split}/seed{seed}/probe.npz",
-        metrics="results/probes/{backbone}/{layer}/{target}/{split}/seed{seed}/metrics.json",
-        predictions="results/probes/{backbone}/{layer}/{target}/{split}/seed{seed}/predictions.parquet",
+        **{kind: result("probe_output", kind=kind) for kind in PROBE_OUTPUTS},
     log:
         "results/logs/probes/{backbone}/{layer}/{target}/{split}/seed{seed}.log",
     benchmark:

@@ -3,7 +3,7 @@
 
 rule rollout_shard:
     output:
-        "results/rollouts/{suite}/{task}/block{block}.parquet",
+        result("rollout_shard"),
     log:
         "results/logs/rollouts/{suite}/{task}/block{block}.log",
     benchmark:
@@ -16,7 +16,7 @@ rule rollout_shard:
         runtime=60,
         gpu=policy_gpus(config),
     params:
-        job=lambda w: rollout_job(config, w.suite, w.task, int(w.block)),
+        job=lambda w: rollout_params(config, w.suite, w.task, int(w.block)),
     script:
         "../scripts/rollout_shard.py"
 

@@ -113,7 +113,7 @@ rule online_tables:
 
 rule scorer_diagnostic_table:
     input:
-        [f"results/online/diagnostic/{f}/{t}.parquet" for f, t in diagnostic_units()],
+        [result("scorer_diagnostic", family=f, task=t) for f, t in diagnostic_units()],
     output:
         multiext("results/tables/scorer_diagnostic", ".csv", ".md", ".tex"),
     log:

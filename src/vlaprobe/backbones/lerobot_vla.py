@@ -28,7 +28,7 @@ class VLAFeatures(TorchEncoder):
     """Features of a LeRobot VLA; the model is shared with the online policy of the same config."""
 
     def __init__(self, spec: BackboneSpec):
-        from ..policies.lerobot_vla import VLAConfig
+        from ..vla import VLAConfig
 
         check_options(spec, ("model", "layers", "cameras", "tokenizer", "vlm", "revision", "allow_random_weights"))
         self.spec = spec
@@ -43,7 +43,7 @@ class VLAFeatures(TorchEncoder):
 
     def load(self):
         if self._vla is None:
-            from ..policies.lerobot_vla import load_vla
+            from ..vla import load_vla
 
             vla = load_vla(self.cfg)
             depth = vla.vlm_depth()

@@ -9,7 +9,7 @@ from .schema import ConfigError
 from .selection import backbone_entry, canonical, family_task_policy, online_probe, rollout_policy_options
 
 
-def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
+def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
     """Plain-dict settings of one rollout shard (a Snakemake ``params`` value and ``RolloutJob`` kwargs)."""
     r, s = cfg["rollouts"], cfg["sim"]
     if not 0 <= block < r["blocks"]:
@@ -34,13 +34,13 @@ def rollout_job(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
     })
 
 
-def diagnostic_job(cfg: dict, family: str, task: str) -> dict[str, Any]:
+def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
     """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
     probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""
     fams = {f["name"]: f for f in cfg["online"]["families"]}
     if family not in fams:
         raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
-    job = online_job(cfg, family, next(iter(fams[family]["servers"])), task, "value")  # any server: same settings
+    job = online_params(cfg, family, next(iter(fams[family]["servers"])), task, "value")  # any server: same settings
     d = cfg["online"]["diagnostic"]
     return canonical({
         "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
@@ -50,7 +50,7 @@ def diagnostic_job(cfg: dict, family: str, task: str) -> dict[str, Any]:
     })
 
 
-def online_job(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:
+def online_params(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:
     """Plain-dict settings of one online job (Snakemake params and ``OnlineJob`` kwargs, minus the probe
     file, which is the rule's input)."""
     fams = {f["name"]: f for f in cfg["online"]["families"]}

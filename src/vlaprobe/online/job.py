@@ -7,19 +7,14 @@ same state with the same seed, and random and value-guided runs see the same can
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import logging
 import time
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import pyarrow as pa
 
-from .. import __version__, seeds
-from ..journal import EpisodeJournal
-from ..policies import EpisodeContext, make_policy
+from ..episodes import EpisodeJob, JobJournals, start_episode
 from .strategies import make_strategy
 
 log = logging.getLogger(__name__)
@@ -40,52 +35,35 @@ REPLAN_SCHEMA = pa.schema([
 ])
 
 
-@dataclass(frozen=True)
-class OnlineJob:
-    """Everything that determines one online job's episodes (a rerun trigger; nothing volatile)."""
+@dataclass(frozen=True, kw_only=True)
+class OnlineJob(EpisodeJob):
+    """Everything that determines one online job's episodes (a rerun trigger; ``threads`` changes none)."""
 
     family: str
     server: str
     server_seed: int
-    suite: str
-    task: str
     strategy: str
     episodes: int
     K: int = 16
     h: int = 5
-    policy: str = "scripted_expert"
-    policy_options: dict[str, Any] = field(default_factory=dict)
-    cameras: tuple[str, ...] = ("agentview",)
-    height: int = 128
-    width: int = 128
-    max_steps: int = 300
-    settle_steps: int = 10
-    render_backend: str = "egl"
     probe: dict[str, Any] | None = None  # {backbone: entry, layer, path} for strategies that score
     threads: int = 1
 
+    volatile: ClassVar[tuple[str, ...]] = ("threads",)
+
     def __post_init__(self) -> None:
-        object.__setattr__(self, "cameras", tuple(self.cameras))
+        super().__post_init__()
         strategy = make_strategy(self.strategy)
         if self.K < 1 or self.h < 1 or self.episodes < 1:
             raise ValueError(f"need K, h, episodes >= 1; got {self.K}, {self.h}, {self.episodes}")
         if strategy.needs_probe and not self.probe:
             raise ValueError(f"strategy {self.strategy!r} needs a probe (online.probe / probes.primary)")
 
-    def fingerprint(self) -> str:
-        d = dataclasses.asdict(self)
-        d.pop("threads")
-        blob = json.dumps(d, sort_keys=True, default=list)
-        return hashlib.sha256(f"{__version__}|{blob}".encode()).hexdigest()[:16]
-
 
 def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None):
     """One episode under ``strategy``: returns its record (the online-episode contract) and replan rows."""
-    ep_seed = seeds.episode_seed(job.server_seed, job.suite, job.task, episode_index)
-    init_index = episode_index % env.n_init_states
     t0 = time.perf_counter()
-    obs = env.reset(init_index, seeds.env_seed(ep_seed))
-    policy.reset(EpisodeContext(job.suite, job.task, env.instruction, init_index, ep_seed, env))
+    obs, ep_seed, init_index = start_episode(env, policy, job.suite, job.task, job.server_seed, episode_index)
     times = dict.fromkeys(TIME_KEYS, 0.0)
     replans: list[dict[str, Any]] = []
     success, r = bool(obs["success"]), 0
@@ -125,20 +103,13 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
 
 def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[str, Any]:
     """Run (or resume) a job's episodes; each finished episode is journaled before the next starts."""
-    from ..sim import check_backend, make_env, select_backend
     from .scorer import ProbeScorer
 
     strategy = make_strategy(job.strategy)
-    policy = make_policy(job.policy, job.task, **job.policy_options)
-    select_backend(job.render_backend)
-    check_backend(job.render_backend)
-    fp = job.fingerprint()
-    ep_journal, rp_journal = EpisodeJournal(episodes_out, fp), EpisodeJournal(replans_out, fp)
-    done = ep_journal.done() & rp_journal.done()  # an episode counts once both of its tables are journaled
-    todo = [i for i in range(job.episodes) if i not in done]
-    if len(todo) < job.episodes:
-        log.info("resuming: %d of %d episodes already journaled", job.episodes - len(todo), job.episodes)
-    env = make_env(job.suite, job.task, job.cameras, job.height, job.width, job.max_steps, job.settle_steps)
+    policy = job.make_policy()
+    journals = JobJournals(job, {"replans": replans_out, "episodes": episodes_out})
+    todo = journals.todo(range(job.episodes))
+    env = job.make_env()
     scorer = None
     if strategy.needs_probe:
         p = job.probe
@@ -147,14 +118,12 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
     wins = 0
     for n, i in enumerate(todo, 1):
         record, replans = run_online_episode(env, policy, strategy, job, i, scorer)
-        rp_journal.write(i, pa.Table.from_pylist(replans, schema=REPLAN_SCHEMA))
-        ep_journal.write(i, pa.Table.from_pylist([record], schema=EPISODE_SCHEMA))
+        journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=REPLAN_SCHEMA),
+                           "episodes": pa.Table.from_pylist([record], schema=EPISODE_SCHEMA)})
         wins += record["success"]
         log.info("%s/%s/%s/%s episode %d (%d/%d): success=%s steps=%d in %.1f s; successes so far %d/%d",
                  job.family, job.server, job.task, job.strategy, i, n, len(todo), record["success"],
                  record["steps"], record["wall_s"], wins, n)
     env.close()
-    rp_journal.finalize(REPLAN_SCHEMA)
-    rows = ep_journal.finalize(EPISODE_SCHEMA)
-    return {"episodes": rows}
-
+    rows = journals.finalize({"replans": REPLAN_SCHEMA, "episodes": EPISODE_SCHEMA})
+    return {"episodes": rows["episodes"]}

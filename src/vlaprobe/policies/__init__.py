@@ -6,7 +6,8 @@ import dataclasses
 from typing import Any
 
 from .base import EpisodeContext, Policy
-from .lerobot_vla import VLA_KINDS, VLAConfig, VLAPolicy
+from ..vla import VLA_KINDS, VLAConfig
+from .vla import VLAPolicy
 from .scripted import ScriptedExpert, ScriptedExpertConfig, expert_tasks, has_expert
 
 POLICIES = ("scripted_expert", *VLA_KINDS)

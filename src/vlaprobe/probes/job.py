@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import __version__
-from ..journal import atomic_outputs
+from ..atomic import atomic_outputs
 from ..targets import target_values
 from .metrics import probe_metrics
 from .ridge import ProbeInputError, RidgeProbe
