@@ -95,3 +95,27 @@ def test_representation_table_picks_best_layers_and_orders_by_task_r2(tmp_path):
     assert [p.suffix for p in paths] == [".csv", ".md", ".tex"]
     assert pl.read_csv(paths[0]).equals(table)
     assert "0.8500" in paths[1].read_text() and r"50\%" in paths[2].read_text()
+
+
+def test_matched_pairs_use_held_out_rows_only():
+    """Table 2 scores pairs of the probe's test rows (``controls.rows: test``): the many training rows, ranked
+    backwards here, would flip the accuracy if they leaked in."""
+    from vlaprobe.tables import matched_pair_report
+
+    rows = []
+    for t in range(4):
+        for i, label in enumerate((0.0, 0.5, 1.0)):
+            rows.append({"task": "a", "t": t, "role": "test", "label": label, "score": float(i)})
+        for i, label in enumerate((0.0, 0.25, 0.5, 0.75, 1.0)):
+            rows.append({"task": "a", "t": t, "role": "train", "label": label, "score": float(-i)})
+    df = pl.DataFrame(rows)
+    want_test = brute_force(df.filter(pl.col("role") == "test"), 0.2)
+    want_all = brute_force(df, 0.2)
+    assert want_test.mean() == 1.0 and want_all.mean() < 0.5  # the case tells the two apart
+    held_out, _ = matched_pair_report(df, {"seed 1": df}, min_gap=0.2)
+    everything, _ = matched_pair_report(df, {"seed 1": df}, min_gap=0.2, rows="all")
+    prim = held_out.filter(pl.col("probe_set") == "primary probe").row(0, named=True)
+    assert prim["pair_acc"] == 1.0 and prim["pairs_or_runs"] == f"{len(want_test)} pairs"
+    assert np.isclose(everything.row(0, named=True)["pair_acc"], want_all.mean())
+    robust = held_out.filter(pl.col("probe_set") == "seed/layer robustness").row(0, named=True)
+    assert robust["pair_acc"] == 1.0

@@ -15,11 +15,33 @@ import pytest
 from vlaprobe import seeds
 from vlaprobe.online import MergeError, OnlineJob, check_pairing, make_strategy, run_online_job, zscore
 from vlaprobe.tables import online_tables
-from vlaprobe.online.strategies import sample_candidates
 from vlaprobe.probes import RidgeProbe
 from vlaprobe.stats import mcnemar_exact
 
 TASK = "turn_on_the_stove"
+
+
+def _combined(rewards, scores):
+    """Procedure 1's fallback from scipy: argmax of z(reward) + z(score), a set with no spread counting 0."""
+    from scipy.stats import zscore as sz
+
+    z = [np.nan_to_num(sz(np.asarray(v, float)), nan=0.0) for v in (rewards, scores)]
+    return int(np.argmax(z[0] + z[1]))
+
+
+def test_selection_rules_against_independent_expectations():
+    """Hand-built candidate sets where the combined winner is neither the reward's nor the score's winner,
+    so each strategy's rule is told apart from the others (expectations from scipy and numpy)."""
+    value, probe_only, reward_only = (make_strategy(s) for s in ("value", "probe_only", "reward_only"))
+    rewards, scores = np.array([0.0, 2.0, 3.0, 1.0]), np.array([3.0, 2.2, -1.0, 0.5])
+    none = np.zeros(4, bool)
+    assert (_combined(rewards, scores), int(np.argmax(rewards)), int(np.argmax(scores))) == (1, 2, 0)
+    assert value.rank(none, rewards, scores) == 1
+    assert probe_only.rank(none, rewards, scores) == 0 and reward_only.rank(none, rewards, scores) == 2
+    late = np.array([False, False, True, True])  # candidate 1 would win the fallback but did not succeed
+    assert value.rank(late, rewards, scores) == 3 and probe_only.rank(late, rewards, scores) == 3
+    assert reward_only.rank(late, rewards, scores) == 2
+    assert value.rank(np.ones(4, bool), np.zeros(4), np.zeros(4)) == 0  # all tied: the lowest index
 
 
 def test_selection_rules():
@@ -69,19 +91,53 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
     assert pl.read_parquet(a).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING))
     assert ra.equals(rb) and ra.height == 5 and ra["scores"].list.len().to_list() == [3] * 5
     assert len(set(ra["chosen"])) > 1 or len({tuple(s) for s in ra["scores"]}) > 1
-    # random and value draw the same candidates at a replan from the same observation
-    from vlaprobe.policies import EpisodeContext, make_policy
-    from vlaprobe.seeds import env_seed, episode_seed
-
-    env = env_factory(TASK, max_steps=25)
-    seed = episode_seed(1111, "libero_goal", TASK, 0)
-    policy = make_policy("scripted_expert", TASK, temperature=3.0)
-    obs = env.reset(0, env_seed(seed))
-    policy.reset(EpisodeContext("libero_goal", TASK, env.instruction, 0, seed, env))
-    c1, c2 = sample_candidates(policy, obs, seed, 0, 3, 5), sample_candidates(policy, obs, seed, 0, 3, 5)
-    assert all(np.array_equal(x, y) for x, y in zip(c1, c2)) and not np.array_equal(c1[0], c1[1])
+    # every replan without a successful candidate chose Procedure 1's fallback winner, recomputed with scipy
+    fallback = ra.filter(pl.col("n_success") == 0)
+    assert fallback.height >= 3
+    for r in fallback.iter_rows(named=True):
+        assert r["chosen"] == _combined(r["rewards"], r["scores"]), r
     with pytest.raises(ValueError, match="needs a probe"):
         job("value")
+
+
+class Recording:
+    """A policy that records every chunk the strategy draws from it (all else passes through)."""
+
+    def __init__(self, policy):
+        self.policy, self.chunks = policy, []
+
+    def sample_chunk(self, obs, rng):
+        self.chunks.append(self.policy.sample_chunk(obs, rng))
+        return self.chunks[-1]
+
+    def __getattr__(self, name):
+        return getattr(self.policy, name)
+
+
+def test_random_and_value_draw_the_same_candidates_inside_their_replans(probe_file, env_factory):
+    """From one snapshot and policy state, the chunks ``random`` draws inside its replan are exactly those
+    ``value`` draws and branches; random's pick is one of them."""
+    from vlaprobe.episodes import start_episode
+    from vlaprobe.online.scorer import ProbeScorer
+    from vlaprobe.policies import make_policy
+
+    env = env_factory(TASK, max_steps=25)
+    policy = make_policy("scripted_expert", TASK, temperature=3.0)
+    obs, seed, _ = start_episode(env, policy, "libero_goal", TASK, 1111, 0)
+    snap, state = env.snapshot(), policy.save_state()
+    scorer = ProbeScorer({"name": "proprio", "kind": "proprio"}, "features", probe_file, "libero_goal", TASK,
+                         env.instruction)
+    drawn = {}
+    for name in ("random", "value"):
+        env.restore(snap, render=False)
+        policy.load_state(state)
+        rec = Recording(policy)
+        plan = make_strategy(name).replan(env, rec, obs, seed, 2, 4, 5, scorer)
+        drawn[name] = (rec.chunks, plan)
+    (rand, rplan), (val, vplan) = drawn["random"], drawn["value"]
+    assert len(rand) == len(val) == 4 and len({c.tobytes() for c in val}) == 4
+    assert all(np.array_equal(a, b) for a, b in zip(rand, val))
+    assert np.array_equal(rplan.prefix, val[rplan.chosen][:5]) and np.array_equal(vplan.prefix, val[vplan.chosen][:5])
 
 
 @pytest.mark.workflow
@@ -144,6 +200,40 @@ def test_merge_statistics_and_refusals():
     with pytest.raises(MergeError, match="episode seeds differ"):
         check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.col("episode_seed") + 1)
                                       .otherwise(pl.col("episode_seed")).alias("episode_seed")))
+
+
+def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
+    """The pooled ``all`` rows of a two-task family: rates with Wilson intervals, the paired difference, its
+    bootstrap interval, McNemar and Fisher over the units of both tasks, and minutes per extra success."""
+    from scipy.stats import binomtest, bootstrap, fisher_exact
+    from statsmodels.stats.proportion import proportion_confint
+
+    rng = np.random.default_rng(7)
+    succ = {t: {s: rng.random(45) < p for s, p in (("greedy", 0.3), ("random", q), ("value", q + 0.25))}
+            for t, q in (("a", 0.2), ("b", 0.5))}
+    df = pl.concat([records(succ[t], task=t) for t in ("a", "b")])
+    check_pairing(df)
+    tables = online_tables(df.drop("file"), n_boot=20000)
+    v, r = (np.concatenate([succ["a"][s], succ["b"][s]]) for s in ("value", "random"))
+    row = tables["contrasts"].filter((pl.col("task") == "all") & (pl.col("b") == "random")).row(0, named=True)
+    assert row["pairs"] == 90 and np.isclose(row["diff_pts"], 100 * (v.mean() - r.mean()))
+    b, c = int((v & ~r).sum()), int((~v & r).sum())
+    assert (row["a_only"], row["b_only"]) == (b, c)
+    assert np.isclose(row["mcnemar_p"], binomtest(b, b + c, 0.5).pvalue)
+    assert np.isclose(row["fisher_p"], fisher_exact([[v.sum(), 90 - v.sum()], [r.sum(), 90 - r.sum()]]).pvalue)
+    ref = bootstrap((v.astype(float), r.astype(float)), lambda x, y: np.mean(x - y), paired=True,
+                    vectorized=False, n_resamples=20000, method="percentile", random_state=1).confidence_interval
+    assert abs(row["boot_lo_pts"] - 100 * ref.low) < 1.5 and abs(row["boot_hi_pts"] - 100 * ref.high) < 1.5
+    per = tables["strategies"].filter((pl.col("task") == "all") & (pl.col("strategy") == "value")).row(0, named=True)
+    assert per["episodes"] == 90 and per["successes"] == v.sum()
+    assert np.allclose((per["wilson_lo"], per["wilson_hi"]), proportion_confint(int(v.sum()), 90, method="wilson"))
+    compute = tables["compute"].filter(pl.col("task") == "all").row(0, named=True)
+    assert np.isclose(compute["extra_min_per_extra_success"], (90 * 20.0 - 90 * 10.0) / (v.sum() - r.sum()) / 60)
+    for col in ("K", "h"):  # a unit whose strategies ran different K or h is no paired unit
+        bad = df.with_columns(pl.when((pl.col("strategy") == "value") & (pl.col("episode_index") == 2))
+                              .then(pl.col(col) * 2).otherwise(pl.col(col)).alias(col))
+        with pytest.raises(MergeError, match=f"differ across strategies"):
+            check_pairing(bad)
 
 
 def test_regime_screening_is_reproducible_and_paired_like_online_jobs():

@@ -2,8 +2,8 @@
 contrasts (exact McNemar, paired bootstrap, Fisher). The tables built from them live in ``vlaprobe.tables``.
 
 Paired units are (family, server, task, episode_index). The merge refuses duplicated units, units
-missing from one strategy, and units whose episode seeds differ across strategies: a paired statistic on
-unpaired data would be silently wrong.
+missing from one strategy, and units whose episode seeds, K or h differ across strategies: a paired
+statistic on unpaired data would be silently wrong.
 """
 
 from __future__ import annotations
@@ -44,10 +44,11 @@ def check_pairing(df: pl.DataFrame) -> None:
                 missing = sorted(ref - u)[:5]
                 raise MergeError(f"family {family!r}, task {task!r}: strategy {s!r} lacks paired units "
                                  f"(server, episode) {missing}")
-    seeds = df.group_by(UNIT).agg(pl.col("episode_seed").n_unique().alias("n")).filter(pl.col("n") > 1)
-    if seeds.height:
-        raise MergeError(f"episode seeds differ across strategies for paired unit "
-                         f"{tuple(seeds.row(0, named=True)[k] for k in UNIT)}")
+    for col, what in (("episode_seed", "episode seeds"), ("K", "candidate counts K"), ("h", "prefix lengths h")):
+        bad = df.group_by(UNIT).agg(pl.col(col).n_unique().alias("n")).filter(pl.col("n") > 1)
+        if bad.height:
+            raise MergeError(f"{what} differ across strategies for paired unit "
+                             f"{tuple(bad.row(0, named=True)[k] for k in UNIT)}")
 
 
 def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
@@ -59,8 +60,9 @@ def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
                                                                         maintain_order=True):
         k, n = int(g["success"].sum()), g.height
         lo, hi = wilson_interval(k, n)
+        temps = g["temperature"].unique()  # pooled over tasks of different regimes: NaN (no one temperature)
         rows.append({"family": family, "task": task, "strategy": strategy, "K": int(g["K"][0]),
-                     "temperature": float(g["temperature"][0]), "successes": k, "episodes": n, "rate": k / n,
+                     "temperature": float(temps[0]) if len(temps) == 1 else float("nan"), "successes": k, "episodes": n, "rate": k / n,
                      "wilson_lo": lo, "wilson_hi": hi, "mean_steps": float(g["steps"].mean()),
                      "mean_wall_s": float(g["wall_s"].mean()), "total_wall_s": float(g["wall_s"].sum())})
     return pl.DataFrame(rows).sort("family", "task", "strategy")
