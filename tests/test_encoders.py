@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import polars as pl
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import torch
@@ -158,6 +159,15 @@ def test_goal_swap_moves_language_features_only(rollout, tmp_path, tiny_config):
     lang = shards["language"]
     moved = np.abs(np.stack(lang["feature"].to_numpy()) - np.stack(lang["feature_orig"].to_numpy())).max(1)
     assert np.all(moved > 1e-3)
+    # every swapped row is the backbone recomputed on its own frame under its swap instruction
+    from vlaprobe.backbones import make_backbone
+
+    index = {(e, t): i for i, (e, t) in enumerate(frames.iter_rows())}
+    src = pq.read_table(rollout).take(pa.array([index[k] for k in lang.select("episode_id", "t").iter_rows()]))
+    src = src.set_column(src.schema.get_field_index("instruction"), "instruction",
+                         pa.array(lang["swap_instruction"].to_list(), pa.string()))
+    want = make_backbone(entries["language"][0]).extract(src)["features"]
+    assert np.allclose(np.stack(lang["feature"].to_numpy()), want, rtol=1e-5, atol=1e-4)  # float32 batches
 
 
 def test_goal_swap_config_names_configured_backbones(tiny_config):

@@ -57,3 +57,31 @@ def test_value_mc_follows_the_paper():
     assert np.allclose(progress(4), [0, 0.25, 0.5, 0.75]) and np.allclose(time_to_go(4), [1, 0.75, 0.5, 0.25])
     with pytest.raises(ValueError):
         value_mc(3, True, gamma=0.0)
+
+
+def test_episode_seeds_are_pinned_across_processes():
+    """An episode seed is SeedSequence([base, CRC32(suite/task), index]) folded to 63 bits, computed here
+    from numpy and zlib, and the same in a fresh process with another string-hash seed."""
+    import subprocess
+    import sys
+    import zlib
+
+    want = int(np.random.SeedSequence([2222, zlib.crc32(b"libero_goal/turn_on_the_stove"), 5])
+               .generate_state(1, np.uint64)[0] >> np.uint64(1))
+    assert seeds.episode_seed(2222, "libero_goal", "turn_on_the_stove", 5) == want
+    code = "from vlaprobe import seeds; print(seeds.episode_seed(2222, 'libero_goal', 'turn_on_the_stove', 5))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={"PYTHONHASHSEED": "12345", "PATH": ""}).stdout
+    assert int(out) == want
+
+
+def test_streams_of_one_episode_are_uncorrelated():
+    """Over 4000 episode seeds, the first normal draws of the perception, rollout-chunk, greedy and candidate
+    streams are pairwise uncorrelated (|r| < 0.06, about 4 standard errors)."""
+    eps = [seeds.episode_seed(0, "libero_goal", "t", i) for i in range(4000)]
+    draws = np.array([[seeds.generator(e, seeds.STREAM_PERCEPTION, 0).normal(),
+                       seeds.generator(e, seeds.STREAM_ROLLOUT_CHUNK, 0).normal(),
+                       seeds.generator(e, seeds.STREAM_GREEDY_NOISE, 0).normal(),
+                       seeds.generator(seeds.candidate_seed(e, 0, 0)).normal()] for e in eps])
+    r = np.corrcoef(draws.T)
+    assert np.abs(r[np.triu_indices(4, 1)]).max() < 0.06

@@ -6,6 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from vlaprobe import seeds
+
 TASKS = ["turn_on_the_stove", "open_the_middle_drawer_of_the_cabinet", "put_the_bowl_on_the_plate"]
 
 
@@ -36,7 +38,7 @@ def observation_vector(obs) -> np.ndarray:
 @pytest.mark.parametrize("task", TASKS)
 def test_replayed_prefixes_are_bit_identical(env_factory, task):
     env = env_factory(task)
-    rng = np.random.default_rng(abs(hash(task)) % 2**32)
+    rng = np.random.default_rng(seeds.name_key(task))  # the same actions in every process
     env.reset(init_index=int(rng.integers(env.n_init_states)), seed=int(rng.integers(2**31)))
     pairs = 0
     for _ in range(7):  # 7 snapshot/prefix pairs per task, 21 in all

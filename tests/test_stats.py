@@ -19,8 +19,9 @@ def test_wilson_matches_statsmodels(k, n):
     assert np.allclose(wilson_interval(k, n), proportion_confint(k, n, method="wilson"))
     lo, hi = wilson_interval(k, n)
     assert lo <= k / n <= hi  # exactly, although statsmodels puts 0/18's lower bound at 1.4e-17
-    lo, hi = wilson_interval(k, n, alpha=0.1)
-    assert 0 <= lo <= k / n + 1e-12 and k / n - 1e-12 <= hi <= 1
+    for alpha in (0.01, 0.1, 0.32):
+        lo, hi = proportion_confint(k, n, alpha=alpha, method="wilson")
+        assert np.allclose(wilson_interval(k, n, alpha=alpha), (min(lo, k / n), max(hi, k / n)))
 
 
 @pytest.mark.parametrize("b,c", [(int(b), int(c)) for b, c in RNG.integers(0, 60, (10, 2))] + [(0, 0), (0, 7)])
@@ -53,3 +54,20 @@ def test_paired_bootstrap_is_seeded_and_covers_the_mean_difference():
     assert np.isclose(lo2, np.quantile(direct, 0.025)) and np.isclose(hi2, np.quantile(direct, 0.975))
     with pytest.raises(ValueError):
         wilson_interval(5, 3)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_paired_bootstrap_matches_scipy_within_monte_carlo_error(seed):
+    """The percentile interval of mean(x - y) over resampled paired units, against scipy.stats.bootstrap
+    (paired, percentile) with its own resampling: endpoints agree within 1 point at 20,000 resamples."""
+    from scipy.stats import bootstrap
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(40, 200))
+    x, y = rng.random(n) < 0.45, rng.random(n) < 0.35
+    for alpha in (0.05, 0.1):
+        lo, hi = paired_bootstrap_ci(x, y, n_boot=20000, seed=seed, alpha=alpha)
+        ref = bootstrap((x.astype(float), y.astype(float)), lambda a, b: np.mean(a - b), paired=True,
+                        vectorized=False, n_resamples=20000, method="percentile", confidence_level=1 - alpha,
+                        random_state=seed + 100).confidence_interval
+        assert abs(lo - ref.low) < 0.01 and abs(hi - ref.high) < 0.01
