@@ -254,3 +254,17 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
     clean = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
                          temperature=0.0)
     assert clean["greedy_success"].to_list() == [True] and clean["rescued"].to_list() == [None]
+
+
+def test_candidate_k_does_not_depend_on_K(env_factory):
+    """Candidate k of a replan is drawn from (episode seed, replan, k) alone: the first 3 of K = 6 are the
+    3 of K = 3, so K sweeps nest their candidate sets."""
+    from vlaprobe.online.strategies import sample_candidates
+
+    task = "put_the_bowl_on_the_plate"
+    env = env_factory(task, cameras=())
+    expert = ScriptedExpert(task)
+    obs = start(env, expert, task)
+    three, six = sample_candidates(expert, obs, 123, 4, 3, 5), sample_candidates(expert, obs, 123, 4, 6, 5)
+    assert all(np.array_equal(a, b) for a, b in zip(three, six[:3]))
+    assert len({c.tobytes() for c in six}) == 6

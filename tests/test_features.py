@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from vlaprobe.backbones import BACKBONE_KINDS, make_backbone
+from vlaprobe.backbones.efficientnet import IMAGENET_MEAN, IMAGENET_STD
 from vlaprobe.config import ConfigError, validate_config
 from vlaprobe.contracts import ContractError, check_feature_shard
 from vlaprobe.features import run_feature_shard
@@ -120,6 +121,33 @@ def test_efficientnet_layers_shapes_and_determinism(rollout, tmp_path):
     alone = str(tmp_path / "alone.parquet")
     run_feature_shard({**entry, "layers": ["blocks.10"]}, str(rollout), {"blocks.10": alone}, batch_size=8)
     assert np.allclose(features(alone), features(outs["blocks.10"]), atol=1e-5)
+
+
+def test_efficientnet_layers_match_forward_hooks_on_the_models_own_pass(rollout):
+    """``blocks.N`` is block N's output and ``head`` the final convolution's activation, each mean-pooled: read
+    by forward hooks during the library's own ``extract_features`` on the same preprocessed batch."""
+    import torch
+
+    bb = make_backbone({"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.0", "blocks.7", "head"]})
+    frames = pq.read_table(rollout).slice(0, 6)
+    got = bb.extract(frames)
+    model = bb.load()
+    seen = {}
+    def keep(i):
+        def hook(module, inputs, output):
+            seen[i] = output.mean((2, 3))  # returns None: the forward pass goes on unchanged
+        return hook
+
+    hooks = [model._blocks[i].register_forward_hook(keep(i)) for i in (0, 7)]
+    try:
+        with torch.inference_mode():
+            head = model.extract_features(bb.image_batch(frames, IMAGENET_MEAN, IMAGENET_STD)).mean((2, 3))
+    finally:
+        for h in hooks:
+            h.remove()
+    assert np.allclose(got["blocks.0"], seen[0].numpy(), atol=1e-5)
+    assert np.allclose(got["blocks.7"], seen[7].numpy(), atol=1e-5)
+    assert np.allclose(got["head"], head.numpy(), atol=1e-5)
 
 
 def test_efficientnet_bad_layers_fail_clearly():

@@ -51,7 +51,7 @@ def test_selection_rules():
     scores = np.array([9.0, 0.2, 0.1, 0.7])
     assert value.rank(ok, rewards, scores) == 3  # successful candidates first, then the largest score
     none = np.zeros(4, bool)
-    assert value.rank(none, rewards, scores) == int(np.argmax(zscore(rewards) + zscore(scores)))
+    assert value.rank(none, rewards, scores) == _combined(rewards, scores)
     assert value.rank(none, np.zeros(4), scores) == 0  # zero-variance reward contributes nothing
     assert np.array_equal(zscore(np.ones(3)), np.zeros(3))
     assert probe_only.rank(none, rewards, scores) == 0 and reward_only.rank(none, rewards, scores) == 2
@@ -145,19 +145,27 @@ def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, roo
     whole = tmp_path / "whole.parquet"
     run_online_job(job("random", episodes=3), str(whole), str(tmp_path / "whole.replans.parquet"))
     out = tmp_path / "killed.parquet"
-    script = (f"from tests.test_online import job; from vlaprobe.online import run_online_job; "
-              f"run_online_job(job('random', episodes=3), {str(out)!r}, {str(tmp_path / 'killed.replans.parquet')!r})")
+    marker = tmp_path / "in_episode_1"
+    # The child holds at the start of episode 1 (after episode 0 is journaled) until it is killed: the kill
+    # lands at a known point however fast the machine is.
+    script = (f"import pathlib, time; import vlaprobe.online.job as m; from tests.test_online import job\n"
+              f"real = m.run_online_episode\n"
+              f"def held(env, policy, strategy, j, i, scorer=None):\n"
+              f"    if i == 1:\n"
+              f"        pathlib.Path({str(marker)!r}).touch(); time.sleep(600)\n"
+              f"    return real(env, policy, strategy, j, i, scorer)\n"
+              f"m.run_online_episode = held\n"
+              f"m.run_online_job(job('random', episodes=3), {str(out)!r}, {str(tmp_path / 'killed.replans.parquet')!r})")
     proc = subprocess.Popen([sys.executable, "-c", script], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     journal = tmp_path / "killed.parquet.journal"
     deadline = time.time() + 240
-    while time.time() < deadline and len(list(journal.glob("episode_*.parquet"))) < 1:
-        time.sleep(0.2)
-    time.sleep(0.5)  # into the next episode
+    while time.time() < deadline and not marker.exists() and proc.poll() is None:
+        time.sleep(0.1)
+    assert marker.exists(), "the job never reached episode 1"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    kept = len(list(journal.glob("episode_*.parquet")))
-    assert 1 <= kept < 3 and not out.exists()
+    assert len(list(journal.glob("episode_*.parquet"))) == 1 and not out.exists()
     run_online_job(job("random", episodes=3), str(out), str(tmp_path / "killed.replans.parquet"))
     got, want = pl.read_parquet(out).drop(TIMING), pl.read_parquet(whole).drop(TIMING)
     assert got["episode_index"].to_list() == [0, 1, 2] and got.equals(want)
@@ -340,8 +348,8 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     journal = killed / f"{target}.journal"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(journal.glob("episode_*.parquet"))) < 1 and proc.poll() is None:
-        time.sleep(0.2)
-    time.sleep(0.5)  # into the next episode
+        time.sleep(0.05)
+    # killed as soon as episode 0 is journaled, i.e. early in episode 1 (no sleep that a fast machine outruns)
     os.killpg(proc.pid, signal.SIGKILL)  # snakemake and its job: nothing gets to clean up
     proc.wait()
     kept = len(list(journal.glob("episode_*.parquet")))

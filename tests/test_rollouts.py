@@ -47,6 +47,23 @@ def test_shard_follows_the_contract(shard, job):
     assert not (shard.parent / (shard.name + ".journal")).exists()
 
 
+def test_a_successful_episode_carries_its_discounted_return(job, tmp_path):
+    """At temperature 0 the stove expert succeeds in ~80 steps: every frame's ``value_mc`` is gamma^(T-1-t)
+    (numpy here), ``success`` and ``T`` are the episode's, and the shard passes its contract check."""
+    import numpy as np
+
+    win = RolloutJob(**{**job.__dict__, "task": "turn_on_the_stove", "episodes_per_block": 1, "max_steps": 150,
+                        "height": 64, "width": 64, "policy_options": {"temperature": 0.0}})
+    out = tmp_path / "win.parquet"
+    run_rollout_shard(win, str(out))
+    check_rollout_table(out)
+    df = pl.read_parquet(out)
+    T = df.height
+    assert df["success"].all() and (df["T"] == T).all() and T < 150
+    assert df["t"].to_list() == list(range(T))
+    assert np.allclose(df["value_mc"].to_numpy(), job.gamma ** (T - 1 - np.arange(T)))
+
+
 def test_same_config_same_table(shard, job, tmp_path):
     again = tmp_path / "again.parquet"
     run_rollout_shard(job, str(again))

@@ -72,9 +72,14 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     setup_logging(args.log)
     out = Path(args.out_dir)
     outputs = {kind: str(out / f"{kind}.{ext}") for kind, ext in PROBE_OUTPUTS.items()}
-    m = run_probe(shard_paths(cfg, "feature_shard", args.results, stage="features", backbone=args.backbone,
-                              layer=args.layer),
-                  shard_paths(cfg, "rollout_shard", args.results), outputs, threads=args.threads,
+    features = shard_paths(cfg, "feature_shard", args.results, stage="features", backbone=args.backbone,
+                           layer=args.layer)
+    rollouts = shard_paths(cfg, "rollout_shard", args.results)
+    missing = [p for p in [*features, *rollouts] if not Path(p).exists()]
+    if missing:
+        raise ConfigError(f"no shard at {missing[0]} ({len(missing)} of {len(features) + len(rollouts)} missing): "
+                          f"run the rollouts and features first (snakemake, or `vlaprobe rollout/features`)")
+    m = run_probe(features, rollouts, outputs, threads=args.threads,
                   info=probe_info(cfg, args.backbone, args.layer),
                   **probe_settings(cfg, args.target, args.split, args.seed))
     print(json.dumps({k: m[k] for k in ("alpha", "r2", "spearman", "rmse", "mae", "n_train", "n_test")}))
@@ -202,6 +207,7 @@ def _cmd_config_docs(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vlaprobe", description=__doc__)
+    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("tasks", help="list the tasks of a LIBERO suite and which have a scripted expert")
@@ -307,12 +313,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; an error is one line on stderr and exit status 2 (``--debug``: the traceback)."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, KeyError, ValueError, RuntimeError) as exc:
+    except (ConfigError, KeyError, ValueError, RuntimeError, OSError, ImportError) as exc:
+        if args.debug:
+            raise
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"vlaprobe: error: {msg}", file=sys.stderr)
+        print(f"vlaprobe: error: {msg}".splitlines()[0], file=sys.stderr)
         return 2
 
 

@@ -1,0 +1,69 @@
+"""The CLI's error paths, in process: every command's bad input is one stderr line naming the culprit and
+exit status 2 (``--debug`` re-raises), and nothing is written."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from vlaprobe.cli import main
+from vlaprobe.hub import ModelNotFoundError
+
+
+@pytest.fixture
+def config(tiny_config, tmp_path):
+    """The tiny config plus two backbones whose models are not on this machine."""
+    cfg = yaml.safe_load(tiny_config.read_text())
+    cfg["backbones"] += [{"name": "dino", "kind": "dinov2", "model": str(tmp_path / "no_dinov2")},
+                         {"name": "smol", "kind": "smolvla", "model": str(tmp_path / "no_smolvla")}]
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return str(path)
+
+
+def one_error(capsys, argv) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vlaprobe: error: "), err
+    return err[0]
+
+
+def test_each_command_names_its_bad_input(config, tmp_path, capsys):
+    out = tmp_path / "out"
+    cases = [
+        (["rollout", "--config", config, "--task", "nope", "--block", "0", "--out", str(out / "r.parquet")],
+         "unknown task 'nope'"),
+        (["rollout", "--config", config, "--task", "turn_on_the_stove", "--block", "9", "--out",
+          str(out / "r.parquet")], "block 9 out of range"),
+        (["probe", "--config", config, "--backbone", "proprio", "--layer", "features", "--target", "value_mc",
+          "--split", "demo", "--seed", "0", "--results", str(tmp_path / "no_results"), "--out-dir", str(out)],
+         f"no shard at {tmp_path / 'no_results'}"),
+        (["online", "--config", config, "--family", "tiny", "--server", "s1", "--task", "turn_on_the_stove",
+          "--strategy", "value", "--out", str(out / "o.parquet")], "pass --probe"),
+        (["check-rollouts", str(tmp_path / "absent.parquet")], "absent.parquet"),
+        (["rescue", "--config", config, "--task", "nope", "--out", str(out / "r.csv")], "unknown task 'nope'"),
+        (["calibrate", "--config", config, "--task", "nope", "--out", str(out / "c.csv")], "unknown task 'nope'"),
+        (["regime", "--config", config, "--family", "nope", "--out", str(out / "g.csv")], "no online family 'nope'"),
+        (["check-config", "--config", str(tmp_path / "absent.yaml")], "absent.yaml"),
+    ]
+    for argv, culprit in cases:
+        assert culprit in one_error(capsys, argv), argv
+    assert not out.exists()
+
+
+def test_missing_models_and_extras_are_one_line(config, rollout, tmp_path, capsys):
+    """A model that is not on this machine and a VLA without the `vla` extra: a message, not a traceback."""
+    out = tmp_path / "feats"
+    msg = one_error(capsys, ["features", "--config", config, "--backbone", "dino", "--rollout", str(rollout),
+                             "--out-dir", str(out)])
+    assert "no_dinov2" in msg and "does not exist" in msg
+    try:
+        import lerobot  # noqa: F401
+    except ImportError:
+        msg = one_error(capsys, ["features", "--config", config, "--backbone", "smol", "--rollout", str(rollout),
+                                 "--out-dir", str(out)])
+        assert "LeRobot" in msg and "vla" in msg
+    assert not out.exists() or not any(out.iterdir())
+    with pytest.raises(ModelNotFoundError):
+        main(["--debug", "features", "--config", config, "--backbone", "dino", "--rollout", str(rollout),
+              "--out-dir", str(out)])
