@@ -244,6 +244,24 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
     assert table.height == 1 and row["K"] == 3
     assert not row["greedy_success"] and row["replan"] == 0 and len(row["outcomes"]) == 3
     assert row["rescued"] == sum(row["outcomes"]) and row["phase"] == "tilt_and_approach"
+    # Each branch's outcome from a fresh episode (no snapshot, no saved state): candidate k's prefix, then
+    # the policy's own greedy decoding to the cap.
+    from vlaprobe.episodes import start_episode
+    from vlaprobe.online.strategies import sample_candidates
+    from vlaprobe.sim import make_env
+
+    env = make_env("libero_goal", "open_the_middle_drawer_of_the_cabinet", cameras=(), max_steps=120)
+    fresh = []
+    for k in range(3):
+        pol = make_policy("scripted_expert", "open_the_middle_drawer_of_the_cabinet", temperature=1.0,
+                          perception_temperature=12.0)
+        obs, ep_seed, _ = start_episode(env, pol, "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0, 0)
+        obs, _, ok, done = env.run_prefix(sample_candidates(pol, obs, ep_seed, 0, 3, 5)[k])
+        while not (ok or done):
+            obs, _, ok, done = env.run_prefix(pol.greedy_chunk(obs)[:5])
+        fresh.append(ok)
+    env.close()
+    assert row["outcomes"] == fresh
     again = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
                          max_steps=120, temperature=1.0, perception_temperature=12.0)
     assert again.equals(table)
