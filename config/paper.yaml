@@ -142,6 +142,7 @@ online:
       strategies: [random, value]
       episodes_per_server: 50
       servers: {s1: 10101}
+      shares_servers_with: [k8]  # the K sweep runs both K on the same units
       K: 32
       h: 5
     - name: temp03
@@ -157,6 +158,7 @@ online:
       strategies: [random, value]
       episodes_per_server: 20
       servers: {s1: 20202}
+      shares_servers_with: [temp03]  # the temperature sweep runs both temperatures on the same units
       K: 16
       h: 5
       temperature: 0.7

@@ -42,6 +42,12 @@ def test_defaults_fill_in(cfg):
         (lambda c: c["sim"].update(render_backend="vulkan"), "sim.render_backend: 'vulkan' is not one of"),
         (lambda c: c["rollouts"].update(seeds=3), "Additional properties are not allowed ('seeds'"),
         (lambda c: c.update(policy={"name": "pi0"}), "unknown policy 'pi0'"),
+        (lambda c: c["online"]["families"][0].update(servers={"s1": 1111, "s2": 1111}),
+         "'s1' and 's2' have the same seed 1111"),
+        (lambda c: c["online"]["families"][0].update(servers={"s-1": 1111}), "'s-1' does not match"),
+        (lambda c: c["online"]["families"].append({**c["online"]["families"][0], "name": "again"}),
+         "seed 1111 is also family 'tiny''s server 's1'; reuse on purpose with shares_servers_with: [tiny]"),
+        (lambda c: c["online"]["families"][0].update(shares_servers_with=["nope"]), "unknown family 'nope'"),
     ],
 )
 def test_bad_configs_are_rejected_with_a_clear_message(cfg, mutate, message):
@@ -170,3 +176,25 @@ def test_paper_config_refuses_what_a_vla_cannot_take(root, mutate, message):
     mutate(cfg)
     with pytest.raises(ConfigError, match=message):
         validate_config(cfg)
+
+
+def test_config_files_with_duplicate_keys_or_bad_yaml_are_refused(tiny_config, tmp_path, cfg):
+    """PyYAML keeps the last of two equal keys silently: the loader refuses them, naming file and lines; a
+    syntax error names its line; a sweep may reuse another family's seeds when it says so."""
+    text = tiny_config.read_text()
+    dup = tmp_path / "dup.yaml"
+    dup.write_text(text + "\ntasks: [turn_on_the_stove]\n")
+    with pytest.raises(ConfigError, match=r"dup.yaml: line \d+: key 'tasks' given twice in one mapping \(first on line \d+\)"):
+        load_config(dup)
+    nested = tmp_path / "nested.yaml"
+    nested.write_text(text.replace("servers: {s1: 1111, s2: 2222}", "servers: {s1: 1111, s1: 2222}"))
+    with pytest.raises(ConfigError, match="key 's1' given twice"):
+        load_config(nested)
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("suite: libero_goal\ntasks: [a, b\n")
+    with pytest.raises(ConfigError, match=r"broken.yaml: not valid YAML \(line 3"):
+        load_config(broken)
+    sweep = copy.deepcopy(cfg)
+    sweep["online"]["families"].append({**cfg["online"]["families"][0], "name": "k4", "K": 4,
+                                        "shares_servers_with": ["tiny"]})
+    validate_config(sweep)

@@ -237,6 +237,11 @@ def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
     assert np.allclose((per["wilson_lo"], per["wilson_hi"]), proportion_confint(int(v.sum()), 90, method="wilson"))
     compute = tables["compute"].filter(pl.col("task") == "all").row(0, named=True)
     assert np.isclose(compute["extra_min_per_extra_success"], (90 * 20.0 - 90 * 10.0) / (v.sum() - r.sum()) / 60)
+    # two servers with one seed: their units are the same episodes, not independent ones
+    twin = df.with_columns(pl.when(pl.col("server") == "s1").then(pl.col("episode_seed") - 1)
+                           .otherwise(pl.col("episode_seed")).alias("episode_seed"))
+    with pytest.raises(MergeError, match="share episode seed"):
+        check_pairing(twin)
     for col in ("K", "h"):  # a unit whose strategies ran different K or h is no paired unit
         bad = df.with_columns(pl.when((pl.col("strategy") == "value") & (pl.col("episode_index") == 2))
                               .then(pl.col(col) * 2).otherwise(pl.col(col)).alias(col))

@@ -105,6 +105,10 @@ def test_bad_config_fails_at_parse_time(root, tiny_config, tmp_path):
     res = smk(root, tmp_path, "-n", "--cores", "1", "--configfile", str(bad), check=False)
     assert res.returncode != 0
     assert "unknown task 'turn_on_the_oven'" in res.stdout + res.stderr
+    dup = tmp_path / "dup.yaml"  # Snakemake's own YAML reading would keep the second `tasks:` silently
+    dup.write_text(tiny_config.read_text() + "\ntasks: [turn_on_the_stove]\n")
+    res = smk(root, tmp_path, "-n", "--cores", "1", "--configfile", str(dup), check=False)
+    assert res.returncode != 0 and "key 'tasks' given twice" in res.stdout + res.stderr
 
 
 def test_lint_is_clean(root, tmp_path):

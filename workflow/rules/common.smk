@@ -11,6 +11,7 @@ from vlaprobe.config import (
     conda_env,
     diagnostic_params,
     goal_swap_backbones,
+    load_yaml,
     online_env,
     online_gpus,
     online_params,
@@ -33,6 +34,8 @@ from vlaprobe.online.strategies import needs_probe
 from vlaprobe.report import config_facts
 
 try:
+    for _configfile in workflow.configfiles:  # Snakemake's YAML keeps the last of duplicated keys: refuse them
+        load_yaml(_configfile)
     config.update(validate_config(config))
 except ConfigError as exc:
     raise WorkflowError(str(exc))

@@ -9,11 +9,11 @@ Modules: ``schema`` (loading, defaults, ``ConfigError``), ``checks`` (``validate
 
 from __future__ import annotations
 
-from .schema import ConfigError, SCHEMA_PATH, apply_schema, load_schema
+from .schema import ConfigError, SCHEMA_PATH, apply_schema, load_schema, load_yaml
 from .selection import FAMILY_POLICY_KEYS, backbone_batch_size, backbone_entry, backbone_layers, canonical, family_policy, family_task_policy, goal_swap_backbones, online_probe, policy_options, primary_probe, probe_backbones, probe_data_mismatches, probe_info, probe_settings, rollout_policy_options, suite_instructions, tasks_of
 from .checks import check_config, check_online, check_policy, load_config, validate_config
 from .jobs import diagnostic_params, online_params, rollout_params
 from .paths import PROBE_OUTPUTS, RESULTS, result, shard_paths
 from .resources import HEAVY_JOB, LIGHT_JOB, backbone_gpu_counts, backbone_gpus, backbone_resources, backbone_thread_counts, conda_env, is_vla, online_env, online_gpus, online_mem_mb, policy_gpus, policy_mem_mb
 
-__all__ = ["ConfigError", "FAMILY_POLICY_KEYS", "HEAVY_JOB", "LIGHT_JOB", "PROBE_OUTPUTS", "RESULTS", "SCHEMA_PATH", "apply_schema", "backbone_batch_size", "backbone_entry", "backbone_gpu_counts", "backbone_gpus", "backbone_layers", "backbone_resources", "backbone_thread_counts", "canonical", "check_config", "check_online", "check_policy", "conda_env", "diagnostic_params", "family_policy", "family_task_policy", "goal_swap_backbones", "is_vla", "load_config", "load_schema", "online_env", "online_gpus", "online_params", "online_mem_mb", "online_probe", "policy_gpus", "policy_mem_mb", "policy_options", "primary_probe", "probe_backbones", "probe_data_mismatches", "probe_info", "probe_settings", "result", "rollout_params", "rollout_policy_options", "shard_paths", "suite_instructions", "tasks_of", "validate_config"]
+__all__ = ["ConfigError", "FAMILY_POLICY_KEYS", "HEAVY_JOB", "LIGHT_JOB", "PROBE_OUTPUTS", "RESULTS", "SCHEMA_PATH", "apply_schema", "backbone_batch_size", "backbone_entry", "backbone_gpu_counts", "backbone_gpus", "backbone_layers", "backbone_resources", "backbone_thread_counts", "canonical", "check_config", "check_online", "check_policy", "conda_env", "diagnostic_params", "family_policy", "family_task_policy", "goal_swap_backbones", "is_vla", "load_config", "load_schema", "load_yaml", "online_env", "online_gpus", "online_params", "online_mem_mb", "online_probe", "policy_gpus", "policy_mem_mb", "policy_options", "primary_probe", "probe_backbones", "probe_data_mismatches", "probe_info", "probe_settings", "result", "rollout_params", "rollout_policy_options", "shard_paths", "suite_instructions", "tasks_of", "validate_config"]

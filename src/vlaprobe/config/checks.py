@@ -5,9 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
-
-from .schema import ConfigError, apply_schema, load_schema
+from .schema import ConfigError, apply_schema, load_schema, load_yaml
 from .selection import FAMILY_POLICY_KEYS, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
 
 
@@ -99,6 +97,32 @@ def check_policy(cfg: dict) -> None:
             _check_cameras(f"backbones[{b['name']}]", list(b.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
 
 
+def check_server_seeds(families: list[dict]) -> None:
+    """Two servers with one seed run identical episodes that the merge would count as independent units:
+    refused within a family, and across families unless one lists the other in ``shares_servers_with``."""
+    names = {f["name"] for f in families}
+    owner: dict[int, tuple[str, str]] = {}
+    for fam in families:
+        where = f"online.families[{fam['name']}]"
+        unknown = [n for n in fam.get("shares_servers_with", []) if n not in names]
+        if unknown:
+            raise ConfigError(f"{where}.shares_servers_with: unknown family {unknown[0]!r}")
+        mine: dict[int, str] = {}
+        for server, seed in fam["servers"].items():
+            if seed in mine:
+                raise ConfigError(f"{where}.servers: {mine[seed]!r} and {server!r} have the same seed {seed}: they "
+                                  f"would run identical episodes, counted as independent units")
+            mine[seed] = server
+            if seed in owner and owner[seed][0] != fam["name"]:
+                other, other_server = owner[seed]
+                shared = fam["name"] in next(f for f in families if f["name"] == other).get("shares_servers_with", []) \
+                    or other in fam.get("shares_servers_with", [])
+                if not shared:
+                    raise ConfigError(f"{where}.servers.{server}: seed {seed} is also family {other!r}'s server "
+                                      f"{other_server!r}; reuse on purpose with shares_servers_with: [{other}]")
+            owner.setdefault(seed, (fam["name"], server))
+
+
 def check_online(cfg: dict) -> None:
     from ..policies import policy_option_names
     from ..sim import list_tasks
@@ -127,6 +151,7 @@ def check_online(cfg: dict) -> None:
 
                 if task not in expert_tasks():
                     raise ConfigError(f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}")
+    check_server_seeds(cfg["online"]["families"])
     unknown = [f for f in cfg["online"]["diagnostic"]["families"] if f not in names]
     if unknown:
         raise ConfigError(f"online.diagnostic.families: unknown family {unknown[0]!r}; configured: {names}")
@@ -152,7 +177,4 @@ def validate_config(config: dict, schema: dict | None = None) -> dict:
 
 
 def load_config(path: str | Path) -> dict:
-    p = Path(path)
-    if not p.exists():
-        raise ConfigError(f"config file not found: {p}")
-    return validate_config(yaml.safe_load(p.read_text()) or {})
+    return validate_config(load_yaml(path))

@@ -236,9 +236,15 @@ properties:
             episodes_per_server: {type: integer, minimum: 1, default: 1}
             servers:
               type: object
-              description: "Server name -> server seed (the paper: 1111/2222/3333)."
+              description: "Server name (letters, digits, _) -> server seed (the paper: 1111/2222/3333); seeds distinct within the family and from other families' unless shared on purpose (shares_servers_with)."
               minProperties: 1
+              propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
               additionalProperties: {type: integer, minimum: 0}
+            shares_servers_with:
+              type: array
+              items: {type: string}
+              default: []
+              description: "Families whose server seeds this family reuses on purpose (a K or temperature sweep run on the same units)."
             K: {type: integer, minimum: 1, default: 16}
             h: {type: integer, minimum: 1, default: 5}
             temperature: {type: number, minimum: 0, description: "Policy temperature of this family (else the policy temperature)."}

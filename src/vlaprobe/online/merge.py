@@ -2,8 +2,8 @@
 contrasts (exact McNemar, paired bootstrap, Fisher). The tables built from them live in ``vlaprobe.tables``.
 
 Paired units are (family, server, task, episode_index). The merge refuses duplicated units, units
-missing from one strategy, and units whose episode seeds, K or h differ across strategies: a paired
-statistic on unpaired data would be silently wrong.
+missing from one strategy, two units with one episode seed (identical episodes), and units whose episode
+seeds, K or h differ across strategies: a paired statistic on unpaired data would be silently wrong.
 """
 
 from __future__ import annotations
@@ -44,6 +44,12 @@ def check_pairing(df: pl.DataFrame) -> None:
                 missing = sorted(ref - u)[:5]
                 raise MergeError(f"family {family!r}, task {task!r}: strategy {s!r} lacks paired units "
                                  f"(server, episode) {missing}")
+    twins = (df.group_by("family", "task", "strategy", "episode_seed")
+             .agg(pl.struct("server", "episode_index").unique().alias("units")).filter(pl.col("units").list.len() > 1))
+    if twins.height:
+        r = twins.row(0, named=True)
+        raise MergeError(f"family {r['family']!r}, task {r['task']!r}: paired units {r['units'][:2]} share episode "
+                         f"seed {r['episode_seed']}: identical episodes are not independent units (servers with one seed?)")
     for col, what in (("episode_seed", "episode seeds"), ("K", "candidate counts K"), ("h", "prefix lengths h")):
         bad = df.group_by(UNIT).agg(pl.col(col).n_unique().alias("n")).filter(pl.col("n") > 1)
         if bad.height:
