@@ -34,7 +34,11 @@ from vlaprobe.online.strategies import needs_probe
 from vlaprobe.report import config_facts
 
 try:
-    for _configfile in workflow.configfiles:  # Snakemake's YAML keeps the last of duplicated keys: refuse them
+    for (
+        _configfile
+    ) in (
+        workflow.configfiles
+    ):  # Snakemake's YAML keeps the last of duplicated keys: refuse them
         load_yaml(_configfile)
     config.update(validate_config(config))
 except ConfigError as exc:
