@@ -34,11 +34,8 @@ from vlaprobe.online.strategies import needs_probe
 from vlaprobe.report import config_facts
 
 try:
-    for (
-        _configfile
-    ) in (
-        workflow.configfiles
-    ):  # Snakemake's YAML keeps the last of duplicated keys: refuse them
+    # Snakemake's own YAML reading keeps the last of duplicated keys: refuse them.
+    for _configfile in workflow.configfiles:
         load_yaml(_configfile)
     config.update(validate_config(config))
 except ConfigError as exc:
