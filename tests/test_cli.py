@@ -67,3 +67,19 @@ def test_missing_models_and_extras_are_one_line(config, rollout, tmp_path, capsy
     with pytest.raises(ModelNotFoundError):
         main(["--debug", "features", "--config", config, "--backbone", "dino", "--rollout", str(rollout),
               "--out-dir", str(out)])
+
+
+def test_results_are_not_replaced_without_force(config, tmp_path, capsys):
+    """A command whose output exists stops before any work unless --force; the file is untouched."""
+    probe_dir = tmp_path / "probe"
+    probe_dir.mkdir()
+    (probe_dir / "metrics.json").write_text("{}")
+    argv = ["probe", "--config", config, "--backbone", "proprio", "--layer", "features", "--target", "value_mc",
+            "--split", "demo", "--seed", "0", "--results", str(tmp_path / "no_results"), "--out-dir", str(probe_dir)]
+    assert "metrics.json exists" in one_error(capsys, argv) and "--force" in one_error(capsys, argv)
+    assert "no shard at" in one_error(capsys, [*argv, "--force"])  # past the check, to the missing inputs
+    regime_out = tmp_path / "regime.csv"
+    (tmp_path / "regime_summary.csv").write_text("x")
+    assert "regime_summary.csv exists" in one_error(
+        capsys, ["regime", "--config", config, "--family", "tiny", "--units", "1", "--out", str(regime_out)])
+    assert (probe_dir / "metrics.json").read_text() == "{}" and not regime_out.exists()

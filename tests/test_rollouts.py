@@ -94,14 +94,24 @@ def test_killed_job_resumes_without_loss_or_duplicates(shard, job, tmp_path, mon
     assert without_timing(out).equals(without_timing(shard))
 
 
-def test_journal_of_other_settings_is_not_resumed(job, tmp_path):
+def test_journal_of_other_settings_is_refused_not_deleted(job, tmp_path):
+    """Another configuration's finished episodes are neither resumed nor deleted: the run stops at once,
+    saying how to clear them; a second writer of the same output is refused while the first holds it."""
+    from vlaprobe.journal import EpisodeJournal, JournalError
+
     out = tmp_path / "x.parquet"
     journal = tmp_path / "x.parquet.journal"
     journal.mkdir()
     (journal / "fingerprint.json").write_text('{"fingerprint": "someone-else"}')
     pq.write_table(pa.table({"a": [1]}), journal / "episode_000000.parquet")
-    run_rollout_shard(job, str(out))
-    check_rollout_table(out)
+    with pytest.raises(JournalError, match=f"rm -r {journal}"):
+        run_rollout_shard(job, str(out))
+    assert (journal / "episode_000000.parquet").exists() and not out.exists()
+    first = EpisodeJournal(tmp_path / "y.parquet", "abc")
+    with pytest.raises(JournalError, match="another run is writing"):
+        EpisodeJournal(tmp_path / "y.parquet", "abc")
+    first.finalize(pa.schema([("a", pa.int64())]))
+    EpisodeJournal(tmp_path / "y.parquet", "abc")  # the lock went with the finished journal
 
 
 def test_contract_check_catches_broken_tables(shard):

@@ -309,13 +309,43 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("check-rollouts", help="check rollout shards against the frame-table contract")
     s.add_argument("paths", nargs="+")
     s.set_defaults(func=_cmd_check_rollouts)
+    for name in WRITES_RESULTS:
+        sub.choices[name].add_argument("--force", action="store_true", help="replace outputs that already exist")
     return p
+
+
+# Commands whose outputs are results: they refuse to replace existing ones unless --force.
+WRITES_RESULTS = ("rollout", "features", "probe", "online", "calibrate", "rescue", "regime")
+
+
+def _existing_outputs(args: argparse.Namespace) -> list[str]:
+    """The files this command would replace."""
+    from pathlib import Path
+
+    if args.command not in WRITES_RESULTS or args.force:
+        return []
+    paths = [Path(args.out)] if getattr(args, "out", None) else []
+    if args.command == "online":
+        paths.append(Path(args.out.replace(".parquet", "") + ".replans.parquet"))
+    if args.command == "regime":
+        paths.append(Path(str(Path(args.out).with_suffix("")) + "_summary.csv"))
+    if args.command == "features":
+        paths += sorted(Path(args.out_dir).glob("*.parquet"))
+    if args.command == "probe":
+        from .config import PROBE_OUTPUTS
+
+        paths += [Path(args.out_dir) / f"{kind}.{ext}" for kind, ext in PROBE_OUTPUTS.items()]
+    return [str(p) for p in paths if p.exists()]
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; an error is one line on stderr and exit status 2 (``--debug``: the traceback)."""
     args = build_parser().parse_args(argv)
     try:
+        existing = _existing_outputs(args)
+        if existing:
+            raise ConfigError(f"{existing[0]} exists ({len(existing)} output(s) would be replaced); pass --force "
+                              f"to replace them")
         return args.func(args)
     except (ConfigError, KeyError, ValueError, RuntimeError, OSError, ImportError) as exc:
         if args.debug:
