@@ -83,7 +83,7 @@ def test_profiles_leave_machine_settings_to_the_run(root):
 
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.
 LAYERS = [
-    {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "journal", "logs", "stats"},
+    {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "parquet", "journal", "logs", "stats"},
     {"sim"}, {"vla"}, {"policies"}, {"episodes"}, {"rollouts"}, {"backbones"}, {"features"}, {"probes"},
     {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"report"}, {"config"}, {"cli"},
 ]

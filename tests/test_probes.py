@@ -17,6 +17,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
 from vlaprobe.features import feature_table
+from vlaprobe.contracts import ROLLOUT_COLUMNS, ContractError
 from vlaprobe.probes import (DEFAULT_ALPHAS, ProbeInputError, RidgeProbe, group_folds, load_probe,
                              load_probe_data, probe_metrics, run_probe, split_groups, held_out_mask)
 
@@ -141,7 +142,8 @@ def write_shards(tmp_path, frames: pl.DataFrame, X: np.ndarray, tag="f"):
         idx = np.flatnonzero(frames["task"].to_numpy() == task)
         part = frames[idx.tolist()]
         roll, feat = tmp_path / f"roll{k}.parquet", tmp_path / f"{tag}{k}.parquet"
-        part.write_parquet(roll)
+        arrow = part.to_arrow()  # in the rollout contract's types: the probe stage checks them
+        pq.write_table(arrow.cast(pa.schema([pa.field(c, ROLLOUT_COLUMNS[c]) for c in arrow.column_names])), roll)
         table = feature_table(part["episode_id"].to_arrow(), part["t"].to_arrow(), X[idx])
         pq.write_table(table.replace_schema_metadata({"vlaprobe.dim": str(X.shape[1])}), feat)
         feats.append(str(feat))
@@ -183,7 +185,13 @@ def test_probe_job_refuses_misaligned_shards_and_nan(tmp_path):
     with pytest.raises(ProbeInputError, match=f"{feats[0]}: features contain NaN"):
         load_probe_data(feats, rolls)
     outs = {k: str(tmp_path / f"o.{k}") for k in ("probe", "metrics", "predictions")}
-    constant = frames.with_columns(pl.lit(0.0).alias("value_mc"))
+    # a shard whose labels break the contract (value 1 on a failed episode) is refused naming file, column, row
+    bad = frames.with_columns(pl.when((pl.col("success").not_()) & (pl.col("t") == 3)).then(1.0)
+                              .otherwise(pl.col("value_mc")).alias("value_mc"))
+    feats, rolls = write_shards(tmp_path, bad, np.nan_to_num(X, posinf=0.0), tag="b")
+    with pytest.raises(ContractError, match=r"roll0.parquet: column 'value_mc', row \d+ \(episode s/task0/000001, t = 3\)"):
+        load_probe_data(feats, rolls)
+    constant = frames.with_columns(pl.lit(False).alias("success"), pl.lit(0.0).alias("value_mc"))
     feats, rolls = write_shards(tmp_path, constant, np.nan_to_num(X, posinf=0.0), tag="c")
     with pytest.raises(ProbeInputError, match=r"probe x/y \(value_mc, demo split, seed 0\): the target is constant"):
         run_probe(feats, rolls, outs, cv=2, info={"backbone": "x", "layer": "y"})

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
+
+from . import parquet
 
 # The rollout frame table: one row per frame t = 0..T-1 of an episode of length T.
 ROLLOUT_COLUMNS: dict[str, pa.DataType] = {
@@ -50,54 +51,80 @@ def rollout_schema(extra_cameras: tuple[str, ...] = ()) -> pa.Schema:
     return pa.schema([pa.field(k, v) for k, v in cols.items()])
 
 
-def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None) -> pa.Table:
+LABEL_COLUMNS = ("episode_id", "t", "T", "success", "value_mc", "progress", "time_to_go")  # what the labels need
+
+
+def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None,
+                        columns: tuple[str, ...] | None = None) -> pa.Table:
     """Check columns, types and per-episode invariants of a rollout table; returns the table.
 
-    Invariants: t runs 0..T-1 within each episode, T and success are constant per episode, and
-    value_mc, progress and time_to_go follow their definitions (gamma from the file metadata if not given).
+    Invariants: (episode_id, t) unique, t runs 0..T-1 within each episode, T and success are constant per
+    episode, and value_mc, progress and time_to_go follow their definitions (gamma from the file metadata
+    if not given). ``columns`` limits the check (and a file's read) to those columns, e.g.
+    ``LABEL_COLUMNS`` for a stage that reads the labels only. Errors name the file, column and first bad row.
     """
+    where = "rollout table"
     if not isinstance(table, pa.Table):
         path = Path(table)
         if not path.exists():
             raise ContractError(f"no rollout table at {path}")
-        table = pq.read_table(path)
+        where = str(path)
+        present = set(parquet.schema(path).names)  # a missing column is a contract problem, reported below
+        table = parquet.read_table(path, columns=None if columns is None else [c for c in columns if c in present])
+    expected = {k: v for k, v in ROLLOUT_COLUMNS.items() if columns is None or k in columns}
     problems = []
-    for name, typ in ROLLOUT_COLUMNS.items():
+    for name, typ in expected.items():
         if name not in table.column_names:
             problems.append(f"missing column {name!r}")
         elif not table.schema.field(name).type.equals(typ):
             problems.append(f"column {name!r} has type {table.schema.field(name).type}, expected {typ}")
     if problems:
-        raise ContractError("rollout table breaks the contract: " + "; ".join(problems))
+        raise ContractError(f"{where} breaks the rollout contract: " + "; ".join(problems))
+    if not {"episode_id", "t", "T"} <= set(expected):
+        return table
     if gamma is None:
         meta = table.schema.metadata or {}
         gamma = float(meta.get(b"vlaprobe.gamma", b"0.99"))
     ids = table.column("episode_id").to_numpy(zero_copy_only=False)
     t = table.column("t").to_numpy()
     T = table.column("T").to_numpy()
-    success = table.column("success").to_numpy(zero_copy_only=False)
-    value = table.column("value_mc").to_numpy()
+    has = set(expected)
+    success = table.column("success").to_numpy(zero_copy_only=False) if "success" in has else None
+    value = table.column("value_mc").to_numpy() if "value_mc" in has and success is not None else None
     for eid in np.unique(ids):
         rows = np.flatnonzero(ids == eid)
         n = len(rows)
-        if not np.array_equal(np.sort(t[rows]), np.arange(n)) or np.any(T[rows] != n):
-            raise ContractError(f"episode {eid}: frames must be t = 0..T-1 with T = {n}")
-        if len(set(success[rows].tolist())) != 1:
-            raise ContractError(f"episode {eid}: success must be constant within an episode")
-        tt = t[rows].astype(np.float64)
-        expect = gamma ** (n - 1 - tt) if success[rows][0] else np.zeros(n)
-        if not np.allclose(value[rows], expect, rtol=1e-12, atol=0):
-            raise ContractError(f"episode {eid}: value_mc is not gamma**(T-1-t) (gamma={gamma}) / 0")
+        order = np.sort(t[rows])
+        if not np.array_equal(order, np.arange(n)) or np.any(T[rows] != n):
+            dup = order[np.flatnonzero(np.diff(order) == 0)]
+            gap = np.flatnonzero(order != np.arange(n))
+            what = (f"t = {int(dup[0])} appears twice" if len(dup) else f"t = {int(order[gap[0]])} where "
+                    f"{int(gap[0])} belongs" if len(gap) else f"T is not {n} (its frame count)")
+            raise ContractError(f"{where}: episode {eid}: frames must be t = 0..T-1 once each ({what}; "
+                                f"first row {int(rows[0])})")
+        if success is not None and len(set(success[rows].tolist())) != 1:
+            raise ContractError(f"{where}: episode {eid}: column 'success' must be constant within an episode")
+        if value is not None:
+            tt = t[rows].astype(np.float64)
+            expect = gamma ** (n - 1 - tt) if success[rows][0] else np.zeros(n)
+            bad = np.flatnonzero(~np.isclose(value[rows], expect, rtol=1e-12, atol=0))
+            if len(bad):
+                k = rows[bad[0]]
+                raise ContractError(f"{where}: column 'value_mc', row {int(k)} (episode {eid}, t = {int(t[k])}): "
+                                    f"{value[k]!r}, expected {expect[bad[0]]!r} (gamma**(T-1-t) on success, 0 on "
+                                    f"failure; gamma={gamma}, success={bool(success[rows][0])})")
     for name, expect in (("progress", t / np.maximum(T, 1)), ("time_to_go", (T - t) / np.maximum(T, 1))):
-        if not np.allclose(table.column(name).to_numpy(), expect, rtol=1e-12, atol=0):
-            raise ContractError(f"column {name!r} does not follow its definition")
+        if name in has:
+            bad = np.flatnonzero(~np.isclose(table.column(name).to_numpy(), expect, rtol=1e-12, atol=0))
+            if len(bad):
+                raise ContractError(f"{where}: column {name!r}, row {int(bad[0])}: does not follow its definition")
     return table
 
 
 def check_feature_shard(feature: str | Path, rollout: str | Path) -> pa.Table:
     """A feature shard has the rollout's (episode_id, t) rows in order, finite float32 features of the
     dimension its metadata states, and backbone/layer/dim metadata; returns the feature table."""
-    table = pq.read_table(feature)
+    table = parquet.read_table(feature)
     meta = table.schema.metadata or {}
     for key in (b"vlaprobe.backbone", b"vlaprobe.layer", b"vlaprobe.dim"):
         if key not in meta:
@@ -106,7 +133,7 @@ def check_feature_shard(feature: str | Path, rollout: str | Path) -> pa.Table:
     dim = int(meta[b"vlaprobe.dim"])
     if not (isinstance(typ, pa.FixedSizeListType) and typ.list_size == dim and typ.value_type == pa.float32()):
         raise ContractError(f"{feature}: 'feature' must be fixed_size_list<float32>[{dim}], got {typ}")
-    ref = pq.read_table(rollout, columns=["episode_id", "t"])
+    ref = parquet.read_table(rollout, columns=["episode_id", "t"])
     if not (table.column("episode_id").equals(ref.column("episode_id")) and table.column("t").equals(ref.column("t"))):
         raise ContractError(f"{feature}: rows are not the rollout shard's (episode_id, t) rows in order")
     values = table.column("feature").combine_chunks().flatten().to_numpy()

@@ -21,10 +21,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__
-from . import seeds
+from . import __version__, parquet, seeds
 from .backbones import make_backbone, takes_instruction
 from .atomic import atomic_outputs
+from .contracts import LABEL_COLUMNS, ContractError, check_rollout_table
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,10 @@ def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threa
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
-    src = pq.ParquetFile(rollout)
+    check_rollout_table(rollout, columns=LABEL_COLUMNS)  # the frames' keys and labels, before any work
+    src = parquet.open_file(rollout)
+    if src.metadata.num_rows == 0:
+        raise ContractError(f"{rollout}: empty rollout shard (0 frames)")
     return bb, src, src.metadata.num_rows
 
 
@@ -82,7 +85,8 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
     writers: dict[str, pq.ParquetWriter] = {}
     done, t_model, t0 = 0, 0.0, time.perf_counter()
     with atomic_outputs(outputs) as tmps:
-        for batch in src.iter_batches(batch_size=batch_size, columns=["episode_id", "t", *bb.columns]):
+        for batch in parquet.iter_batches(src, rollout, batch_size=batch_size,
+                                          columns=["episode_id", "t", *bb.columns]):
             frames = pa.Table.from_batches([batch]).replace_schema_metadata(src.schema_arrow.metadata)
             t1 = time.perf_counter()
             feats = bb.extract(frames)
@@ -93,8 +97,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                                       frames.column("t").combine_chunks(), x)
                 if layer not in writers:
                     meta = _metadata(bb, layer, x.shape[1], n_rows, **_layout(bb, layer, src))
-                    writers[layer] = pq.ParquetWriter(tmps[layer], table.schema.with_metadata(meta),
-                                                      compression="zstd")
+                    writers[layer] = parquet.writer(tmps[layer], table.schema.with_metadata(meta))
                 writers[layer].write_table(table)
             done += frames.num_rows
             log.info("%s: %d/%d frames (%.0f frames/s)", bb.spec.name, done, n_rows,
@@ -123,7 +126,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
     """
     bb, src, n_rows = _open(backbone, rollout, outputs, threads)
-    head = pq.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()
+    head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()
     if not head:
         raise ValueError(f"{rollout}: empty rollout shard")
     task, block = head[0]["task"], int(head[0]["block"])
@@ -132,7 +135,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     rows = goal_swap_rows(n_rows, frames, seed, task, block)
     cols = list(dict.fromkeys(["episode_id", "t", "task", "instruction", *bb.columns]))
     picked, start = [], 0
-    for batch in src.iter_batches(batch_size=256, columns=cols):
+    for batch in parquet.iter_batches(src, rollout, batch_size=256, columns=cols):
         local = rows[(rows >= start) & (rows < start + batch.num_rows)] - start
         if len(local):
             picked.append(pa.Table.from_batches([batch]).take(pa.array(local)))
@@ -165,7 +168,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
             meta = _metadata(bb, layer, dim, n_rows, **{
                 "vlaprobe.goal_swap.frames": str(len(rows)), "vlaprobe.goal_swap.seed": str(seed),
                 "vlaprobe.goal_swap.takes_instruction": json.dumps(takes_instruction(bb))})
-            pq.write_table(table.replace_schema_metadata(meta), tmps[layer], compression="zstd")
+            parquet.write_table(table.replace_schema_metadata(meta), tmps[layer])
     wall = time.perf_counter() - t0
     log.info("%s goal swap: %d frames x %d swaps in %.1f s", bb.spec.name, len(rows), len(swaps), wall)
     return {"frames": int(len(rows)), "swaps": len(swaps), "wall_s": wall}

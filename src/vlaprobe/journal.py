@@ -16,14 +16,14 @@ from pathlib import Path
 from typing import Iterator
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from . import parquet
 from .atomic import atomic_outputs
 
 
 def _atomic_write(table: pa.Table, path: Path) -> None:
     with atomic_outputs({"out": path}) as tmp:
-        pq.write_table(table, tmp["out"], compression="zstd")
+        parquet.write_table(table, tmp["out"])
 
 
 class JournalError(RuntimeError):
@@ -80,14 +80,14 @@ class EpisodeJournal:
 
     def tables(self) -> Iterator[pa.Table]:
         for i in sorted(self.done()):
-            yield pq.read_table(self._path(i))
+            yield parquet.read_table(self._path(i))
 
     def finalize(self, schema: pa.Schema) -> int:
         """Write all journaled episodes, in index order, to the output; returns the number of rows."""
         self.output.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.output.with_name(f".{self.output.name}.tmp-{os.getpid()}")
         rows = 0
-        with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
+        with parquet.writer(tmp, schema) as writer:
             for table in self.tables():
                 writer.write_table(table.cast(schema), row_group_size=max(table.num_rows, 1))
                 rows += table.num_rows

@@ -14,8 +14,9 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .. import __version__
+from .. import __version__, parquet
 from ..atomic import atomic_outputs
+from ..contracts import check_rollout_table
 from ..targets import target_values
 from .metrics import probe_metrics
 from .ridge import ProbeInputError, RidgeProbe
@@ -43,8 +44,8 @@ def load_probe_data(features: list[str], rollouts: list[str]) -> tuple[np.ndarra
     X = np.empty((sum(rows), d), dtype=np.float32)
     frames, at = [], 0
     for feat, roll, n in zip(features, rollouts, rows):
-        meta = pl.read_parquet(roll, columns=FRAME_COLUMNS)
-        table = pq.read_table(feat, columns=["episode_id", "t", "feature"])
+        meta = pl.from_arrow(check_rollout_table(roll, columns=tuple(FRAME_COLUMNS)))  # labels checked
+        table = parquet.read_table(feat, columns=["episode_id", "t", "feature"])
         if (table.num_rows != meta.height
                 or table.column("episode_id").to_pylist() != meta["episode_id"].to_list()
                 or table.column("t").to_pylist() != meta["t"].to_list()):
@@ -124,7 +125,7 @@ def _write_atomically(outputs: dict[str, str], probe: RidgeProbe, metrics: dict,
         with open(tmp["probe"], "wb") as fh:
             np.savez(fh, **probe.state())
         tmp["metrics"].write_text(json.dumps(_json_safe(metrics), indent=1))
-        pq.write_table(pred, tmp["predictions"], compression="zstd")
+        parquet.write_table(pred, tmp["predictions"])
 
 
 def load_probe(path: str) -> RidgeProbe:

@@ -1,0 +1,68 @@
+"""Parquet I/O of the DAG's shards: every file is written with page checksums (CRC32) and every read
+verifies them, so a damaged file fails naming its path instead of feeding changed cells to a later stage."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+WRITE_OPTIONS = {"compression": "zstd", "write_page_checksum": True}
+
+
+class DamagedFileError(OSError):
+    """A Parquet file that cannot be read back as written (bad checksum, truncated, not Parquet)."""
+
+
+def _damaged(path: str | Path, exc: Exception) -> DamagedFileError:
+    return DamagedFileError(f"{path}: damaged or not a Parquet file ({str(exc).splitlines()[0][:200]}); "
+                            f"delete it and rerun the job that writes it")
+
+
+def read_table(path: str | Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """The table at ``path`` (optionally some columns), every page's checksum verified."""
+    if not Path(path).exists():
+        raise FileNotFoundError(f"no Parquet file at {path}")
+    try:
+        return pq.read_table(path, columns=list(columns) if columns is not None else None,
+                             page_checksum_verification=True)
+    except (OSError, pa.ArrowException) as exc:
+        raise _damaged(path, exc) from None
+
+
+def schema(path: str | Path) -> pa.Schema:
+    """The Arrow schema (with metadata) of the file at ``path``."""
+    if not Path(path).exists():
+        raise FileNotFoundError(f"no Parquet file at {path}")
+    try:
+        return pq.read_schema(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise _damaged(path, exc) from None
+
+
+def open_file(path: str | Path) -> pq.ParquetFile:
+    """A ``ParquetFile`` whose reads verify page checksums (iterate with :func:`iter_batches`)."""
+    if not Path(path).exists():
+        raise FileNotFoundError(f"no Parquet file at {path}")
+    try:
+        return pq.ParquetFile(path, page_checksum_verification=True)
+    except (OSError, pa.ArrowException) as exc:
+        raise _damaged(path, exc) from None
+
+
+def iter_batches(file: pq.ParquetFile, path: str | Path, **kwargs) -> Iterator[pa.RecordBatch]:
+    """``file.iter_batches(**kwargs)``, a damaged page failing with the file's path."""
+    try:
+        yield from file.iter_batches(**kwargs)
+    except (OSError, pa.ArrowException) as exc:
+        raise _damaged(path, exc) from None
+
+
+def write_table(table: pa.Table, path: str | Path, **kwargs) -> None:
+    pq.write_table(table, path, **WRITE_OPTIONS, **kwargs)
+
+
+def writer(path: str | Path, schema: pa.Schema) -> pq.ParquetWriter:
+    return pq.ParquetWriter(path, schema, **WRITE_OPTIONS)
