@@ -62,6 +62,7 @@ backbones:
   - name: openvla
     kind: openvla
     model: /models/openvla-7b-finetuned-libero-goal
+    trust_remote_code: true  # OpenVLA's modelling code ships in the checkpoint (config.json auto_map)
     layers: [vision, llm.7, llm.20, llm_final]
     dtype: bfloat16
     device: cuda
@@ -69,6 +70,7 @@ backbones:
   - name: openvla_oft
     kind: openvla
     model: /models/openvla-7b-oft-finetuned-libero-goal
+    trust_remote_code: true
     layers: [vision, llm.7, llm.20, llm_final]
     dtype: bfloat16
     device: cuda

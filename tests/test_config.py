@@ -82,7 +82,8 @@ def test_a_family_task_rolls_out_under_the_family_policy(cfg):
     fam = cfg["online"]["families"][0]
     task = fam["tasks"][0]
     fam["task_overrides"] = {task: {"temperature": 2.5}}
-    sweep = {**copy.deepcopy(fam), "name": "sweep", "temperature": 0.5, "task_overrides": {}}
+    sweep = {**copy.deepcopy(fam), "name": "sweep", "temperature": 0.5, "task_overrides": {},
+             "shares_servers_with": [fam["name"]]}
     cfg["online"]["families"].append(sweep)
     full = validate_config(cfg)
     assert rollout_params(full, "libero_goal", task, 0)["policy_options"]["temperature"] == 2.5

@@ -73,8 +73,11 @@ def test_layers_are_the_llms_own_layer_inputs(llava):
 
 def test_openvla_kind_loads_the_checkpoints_own_code(tmp_path, llava):
     own = build_tiny_llava(tmp_path / "own_code", own_code=True)
+    with pytest.raises(ValueError, match="trust_remote_code: true"):  # the checkpoint's code runs only when asked
+        make_backbone({"name": "vla", "kind": "openvla", "model": str(own)})
     bb = make_backbone({"name": "vla", "kind": "openvla", "model": str(own), "layers": ["llm.1"],
-                        "prompt": "<image>\nIn: What action should the robot take to {instruction}?\nOut:"})
+                        "prompt": "<image>\nIn: What action should the robot take to {instruction}?\nOut:",
+                        "trust_remote_code": True})
     assert type(bb.load()).__name__ == "TinyVLAForActionPrediction"
     assert bb._processor.tokenizer.padding_side == "right"
     # OpenVLA's prompt ends with the empty token its predict_action appends, right after each row's prompt.
@@ -93,12 +96,12 @@ def test_openvla_kind_loads_the_checkpoints_own_code(tmp_path, llava):
     ref = make_backbone({"name": "ref", "kind": "hf_vlm", "model": str(own), "layers": ["llm.1"]})
     assert not np.allclose(feats, ref.extract(frames(texts))["llm.1"])  # the appended token is attended
     with pytest.raises(ModelNotFoundError, match="no OpenVLA modelling code"):
-        make_backbone({"name": "vla", "kind": "openvla", "model": str(llava)}).load()
+        make_backbone({"name": "vla", "kind": "openvla", "model": str(llava), "trust_remote_code": True}).load()
 
 
 def test_refusals(tmp_path, llava):
     with pytest.raises(ModelNotFoundError, match="never downloads"):
-        make_backbone({"name": "vla", "kind": "openvla", "model": str(tmp_path / "absent")}).load()
+        make_backbone({"name": "vla", "kind": "openvla", "model": str(tmp_path / "absent"), "trust_remote_code": True}).load()
     with pytest.raises(ValueError, match="out of range"):
         make_backbone({"name": "x", "kind": "hf_vlm", "model": str(llava), "layers": [f"llm.{DEPTH}"]}).load()
     with pytest.raises(ValueError, match="instruction"):

@@ -351,7 +351,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"vlaprobe: error: {msg}".splitlines()[0], file=sys.stderr)
+        lines = [line.strip() for line in str(msg).splitlines() if line.strip()]
+        print(f"vlaprobe: error: {' '.join(lines)}", file=sys.stderr)  # one line, every problem in it
         return 2
 
 

@@ -38,7 +38,7 @@ class HFVLMFeatures(TorchEncoder):
     columns = ("image", "instruction")
 
     def __init__(self, spec: BackboneSpec):
-        check_options(spec, ("model", "layers", "pooling", "prompt", "dtype", "revision"))
+        check_options(spec, ("model", "layers", "pooling", "prompt", "dtype", "revision", "trust_remote_code"))
         self.spec = spec
         if not spec.options.get("model"):
             raise ValueError(f"backbone {spec.name!r} ({spec.kind}): option `model` (a local checkpoint directory) "
@@ -49,6 +49,10 @@ class HFVLMFeatures(TorchEncoder):
         if self.pooling not in ("mean", "last"):
             raise ValueError(f"backbone {spec.name!r}: pooling must be 'mean' or 'last', got {self.pooling!r}")
         default_prompt, self.remote_code = KINDS[spec.kind]
+        if self.remote_code and spec.options.get("trust_remote_code") is not True:
+            raise ValueError(f"backbone {spec.name!r} ({spec.kind}) runs the checkpoint's own Python code (its "
+                             f"config.json auto_map) with this process's rights: set `trust_remote_code: true` on "
+                             f"it once you trust where {self.model_ref!r} comes from")
         self.prompt = str(spec.options.get("prompt", default_prompt))
         if "{instruction}" not in self.prompt:
             raise ValueError(f"backbone {spec.name!r}: prompt must contain '{{instruction}}', got {self.prompt!r}")
