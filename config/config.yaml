@@ -89,9 +89,12 @@ online:
     states: 4
   families:
     # One knob per task, the temperature (perception and chunk noise together), set so that greedy succeeds
-    # 25-45%, screened on 20 states by greedy alone before any value episode (`vlaprobe regime --family hard3
-    # --strategies greedy --units 20`, Wilson 95%): drawer 7/20 at 1.25 (1.0: 11/20, 1.5: 2/20), push plate
-    # 6/20 at 1.5 (2.5: 4/20), wine rack 9/20 at 3.0 (2.5: 10/20, 3.5: 4/20).
+    # 25-45%, screened by greedy alone before any value episode (`vlaprobe regime --family hard3 --units 100
+    # --jobs 2`, physics only, Wilson 95%): drawer 25/100 [18, 34] at 1.25, push plate 25/100 [18, 34] at 1.5,
+    # wine rack 31/100 [23, 41] at 3.0; random on the same units 25, 21, 31/100 (random - greedy pooled -1.3
+    # points, paired bootstrap 95% [-7.7, +5.0], McNemar p = 0.76). The first screen (20 states, before
+    # candidates committed their own plans by executed history) had drawer 1.0: 11/20, 1.5: 2/20; plate 2.5:
+    # 4/20; rack 2.5: 10/20, 3.5: 4/20.
     - name: hard3
       tasks: [open_the_middle_drawer_of_the_cabinet, push_the_plate_to_the_front_of_the_stove,
               put_the_wine_bottle_on_the_rack]

@@ -21,35 +21,30 @@ def _damaged(path: str | Path, exc: Exception) -> DamagedFileError:
                             f"delete it and rerun the job that writes it")
 
 
-def read_table(path: str | Path, columns: Sequence[str] | None = None) -> pa.Table:
-    """The table at ``path`` (optionally some columns), every page's checksum verified."""
+def _guarded(path: str | Path, read):
+    """``read()``, a missing file or a damaged one failing with the file's path."""
     if not Path(path).exists():
         raise FileNotFoundError(f"no Parquet file at {path}")
     try:
-        return pq.read_table(path, columns=list(columns) if columns is not None else None,
-                             page_checksum_verification=True)
+        return read()
     except (OSError, pa.ArrowException) as exc:
         raise _damaged(path, exc) from None
+
+
+def read_table(path: str | Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """The table at ``path`` (optionally some columns), every page's checksum verified."""
+    cols = list(columns) if columns is not None else None
+    return _guarded(path, lambda: pq.read_table(path, columns=cols, page_checksum_verification=True))
 
 
 def schema(path: str | Path) -> pa.Schema:
     """The Arrow schema (with metadata) of the file at ``path``."""
-    if not Path(path).exists():
-        raise FileNotFoundError(f"no Parquet file at {path}")
-    try:
-        return pq.read_schema(path)
-    except (OSError, pa.ArrowException) as exc:
-        raise _damaged(path, exc) from None
+    return _guarded(path, lambda: pq.read_schema(path))
 
 
 def open_file(path: str | Path) -> pq.ParquetFile:
     """A ``ParquetFile`` whose reads verify page checksums (iterate with :func:`iter_batches`)."""
-    if not Path(path).exists():
-        raise FileNotFoundError(f"no Parquet file at {path}")
-    try:
-        return pq.ParquetFile(path, page_checksum_verification=True)
-    except (OSError, pa.ArrowException) as exc:
-        raise _damaged(path, exc) from None
+    return _guarded(path, lambda: pq.ParquetFile(path, page_checksum_verification=True))
 
 
 def iter_batches(file: pq.ParquetFile, path: str | Path, **kwargs) -> Iterator[pa.RecordBatch]:
