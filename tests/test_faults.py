@@ -9,6 +9,7 @@ import pytest
 
 from vlaprobe.contracts import ContractError
 from vlaprobe.features import run_feature_shard
+from vlaprobe.frames import FrameImageError
 from vlaprobe.parquet import DamagedFileError
 
 ENTRY = {"name": "rp", "kind": "random_projection", "dim": 8, "seed": 0}
@@ -50,6 +51,8 @@ FAULTS = {
                            r"{path}: episode .*t = 1 appears twice"),
     "no value_mc column": (lambda s, d: rewrite(s, d, lambda t: t.drop_columns(["value_mc"])), ContractError,
                            r"{path} breaks the rollout contract: missing column 'value_mc'"),
+    "a broken PNG cell": (lambda s, d: rewrite(s, d, lambda t: set_value(t, "image", 4, b"\x89PNG broken")),
+                          FrameImageError, r"{path}: column 'image', episode .*, t = 4: not a valid PNG"),
     "an empty shard": (lambda s, d: rewrite(s, d, lambda t: t.slice(0, 0)), ContractError,
                        r"{path}: empty rollout shard"),
 }

@@ -25,6 +25,7 @@ from . import __version__, parquet, seeds
 from .backbones import make_backbone, takes_instruction
 from .atomic import atomic_outputs
 from .contracts import LABEL_COLUMNS, ContractError, check_rollout_table
+from .frames import FrameImageError
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +71,14 @@ def _layout(bb, layer: str, src: pq.ParquetFile) -> dict[str, str]:
     return {}
 
 
+def _extract(bb, frames: pa.Table, rollout: str) -> dict[str, np.ndarray]:
+    """The backbone's features of ``frames``; a broken image cell fails naming the shard, episode and step."""
+    try:
+        return bb.extract(frames)
+    except FrameImageError as exc:
+        raise FrameImageError(f"{rollout}: {exc}") from None
+
+
 def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
     if x.shape[0] != n or not np.all(np.isfinite(x)):
         raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
@@ -89,7 +98,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                                           columns=["episode_id", "t", *bb.columns]):
             frames = pa.Table.from_batches([batch]).replace_schema_metadata(src.schema_arrow.metadata)
             t1 = time.perf_counter()
-            feats = bb.extract(frames)
+            feats = _extract(bb, frames, rollout)
             t_model += time.perf_counter() - t1
             for layer, x in feats.items():
                 _check_finite(bb, layer, x, frames.num_rows)
@@ -149,11 +158,11 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
         part = subset.slice(lo, step)
         n = part.num_rows
         keys = {name: part.column(name).combine_chunks() for name in ("episode_id", "t", "task")}
-        own = bb.extract(part)
+        own = _extract(bb, part, rollout)
         for swap_task, swap_text in swaps:
             swapped = part.set_column(part.schema.get_field_index("instruction"), "instruction",
                                       pa.array([swap_text] * n, pa.string()))
-            feats = bb.extract(swapped)  # same frames, same batch shape: only the goal differs
+            feats = _extract(bb, swapped, rollout)  # same frames, same batch shape: only the goal differs
             for layer, x in feats.items():
                 _check_finite(bb, layer, x, n)
                 per_layer[layer].append(pa.table({

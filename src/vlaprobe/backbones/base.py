@@ -112,9 +112,9 @@ class TorchEncoder:
         bilinearly resized to ``size`` x ``size`` when given."""
         import torch
 
-        from ..frames import decode_png
+        from ..frames import decode_images
 
-        images = np.stack([decode_png(b) for b in frames.column("image").to_pylist()])
+        images = np.stack(decode_images(frames))
         x = torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))).to(self.device)
         x = x.float().div_(255.0)
         if size is not None and tuple(x.shape[-2:]) != (size, size):

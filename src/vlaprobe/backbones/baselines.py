@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from .. import seeds
-from ..frames import decode_png
+from ..frames import decode_images
 from .base import BackboneSpec, check_options
 
 
@@ -159,6 +159,6 @@ class RandomProjection(_Baseline):
         return self._matrix
 
     def _features(self, frames):
-        images = [decode_png(b) for b in frames.column("image").to_pylist()]
+        images = decode_images(frames)
         x = np.stack(images).reshape(len(images), -1).astype(np.float32) / np.float32(255.0)
         return x @ self.matrix(x.shape[1])

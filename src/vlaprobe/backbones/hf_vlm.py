@@ -132,10 +132,10 @@ class HFVLMFeatures(TorchEncoder):
         import torch
         from PIL import Image
 
-        from ..frames import decode_png
+        from ..frames import decode_images
 
         net = self.load()
-        images = [Image.fromarray(decode_png(b)) for b in frames.column("image").to_pylist()]
+        images = [Image.fromarray(im) for im in decode_images(frames)]
         prompts = [self.prompt.format(instruction=str(t).lower().rstrip(".")) for t in frames.column("instruction").to_pylist()]
         inputs = self._processor(text=prompts, images=images, return_tensors="pt", padding=True)
         if self.spec.kind == "openvla":

@@ -53,11 +53,11 @@ class VLAFeatures(TorchEncoder):
         return self._vla
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
-        from ..frames import decode_png
+        from ..frames import decode_images
 
         vla = self.load()
         cols = {cam: ("image" if i == 0 else f"image_{cam}") for i, cam in enumerate(self.cfg.cameras)}
-        decoded = {cam: [decode_png(b) for b in frames.column(col).to_pylist()] for cam, col in cols.items()}
+        decoded = {cam: decode_images(frames, col) for cam, col in cols.items()}
         images = [{cam: decoded[cam][i] for cam in cols} for i in range(frames.num_rows)]
         states = np.asarray(frames.column("proprio").to_pylist(), np.float32)
         batch = vla.batch(images, states, frames.column("instruction").to_pylist())

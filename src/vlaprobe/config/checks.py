@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .schema import ConfigError, apply_schema, load_schema, load_yaml
-from .selection import FAMILY_POLICY_KEYS, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
+from .selection import FAMILY_POLICY_KEYS, backbone_layers, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
 
 
 def check_config(cfg: dict) -> None:
@@ -166,7 +166,10 @@ def check_online(cfg: dict) -> None:
         if p["backbone"] not in probe_backbones(cfg) or p["target"] not in probes["targets"] \
                 or p["split"] not in probes["splits"] or p["seed"] not in probes["seeds"]:
             raise ConfigError(f"online.probe: {p} is not among the configured probe runs")
-
+        layers = backbone_layers(cfg)[p["backbone"]]
+        if p["layer"] not in layers:
+            raise ConfigError(f"online.probe.layer: backbone {p['backbone']!r} writes no layer {p['layer']!r}; its "
+                              f"layers: {', '.join(layers)}")
 
 
 def validate_config(config: dict, schema: dict | None = None) -> dict:
