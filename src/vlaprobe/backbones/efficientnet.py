@@ -14,6 +14,7 @@ from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 _LAYERS = LayerNames(("head",), "blocks")
+BLOCKS = 16  # MBConv blocks of EfficientNet-Lite0: layer names are checked at config time, weights unloaded
 
 
 class EfficientNetLite(TorchEncoder):
@@ -23,6 +24,7 @@ class EfficientNetLite(TorchEncoder):
         check_options(spec, ("layers",))
         self.spec = spec
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("blocks.10", "head")))
+        _LAYERS.check_depth(f"backbone {spec.name!r}", self.layers, BLOCKS - 1)
         self._model = None
 
     def load(self):
