@@ -52,6 +52,16 @@ def test_plots_carry_the_numbers_of_their_tables(tiny_run):
     compute = plot_data(res / "plots" / "online_compute.svg")
     assert sorted(compute["mean_wall_s"]) == pytest.approx(sorted(strategies["mean_wall_s"]))
 
+    # value curves: every held-out frame of the primary probe (goal_rp/features, demo, seed 0), as predicted
+    pred = pl.read_parquet(res / "probes/goal_rp/features/value_mc/demo/seed0/predictions.parquet")
+    test = pred.filter(pl.col("role") == "test").sort("task", "episode_id", "t")
+    drawn = plot_data(res / "plots" / "value_curves.svg").sort("task", "episode_id", "t")
+    for col in ("episode_id", "t", "label", "score"):  # JSON keeps floats exactly
+        assert drawn[col].to_list() == test[col].to_list(), col
+    last = test.group_by("episode_id").agg(pl.col("label").sort_by("t").last())
+    assert dict(drawn.group_by("episode_id").agg(pl.col("success").first()).iter_rows()) == \
+        {e: v > 0 for e, v in last.iter_rows()}
+
     diag = pl.read_csv(res / "tables" / "scorer_diagnostic.csv")
     drawn = plot_data(res / "plots" / "scorer_diagnostic.svg")
     assert drawn["task"].to_list() == diag["task"].to_list() == ["turn_on_the_stove"]
@@ -93,9 +103,9 @@ def test_summary_markdown_and_html(tiny_run):
     rep_md = (res / "tables" / "representation.md").read_text().strip()
     assert rep_md in md
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
-    assert len(links) == 7 and all((res / "report" / link).resolve().exists() for link in links)
+    assert len(links) == 8 and all((res / "report" / link).resolve().exists() for link in links)
     html = (res / "report" / "summary.html").read_text()
-    assert html.count("<svg") == 7 and "<table>" in html and "scorer diagnostic" in html
+    assert html.count("<svg") == 8 and "<table>" in html and "scorer diagnostic" in html
     assert "rollouts" in html and "seed 3" in html
 
 

@@ -303,6 +303,40 @@ def scorer_diagnostic_figure(table: pl.DataFrame):
     return fig, data
 
 
+def value_curves_figure(predictions: pl.DataFrame, title: str = "primary probe"):
+    """A probe's predicted value against t along its held-out episodes, one panel per task: successes
+    green, failures red, the Monte-Carlo target dashed in the same colour. An episode succeeded when its
+    last frame's target is positive (value_mc is gamma**(T-1-t) on success, 0 on failure)."""
+    test = predictions.filter(pl.col("role") == "test").sort("task", "episode_id", "t")
+    outcome = test.group_by("episode_id").agg(pl.col("label").sort_by("t").last().gt(0).alias("success"))
+    data = (test.join(outcome, on="episode_id").select("task", "episode_id", "success", "t", "label", "score")
+            .sort("task", "episode_id", "t"))
+    tasks = list(dict.fromkeys(data["task"]))
+    cols = min(5, max(1, len(tasks)))
+    rows = max(1, -(-len(tasks) // cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.4 * rows + 0.6), squeeze=False, sharey=True,
+                             layout="constrained")
+    if data.is_empty():
+        _empty(axes[0][0], "held-out episodes")
+        return fig, data
+    for ax, task in zip(axes.flat, tasks):
+        part = data.filter(pl.col("task") == task)
+        wins = part.filter(pl.col("success"))["episode_id"].n_unique()
+        for (eid,), ep in part.group_by("episode_id", maintain_order=True):
+            colour = "tab:green" if ep["success"][0] else "tab:red"
+            ax.plot(ep["t"], ep["score"], color=colour, lw=0.9, alpha=0.85)
+            ax.plot(ep["t"], ep["label"], color=colour, lw=0.7, ls="--", alpha=0.6)
+        ax.set_title(f"{task.replace('_', ' ')}\n{wins}/{part['episode_id'].n_unique()} held-out successes",
+                     fontsize=7)
+        ax.tick_params(labelsize=6)
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.set_axis_off()
+    fig.supxlabel("t (step)", fontsize=8)
+    fig.supylabel("predicted value (solid), MC target (dashed)", fontsize=8)
+    fig.suptitle(f"Value along held-out episodes: {title} (green: success, red: failure)", fontsize=9)
+    return fig, data
+
+
 def _figure_from_files(name: str, inputs: dict[str, list[str]], layer_order: dict[str, list[str]] | None):
     from .tables import read_metrics
 
@@ -321,11 +355,13 @@ def _figure_from_files(name: str, inputs: dict[str, list[str]], layer_order: dic
         return online_compute_figure(csv("strategies"), csv("table"))
     if name == "scorer_diagnostic":
         return scorer_diagnostic_figure(csv("table"))
+    if name == "value_curves":
+        return value_curves_figure(pl.read_parquet(inputs["predictions"][0]))
     raise ValueError(f"unknown plot {name!r}; known: {', '.join(PLOTS)}")
 
 
 PLOTS = ("representation", "probe_layers", "matched_pairs", "goal_swap", "online_success", "online_compute",
-         "scorer_diagnostic")
+         "scorer_diagnostic", "value_curves")
 
 
 def write_plot(name: str, inputs: dict[str, list[str]], out: str | Path,
