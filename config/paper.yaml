@@ -24,9 +24,12 @@ sim:
   max_steps: 300
   settle_steps: 10
 
+# The Pi0.5 LIBERO checkpoint LeRobot documents as fine-tuned on LIBERO (`lerobot/pi05_libero_finetuned`;
+# `lerobot/pi05_libero_base` is the pre-fine-tuning base, reported at 0% under lerobot-eval). Pin `revision:`
+# to the snapshot you downloaded (hf download lerobot/pi05_libero_finetuned) so a later upload cannot change it.
 policy:
   name: pi05
-  model: lerobot/pi05_libero
+  model: lerobot/pi05_libero_finetuned
   device: cuda
   cameras: [agentview, robot0_eye_in_hand]
   temperature: 1.0     # scale of the sampled candidates' flow-matching noise; greedy keeps 1
@@ -46,7 +49,7 @@ rollouts:
 backbones:
   - name: pi05
     kind: pi05
-    model: lerobot/pi05_libero
+    model: lerobot/pi05_libero_finetuned   # the policy's checkpoint: features of the policy that acts
     cameras: [agentview, robot0_eye_in_hand]
     layers: [vision, vlm.8, vlm_final]
     device: cuda

@@ -48,8 +48,8 @@ def tiny(request, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny_dir(tmp_path_factory):
-    """The tiny Pi0.5 of the online test."""
-    return build_tiny_pi05(tmp_path_factory.mktemp("pi05_online") / "tiny_pi05", cameras=2)
+    """The tiny Pi0.5 of the online test (one camera, as the rollout fixture renders)."""
+    return build_tiny_pi05(tmp_path_factory.mktemp("pi05_online") / "tiny_pi05", cameras=1)
 
 
 @pytest.fixture(scope="module")
@@ -137,13 +137,15 @@ def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny, obs):
     np.testing.assert_allclose(feats[f"vlm.{DEPTH - 1}"], pool(seen[DEPTH - 1]), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(feats["vlm_final"], pool(seen[-1]), rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="out of range"):
-        make_backbone({"name": "x", "kind": kind, "model": str(directory), "layers": [f"vlm.{DEPTH}"]}).load()
+        make_backbone({"name": "x", "kind": kind, "model": str(directory), "layers": [f"vlm.{DEPTH}"],
+                       "cameras": CAMS}).load()
 
 
 def test_feature_shard_of_a_real_rollout(tiny, rollout, tmp_path):
     from vlaprobe.features import run_feature_shard
 
-    kind, directory = tiny
+    kind, _ = tiny
+    directory = BUILDERS[kind](tmp_path / f"one_camera_{kind}", cameras=1)  # the rollout renders agentview only
     entry = {"name": f"{kind}_tiny", "kind": kind, "model": str(directory), "layers": ["vision", "vlm_final"]}
     outs = {la: str(tmp_path / f"{la}.parquet") for la in entry["layers"]}
     run_feature_shard(entry, str(rollout), outs, batch_size=5)
@@ -164,24 +166,46 @@ def test_loading_never_downloads_and_refuses_random_weights(tiny, tmp_path):
 
     kind, directory = tiny
     with pytest.raises(ModelNotFoundError, match="no LeRobot checkpoint"):
-        load_vla(VLAConfig(kind=kind, model=str(tmp_path / "absent")))
+        load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(tmp_path / "absent")))
     with pytest.raises(ModelNotFoundError, match="never downloads"):
-        load_vla(VLAConfig(kind=kind, model=f"lerobot/{kind}_libero_not_cached"))
+        load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=f"lerobot/{kind}_libero_not_cached"))
     no_file = tmp_path / "no_weights"
     shutil.copytree(directory, no_file)
     (no_file / "model.safetensors").unlink()
     with pytest.raises(RandomWeightsError, match="refusing a randomly initialised model"):
-        load_vla(VLAConfig(kind=kind, model=str(no_file)))
-    assert load_vla(VLAConfig(kind=kind, model=str(no_file), allow_random_weights=True)).chunk_size == 10
+        load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(no_file)))
+    assert load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(no_file), allow_random_weights=True)).chunk_size == 10
     partial = tmp_path / "partial"  # a checkpoint lacking one tensor would load partly random
     shutil.copytree(directory, partial)
     state = load_file(partial / "model.safetensors")
     state.pop(sorted(k for k in state if "action_out_proj" in k)[0])
     save_file(state, partial / "model.safetensors")
     with pytest.raises(RandomWeightsError, match="did not load"):
-        load_vla(VLAConfig(kind=kind, model=str(partial)))
-    with pytest.raises(ValueError, match="2 image features"):
+        load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(partial)))
+    with pytest.raises(ValueError, match=r"missing \['agentview', 'robot0_eye_in_hand'\]; not read by it: \['a'"):
         load_vla(VLAConfig(kind=kind, model=str(directory), cameras=("a", "b", "c")))
+    with pytest.raises(ValueError, match=r"missing \['robot0_eye_in_hand'\]"):  # no wrist image padded as empty
+        load_vla(VLAConfig(kind=kind, model=str(directory), cameras=("agentview",)))
+
+
+def test_cameras_map_to_image_features_by_name(tmp_path, obs):
+    """A checkpoint that lists its wrist image first still gets the wrist camera there; a feature name no
+    LIBERO camera has is refused with the table of known names."""
+    import json
+
+    directory = build_tiny_pi05(tmp_path / "wrist_first", cameras=2, wrist_first=True)
+    vla = load_vla(VLAConfig(kind="pi05", model=str(directory), cameras=tuple(CAMS)))
+    assert vla.image_keys == ("observation.images.image2", "observation.images.image")
+    raw = vla.raw_batch([obs["images"]], np.asarray([obs["state"]]), ["x"])
+    for key, cam in (("observation.images.image", "agentview"), ("observation.images.image2", "robot0_eye_in_hand")):
+        want = obs["images"][cam].transpose(2, 0, 1).astype(np.float32) / 255.0
+        np.testing.assert_array_equal(raw[key][0].numpy(), want)
+    assert not np.array_equal(obs["images"]["agentview"], obs["images"]["robot0_eye_in_hand"])
+    config = json.loads((directory / "config.json").read_text())
+    config["input_features"]["observation.images.top_cam"] = config["input_features"].pop("observation.images.image2")
+    (directory / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="'observation.images.top_cam' names no known LIBERO camera .*image2 -> robot0_eye_in_hand"):
+        load_vla(VLAConfig(kind="pi05", model=str(directory), cameras=tuple(CAMS), allow_random_weights=True))
 
 
 def test_a_model_id_loads_from_its_cached_snapshot_only(tiny, tmp_path, monkeypatch):
@@ -201,12 +225,12 @@ def test_a_model_id_loads_from_its_cached_snapshot_only(tiny, tmp_path, monkeypa
             (repo / "snapshots" / commit / "model.safetensors").unlink()
         (repo / "refs").mkdir(parents=True, exist_ok=True)
         (repo / "refs" / rev).write_text(commit)
-    vla = load_vla(VLAConfig(kind=kind, model=f"lab/tiny_{kind}"))
+    vla = load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=f"lab/tiny_{kind}"))
     assert vla.chunk_size == 10
     with pytest.raises(RandomWeightsError):
-        load_vla(VLAConfig(kind=kind, model=f"lab/tiny_{kind}", revision="v0"))
+        load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=f"lab/tiny_{kind}", revision="v0"))
     with pytest.raises(ModelNotFoundError, match="never downloads"):
-        load_vla(VLAConfig(kind=kind, model=f"lab/tiny_{kind}", revision="v1"))
+        load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=f"lab/tiny_{kind}", revision="v1"))
 
 
 def test_value_guided_online_episode_with_pi05(tiny_dir, rollout, tmp_path):

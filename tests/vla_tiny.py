@@ -72,16 +72,18 @@ def quantile_stats() -> dict:
             "action": q([-1.0] * 7, [1.0] * 7)}
 
 
-def _features(cameras: int, size: int) -> dict:
+def _features(cameras: int, size: int, wrist_first: bool = False) -> dict:
     from lerobot.configs.types import FeatureType, PolicyFeature
 
-    images = {f"observation.images.image{'' if i == 0 else i + 1}": PolicyFeature(FeatureType.VISUAL, (3, size, size))
-              for i in range(cameras)}
+    names = [f"observation.images.image{'' if i == 0 else i + 1}" for i in range(cameras)]
+    images = {name: PolicyFeature(FeatureType.VISUAL, (3, size, size))
+              for name in (names[::-1] if wrist_first else names)}
     return {"input_features": {**images, "observation.state": PolicyFeature(FeatureType.STATE, (8,))},
             "output_features": {"action": PolicyFeature(FeatureType.ACTION, (7,))}}
 
 
-def build_tiny_pi05(directory: Path, cameras: int = 2, chunk_size: int = 10, seed: int = 0) -> Path:
+def build_tiny_pi05(directory: Path, cameras: int = 2, chunk_size: int = 10, seed: int = 0,
+                    wrist_first: bool = False) -> Path:
     """Save a tiny random Pi0.5 as LeRobot saves a checkpoint: config, weights, pre/post-processors with
     quantile statistics of LIBERO-like state and action ranges, and a local tokenizer. Call inside
     :func:`tiny_pi05_arch`."""
@@ -95,7 +97,7 @@ def build_tiny_pi05(directory: Path, cameras: int = 2, chunk_size: int = 10, see
     tokenizer = directory / "tokenizer"
     word_tokenizer().save_pretrained(tokenizer)
     cfg = PI05Config(device="cpu", image_resolution=(56, 56), chunk_size=chunk_size, n_action_steps=chunk_size,
-                     num_inference_steps=2, tokenizer_max_length=40, **_features(cameras, 56))
+                     num_inference_steps=2, tokenizer_max_length=40, **_features(cameras, 56, wrist_first))
     torch.manual_seed(seed)
     PI05Policy(cfg).save_pretrained(directory)
     step = processor.TokenizerProcessorStep  # the stock one names the hub's PaliGemma tokenizer

@@ -1,9 +1,10 @@
 """A loaded LeRobot VLA: preprocessed batches from LIBERO observations, chunks for explicit noise, features.
 
 Observations follow the env's conventions, which are LeRobot's for LIBERO: images already rotated 180
-degrees, the 8-d state (eef position, axis-angle, two gripper joints). ``cameras`` lists the env cameras in
-the order of the policy's image features; image features with no camera are left out of the batch, and
-the policy pads them as masked empty images (LeRobot's behaviour).
+degrees, the 8-d state (eef position, axis-angle, two gripper joints). Each of the checkpoint's image
+features is fed the env camera its name stands for (``CAMERA_OF_KEY``: LeRobot's LIBERO names and openpi's),
+whatever the order of either list; ``cameras`` must be exactly the cameras the checkpoint reads, so no image
+feature is silently padded as an empty image and no camera is silently dropped.
 """
 
 from __future__ import annotations
@@ -17,6 +18,37 @@ from .adapters import adapter
 from .base import VLAAdapter
 from .configuration import STATE_DIM, VLAConfig
 
+# The env camera behind each image key that LIBERO checkpoints use (LeRobot's LIBERO datasets, openpi's).
+CAMERA_OF_KEY: dict[str, str] = {
+    "observation.images.image": "agentview",
+    "observation.images.agentview": "agentview",
+    "observation.images.agentview_image": "agentview",
+    "observation.images.base_0_rgb": "agentview",
+    "observation.images.image2": "robot0_eye_in_hand",
+    "observation.images.wrist_image": "robot0_eye_in_hand",
+    "observation.images.wrist": "robot0_eye_in_hand",
+    "observation.images.eye_in_hand_image": "robot0_eye_in_hand",
+    "observation.images.left_wrist_0_rgb": "robot0_eye_in_hand",
+}
+
+
+def camera_map(kind: str, image_keys, cameras) -> dict[str, str]:
+    """Image feature -> env camera, by name; refuses a key no LIBERO camera has and a camera list that is not
+    exactly the checkpoint's cameras."""
+    unknown = [k for k in image_keys if k not in CAMERA_OF_KEY]
+    if unknown:
+        table = ", ".join(f"{k} -> {c}" for k, c in CAMERA_OF_KEY.items())
+        raise ValueError(f"{kind}: image feature {unknown[0]!r} names no known LIBERO camera (known: {table})")
+    need = {k: CAMERA_OF_KEY[k] for k in image_keys}
+    missing = sorted(set(need.values()) - set(cameras))
+    extra = sorted(set(cameras) - set(need.values()))
+    problems = ([f"missing {missing}"] if missing else []) + ([f"not read by it: {extra}"] if extra else [])
+    if problems:
+        raise ValueError(f"{kind}: the checkpoint reads cameras {sorted(set(need.values()))} (image features "
+                         f"{list(need)}), the config gives {list(cameras)}: {'; '.join(problems)} (set `cameras` "
+                         f"and render them: sim.cameras)")
+    return need
+
 
 @dataclass
 class LoadedVLA:
@@ -27,13 +59,11 @@ class LoadedVLA:
     pre: Any
     post: Any
     image_keys: tuple[str, ...] = field(init=False)
+    camera_of: dict[str, str] = field(init=False)
 
     def __post_init__(self) -> None:
-        keys = tuple(self.policy.config.image_features)
-        if len(self.cfg.cameras) > len(keys):
-            raise ValueError(f"{self.cfg.kind}: {len(self.cfg.cameras)} cameras {list(self.cfg.cameras)} for "
-                             f"{len(keys)} image features {list(keys)}")
-        self.image_keys = keys[: len(self.cfg.cameras)]
+        self.image_keys = tuple(self.policy.config.image_features)
+        self.camera_of = camera_map(self.cfg.kind, self.image_keys, self.cfg.cameras)
 
     @property
     def kind(self) -> VLAAdapter:
@@ -52,17 +82,22 @@ class LoadedVLA:
         """One chunk's flow-matching noise, every draw from ``rng`` (normal with sd ``temperature``, float32)."""
         return rng.standard_normal(self.noise_shape, dtype=np.float32) * np.float32(temperature)
 
-    def batch(self, images: list[dict[str, np.ndarray]], states: np.ndarray, instructions: list[str]) -> dict:
-        """The preprocessed batch of B observations: per-camera HxWx3 uint8 images, (B, >=8) states, texts."""
+    def raw_batch(self, images: list[dict[str, np.ndarray]], states: np.ndarray, instructions: list[str]) -> dict:
+        """B observations keyed as the checkpoint's features, before its processors: each image feature gets
+        its camera's HxWx3 uint8 images as (B, 3, H, W) floats in [0, 1], the 8-d state, the texts."""
         import torch
 
         raw: dict[str, Any] = {}
-        for key, cam in zip(self.image_keys, self.cfg.cameras):
-            arr = np.stack([im[cam] for im in images])
+        for key in self.image_keys:
+            arr = np.stack([im[self.camera_of[key]] for im in images])
             raw[key] = torch.from_numpy(np.ascontiguousarray(arr.transpose(0, 3, 1, 2))).float().div_(255.0)
         raw["observation.state"] = torch.from_numpy(np.asarray(states, np.float32)[:, :STATE_DIM].copy())
         raw["task"] = list(instructions)
-        return self.pre(raw)
+        return raw
+
+    def batch(self, images: list[dict[str, np.ndarray]], states: np.ndarray, instructions: list[str]) -> dict:
+        """The preprocessed batch of B observations (``raw_batch`` through the checkpoint's pre-processor)."""
+        return self.pre(self.raw_batch(images, states, instructions))
 
     def sample(self, batch: dict, noise: np.ndarray) -> np.ndarray:
         """Action chunks (B, chunk_size, action_dim) in env units for explicit noise (B, chunk, max_dim)."""
