@@ -49,6 +49,7 @@ def test_defaults_fill_in(cfg):
          "seed 1111 is also family 'tiny''s server 's1'; reuse on purpose with shares_servers_with: [tiny]"),
         (lambda c: c["online"]["families"][0].update(shares_servers_with=["nope"]), "unknown family 'nope'"),
         (lambda c: c["backbones"][0].update(layers=["blocks.16"]), "blocks.16 out of range: blocks.0..blocks.15"),
+        (lambda c: c["sim"].update(cameras=["agentveiw"]), "sim.cameras: unknown camera 'agentveiw'; LIBERO scenes have"),
         (lambda c: c["online"].update(probe={"backbone": "efficientnet_lite0", "layer": "blocks.99"}),
          "online.probe.layer: backbone 'efficientnet_lite0' writes no layer 'blocks.99'; its layers: blocks.10, head"),
     ],

@@ -9,6 +9,18 @@ from .schema import ConfigError, apply_schema, load_schema, load_yaml
 from .selection import FAMILY_POLICY_KEYS, backbone_layers, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
 
 
+def check_cameras(cfg: dict) -> None:
+    """Every camera the config names (rendered, fed to the policy or to a backbone) is a LIBERO scene camera."""
+    from ..sim import SCENE_CAMERAS
+
+    named = [("sim.cameras", c) for c in cfg["sim"]["cameras"]]
+    named += [("policy.cameras", c) for c in cfg["policy"].get("cameras", [])]
+    named += [(f"backbones[{b['name']}].cameras", c) for b in cfg["backbones"] for c in b.get("cameras", [])]
+    for where, cam in named:
+        if cam not in SCENE_CAMERAS:
+            raise ConfigError(f"{where}: unknown camera {cam!r}; LIBERO scenes have: {', '.join(SCENE_CAMERAS)}")
+
+
 def check_config(cfg: dict) -> None:
     """Everything a job would later fail on, before any job: suite, tasks, policy, backbones, probes, goal
     swaps and online families exist and fit together (``check_policy``, ``check_online``)."""
@@ -31,6 +43,7 @@ def check_config(cfg: dict) -> None:
             raise ConfigError(
                 f"tasks: no scripted expert for {task!r} yet; tasks with experts: {', '.join(expert_tasks())}"
             )
+    check_cameras(cfg)
     from ..backbones import make_backbone
 
     names = [b["name"] for b in cfg["backbones"]]

@@ -10,7 +10,7 @@ sys.path[:] = list(dict.fromkeys(sys.path))
 from .libero_env import ACTION_DIM, NOOP_ACTION, EpisodeOverError, LiberoEnv, SceneView, make_env
 from .render import BACKENDS, RenderBackendError, check_backend, select_backend
 from .snapshot import Snapshot
-from .tasks import MAX_STEPS, TaskSpec, UnknownTaskError, get_task, init_states, list_suites, list_tasks
+from .tasks import MAX_STEPS, SCENE_CAMERAS, TaskSpec, UnknownTaskError, get_task, init_states, list_suites, list_tasks
 
 __all__ = [
     "ACTION_DIM",
@@ -20,6 +20,7 @@ __all__ = [
     "EpisodeOverError",
     "LiberoEnv",
     "RenderBackendError",
+    "SCENE_CAMERAS",
     "SceneView",
     "Snapshot",
     "TaskSpec",

@@ -18,6 +18,13 @@ MAX_STEPS = {
 }
 
 
+# Camera names of the LIBERO scenes (every scene of libero_goal/spatial/object/10 has the first seven;
+# paperview only some libero_10 scenes), read from their MuJoCo models: a config is checked against these
+# names without building a scene; a scene-specific absence still fails when the env is built.
+SCENE_CAMERAS = ("agentview", "robot0_eye_in_hand", "robot0_robotview", "frontview", "birdview", "sideview",
+                 "galleryview", "paperview")
+
+
 class UnknownTaskError(ValueError):
     """A suite or task name that LIBERO does not know; the message lists the valid names."""
 
