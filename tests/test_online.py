@@ -245,7 +245,7 @@ def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
     for col in ("K", "h"):  # a unit whose strategies ran different K or h is no paired unit
         bad = df.with_columns(pl.when((pl.col("strategy") == "value") & (pl.col("episode_index") == 2))
                               .then(pl.col(col) * 2).otherwise(pl.col(col)).alias(col))
-        with pytest.raises(MergeError, match=f"differ across strategies"):
+        with pytest.raises(MergeError, match={"K": "candidate counts K differ", "h": "prefix lengths h differ"}[col]):
             check_pairing(bad)
 
 

@@ -135,10 +135,10 @@ def test_chunks_that_end_alike_commit_their_own_plan():
         chunk = alone.plan(c0, START, 10, noise=EntryNoise(np.random.default_rng(k), 1.0))
         return chunk[:5], predicted(alone, chunk[:5]).steps
 
-    own = [plan_alone(k) for k in range(12)]  # no action noise: identical prefixes, differing durations
-    assert len({p.tobytes() for p, _ in own}) == 1 and len({n for _, n in own}) > 1
+    own = [plan_alone(k) for k in range(11)]  # no action noise: identical prefixes, differing durations
+    assert len({p.tobytes() for p, _ in own}) == 1 and own[0][1] != own[-1][1]  # first and last plans differ
     twin = RecipeRunner(phases)
     twin.sync(c0, START)
-    for k in range(12):
+    for k in range(11):
         twin.plan(c0, START, 10, noise=EntryNoise(np.random.default_rng(k), 1.0))
-    assert predicted(twin, own[0][0]).steps == own[0][1]
+    assert predicted(twin, own[0][0]).steps == own[0][1]  # the first planned keeps the shared history

@@ -111,7 +111,9 @@ def test_journal_of_other_settings_is_refused_not_deleted(job, tmp_path):
     with pytest.raises(JournalError, match="another run is writing"):
         EpisodeJournal(tmp_path / "y.parquet", "abc")
     first.finalize(pa.schema([("a", pa.int64())]))
-    EpisodeJournal(tmp_path / "y.parquet", "abc")  # the lock went with the finished journal
+    again = EpisodeJournal(tmp_path / "y.parquet", "abc")  # the lock went with the finished journal
+    again.close()
+    assert EpisodeJournal(tmp_path / "y.parquet", "other").done() == set()  # no episodes: nothing to refuse
 
 
 def test_contract_check_catches_broken_tables(shard):

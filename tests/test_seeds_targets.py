@@ -68,7 +68,7 @@ def test_episode_seeds_are_pinned_across_processes():
 
     want = int(np.random.SeedSequence([2222, zlib.crc32(b"libero_goal/turn_on_the_stove"), 5])
                .generate_state(1, np.uint64)[0] >> np.uint64(1))
-    assert seeds.episode_seed(2222, "libero_goal", "turn_on_the_stove", 5) == want
+    assert seeds.episode_seed(2222, "libero_goal", "turn_on_the_stove", 5) == want == 6340012236476516062  # pinned
     code = "from vlaprobe import seeds; print(seeds.episode_seed(2222, 'libero_goal', 'turn_on_the_stove', 5))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={"PYTHONHASHSEED": "12345", "PATH": ""}).stdout

@@ -89,9 +89,14 @@ def test_render_state_rerenders_a_stored_frame(env_factory):
     assert np.array_equal(env.sim_state(), live)  # the live episode is untouched
 
 
-def test_unknown_camera_is_refused():
+def test_unknown_camera_is_refused(env_factory):
     with pytest.raises(ValueError, match="unknown camera"):
         make_env("libero_goal", "turn_on_the_stove", cameras=("nosuchcam",))
+    # the names config validation checks against are the scene's own (all but libero_10's paperview)
+    from vlaprobe.sim import SCENE_CAMERAS
+
+    scene = {n for n in env_factory("turn_on_the_stove", cameras=()).sim.model.camera_names if n}
+    assert scene == set(SCENE_CAMERAS) - {"paperview"}
 
 
 def test_unavailable_render_backend_fails_clearly(monkeypatch):

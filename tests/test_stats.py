@@ -19,9 +19,13 @@ def test_wilson_matches_statsmodels(k, n):
     assert np.allclose(wilson_interval(k, n), proportion_confint(k, n, method="wilson"))
     lo, hi = wilson_interval(k, n)
     assert lo <= k / n <= hi  # exactly, although statsmodels puts 0/18's lower bound at 1.4e-17
-    for alpha in (0.01, 0.1, 0.32):
-        lo, hi = proportion_confint(k, n, alpha=alpha, method="wilson")
-        assert np.allclose(wilson_interval(k, n, alpha=alpha), (min(lo, k / n), max(hi, k / n)))
+    from scipy.stats import norm
+
+    for alpha in (0.01, 0.1, 0.32):  # Wilson's closed form: centre (k + z^2/2)/(n + z^2), half-width below
+        z, p = norm.ppf(1 - alpha / 2), k / n
+        centre = (k + z * z / 2) / (n + z * z)
+        half = z / (n + z * z) * np.sqrt(n * p * (1 - p) + z * z / 4)
+        assert np.allclose(wilson_interval(k, n, alpha=alpha), (min(centre - half, p), max(centre + half, p)))
 
 
 @pytest.mark.parametrize("b,c", [(int(b), int(c)) for b, c in RNG.integers(0, 60, (10, 2))] + [(0, 0), (0, 7)])

@@ -98,7 +98,7 @@ def _cmd_online(args: argparse.Namespace) -> int:
             raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")
         settings["probe"] = {**settings["probe"], "path": args.probe}
     print(json.dumps(run_online_job(OnlineJob(**settings, threads=args.threads), args.out,
-                                    args.out.replace(".parquet", "") + ".replans.parquet")))
+                                    _replans_path(args.out))))
     return 0
 
 
@@ -162,8 +162,6 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_regime(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from .calibration import regime_lines, regime_summary, regime_table
     from .config import family_task_policy
 
@@ -186,7 +184,7 @@ def _cmd_regime(args: argparse.Namespace) -> int:
                          policy=cfg["policy"]["name"], jobs=args.jobs)
     table.write_csv(args.out)
     summary = regime_summary(table)
-    summary.write_csv(str(Path(args.out).with_suffix("")) + "_summary.csv")
+    summary.write_csv(_summary_path(args.out))
     for line in regime_lines(summary):
         print(line)
     return 0
@@ -318,6 +316,18 @@ def build_parser() -> argparse.ArgumentParser:
 WRITES_RESULTS = ("rollout", "features", "probe", "online", "calibrate", "rescue", "regime")
 
 
+def _replans_path(out: str) -> str:
+    """The per-replan table beside an online command's episode table."""
+    return out.replace(".parquet", "") + ".replans.parquet"
+
+
+def _summary_path(out: str) -> str:
+    """The regime command's summary beside its per-unit table."""
+    from pathlib import Path
+
+    return str(Path(out).with_suffix("")) + "_summary.csv"
+
+
 def _existing_outputs(args: argparse.Namespace) -> list[str]:
     """The files this command would replace."""
     from pathlib import Path
@@ -326,9 +336,9 @@ def _existing_outputs(args: argparse.Namespace) -> list[str]:
         return []
     paths = [Path(args.out)] if getattr(args, "out", None) else []
     if args.command == "online":
-        paths.append(Path(args.out.replace(".parquet", "") + ".replans.parquet"))
+        paths.append(Path(_replans_path(args.out)))
     if args.command == "regime":
-        paths.append(Path(str(Path(args.out).with_suffix("")) + "_summary.csv"))
+        paths.append(Path(_summary_path(args.out)))
     if args.command == "features":
         paths += sorted(Path(args.out_dir).glob("*.parquet"))
     if args.command == "probe":

@@ -50,12 +50,17 @@ class EpisodeJob:
     def make_policy(self) -> Policy:
         return make_policy(self.policy, self.task, **self.policy_options)
 
-    def make_env(self):
-        """The LIBERO env of this job, after checking its render backend works here."""
-        from .sim import check_backend, make_env, select_backend
+    def prepare_backend(self) -> None:
+        """Select the render backend and check it works here (before any journal or env exists)."""
+        from .sim import check_backend, select_backend
 
         select_backend(self.render_backend)
         check_backend(self.render_backend)
+
+    def make_env(self):
+        """The LIBERO env of this job (call ``prepare_backend`` first)."""
+        from .sim import make_env
+
         return make_env(self.suite, self.task, self.cameras, self.height, self.width, self.max_steps,
                         self.settle_steps)
 
@@ -78,7 +83,24 @@ class JobJournals:
 
     def __init__(self, job: EpisodeJob, outputs: dict[str, str]):
         fp = job.fingerprint()
-        self.journals = {k: EpisodeJournal(path, fp) for k, path in outputs.items()}
+        self.journals: dict[str, EpisodeJournal] = {}
+        try:
+            for k, path in outputs.items():
+                self.journals[k] = EpisodeJournal(path, fp)
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self) -> "JobJournals":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release every journal's lock (their episodes stay for a resume)."""
+        for journal in self.journals.values():
+            journal.close()
 
     def todo(self, indices: Iterable[int]) -> list[int]:
         """The episodes of ``indices`` still to run (logs how many a resumed job already has)."""

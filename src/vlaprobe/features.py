@@ -135,9 +135,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
     """
     bb, src, n_rows = _open(backbone, rollout, outputs, threads)
-    head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()
-    if not head:
-        raise ValueError(f"{rollout}: empty rollout shard")
+    head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()  # _open refused 0 rows
     task, block = head[0]["task"], int(head[0]["block"])
     if task not in instructions:
         raise ValueError(f"{rollout}: task {task!r} not among the suite's instructions {sorted(instructions)}")

@@ -10,7 +10,6 @@ runs writing one output. ``finalize`` writes the declared output the same atomic
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Iterator
@@ -45,12 +44,17 @@ class EpisodeJournal:
         stamp = self.dir / "fingerprint.json"
         self.dir.mkdir(parents=True, exist_ok=True)
         self._lock = self._acquire()
-        old = json.loads(stamp.read_text()).get("fingerprint") if stamp.exists() else None
-        if old is not None and old != fingerprint:
-            self._release()
+        try:
+            old = json.loads(stamp.read_text()).get("fingerprint") if stamp.exists() else None
+        except ValueError:  # a stamp cut short by a kill: only an episode-free journal is re-stamped below
+            old = "unreadable"
+        if old != fingerprint and self.done():  # finished episodes of other (or unknown) settings
+            self.close()
             raise JournalError(f"{self.dir} holds finished episodes of other settings (fingerprint {old}, this job "
                                f"{fingerprint}); remove it to start over: rm -r {self.dir}")
-        stamp.write_text(json.dumps({"fingerprint": fingerprint}))
+        if old != fingerprint:  # new, or empty (a job that failed before its first episode): ours now
+            with atomic_outputs({"stamp": stamp}) as tmp:
+                tmp["stamp"].write_text(json.dumps({"fingerprint": fingerprint}))
 
     def _acquire(self):
         import fcntl
@@ -61,9 +65,13 @@ class EpisodeJournal:
         except BlockingIOError:
             fd.close()
             raise JournalError(f"another run is writing {self.output} (its journal {self.dir} is locked)") from None
+        except OSError as exc:  # a file system without flock (some network mounts)
+            fd.close()
+            raise JournalError(f"cannot lock the journal {self.dir}: {exc}") from None
         return fd
 
-    def _release(self) -> None:
+    def close(self) -> None:
+        """Release the lock (``finalize`` does; a job that fails calls this so a retry can take it)."""
         if self._lock is not None:
             self._lock.close()  # closing the file drops the flock
             self._lock = None
@@ -84,14 +92,11 @@ class EpisodeJournal:
 
     def finalize(self, schema: pa.Schema) -> int:
         """Write all journaled episodes, in index order, to the output; returns the number of rows."""
-        self.output.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.output.with_name(f".{self.output.name}.tmp-{os.getpid()}")
         rows = 0
-        with parquet.writer(tmp, schema) as writer:
+        with atomic_outputs({"out": self.output}) as tmp, parquet.writer(tmp["out"], schema) as writer:
             for table in self.tables():
                 writer.write_table(table.cast(schema), row_group_size=max(table.num_rows, 1))
                 rows += table.num_rows
-        os.replace(tmp, self.output)
         shutil.rmtree(self.dir)
-        self._release()
+        self.close()
         return rows

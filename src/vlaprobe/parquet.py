@@ -1,5 +1,7 @@
-"""Parquet I/O of the DAG's shards: every file is written with page checksums (CRC32) and every read
-verifies them, so a damaged file fails naming its path instead of feeding changed cells to a later stage."""
+"""Parquet I/O of the DAG's shards (rollout and feature shards, journals, probe predictions): written with
+page checksums (CRC32) and read verifying them, so a damaged file fails naming its path instead of feeding
+changed cells to a later stage. Small tables (online episodes, goal-swap scores, CSV-sized results) are still
+read and written with polars directly."""
 
 from __future__ import annotations
 

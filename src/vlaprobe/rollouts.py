@@ -167,27 +167,28 @@ def run_rollout_shard(job: RolloutJob, output: str) -> dict[str, Any]:
 
     spec = get_task(job.suite, job.task)  # unknown names fail here, before any simulation
     policy = job.make_policy()
-    journals = JobJournals(job, {"frames": output})
-    todo = journals.todo(job.episode_indices)
-    t0 = time.perf_counter()
-    env = job.make_env()
-    build_s = time.perf_counter() - t0
-    log.info("built env for %s/%s in %.1f s (%d initial states)", job.suite, job.task, build_s,
-             env.n_init_states)
-    schema = rollout_schema(job.cameras[1:]).with_metadata(shard_metadata(job, env))
-    wins = 0
-    for n, index in enumerate(todo, 1):
-        t1 = time.perf_counter()
-        ep = run_episode(env, policy, suite=job.suite, task=job.task, base_seed=job.seed, episode_index=index,
-                         replan_every=job.replan_every, mode=job.mode)
-        journals.write(index, {"frames": episode_table(ep, job, spec.instruction, schema)})
-        wins += ep.success
-        dt = time.perf_counter() - t1
-        log.info("episode %d/%d (index %d, init %d): success=%s T=%d in %.1f s (%.1f frames/s); "
-                 "successes so far %d/%d", n, len(todo), index, ep.init_index, ep.success, ep.T, dt,
-                 ep.T / dt, wins, n)
-    env.close()
-    rows = journals.finalize({"frames": schema})["frames"]
+    job.prepare_backend()
+    with JobJournals(job, {"frames": output}) as journals:  # locks released however the job ends
+        todo = journals.todo(job.episode_indices)
+        t0 = time.perf_counter()
+        env = job.make_env()
+        build_s = time.perf_counter() - t0
+        log.info("built env for %s/%s in %.1f s (%d initial states)", job.suite, job.task, build_s,
+                 env.n_init_states)
+        schema = rollout_schema(job.cameras[1:]).with_metadata(shard_metadata(job, env))
+        wins = 0
+        for n, index in enumerate(todo, 1):
+            t1 = time.perf_counter()
+            ep = run_episode(env, policy, suite=job.suite, task=job.task, base_seed=job.seed, episode_index=index,
+                             replan_every=job.replan_every, mode=job.mode)
+            journals.write(index, {"frames": episode_table(ep, job, spec.instruction, schema)})
+            wins += ep.success
+            dt = time.perf_counter() - t1
+            log.info("episode %d/%d (index %d, init %d): success=%s T=%d in %.1f s (%.1f frames/s); "
+                     "successes so far %d/%d", n, len(todo), index, ep.init_index, ep.success, ep.T, dt,
+                     ep.T / dt, wins, n)
+        env.close()
+        rows = journals.finalize({"frames": schema})["frames"]
     wall_s = time.perf_counter() - t0
     log.info("wrote %s: %d frames, %d episodes in %.1f s", output, rows, job.episodes_per_block, wall_s)
     return {"output": output, "frames": rows, "episodes": job.episodes_per_block, "build_s": build_s,

@@ -198,7 +198,8 @@ def plot_inputs():
             "metrics": [probe_path(r, "metrics") for r in probe_runs()]
         }
         plots["matched_pairs"] = {"table": ["results/tables/matched_pairs.csv"]}
-        plots["value_curves"] = {"predictions": [probe_path(PRIMARY, "predictions")]}
+        if PRIMARY["target"] == "value_mc":  # success is read from the MC target itself
+            plots["value_curves"] = {"predictions": [probe_path(PRIMARY, "predictions")]}
         if goal_swap_score_files():
             plots["goal_swap"] = {"table": ["results/tables/goal_swap_tasks.csv"]}
     if config["online"]["families"]:

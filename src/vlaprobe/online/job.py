@@ -107,23 +107,24 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
 
     strategy = make_strategy(job.strategy)
     policy = job.make_policy()
-    journals = JobJournals(job, {"replans": replans_out, "episodes": episodes_out})
-    todo = journals.todo(range(job.episodes))
-    env = job.make_env()
-    scorer = None
-    if strategy.needs_probe:
-        p = job.probe
-        scorer = ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task, env.instruction,
-                             camera=job.cameras[0], threads=job.threads)
-    wins = 0
-    for n, i in enumerate(todo, 1):
-        record, replans = run_online_episode(env, policy, strategy, job, i, scorer)
-        journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=REPLAN_SCHEMA),
-                           "episodes": pa.Table.from_pylist([record], schema=EPISODE_SCHEMA)})
-        wins += record["success"]
-        log.info("%s/%s/%s/%s episode %d (%d/%d): success=%s steps=%d in %.1f s; successes so far %d/%d",
-                 job.family, job.server, job.task, job.strategy, i, n, len(todo), record["success"],
-                 record["steps"], record["wall_s"], wins, n)
-    env.close()
-    rows = journals.finalize({"replans": REPLAN_SCHEMA, "episodes": EPISODE_SCHEMA})
+    job.prepare_backend()
+    with JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals:
+        todo = journals.todo(range(job.episodes))
+        env = job.make_env()
+        scorer = None
+        if strategy.needs_probe:
+            p = job.probe
+            scorer = ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task, env.instruction,
+                                 camera=job.cameras[0], threads=job.threads)
+        wins = 0
+        for n, i in enumerate(todo, 1):
+            record, replans = run_online_episode(env, policy, strategy, job, i, scorer)
+            journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=REPLAN_SCHEMA),
+                               "episodes": pa.Table.from_pylist([record], schema=EPISODE_SCHEMA)})
+            wins += record["success"]
+            log.info("%s/%s/%s/%s episode %d (%d/%d): success=%s steps=%d in %.1f s; successes so far %d/%d",
+                     job.family, job.server, job.task, job.strategy, i, n, len(todo), record["success"],
+                     record["steps"], record["wall_s"], wins, n)
+        env.close()
+        rows = journals.finalize({"replans": REPLAN_SCHEMA, "episodes": EPISODE_SCHEMA})
     return {"episodes": rows["episodes"]}

@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 import polars as pl
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from .. import __version__, parquet
 from ..atomic import atomic_outputs
@@ -36,11 +35,11 @@ def load_probe_data(features: list[str], rollouts: list[str]) -> tuple[np.ndarra
     """
     if len(features) != len(rollouts) or not features:
         raise ProbeInputError(f"need one feature shard per rollout shard, got {len(features)} and {len(rollouts)}")
-    dims = {int(pq.read_schema(f).metadata[b"vlaprobe.dim"]) for f in features}
+    dims = {int(parquet.schema(f).metadata[b"vlaprobe.dim"]) for f in features}
     if len(dims) != 1:
         raise ProbeInputError(f"feature shards disagree on their dimension: {sorted(dims)}")
     d = dims.pop()
-    rows = [pq.read_metadata(f).num_rows for f in features]
+    rows = [parquet.open_file(f).metadata.num_rows for f in features]
     X = np.empty((sum(rows), d), dtype=np.float32)
     frames, at = [], 0
     for feat, roll, n in zip(features, rollouts, rows):
