@@ -199,7 +199,9 @@ def plot_inputs():
         }
         plots["matched_pairs"] = {"table": ["results/tables/matched_pairs.csv"]}
         if PRIMARY["target"] == "value_mc":  # success is read from the MC target itself
-            plots["value_curves"] = {"predictions": [probe_path(PRIMARY, "predictions")]}
+            plots["value_curves"] = {
+                "predictions": [probe_path(PRIMARY, "predictions")]
+            }
         if goal_swap_score_files():
             plots["goal_swap"] = {"table": ["results/tables/goal_swap_tasks.csv"]}
     if config["online"]["families"]:
