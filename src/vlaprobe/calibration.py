@@ -191,13 +191,12 @@ def _regime_part(args: tuple) -> list[dict]:
     """One worker's share of ``regime_table``: some units of one (task, strategy), physics only."""
     from .online.job import OnlineJob, run_online_episode
     from .online.strategies import make_strategy
-    from .sim import make_env
 
     suite, task, strategy, units, seed, K, h, max_steps, policy, options = args
     job = OnlineJob(family="regime", server="screen", server_seed=seed, suite=suite, task=task, strategy=strategy,
                     episodes=max(units) + 1, K=K, h=h, policy=policy, policy_options=options, cameras=(),
                     max_steps=max_steps)
-    env = make_env(suite, task, cameras=(), max_steps=max_steps)  # physics only: no render backend to check
+    env = job.make_env()  # no cameras: physics only, so no render backend to prepare
     pol, strat, rows = job.make_policy(), make_strategy(strategy), []
     for i in units:
         t0 = time.perf_counter()
