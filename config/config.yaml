@@ -53,7 +53,7 @@ backbones:
   - {name: progress, kind: progress}
   - {name: time_to_go, kind: time_to_go}
   - {name: task_onehot, kind: task_onehot}
-  - {name: object_state, kind: object_state}   # oracle: simulator object poses, not in the paper
+  - {name: object_state, kind: object_state}   # oracle (not in the paper): the goal in roles, per-object relations, raw state
 
 features:
   batch_size: 16

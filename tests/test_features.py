@@ -33,7 +33,7 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     frames = pl.read_parquet(rollout)
     proprio = features(extract(tmp_path, rollout, {"name": "p", "kind": "proprio"}))
     assert np.array_equal(proprio, np.stack(frames["proprio"].to_numpy()).astype(np.float32))
-    outs = {layer: str(tmp_path / f"o_{layer}.parquet") for layer in ("relative", "raw")}
+    outs = {layer: str(tmp_path / f"o_{layer}.parquet") for layer in ("goal", "relative", "raw")}
     run_feature_shard({"name": "o", "kind": "object_state"}, str(rollout), outs, batch_size=5)
     meta = pq.read_schema(outs["relative"]).metadata
     assert meta[b"vlaprobe.oracle"] == b"true"
@@ -55,6 +55,17 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     joint = names.index("wooden_cabinet_1/wooden_cabinet_1_middle_level")
     assert np.allclose(rel[:, col["wooden_cabinet_1/wooden_cabinet_1_middle_level (rounded)"]],
                        np.round(raw[:, joint] / 0.01) * 0.01, atol=1e-7)
+    # the goal layer of the drawer task: the gripper stands in for the carried object, the target is the
+    # middle drawer's region site, the goal joint is that drawer's slide (rounded)
+    goal, cols = features(outs["goal"]), json.loads(pq.read_schema(outs["goal"]).metadata[b"vlaprobe.feature_names"])
+    col = {n: i for i, n in enumerate(cols)}
+    assert goal.shape[1] == len(cols) == 11
+    target = raw[:, [names.index(f"goal/target/{c}") for c in "xyz"]]
+    assert np.array_equal(goal[:, :4], np.zeros((len(goal), 4), np.float32))
+    assert np.allclose(goal[:, col["target-carried/x"]:col["target-carried/z"] + 1], target - eef, atol=1e-6)
+    assert np.allclose(goal[:, col["|target-carried|"]], np.linalg.norm(target - eef, axis=1), atol=1e-6)
+    assert np.allclose(goal[:, col["goal_joint (rounded)"]], np.round(raw[:, joint] / 0.01) * 0.01, atol=1e-7)
+    assert "goal/joint" not in [c.split(" ")[0] for c in json.loads(meta[b"vlaprobe.feature_names"])]
     progress = features(extract(tmp_path, rollout, {"name": "g", "kind": "progress"}))
     assert np.allclose(progress[:, 0], frames["t"].to_numpy() / frames["T"].to_numpy())
     ttg = features(extract(tmp_path, rollout, {"name": "tt", "kind": "time_to_go"}))

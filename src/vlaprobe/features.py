@@ -64,11 +64,11 @@ def _metadata(bb, layer: str, dim: int, n_rows: int, **extra: str) -> dict[str, 
 
 
 def _layout(bb, layer: str, src: pq.ParquetFile) -> dict[str, str]:
-    """Column names of a layer that documents them (the oracle's ``relative`` layer), as shard metadata."""
+    """Column names of a layer that documents them (the oracle's ``goal`` and ``relative`` layers), as shard
+    metadata."""
     names = (src.schema_arrow.metadata or {}).get(b"vlaprobe.object_state")
-    if layer == "relative" and hasattr(bb, "relative_names") and names:
-        return {"vlaprobe.feature_names": json.dumps(bb.relative_names(json.loads(names)))}
-    return {}
+    cols = bb.layer_names(layer, json.loads(names)) if hasattr(bb, "layer_names") and names else None
+    return {"vlaprobe.feature_names": json.dumps(cols)} if cols else {}
 
 
 def _extract(bb, frames: pa.Table, rollout: str) -> dict[str, np.ndarray]:

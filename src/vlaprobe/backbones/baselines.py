@@ -52,25 +52,31 @@ OBJECT_STATE_KEY = b"vlaprobe.object_state"  # the rollout shard's metadata: nam
 JOINT_STEP = 0.01  # fixture joints rounded to 1 cm / 0.01 rad: a joint at rest is exactly constant
 
 
+GOAL_PREFIX = "goal/"  # the env's goal-role entries (vlaprobe.sim.libero_env.GOAL_PREFIX)
+GOAL_ENTRIES = [f"{GOAL_PREFIX}{r}/{c}" for r in ("carried", "target") for c in "xyz"] + [f"{GOAL_PREFIX}joint"]
+
+
 def object_state_layout(names: list[str]) -> tuple[list[str], list[int]]:
     """Movable objects (``obj/x`` ... ``obj/qw``, 7 entries each) and the indices of the fixture joints in an
-    ``object_state`` vector, from its names (the rollout shard's metadata)."""
-    objects = [n[:-2] for n in names if n.endswith("/x")]
+    ``object_state`` vector, from its names (the rollout shard's metadata); the goal-role entries are neither."""
+    objects = [n[:-2] for n in names if n.endswith("/x") and not n.startswith(GOAL_PREFIX)]
     pose = {f"{o}/{c}" for o in objects for c in ("x", "y", "z", "qx", "qy", "qz", "qw")}
-    return objects, [i for i, n in enumerate(names) if n not in pose]
+    return objects, [i for i, n in enumerate(names) if n not in pose and not n.startswith(GOAL_PREFIX)]
 
 
 class ObjectState(_Baseline):
-    """Privileged scene state, an oracle reference and not a policy feature. Layer ``relative`` carries what
-    the state means for manipulation: every movable object's position relative to the gripper and its
-    distance, the objects' positions relative to each other, the gripper's finger joints and the fixture
-    joints (drawers, knob) rounded to ``JOINT_STEP``. Each of these moves in every training split, or is
-    exactly constant where nothing moved it, so standardizing by the training spread cannot blow up a
-    held-out value (the raw poses of resting objects have a near-zero training spread). Layer ``raw`` is the
-    raw poses and joints. The layout of ``relative`` is in the feature shard's metadata."""
+    """Privileged scene state, an oracle reference and not a policy feature.
+
+    Layer ``goal`` carries the task's goal in roles, so that every column means the same in every task: the
+    carried object (the gripper where the goal is articulated) relative to the gripper and to its target,
+    with both distances, the goal's articulated joint rounded to ``JOINT_STEP`` (0 where there is none) and
+    the fingers. Layer ``relative`` carries the scene per object: every movable object relative to the
+    gripper and to each other, the fingers and the fixture joints rounded; an object that only rests in the
+    training tasks gives near-constant columns there. Layer ``raw`` is the whole ``object_state`` vector. The
+    column names of ``goal`` and ``relative`` are in the feature shard's metadata."""
 
     columns = ("object_state", "proprio")
-    layers = ("relative", "raw")
+    layers = ("goal", "relative", "raw")
     oracle = True
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
@@ -86,7 +92,33 @@ class ObjectState(_Baseline):
         pairs = [pos[:, i] - pos[:, j] for i in range(len(objects)) for j in range(i + 1, len(objects))]
         parts = [to_grip.reshape(len(raw), -1), np.linalg.norm(to_grip, axis=2), *pairs, proprio[:, 6:8],
                  np.round(raw[:, joints] / JOINT_STEP) * JOINT_STEP]
-        return {"relative": np.concatenate(parts, axis=1).astype(np.float32), "raw": raw}
+        return {"goal": self._goal(raw, proprio, json.loads(meta[OBJECT_STATE_KEY])),
+                "relative": np.concatenate(parts, axis=1).astype(np.float32), "raw": raw}
+
+    @staticmethod
+    def _goal(raw: np.ndarray, proprio: np.ndarray, names: list[str]) -> np.ndarray:
+        if not set(GOAL_ENTRIES) <= set(names):
+            raise ValueError("object_state layer 'goal' needs the goal-role entries (goal/carried, goal/target, "
+                             "goal/joint); this rollout shard predates them: rerun its rollouts")
+        at = {n: i for i, n in enumerate(names)}
+        carried = raw[:, [at[f"{GOAL_PREFIX}carried/{c}"] for c in "xyz"]]
+        target = raw[:, [at[f"{GOAL_PREFIX}target/{c}"] for c in "xyz"]]
+        to_grip, to_target = carried - proprio[:, :3], target - carried
+        joint = np.round(raw[:, at[f"{GOAL_PREFIX}joint"]] / JOINT_STEP) * JOINT_STEP
+        return np.concatenate([to_grip, np.linalg.norm(to_grip, axis=1, keepdims=True), to_target,
+                               np.linalg.norm(to_target, axis=1, keepdims=True), joint[:, None],
+                               proprio[:, 6:8]], axis=1).astype(np.float32)
+
+    @staticmethod
+    def goal_names() -> list[str]:
+        """Names of the ``goal`` layer's columns, in order."""
+        return ([f"carried-gripper/{c}" for c in "xyz"] + ["|carried-gripper|"] + [f"target-carried/{c}" for c in "xyz"]
+                + ["|target-carried|", "goal_joint (rounded)", "gripper/finger_left", "gripper/finger_right"])
+
+    @classmethod
+    def layer_names(cls, layer: str, names: list[str]) -> list[str] | None:
+        """The documented column names of ``layer`` (None for ``raw``: the rollout's object_state names)."""
+        return {"goal": cls.goal_names, "relative": lambda: cls.relative_names(names)}.get(layer, lambda: None)()
 
     @staticmethod
     def relative_names(names: list[str]) -> list[str]:

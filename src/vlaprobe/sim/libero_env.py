@@ -29,6 +29,9 @@ NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 ACTION_DIM = 7
 
 
+GOAL_PREFIX = "goal/"  # object_state entries that carry the task's goal in roles (LiberoEnv._goal_roles)
+
+
 class EpisodeOverError(RuntimeError):
     """Stepping past the episode cap, or before the first reset."""
 
@@ -251,7 +254,37 @@ class LiberoEnv:
                     names.append(f"{name}/{j}")
         self._obj_bodies = np.asarray(bodies, dtype=int)
         self._fixture_q = np.asarray(joints, dtype=int)
-        self.object_state_names = names
+        self._goal = self._goal_roles()
+        self.object_state_names = names + [f"{GOAL_PREFIX}{role}/{c}" for role in ("carried", "target")
+                                           for c in "xyz"] + [f"{GOAL_PREFIX}joint"]
+
+    def _goal_roles(self) -> tuple[int | None, tuple[str, int], int | None]:
+        """The task's goal in roles, from its BDDL goal predicates: the body that must be carried (the first
+        argument of the first ``on``/``in`` predicate on a movable object; None when the goal is articulated,
+        then the gripper stands in), the target it must reach (a region site, or an object's or fixture's body),
+        and the qpos address of the goal's articulated joint (a region's or a fixture's first joint), if any."""
+        m, raw = self.sim.model, self.raw
+        preds = [p for p in raw.parsed_problem["goal_state"] if len(p) >= 2]
+        if not preds:
+            raise ValueError(f"{self.spec.name}: the BDDL file has no goal predicate")
+        carried, target = None, preds[0][1]
+        for p in preds:
+            if len(p) >= 3 and p[1] in raw.objects_dict:
+                carried, target = m.body_name2id(raw.objects_dict[p[1]].root_body), p[2]
+                break
+
+        def point(name: str) -> tuple[str, int]:
+            if name in raw.objects_dict or name in raw.fixtures_dict:
+                return "body", m.body_name2id((raw.objects_dict | raw.fixtures_dict)[name].root_body)
+            return "site", m.site_name2id(name)
+
+        joint = None
+        for name in (a for p in preds for a in p[1:]):
+            owner = raw.object_sites_dict.get(name) or raw.fixtures_dict.get(name)
+            if owner is not None and getattr(owner, "joints", None):
+                joint = m.jnt_qposadr[m.joint_name2id(owner.joints[0])]
+                break
+        return carried, point(target), joint
 
     def render(self) -> dict[str, np.ndarray]:
         """Render the configured cameras now, in the policy's image convention (see module docstring)."""
@@ -277,8 +310,11 @@ class LiberoEnv:
         eef_vel = np.concatenate([twist[3:], twist[:3]])  # (linear, angular), world frame, per second
         state = np.concatenate([eef_pos, quat_xyzw_to_axisangle(eef_quat), gripper_qpos]).astype(np.float32)
         quats = d.xquat[self._obj_bodies][:, [1, 2, 3, 0]]
+        carried, (kind, target), joint = self._goal
+        goal = [eef_pos if carried is None else d.xpos[carried], (d.xpos if kind == "body" else d.site_xpos)[target],
+                [0.0 if joint is None else d.qpos[joint]]]
         object_state = np.concatenate(
-            [np.concatenate([d.xpos[self._obj_bodies], quats], axis=1).reshape(-1), d.qpos[self._fixture_q]]
+            [np.concatenate([d.xpos[self._obj_bodies], quats], axis=1).reshape(-1), d.qpos[self._fixture_q], *goal]
         ).astype(np.float32)
         t0 = time.perf_counter()
         images = self.render() if render else {}
