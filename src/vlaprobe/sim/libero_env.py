@@ -374,8 +374,6 @@ class LiberoEnv:
 
     def snapshot(self) -> Snapshot:
         """Capture the complete episode state (physics, model colours, clocks, controller, object flags)."""
-        import mujoco
-
         if self._t < 0:
             raise EpisodeOverError("snapshot() before reset()")
         m, d = self.sim.model._model, self.sim.data._data
@@ -399,11 +397,9 @@ class LiberoEnv:
 
     def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
         """Return the episode to ``snap`` exactly; returns the observation there."""
-        import mujoco
-
         if snap.episode_token != self._token:
             raise ValueError("snapshot belongs to another episode (reset() rebuilds the simulator)")
-        m, d = self.sim.model._model, self.sim.data._data
+        m = self.sim.model._model
         # The Python bindings expose no in-place mj_copyData, so the live MjData is replaced by a fresh copy.
         # robosuite reaches it only through the ``sim.data`` wrapper (render contexts and controllers too),
         # so swapping the wrapper's ``_data`` is seen everywhere.
