@@ -16,6 +16,7 @@ tasks: all
 
 sim:
   render_backend: egl
+  render_quality: libero   # LIBERO's own rendering: what the VLA checkpoints were trained on
   # LeRobot's LIBERO convention for Pi0.5: the agent view and the wrist camera, 256x256 (the policy resizes
   # with padding to 224x224).
   cameras: [agentview, robot0_eye_in_hand]

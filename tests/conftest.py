@@ -66,10 +66,11 @@ def env_factory():
     """Build real LIBERO envs once per (task, cameras, size) for the whole session (building costs ~6 s)."""
     from vlaprobe.sim import make_env
 
-    def get(task: str, cameras=("agentview",), height=64, width=64, max_steps=None):
-        key = (task, tuple(cameras), height, width, max_steps)
+    def get(task: str, cameras=("agentview",), height=64, width=64, max_steps=None, render_quality="libero"):
+        key = (task, tuple(cameras), height, width, max_steps, render_quality)
         if key not in _ENVS:
-            _ENVS[key] = make_env("libero_goal", task, cameras, height, width, max_steps=max_steps)
+            _ENVS[key] = make_env("libero_goal", task, cameras, height, width, max_steps=max_steps,
+                                  render_quality=render_quality)
         return _ENVS[key]
 
     yield get

@@ -89,6 +89,7 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
     run_online_job(job("value", probe_file), str(b), str(tmp_path / "b.replans.parquet"))
     ra, rb = pl.read_parquet(tmp_path / "a.replans.parquet"), pl.read_parquet(tmp_path / "b.replans.parquet")
     assert pl.read_parquet(a).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING))
+    assert pl.read_parquet(a)["render_quality"].to_list() == ["libero"]
     assert ra.equals(rb) and ra.height == 5 and ra["scores"].list.len().to_list() == [3] * 5
     assert len(set(ra["chosen"])) > 1 or len({tuple(s) for s in ra["scores"]}) > 1
     # every replan without a successful candidate chose Procedure 1's fallback winner, recomputed with scipy
@@ -208,6 +209,9 @@ def test_merge_statistics_and_refusals():
     with pytest.raises(MergeError, match="episode seeds differ"):
         check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.col("episode_seed") + 1)
                                       .otherwise(pl.col("episode_seed")).alias("episode_seed")))
+    with pytest.raises(MergeError, match="render qualities differ"):
+        check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.lit("fast"))
+                                      .otherwise(pl.lit("libero")).alias("render_quality")))
 
 
 def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():

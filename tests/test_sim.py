@@ -77,6 +77,30 @@ def test_goal_roles_follow_the_bddl_goal(env_factory):
     assert np.isclose(state[at["goal/joint"]], env.scene.joint_qpos("wooden_cabinet_1_middle_level"), atol=1e-6)
 
 
+def test_fast_render_quality_drops_reflections_and_msaa_after_every_reset(env_factory):
+    """``fast`` renders the same physics state without reflections or MSAA, through LIBERO's rebuilds of the
+    simulator at each reset; ``libero`` keeps LIBERO's own renderer settings."""
+    import mujoco
+
+    libero = env_factory("put_the_bowl_on_the_stove")
+    before = libero.reset(3, 5)["images"]["agentview"]
+    fast = env_factory("put_the_bowl_on_the_stove", render_quality="fast")
+    for index in (3, 4):  # each reset rebuilds the MjSim and its render context
+        a, b = libero.reset(index, 5), fast.reset(index, 5)
+        assert np.array_equal(libero.sim_state(), fast.sim_state())
+        if index == 3:  # a fast env in the same process leaves the other env's renderer alone
+            assert np.array_equal(a["images"]["agentview"], before)
+            assert np.array_equal(libero.render()["agentview"], before)
+        for env, on in ((libero, 1), (fast, 0)):
+            ctx = env.sim._render_context_offscreen
+            assert ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] == on
+            assert (ctx.con.offSamples > 0) == bool(on)
+        diff = np.abs(a["images"]["agentview"].astype(int) - b["images"]["agentview"]).mean()
+        assert 0 < diff < 10  # the same scene, a little darker and without antialiasing
+    with pytest.raises(ValueError, match="render quality 'pretty'.*libero, fast"):
+        make_env("libero_goal", "turn_on_the_stove", render_quality="pretty")
+
+
 def test_reset_is_reproducible_and_uses_the_official_state(env_factory):
     env = env_factory("put_the_bowl_on_the_stove")
     a = env.reset(5, 123)

@@ -35,6 +35,7 @@ class EpisodeJob:
     max_steps: int = 300
     settle_steps: int = 10
     render_backend: str = "egl"
+    render_quality: str = "libero"
 
     volatile: ClassVar[tuple[str, ...]] = ()  # fields that change no episode (e.g. threads)
 
@@ -62,7 +63,7 @@ class EpisodeJob:
         from .sim import make_env
 
         return make_env(self.suite, self.task, self.cameras, self.height, self.width, self.max_steps,
-                        self.settle_steps)
+                        self.settle_steps, self.render_quality)
 
 
 def start_episode(env, policy: Policy, suite: str, task: str, base_seed: int,

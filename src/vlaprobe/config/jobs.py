@@ -31,6 +31,7 @@ def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, An
         "max_steps": s["max_steps"],
         "settle_steps": s["settle_steps"],
         "render_backend": s["render_backend"],
+        "render_quality": s["render_quality"],
     })
 
 
@@ -46,7 +47,7 @@ def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
         "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
         "points": list(d["points"]), "seed": d["seed"], "max_steps": job["max_steps"], "policy": job["policy"],
         "policy_options": job["policy_options"], "camera": job["cameras"][0], "height": job["height"],
-        "width": job["width"], "probe": job["probe"],
+        "width": job["width"], "render_quality": job["render_quality"], "probe": job["probe"],
     })
 
 
@@ -69,5 +70,6 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
         "task": task, "strategy": strategy, "episodes": f["episodes_per_server"], "K": f["K"], "h": f["h"],
         "policy": cfg["policy"]["name"], "policy_options": opts, "cameras": list(s["cameras"]),
         "height": s["height"], "width": s["width"], "max_steps": cfg["online"]["max_steps"],
-        "settle_steps": s["settle_steps"], "render_backend": s["render_backend"], "probe": probe,
+        "settle_steps": s["settle_steps"], "render_backend": s["render_backend"],
+        "render_quality": s["render_quality"], "probe": probe,
     })

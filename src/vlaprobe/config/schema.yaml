@@ -29,6 +29,11 @@ properties:
         enum: [egl, osmesa, glfw]
         default: egl
         description: MuJoCo rendering backend (MUJOCO_GL); egl renders headless with Mesa.
+      render_quality:
+        type: string
+        enum: [libero, fast]
+        default: libero
+        description: "libero: LIBERO's own rendering (what VLA checkpoints were trained on); fast: no reflections, no MSAA (about half the cost of a frame on a software GL; the images differ slightly)."
       cameras:
         type: array
         items: {type: string}

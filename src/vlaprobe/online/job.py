@@ -26,7 +26,7 @@ EPISODE_SCHEMA = pa.schema([
     ("task", pa.string()), ("episode_index", pa.int32()), ("episode_seed", pa.int64()),
     ("init_index", pa.int32()), ("strategy", pa.string()), ("K", pa.int32()), ("h", pa.int32()),
     ("temperature", pa.float64()), ("success", pa.bool_()), ("steps", pa.int32()), ("replans", pa.int32()),
-    ("wall_s", pa.float64()), *((k, pa.float64()) for k in TIME_KEYS),
+    ("wall_s", pa.float64()), *((k, pa.float64()) for k in TIME_KEYS), ("render_quality", pa.string()),
 ])
 REPLAN_SCHEMA = pa.schema([
     ("family", pa.string()), ("server", pa.string()), ("task", pa.string()), ("episode_index", pa.int32()),
@@ -97,7 +97,8 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
               "task": job.task, "episode_index": episode_index, "episode_seed": ep_seed, "init_index": init_index,
               "strategy": job.strategy, "K": job.K, "h": job.h,
               "temperature": float(job.policy_options.get("temperature", float("nan"))), "success": success,
-              "steps": env.t, "replans": r, "wall_s": time.perf_counter() - t0, **times}
+              "steps": env.t, "replans": r, "wall_s": time.perf_counter() - t0, **times,
+              "render_quality": job.render_quality}
     return record, replans
 
 

@@ -50,7 +50,10 @@ def check_pairing(df: pl.DataFrame) -> None:
         r = twins.row(0, named=True)
         raise MergeError(f"family {r['family']!r}, task {r['task']!r}: paired units {r['units'][:2]} share episode "
                          f"seed {r['episode_seed']}: identical episodes are not independent units (servers with one seed?)")
-    for col, what in (("episode_seed", "episode seeds"), ("K", "candidate counts K"), ("h", "prefix lengths h")):
+    for col, what in (("episode_seed", "episode seeds"), ("K", "candidate counts K"), ("h", "prefix lengths h"),
+                      ("render_quality", "render qualities")):
+        if col not in df.columns:
+            continue
         bad = df.group_by(UNIT).agg(pl.col(col).n_unique().alias("n")).filter(pl.col("n") > 1)
         if bad.height:
             raise MergeError(f"{what} differ across strategies for paired unit "

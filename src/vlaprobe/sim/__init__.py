@@ -8,7 +8,7 @@ import sys
 sys.path[:] = list(dict.fromkeys(sys.path))
 
 from .libero_env import ACTION_DIM, NOOP_ACTION, EpisodeOverError, LiberoEnv, SceneView, make_env
-from .render import BACKENDS, RenderBackendError, check_backend, select_backend
+from .render import BACKENDS, RENDER_QUALITIES, RenderBackendError, check_backend, select_backend
 from .snapshot import Snapshot
 from .tasks import MAX_STEPS, SCENE_CAMERAS, TaskSpec, UnknownTaskError, get_task, init_states, list_suites, list_tasks
 
@@ -19,6 +19,7 @@ __all__ = [
     "NOOP_ACTION",
     "EpisodeOverError",
     "LiberoEnv",
+    "RENDER_QUALITIES",
     "RenderBackendError",
     "SCENE_CAMERAS",
     "SceneView",

@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import seeds
+from .render import RENDER_QUALITIES, apply_render_quality
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -96,6 +97,7 @@ class LiberoEnv:
         width: int = 128,
         max_steps: int | None = None,
         settle_steps: int = 10,
+        render_quality: str = "libero",
     ):
         from libero.libero.envs.env_wrapper import ControlEnv, OffScreenRenderEnv
 
@@ -106,6 +108,9 @@ class LiberoEnv:
         self.height, self.width = int(height), int(width)
         self.max_steps = int(max_steps if max_steps is not None else spec.max_steps)
         self.settle_steps = int(settle_steps)
+        if render_quality not in RENDER_QUALITIES:
+            raise ValueError(f"unknown render quality {render_quality!r}; valid: {', '.join(RENDER_QUALITIES)}")
+        self.render_quality = render_quality
         kwargs = dict(
             bddl_file_name=spec.bddl_file,
             camera_heights=self.height,
@@ -129,6 +134,7 @@ class LiberoEnv:
         self._success = False
         self._validate_cameras()
         self._index_scene()
+        apply_render_quality(self.raw, self.render_quality)
 
     # ------------------------------------------------------------------ handles
     @property
@@ -168,7 +174,9 @@ class LiberoEnv:
                 f"initial states (0..{len(self._init_states) - 1})"
             )
         self._env.seed(int(seed) % (2**32))
+        self._make_current()  # the reset frees this env's render context: free it in its own GL context
         self._env.reset()
+        apply_render_quality(self.raw, self.render_quality)  # the reset rebuilt the simulator and its context
         self._env.set_init_state(self._init_states[init_index])
         for _ in range(self.settle_steps):
             self._env.step(NOOP_ACTION)
@@ -286,8 +294,17 @@ class LiberoEnv:
                 break
         return carried, point(target), joint
 
+    def _make_current(self) -> None:
+        """Make this env's GL context current. robosuite renders into, and frees render contexts in, whatever
+        context is current; with several envs in one process, another env's reset would otherwise free this
+        env's GL objects (same ids) or render into another env's buffers."""
+        ctx = getattr(self.sim, "_render_context_offscreen", None)
+        if ctx is not None:
+            ctx.gl_ctx.make_current()
+
     def render(self) -> dict[str, np.ndarray]:
         """Render the configured cameras now, in the policy's image convention (see module docstring)."""
+        self._make_current()
         return {
             cam: np.ascontiguousarray(
                 self.sim.render(camera_name=cam, width=self.width, height=self.height)[::-1, ::-1]
@@ -418,6 +435,7 @@ class LiberoEnv:
         return self.observe(render=render)
 
     def close(self) -> None:
+        self._make_current()
         self._env.close()
 
 
@@ -429,6 +447,7 @@ def make_env(
     width: int = 128,
     max_steps: int | None = None,
     settle_steps: int = 10,
+    render_quality: str = "libero",
 ) -> LiberoEnv:
     """Build the env of ``task`` in ``suite`` (names as LIBERO spells them, e.g. ``libero_goal``)."""
-    return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps)
+    return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps, render_quality)

@@ -1,4 +1,5 @@
-"""Headless rendering backends and a preflight check that fails clearly before any simulation starts."""
+"""Headless rendering backends, a preflight check that fails clearly before any simulation starts, and the
+render qualities (how much of MuJoCo's renderer a frame pays for)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,39 @@ import subprocess
 import sys
 
 BACKENDS = ("egl", "osmesa", "glfw")
+
+# Render qualities: ``libero`` is LIBERO's own rendering (what the VLA checkpoints were trained on); ``fast``
+# drops the floor and table reflections (which render the scene a second time) and 4x MSAA, about half the
+# cost of a frame on a software GL (benchmarks/render_quality.py), for encoders that only need the scene.
+RENDER_QUALITIES: dict[str, dict[str, bool]] = {
+    "libero": {"reflection": True, "msaa": True},
+    "fast": {"reflection": False, "msaa": False},
+}
+
+
+def apply_render_quality(env, quality: str) -> None:
+    """Give a robosuite env (LIBERO's, under ``ControlEnv.env``) the renderer settings of ``quality``; call it
+    after every reset. The scene flags go on the current offscreen context. MSAA is fixed when a context is
+    made, and a LIBERO reset rebuilds the simulator and its context, so ``msaa: False`` hooks the env's
+    simulator build to set ``offsamples`` before the next context exists (freeing and remaking a live
+    context instead breaks the other envs' contexts in the process)."""
+    import mujoco
+
+    if quality not in RENDER_QUALITIES:
+        raise ValueError(f"unknown render quality {quality!r}; valid: {', '.join(RENDER_QUALITIES)}")
+    q = RENDER_QUALITIES[quality]
+    if not q["msaa"] and not getattr(env, "_vlaprobe_no_msaa", False):
+        build = env._initialize_sim
+
+        def _initialize_sim(*args, **kwargs):
+            build(*args, **kwargs)
+            env.sim.model._model.vis.quality.offsamples = 0
+
+        env._initialize_sim = _initialize_sim
+        env._vlaprobe_no_msaa = True
+    ctx = getattr(env.sim, "_render_context_offscreen", None)
+    if ctx is not None:
+        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(q["reflection"])
 
 
 class RenderBackendError(RuntimeError):
