@@ -99,6 +99,16 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
         assert r["chosen"] == _combined(r["rewards"], r["scores"]), r
     with pytest.raises(ValueError, match="needs a probe"):
         job("value")
+    # two episodes with the K branches spread over 2 processes (a worker env follows each episode) and the
+    # same two serially: bit-identical episodes and replans
+    runs = {}
+    for workers in (1, 2):
+        out = tmp_path / f"two_{workers}.parquet"
+        run_online_job(job("value", probe_file, episodes=2, branch_workers=workers), str(out),
+                       str(tmp_path / f"two_{workers}.replans.parquet"))
+        runs[workers] = (pl.read_parquet(out).drop(TIMING), pl.read_parquet(tmp_path / f"two_{workers}.replans.parquet"))
+    assert runs[1][0].equals(runs[2][0]) and runs[1][1].equals(runs[2][1]) and runs[2][0].height == 2
+    assert runs[2][0].head(1).equals(pl.read_parquet(a).drop(TIMING)) and runs[2][1]["replan"].n_unique() > 1
 
 
 class Recording:

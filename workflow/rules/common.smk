@@ -16,6 +16,7 @@ from vlaprobe.config import (
     online_gpus,
     online_params,
     online_mem_mb,
+    online_threads,
     online_probe,
     primary_probe,
     probe_backbones,

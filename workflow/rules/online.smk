@@ -17,9 +17,9 @@ rule online_episodes:
         "online_{family}_{server}"
     conda:
         ONLINE_ENV
-    threads: config["online"]["threads"]
+    threads: lambda w: online_threads(config, w.strategy)
     resources:
-        mem_mb=online_mem_mb(config),
+        mem_mb=lambda w: online_mem_mb(config, w.strategy),
         runtime=240,
         gpu=online_gpus(config),
     params:

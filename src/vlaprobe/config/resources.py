@@ -80,11 +80,29 @@ def online_gpus(cfg: dict) -> int:
     return max(policy_gpus(cfg), backbone_gpus(backbone_entry(cfg, online_probe(cfg)["backbone"])))
 
 
-def online_mem_mb(cfg: dict) -> int:
-    """``mem_mb`` of an online job: the policy's and the scoring backbone's, whichever is larger."""
+BRANCH_WORKER_MB = 1500  # one branch worker: a LIBERO env and its render context (measured ~0.6-1 GB)
+
+
+def _branches(strategy: str | None) -> bool:
+    from ..online.strategies import make_strategy
+
+    return strategy is not None and make_strategy(strategy).branches
+
+
+def online_threads(cfg: dict, strategy: str | None = None) -> int:
+    """``threads`` of an online job: its torch threads, and for a branching strategy its branch workers."""
+    o = cfg["online"]
+    return max(o["threads"], o["branch_workers"]) if _branches(strategy) else o["threads"]
+
+
+def online_mem_mb(cfg: dict, strategy: str | None = None) -> int:
+    """``mem_mb`` of an online job: the policy's and the scoring backbone's, whichever is larger, plus the
+    branch workers of a branching strategy."""
     mem = policy_mem_mb(cfg)
     if probe_backbones(cfg):
         mem = max(mem, backbone_resources(cfg)[online_probe(cfg)["backbone"]]["mem_mb"])
+    if _branches(strategy):
+        mem += (cfg["online"]["branch_workers"] - 1) * BRANCH_WORKER_MB
     return mem
 
 

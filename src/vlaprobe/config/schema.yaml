@@ -196,6 +196,7 @@ properties:
       ceiling: {type: number, minimum: 0, maximum: 1, default: 0.9, description: Greedy rate flagged as a ceiling task.}
       bootstrap: {type: integer, minimum: 100, default: 10000, description: Paired bootstrap resamples.}
       threads: {type: integer, minimum: 1, default: 1, description: Torch threads of a job that scores candidates.}
+      branch_workers: {type: integer, minimum: 1, default: 1, description: "Processes that run a value replan's K simulator branches, each with its own env (1: serially in the job's process); results are bit-identical for any number. The job's threads are at least this many; no rerun when it changes."}
       diagnostic:
         type: object
         additionalProperties: false

@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 import pyarrow as pa
 
 from ..episodes import EpisodeJob, JobJournals, start_episode
+from .branches import BranchPool
 from .strategies import make_strategy
 
 log = logging.getLogger(__name__)
@@ -48,20 +49,23 @@ class OnlineJob(EpisodeJob):
     h: int = 5
     probe: dict[str, Any] | None = None  # {backbone: entry, layer, path} for strategies that score
     threads: int = 1
+    branch_workers: int = 1  # processes for a replan's simulator branches (results do not depend on it)
 
-    volatile: ClassVar[tuple[str, ...]] = ("threads",)
+    volatile: ClassVar[tuple[str, ...]] = ("threads", "branch_workers")
 
     def __post_init__(self) -> None:
         super().__post_init__()
         strategy = make_strategy(self.strategy)
-        if self.K < 1 or self.h < 1 or self.episodes < 1:
-            raise ValueError(f"need K, h, episodes >= 1; got {self.K}, {self.h}, {self.episodes}")
+        if self.K < 1 or self.h < 1 or self.episodes < 1 or self.branch_workers < 1:
+            raise ValueError(f"need K, h, episodes, branch_workers >= 1; got {self.K}, {self.h}, {self.episodes}, "
+                             f"{self.branch_workers}")
         if strategy.needs_probe and not self.probe:
             raise ValueError(f"strategy {self.strategy!r} needs a probe (online.probe / probes.primary)")
 
 
-def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None):
-    """One episode under ``strategy``: returns its record (the online-episode contract) and replan rows."""
+def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None):
+    """One episode under ``strategy``: returns its record (the online-episode contract) and replan rows.
+    ``branches`` (a ``BranchPool``) runs a branching strategy's simulator branches; serial where None."""
     t0 = time.perf_counter()
     obs, ep_seed, init_index = start_episode(env, policy, job.suite, job.task, job.server_seed, episode_index)
     times = dict.fromkeys(TIME_KEYS, 0.0)
@@ -69,7 +73,7 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
     success, r = bool(obs["success"]), 0
     while not success and env.t < env.max_steps:
         t_before = env.t
-        plan = strategy.replan(env, policy, obs, ep_seed, r, job.K, job.h, scorer)
+        plan = strategy.replan(env, policy, obs, ep_seed, r, job.K, job.h, scorer, branches)
         for key, v in plan.times.items():
             times[key] += v
         t1 = time.perf_counter()
@@ -109,7 +113,9 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
     strategy = make_strategy(job.strategy)
     policy = job.make_policy()
     job.prepare_backend()
-    with JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals:
+    workers = job.branch_workers if strategy.branches else 1
+    with JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals, \
+            BranchPool(job, workers) as branches:
         todo = journals.todo(range(job.episodes))
         env = job.make_env()
         scorer = None
@@ -119,7 +125,7 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
                                  camera=job.cameras[0], threads=job.threads)
         wins = 0
         for n, i in enumerate(todo, 1):
-            record, replans = run_online_episode(env, policy, strategy, job, i, scorer)
+            record, replans = run_online_episode(env, policy, strategy, job, i, scorer, branches)
             journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=REPLAN_SCHEMA),
                                "episodes": pa.Table.from_pylist([record], schema=EPISODE_SCHEMA)})
             wins += record["success"]

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .. import seeds
+from .branches import BranchPool
 
 def zscore(v: np.ndarray) -> np.ndarray:
     """Standardize within the candidate set; a set with no spread maps to zeros (it cannot rank)."""
@@ -48,8 +49,9 @@ class Greedy:
 
     name = "greedy"
     needs_probe = False
+    branches = False
 
-    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None) -> Replan:
+    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None) -> Replan:
         t0 = time.perf_counter()
         chunk = np.asarray(policy.greedy_chunk(obs), np.float32)[:h]
         return Replan(prefix=chunk, times={"policy_s": time.perf_counter() - t0})
@@ -69,8 +71,9 @@ class RandomChoice:
 
     name = "random"
     needs_probe = False
+    branches = False
 
-    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None) -> Replan:
+    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None) -> Replan:
         t0 = time.perf_counter()
         cands = sample_candidates(policy, obs, ep_seed, r, K, h)
         k = int(seeds.generator(ep_seed, seeds.STREAM_RANDOM_CHOICE, r).integers(K))
@@ -83,38 +86,38 @@ class ValueGuided:
 
     name = "value"
     needs_probe = True
+    branches = True  # runs simulator branches (a job may give it a BranchPool of worker processes)
 
     def rank(self, success: np.ndarray, rewards: np.ndarray, scores: np.ndarray) -> int:
         if success.any():
             return int(np.flatnonzero(success)[first_argmax(scores[success])])
         return first_argmax(zscore(rewards) + zscore(scores))
 
-    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None) -> Replan:
+    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None,
+               branches: BranchPool | None = None) -> Replan:
+        """``branches`` runs the K simulator branches (serially in this process where None)."""
         times = {"policy_s": 0.0, "sim_s": 0.0, "render_s": 0.0, "features_s": 0.0, "scoring_s": 0.0}
         t0 = time.perf_counter()
         cands = sample_candidates(policy, obs, ep_seed, r, K, h)
         times["policy_s"] += time.perf_counter() - t0
-        snap = env.snapshot()
-        ends, observations, success, rewards = [], [], np.zeros(K, bool), np.zeros(K)
-        for k, prefix in enumerate(cands):
-            t1 = time.perf_counter()
-            if k:
-                env.restore(snap, render=False)
-            o, rewards[k], success[k], _ = env.run_prefix(prefix)
-            times["sim_s"] += time.perf_counter() - t1
-            t2 = time.perf_counter()
-            o["images"] = env.render()
-            times["render_s"] += time.perf_counter() - t2
-            observations.append(o)
-            ends.append(env.snapshot())
+        pool = branches or BranchPool(None)
+        runs, branch_times = pool.branch(env, cands)
+        for key, v in branch_times.items():
+            times[key] += v
+        observations = [b.obs for b in runs]
+        success = np.array([b.success for b in runs], bool)
+        rewards = np.array([b.reward for b in runs], np.float64)
         scores = np.zeros(K)
         if self.needs_probe:
             scores, score_times = scorer.score(observations)  # one batched feature extraction
             for key, v in score_times.items():
                 times[key] += v
         k = self.rank(success, rewards, scores)
+        t1 = time.perf_counter()
+        end_state = pool.commit(env, cands, runs, k)
+        times["sim_s"] += time.perf_counter() - t1
         return Replan(prefix=cands[k], chosen=k, n_success=int(success.sum()), scores=scores.tolist(),
-                      rewards=rewards.tolist(), end_state=(ends[k], observations[k]), times=times)
+                      rewards=rewards.tolist(), end_state=end_state, times=times)
 
 
 class ProbeOnly(ValueGuided):

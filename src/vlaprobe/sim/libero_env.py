@@ -156,6 +156,11 @@ class LiberoEnv:
         return self._t
 
     @property
+    def episode_token(self) -> int:
+        """Changes with every reset: snapshots and followers of one episode carry it."""
+        return self._token
+
+    @property
     def n_init_states(self) -> int:
         return len(self._init_states)
 
@@ -184,6 +189,7 @@ class LiberoEnv:
         self._index_scene()
         self._t = 0
         self._token += 1
+        self.episode_start = (int(init_index), int(seed))  # what reset() was given: another env can follow
         self._last_action = None
         self._history = b""
         self._success = bool(self.raw._check_success())

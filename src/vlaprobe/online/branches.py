@@ -1,0 +1,189 @@
+"""A value replan's K simulator branches, run in this process or spread over worker processes.
+
+Each worker owns an env of the same job and follows the live episode: it starts every episode the live
+env starts (same initial state and env seed) and executes every committed prefix, so at each replan it
+stands in the same exact state as the live env (checked by the executed-action history, ``action_history``).
+Candidate k runs in worker ``k % n`` (worker 0 is this process) from that state and returns its end
+observation, rendered; the live env commits the chosen branch by restoring its end snapshot where it ran
+here, or by executing its prefix (bit-identical: snapshots are exact, physics is deterministic). Results
+are therefore bit-identical to the serial loop, whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import multiprocessing as mp
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..episodes import EpisodeJob
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Branch:
+    """One candidate prefix run from the replan state: its end observation (with images), summed reward and
+    short-rollout success; ``end`` is the end snapshot where it ran in this process (else None)."""
+
+    obs: dict[str, Any]
+    reward: float
+    success: bool
+    end: Any = None
+
+
+def _run(env, prefixes: list[np.ndarray], times: dict[str, float]) -> list[Branch]:
+    """Run each prefix from the env's current state (restored between them); the env ends at the last
+    branch's end state. Sim and render seconds go into ``times``."""
+    snap, out = env.snapshot(), []
+    for i, prefix in enumerate(prefixes):
+        t0 = time.perf_counter()
+        if i:
+            env.restore(snap, render=False)
+        obs, reward, success, _ = env.run_prefix(prefix)
+        t1 = time.perf_counter()
+        obs["images"] = env.render()
+        times["render_s"] += time.perf_counter() - t1
+        times["sim_s"] += t1 - t0
+        out.append(Branch(obs, float(reward), bool(success), env.snapshot()))
+    return out
+
+
+def _worker(conn, settings: dict[str, Any]) -> None:
+    """A worker's loop: build the job's env, then answer reset / branch / commit until told to stop."""
+    from ..sim import select_backend
+
+    try:
+        job = EpisodeJob(**settings)
+        select_backend(job.render_backend)
+        env = job.make_env()
+        conn.send(("ready", None))
+    except BaseException:
+        conn.send(("error", traceback.format_exc()))
+        return
+    while True:
+        cmd, *args = conn.recv()
+        try:
+            if cmd == "stop":
+                env.close()
+                return
+            if cmd == "reset":
+                env.reset(*args)
+                conn.send(("ok", env.observe(render=False)["action_history"]))
+            elif cmd == "branch":
+                history, prefixes = args
+                if env.observe(render=False)["action_history"] != history:
+                    raise RuntimeError("branch worker out of step with the live episode (action histories differ)")
+                times = {"sim_s": 0.0, "render_s": 0.0}
+                snap = env.snapshot()
+                branches = _run(env, prefixes, times)
+                env.restore(snap, render=False)
+                conn.send(("ok", ([(b.obs, b.reward, b.success) for b in branches], times)))
+            elif cmd == "commit":
+                env.run_prefix(args[0])
+                conn.send(("ok", None))
+        except BaseException:
+            conn.send(("error", traceback.format_exc()))
+
+
+class BranchPool:
+    """``workers`` processes in all (this one included) for the branches of value replans; 1 runs serially
+    with no worker process. Use as a context manager: workers stop with it, or with this process."""
+
+    def __init__(self, job=None, workers: int = 1):
+        if workers < 1:
+            raise ValueError(f"branch workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._conns: list[Any] = []
+        self._procs: list[mp.Process] = []
+        self._episode: tuple[int, ...] | None = None  # (env token) of the episode the workers follow
+        if workers > 1:
+            ctx = mp.get_context("spawn")  # no fork: the parent holds GL contexts and torch threads
+            settings = {f.name: getattr(job, f.name) for f in dataclasses.fields(EpisodeJob)}  # the env's settings
+            for _ in range(workers - 1):
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, args=(child, settings), daemon=True)
+                proc.start()
+                self._conns.append(parent)
+                self._procs.append(proc)
+            for conn in self._conns:
+                self._recv(conn)
+            log.info("branch pool: %d worker processes beside this one", workers - 1)
+
+    def __enter__(self) -> "BranchPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("stop",))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=30)
+            if proc.is_alive():
+                proc.kill()
+        self._conns, self._procs = [], []
+
+    @staticmethod
+    def _recv(conn):
+        status, value = conn.recv()
+        if status == "error":
+            raise RuntimeError(f"branch worker failed:\n{value}")
+        return value
+
+    def _follow(self, env) -> None:
+        """Start the live env's episode in every worker if they are not in it yet."""
+        if self._episode != (env.episode_token,):
+            for conn in self._conns:
+                conn.send(("reset", *env.episode_start))
+            for conn in self._conns:
+                self._recv(conn)
+            self._episode = (env.episode_token,)
+
+    def branch(self, env, prefixes: list[np.ndarray]) -> tuple[list[Branch], dict[str, float]]:
+        """Every prefix run from the live env's current state, in candidate order; the live env is left
+        wherever its own last branch ended (``commit`` moves it to the chosen one's end)."""
+        times = {"sim_s": 0.0, "render_s": 0.0}
+        if not self._conns:
+            return _run(env, prefixes, times), times
+        t0 = time.perf_counter()
+        self._follow(env)
+        history = env.observe(render=False)["action_history"]
+        share = {w: [k for k in range(len(prefixes)) if k % self.workers == w] for w in range(self.workers)}
+        for w, conn in enumerate(self._conns, 1):
+            conn.send(("branch", history, [prefixes[k] for k in share[w]]))
+        out: list[Branch | None] = [None] * len(prefixes)
+        self._start = env.snapshot()
+        own_times = {"sim_s": 0.0, "render_s": 0.0}
+        for k, b in zip(share[0], _run(env, [prefixes[k] for k in share[0]], own_times)):
+            out[k] = b
+        for w, conn in enumerate(self._conns, 1):
+            results, _ = self._recv(conn)
+            for k, (obs, reward, success) in zip(share[w], results):
+                out[k] = Branch(obs, reward, success)
+        # the branch phase's wall time: this process's renders, the rest (its physics and the wait) as sim
+        times["render_s"] = own_times["render_s"]
+        times["sim_s"] = time.perf_counter() - t0 - own_times["render_s"]
+        return out, times  # type: ignore[return-value]
+
+    def commit(self, env, prefixes: list[np.ndarray], branches: list[Branch], k: int) -> tuple[Any, dict]:
+        """Move the live env (and every worker) to the end of branch ``k``: (end snapshot, end observation)."""
+        b = branches[k]
+        if b.end is None:  # it ran in a worker: execute its prefix here from the replan state
+            env.restore(self._start, render=False)
+            env.run_prefix(prefixes[k])
+            b.end = env.snapshot()
+        for conn in self._conns:
+            conn.send(("commit", prefixes[k]))
+        for conn in self._conns:
+            self._recv(conn)
+        return b.end, b.obs
