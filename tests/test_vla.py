@@ -260,3 +260,34 @@ def test_value_guided_online_episode_with_pi05(tiny_dir, rollout, tmp_path):
     assert all(len(s) == 3 and len(set(s)) == 3 for s in rp["scores"].to_list())  # distinct probe scores
     assert rp["scores"].to_list() == rp2["scores"].to_list()
     assert ep["features_s"][0] > 0 and ep["policy_s"][0] > 0
+
+
+def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_config):
+    """Validation reads the checkpoint's image features (config.json, no weights): another image size, a
+    camera it reads but the config does not give, or a render quality other than LIBERO's is refused for
+    the policy and for a backbone; the matching config passes."""
+    import copy
+    import json
+
+    from vlaprobe.config import ConfigError, load_yaml, validate_config
+
+    kind, directory = tiny
+    n = json.loads((directory / "config.json").read_text())["input_features"]["observation.images.image"]["shape"][-1]
+    base = load_yaml(tiny_config)
+    base["sim"] = {**base["sim"], "cameras": CAMS, "height": n, "width": n}
+    base["policy"] = {"name": kind, "model": str(directory), "cameras": CAMS}
+    validate_config(copy.deepcopy(base))
+    for change, match in (({"sim": {"height": n + 8, "width": n + 8}}, f"trained on {n}x{n} images .*renders {n + 8}x{n + 8}"),
+                          ({"policy": {"cameras": CAMS[:1]}}, r"missing \['robot0_eye_in_hand'\]"),
+                          ({"sim": {"render_quality": "fast"}}, "LIBERO's own rendering")):
+        cfg = copy.deepcopy(base)
+        for section, values in change.items():
+            cfg[section].update(values)
+        with pytest.raises(ConfigError, match=f"policy: .*{match}"):
+            validate_config(cfg)
+    cfg = copy.deepcopy(base)
+    cfg["policy"] = {"name": "scripted_expert"}
+    cfg["sim"]["height"] = cfg["sim"]["width"] = n + 8
+    cfg["backbones"] = cfg["backbones"] + [{"name": "vla", "kind": kind, "model": str(directory), "cameras": CAMS}]
+    with pytest.raises(ConfigError, match=rf"backbones\[vla\]: .*trained on {n}x{n}"):
+        validate_config(cfg)

@@ -82,6 +82,37 @@ def _check_cameras(where: str, cameras: list[str], rendered: list[str]) -> None:
                           f"must be sim.cameras[0] (the frames' `image` column)")
 
 
+def _check_vla_images(where: str, kind: str, model: str, revision: str | None, cameras: list[str],
+                      sim: dict) -> None:
+    """A VLA sees what its checkpoint was trained on: LIBERO's own rendering, at the size of its image features,
+    from exactly its cameras. The render quality is checked always; size and cameras wherever the checkpoint
+    is on this machine (its config.json; no weights load). An absent checkpoint fails later, at loading,
+    naming the model."""
+    import json
+
+    from ..hub import ModelNotFoundError, local_checkpoint
+    from ..vla.model import camera_map
+
+    if sim["render_quality"] != "libero":
+        raise ConfigError(f"{where}: a {kind} checkpoint was trained on LIBERO's own rendering; sim.render_quality "
+                          f"{sim['render_quality']!r} changes the images it sees (set sim.render_quality: libero)")
+    try:
+        path = Path(local_checkpoint(model, where, revision))
+    except ModelNotFoundError:
+        return
+    feats = json.loads((path / "config.json").read_text()).get("input_features", {})
+    images = {k: f.get("shape") for k, f in feats.items() if f.get("type") == "VISUAL"}
+    try:
+        camera_map(kind, list(images), cameras)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+    for key, shape in images.items():
+        if shape and tuple(shape[-2:]) != (sim["height"], sim["width"]):
+            raise ConfigError(f"{where}: checkpoint {model!r} was trained on {shape[-2]}x{shape[-1]} images (image "
+                              f"feature {key!r}); sim renders {sim['height']}x{sim['width']} (set sim.height and "
+                              f"sim.width to {shape[-2]} and {shape[-1]})")
+
+
 def check_policy(cfg: dict) -> None:
     """Options the policy does not have are refused unless left at their defaults (the schema fills in the
     scripted expert's knobs for every policy); a VLA's options must build its config for every task and
@@ -96,6 +127,8 @@ def check_policy(cfg: dict) -> None:
             raise ConfigError(f"policy.{key}: policy {name!r} has no option {key!r}; its options: {sorted(names)}")
     if name in VLA_KINDS:
         _check_cameras("policy", list(pol.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
+        _check_vla_images("policy", name, pol.get("model") or "", pol.get("revision"),
+                          list(pol.get("cameras", ["agentview"])), cfg["sim"])
         fams = cfg["online"]["families"]
         for task in tasks_of(cfg):
             variants = [{}] + [{k: v for k, v in family_policy(f, task).items() if k in names} for f in fams
@@ -108,6 +141,8 @@ def check_policy(cfg: dict) -> None:
     for b in cfg["backbones"]:
         if b["kind"] in VLA_KINDS:
             _check_cameras(f"backbones[{b['name']}]", list(b.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
+            _check_vla_images(f"backbones[{b['name']}]", b["kind"], b.get("model") or "", b.get("revision"),
+                              list(b.get("cameras", ["agentview"])), cfg["sim"])
 
 
 def check_server_seeds(families: list[dict]) -> None:
