@@ -24,4 +24,5 @@ dependencies:
       - threadpoolctl>=3
       - statsmodels>=0.14
       - matplotlib>=3.8
+      - av>=14,<20
       - -e ../

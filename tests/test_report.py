@@ -68,6 +68,48 @@ def test_plots_carry_the_numbers_of_their_tables(tiny_run):
     assert drawn["mixed_replans"].to_list() == diag["mixed_replans"].to_list()
 
 
+def test_rollout_videos_draw_the_probe_file_on_the_rollout_frames(tiny_run):
+    """Each task's MP4 holds a held-out success beside a failure where both exist: the numbers it drew are the
+    primary probe's predictions of those episodes, its frames are the rollout's (H.264 is lossy: close, and
+    closer to their own step than to another), and the summary page embeds it."""
+    import av
+
+    from vlaprobe.frames import decode_png
+    from vlaprobe.videos import BAND, read_video_meta
+
+    res = tiny_run / "results"
+    pred = pl.read_parquet(res / "probes/goal_rp/features/value_mc/demo/seed0/predictions.parquet")
+    rollouts = pl.read_parquet(sorted((res / "rollouts").rglob("block*.parquet")))
+    videos = sorted((res / "videos").rglob("*.mp4"))
+    assert [v.stem for v in videos] == sorted(pred["task"].unique().to_list())
+    outcomes = set()
+    for video in videos:
+        meta = read_video_meta(video)
+        assert meta["task"] == video.stem
+        for name, d in meta["episodes"].items():
+            p = pred.filter(pl.col("episode_id") == d["episode_id"]).sort("t")
+            assert d["role"] == "test" and p["role"].unique().to_list() == ["test"]
+            assert d["score"] == pytest.approx(p["score"].to_list(), abs=5e-5)
+            assert d["label"] == pytest.approx(p["label"].to_list(), abs=5e-5)
+            ep = rollouts.filter(pl.col("episode_id") == d["episode_id"]).sort("t")
+            assert d["T"] == ep.height and d["success"] == ep["success"][0] == (name == "success")
+            outcomes.add(name)
+        assert meta["frames"] == max(d["T"] for d in meta["episodes"].values())
+        first = next(iter(meta["episodes"].values()))
+        ep = rollouts.filter(pl.col("episode_id") == first["episode_id"]).sort("t")
+        with av.open(str(video)) as container:
+            frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+        h = frames[0].shape[0] - BAND
+        t = first["T"] // 2
+        shown = frames[t][:h, :h].astype(int)
+        own = np.abs(shown - decode_png(ep["image"][t])).mean()
+        other = np.abs(shown - decode_png(ep["image"][0 if t > 5 else -1])).mean()
+        assert own < 12 and own < other
+    assert outcomes == {"success", "failure"}
+    html = (res / "report" / "summary.html").read_text()
+    assert html.count("data:video/mp4;base64,") == len(videos)
+
+
 def test_layer_plot_is_the_seed_mean_per_layer(tiny_run, tiny_config):
     res = tiny_run / "results"
     metrics = read_metrics([str(p) for p in (res / "probes").rglob("metrics.json")])
@@ -107,6 +149,7 @@ def test_summary_markdown_and_html(tiny_run):
     html = (res / "report" / "summary.html").read_text()
     assert html.count("<svg") == 8 and "<table>" in html and "scorer diagnostic" in html
     assert "rollouts" in html and "seed 3" in html
+    assert md.count("](../videos/") == 3
 
 
 def test_snakemake_report_is_self_contained_with_the_plots(root, tiny_config, tiny_run, tmp_path):

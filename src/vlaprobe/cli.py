@@ -97,7 +97,7 @@ def _cmd_online(args: argparse.Namespace) -> int:
         if not args.probe:
             raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")
         settings["probe"] = {**settings["probe"], "path": args.probe}
-    print(json.dumps(run_online_job(OnlineJob(**settings, threads=args.threads), args.out,
+    print(json.dumps(run_online_job(OnlineJob(**settings, threads=args.threads, branch_workers=args.branch_workers), args.out,
                                     _replans_path(args.out))))
     return 0
 
@@ -259,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--strategy", required=True)
     s.add_argument("--probe", default=None, help="probe.npz for value/probe_only")
     s.add_argument("--threads", type=int, default=1)
+    s.add_argument("--branch-workers", type=int, default=1,
+                   help="processes for a value replan's K simulator branches (results identical for any number)")
     s.add_argument("--out", required=True, help="episodes Parquet (replans beside it)")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_online)

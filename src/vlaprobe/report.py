@@ -6,6 +6,7 @@ browser on its own and is what ``snakemake --report`` shows under "Summary".
 
 from __future__ import annotations
 
+import base64
 import html
 import os
 from pathlib import Path
@@ -48,9 +49,10 @@ def _section_tables(tables_dir: Path) -> list[tuple[str, str]]:
     return [(stem, title) for stem, title in SECTIONS.items() if (tables_dir / f"{stem}.csv").exists()]
 
 
-def summary_markdown(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str], out: str | Path) -> str:
+def summary_markdown(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str], out: str | Path,
+                     videos: list[str] = ()) -> str:
     """The Markdown summary: ``facts`` (``config_facts``), each table's Markdown (as written by vlaprobe.tables), and links
-    to the plots relative to ``out``."""
+    to the plots and videos relative to ``out``."""
     tables_dir, out = Path(tables_dir), Path(out)
     lines = ["# vlaprobe run summary", "", "| setting | value |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in facts]
@@ -59,6 +61,9 @@ def summary_markdown(facts: list[tuple[str, str]], tables_dir: str | Path, plots
     if plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{Path(p).stem}]({os.path.relpath(p, out.parent)})" for p in plots]
+    if videos:
+        lines += ["", "## Rollout videos", ""]
+        lines += [f"- [{Path(v).stem}]({os.path.relpath(v, out.parent)})" for v in videos]
     return "\n".join(lines) + "\n"
 
 
@@ -69,8 +74,10 @@ def _html_table(df: pl.DataFrame, caption: str) -> str:
     return f"<table><caption>{html.escape(caption)}</caption><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def summary_html(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str]) -> str:
-    """The same summary as one self-contained HTML page: tables as HTML, plots inlined as SVG."""
+def summary_html(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str],
+                 videos: list[str] = ()) -> str:
+    """The same summary as one self-contained HTML page: tables as HTML, plots inlined as SVG, videos as
+    data URIs."""
     tables_dir = Path(tables_dir)
     parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>vlaprobe run summary</title><style>"
              "body{font-family:sans-serif;margin:2em;max-width:80em}table{border-collapse:collapse;margin:1em 0}"
@@ -86,14 +93,21 @@ def summary_html(facts: list[tuple[str, str]], tables_dir: str | Path, plots: li
             svg = Path(p).read_text()
             svg = svg[svg.index("<svg"):]  # drop the XML prolog and doctype: inline SVG
             parts.append(f"<figure>{svg}<figcaption>{html.escape(Path(p).stem)}</figcaption></figure>")
+    if videos:
+        parts.append("<h2>Rollout videos</h2><p>Per task, a held-out success (green) beside a held-out failure "
+                     "(red), with the primary probe's value and the Monte-Carlo target under each frame.</p>")
+        for v in videos:
+            data = base64.b64encode(Path(v).read_bytes()).decode()
+            parts.append(f"<figure><video controls loop muted src='data:video/mp4;base64,{data}'></video>"
+                         f"<figcaption>{html.escape(Path(v).stem.replace('_', ' '))}</figcaption></figure>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
 def write_summary(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str], md_out: str | Path,
-                  html_out: str | Path) -> None:
+                  html_out: str | Path, videos: list[str] = ()) -> None:
     from .atomic import atomic_outputs
 
     with atomic_outputs({"md": md_out, "html": html_out}) as tmp:
-        tmp["md"].write_text(summary_markdown(facts, tables_dir, plots, md_out))
-        tmp["html"].write_text(summary_html(facts, tables_dir, plots))
+        tmp["md"].write_text(summary_markdown(facts, tables_dir, plots, md_out, videos))
+        tmp["html"].write_text(summary_html(facts, tables_dir, plots, videos))

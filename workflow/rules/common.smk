@@ -216,8 +216,19 @@ def plot_inputs():
     return plots
 
 
+def video_outputs():
+    """Per task, a held-out success beside a failure with the primary probe's value (value_mc primaries)."""
+    if PRIMARY is None or PRIMARY["target"] != "value_mc":
+        return []
+    return expand(result("rollout_video"), suite=SUITE, task=TASKS)
+
+
 def report_outputs():
-    return [f"results/plots/{name}.svg" for name in plot_inputs()] + [
-        "results/report/summary.md",
-        "results/report/summary.html",
-    ]
+    return (
+        [f"results/plots/{name}.svg" for name in plot_inputs()]
+        + video_outputs()
+        + [
+            "results/report/summary.md",
+            "results/report/summary.html",
+        ]
+    )

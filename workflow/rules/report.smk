@@ -32,10 +32,37 @@ for _plot, _inputs in plot_inputs().items():
             "../scripts/plot.py"
 
 
+rule rollout_video:
+    input:
+        rollouts=lambda w: expand(
+            result("rollout_shard"), suite=w.suite, task=w.task, block=BLOCKS
+        ),
+        predictions=lambda w: [probe_path(PRIMARY, "predictions")],
+    output:
+        report(
+            result("rollout_video"),
+            caption="../report/rollout_video.rst",
+            category="Videos",
+        ),
+    log:
+        "results/logs/report/video_{suite}_{task}.log",
+    benchmark:
+        "results/benchmarks/report/video_{suite}_{task}.tsv"
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=1500,
+        runtime=10,
+    script:
+        "../scripts/rollout_video.py"
+
+
 rule report_summary:
     input:
         tables=table_outputs() + online_outputs() + diagnostic_outputs(),
         plots=[f"results/plots/{name}.svg" for name in plot_inputs()],
+        videos=video_outputs(),
     output:
         md="results/report/summary.md",
         html=report(

@@ -19,6 +19,7 @@ PATTERNS: dict[str, str] = {
     "online_episodes": "online/{family}/{server}/{task}/{strategy}.parquet",
     "online_replans": "online/{family}/{server}/{task}/{strategy}.replans.parquet",
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
+    "rollout_video": "videos/{suite}/{task}.mp4",
 }
 PROBE_OUTPUTS = {"probe": "npz", "metrics": "json", "predictions": "parquet"}  # a probe run's files by kind
 
