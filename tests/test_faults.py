@@ -69,3 +69,22 @@ def test_damaged_rollout_shard_fails_its_first_read(rollout, tmp_path, fault):
     with pytest.raises(error, match=message.format(path=re.escape(str(bad)))):
         run_feature_shard(ENTRY, str(bad), {"features": str(out)})
     assert not out.exists() and not list(tmp_path.glob(".features*"))  # no partial output, no temp file
+
+
+def test_a_flipped_bit_in_a_small_table_fails_the_merge(tmp_path):
+    """Online episodes, goal-swap scores and diagnostics are written with page checksums too: one flipped
+    bit in an episodes file fails the merge naming the file, where polars' own reader would return a value."""
+    import re
+
+    import polars as pl
+
+    from vlaprobe import parquet
+    from vlaprobe.online import load_episodes
+
+    good = tmp_path / "greedy.parquet"
+    parquet.write_frame(pl.DataFrame({"episode_seed": list(range(1000, 1400)), "wall_s": [0.5] * 400}), good)
+    bad = tmp_path / "bad.parquet"
+    flip_bit_in("episode_seed")(good, bad)
+    pl.read_parquet(bad)  # no checksum verification: reads a changed cell without a word
+    with pytest.raises(DamagedFileError, match=re.escape(str(bad)) + ": damaged"):
+        load_episodes([str(bad)])

@@ -17,6 +17,7 @@ from typing import Iterable
 import numpy as np
 import polars as pl
 
+from . import parquet
 from .episodes import start_episode
 from .policies import make_policy
 from .rollouts import run_episode
@@ -304,7 +305,7 @@ def run_scorer_diagnostic(settings: dict, probe_path: str, out: str, threads: in
                          render_quality=s["render_quality"], **s["policy_options"])
     log.info("%s", rescue_summary(table))
     with atomic_outputs({"out": out}) as tmp:
-        table.write_parquet(tmp["out"])
+        parquet.write_frame(table, tmp["out"])
     return table
 
 

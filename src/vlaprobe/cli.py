@@ -116,8 +116,10 @@ def _write_and_print(table, out: str) -> None:
     of its rows to stdout."""
     import polars as pl
 
+    from . import parquet
+
     if out.endswith(".parquet"):
-        table.write_parquet(out)
+        parquet.write_frame(table, out)
     else:
         lists = [c for c, t in table.schema.items() if isinstance(t, pl.List)]
         table.with_columns(pl.col(c).map_elements(lambda v: json.dumps(list(v)), return_dtype=pl.String)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 
-from . import seeds
+from . import parquet, seeds
 
 
 def _pairs(df: pl.DataFrame, min_gap: float) -> pl.DataFrame:
@@ -94,7 +94,7 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
 
     parts = []
     for shard in shards:
-        table = pl.read_parquet(shard)
+        table = parquet.read_frame(shard)
         meta = pq.read_schema(shard).metadata
         backbone, layer = meta[b"vlaprobe.backbone"].decode(), meta[b"vlaprobe.layer"].decode()
         for (target, split, seed), path in sorted(probes.items()):
@@ -104,5 +104,5 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
                 pl.lit(split).alias("split"), pl.lit(int(seed)).alias("seed"), pl.lit(str(shard)).alias("shard")))
     result = pl.concat(parts)
     with atomic_outputs({"out": out}) as tmp:
-        result.write_parquet(tmp["out"])
+        parquet.write_frame(result, tmp["out"])
     return result

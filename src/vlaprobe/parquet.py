@@ -1,7 +1,6 @@
-"""Parquet I/O of the DAG's shards (rollout and feature shards, journals, probe predictions): written with
-page checksums (CRC32) and read verifying them, so a damaged file fails naming its path instead of feeding
-changed cells to a later stage. Small tables (online episodes, goal-swap scores, CSV-sized results) are still
-read and written with polars directly."""
+"""Parquet I/O of every table the DAG writes (rollout and feature shards, journals, probe predictions,
+online episodes, goal-swap scores, diagnostics): written with page checksums (CRC32) and read verifying them,
+so a damaged file fails naming its path instead of feeding changed cells to a later stage."""
 
 from __future__ import annotations
 
@@ -59,6 +58,18 @@ def iter_batches(file: pq.ParquetFile, path: str | Path, **kwargs) -> Iterator[p
 
 def write_table(table: pa.Table, path: str | Path, **kwargs) -> None:
     pq.write_table(table, path, **WRITE_OPTIONS, **kwargs)
+
+
+def read_frame(path: str | Path, columns: Sequence[str] | None = None):
+    """The table at ``path`` as a polars DataFrame, checksums verified (polars' own reader skips them)."""
+    import polars as pl
+
+    return pl.from_arrow(read_table(path, columns))
+
+
+def write_frame(df, path: str | Path) -> None:
+    """A polars DataFrame to ``path`` with page checksums (polars' own writer has none)."""
+    write_table(df.to_arrow(), path)
 
 
 def writer(path: str | Path, schema: pa.Schema) -> pq.ParquetWriter:

@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import polars as pl  # noqa: E402
+from . import parquet
 
 STRATEGY_ORDER = ("greedy", "random", "value", "probe_only", "reward_only")
 R2_FLOOR = -1.0  # bars below this are drawn to the floor and labelled with their real value
@@ -356,7 +357,7 @@ def _figure_from_files(name: str, inputs: dict[str, list[str]], layer_order: dic
     if name == "scorer_diagnostic":
         return scorer_diagnostic_figure(csv("table"))
     if name == "value_curves":
-        return value_curves_figure(pl.read_parquet(inputs["predictions"][0]))
+        return value_curves_figure(parquet.read_frame(inputs["predictions"][0]))
     raise ValueError(f"unknown plot {name!r}; known: {', '.join(PLOTS)}")
 
 

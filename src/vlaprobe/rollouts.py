@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from . import __version__, seeds, targets
+from . import __version__, parquet, seeds, targets
 from .contracts import rollout_schema
 from .episodes import EpisodeJob, JobJournals, start_episode
 from .frames import IMAGE_CONVENTION, encode_png
@@ -204,7 +204,7 @@ def summarize_shards(paths: list[str], output: str) -> "pl.DataFrame":
     frames = []
     for p in paths:
         check_rollout_table(p)
-        frames.append(pl.read_parquet(p, columns=["suite", "task", "episode_id", "success", "T"]))
+        frames.append(parquet.read_frame(p, columns=["suite", "task", "episode_id", "success", "T"]))
     episodes = pl.concat(frames).unique(subset="episode_id", keep="first")
     table = (
         episodes.group_by("suite", "task")

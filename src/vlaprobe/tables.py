@@ -12,6 +12,7 @@ from pathlib import Path
 
 import polars as pl
 
+from . import parquet
 from .controls import goal_swap_summary, matched_pair_table
 
 
@@ -157,8 +158,8 @@ def write_representation_table(metrics_paths: list[str], stem: str, target: str 
 def write_matched_pair_tables(primary: str, runs: dict[str, str], stem: str, runs_csv: str,
                               min_gap: float = 0.2, seed: int = 0, rows: str = "test") -> pl.DataFrame:
     """Table 2 from prediction files: ``primary`` and ``runs`` (name -> predictions.parquet)."""
-    summary, long = matched_pair_report(pl.read_parquet(primary),
-                                        {k: pl.read_parquet(v) for k, v in runs.items()}, min_gap, seed, rows)
+    summary, long = matched_pair_report(parquet.read_frame(primary),
+                                        {k: parquet.read_frame(v) for k, v in runs.items()}, min_gap, seed, rows)
     write_table(summary, stem, f"Same-task, same-timestep matched pairs (label gap >= {min_gap}, {rows} rows): "
                                f"pairwise ordering accuracy of the probe against the label-shuffle control.")
     Path(runs_csv).parent.mkdir(parents=True, exist_ok=True)
@@ -167,7 +168,7 @@ def write_matched_pair_tables(primary: str, runs: dict[str, str], stem: str, run
 
 
 def write_goal_swap_tables(score_paths: list[str], stem: str, tasks_stem: str) -> pl.DataFrame:
-    scores = pl.concat([pl.read_parquet(p) for p in score_paths])
+    scores = pl.concat([parquet.read_frame(p) for p in score_paths])
     summary, per_task = goal_swap_tables(scores)
     write_table(summary, stem, "Goal-swap diagnostics: probe score of each frame under its own instruction minus "
                                "under another task's (score delta), fraction of pairs where the own goal scores "
@@ -205,7 +206,7 @@ def write_diagnostic_table(paths: list[str], units: list[list[str]], stem: str) 
     """The scorer-diagnostic table from scored rescue tables (``paths``, one per [family, task] of ``units``)."""
     from .calibration import diagnostic_summary
 
-    table = diagnostic_summary({(f, t): pl.read_parquet(p) for p, (f, t) in zip(paths, units, strict=True)})
+    table = diagnostic_summary({(f, t): parquet.read_frame(p) for p, (f, t) in zip(paths, units, strict=True)})
     write_table(table, stem, "Rescue and scorer diagnostic: where greedy fails, K candidates of each branched "
                 "replan continued by the policy's greedy decode; replans with at least one rescuing candidate "
                 "(beyond the first replan, and their recipe phases); on replans with mixed branch outcomes, the "

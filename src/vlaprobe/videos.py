@@ -15,6 +15,7 @@ import numpy as np
 import polars as pl
 from PIL import Image, ImageDraw
 
+from . import parquet
 from .frames import decode_png
 
 BAND = 24  # px of text under each frame
@@ -54,7 +55,7 @@ def episode_frames(rollouts: list[str], episode_ids: list[str]) -> dict[str, pl.
     """Frames (t, T, success, image) of the given episodes, read from the rollout shards that hold them."""
     want, out = set(episode_ids), {}
     for path in rollouts:
-        df = pl.read_parquet(path, columns=["episode_id", "t", "T", "success", "image"])
+        df = parquet.read_frame(path, columns=["episode_id", "t", "T", "success", "image"])
         for (eid,), ep in df.filter(pl.col("episode_id").is_in(want)).group_by("episode_id"):
             out[eid] = ep.sort("t")
     missing = want - set(out)
@@ -71,7 +72,7 @@ def write_task_video(task: str, rollouts: list[str], predictions: str, out: str 
 
     from .atomic import atomic_outputs
 
-    preds = pl.read_parquet(predictions)
+    preds = parquet.read_frame(predictions)
     chosen = pick_episodes(preds, task, seed)
     if not chosen:
         raise ValueError(f"{predictions}: no held-out episode of task {task!r}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import polars as pl
 
+from .. import parquet
 from ..stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
 
 UNIT = ["family", "server", "task", "episode_index"]
@@ -23,7 +24,7 @@ def load_episodes(paths: list[str]) -> pl.DataFrame:
     """All episode records, checked for clean pairing."""
     if not paths:
         raise MergeError("no online episode files to merge")
-    df = pl.concat([pl.read_parquet(p).with_columns(pl.lit(str(p)).alias("file")) for p in paths])
+    df = pl.concat([parquet.read_frame(p).with_columns(pl.lit(str(p)).alias("file")) for p in paths])
     check_pairing(df)
     return df.drop("file")
 
