@@ -11,6 +11,7 @@ report: "workflow/report/workflow.rst"
 
 
 include: "workflow/rules/common.smk"
+include: "workflow/rules/preflight.smk"
 include: "workflow/rules/rollouts.smk"
 include: "workflow/rules/features.smk"
 include: "workflow/rules/probes.smk"

@@ -84,7 +84,7 @@ def test_profiles_leave_machine_settings_to_the_run(root):
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.
 LAYERS = [
     {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "parquet", "journal", "logs", "stats"},
-    {"sim"}, {"vla"}, {"policies"}, {"episodes"}, {"rollouts"}, {"backbones"}, {"features"}, {"probes"},
+    {"sim"}, {"vla"}, {"policies"}, {"episodes"}, {"rollouts"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
     {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos"}, {"report"}, {"config"}, {"cli"},
 ]
 
@@ -126,7 +126,7 @@ def _layer(module: str) -> int:
 
 def test_imports_only_point_down_the_layer_order(root):
     """Every import in src/vlaprobe points to its own layer or one below (seeds/frames/hub -> sim -> vla ->
-    policies -> episodes -> rollouts -> backbones -> features -> probes -> controls -> online -> calibration -> tables -> plots ->
+    policies -> episodes -> rollouts -> preflight -> backbones -> features -> probes -> controls -> online -> calibration -> tables -> plots ->
     videos -> report -> config -> cli), function-level imports included; within a subpackage the modules form no cycle."""
     known = {m.split(".")[1] for m, _ in _imports(root) if "." in m}
     assert known <= set().union(*LAYERS), known - set().union(*LAYERS)

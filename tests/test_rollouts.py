@@ -128,3 +128,17 @@ def test_contract_check_catches_broken_tables(shard):
     with pytest.raises(ContractError, match="type"):
         check_rollout_table(table.set_column(table.schema.get_field_index("t"), "t",
                                              table.column("t").cast(pa.int64())))
+
+
+def test_preflight_refuses_a_policy_that_never_succeeds(tmp_path):
+    """A policy that cannot succeed (5 steps to turn the stove on) fails the preflight naming itself, the
+    success seen, the floor and the known causes, and leaves no result file."""
+    from vlaprobe.preflight import PreflightError, PreflightJob, run_preflight
+
+    job = PreflightJob(suite="libero_goal", task="turn_on_the_stove", episodes=2, min_success=0.5, max_steps=5,
+                       height=64, width=64, settle_steps=2)
+    out = tmp_path / "preflight.json"
+    with pytest.raises(PreflightError, match=r"scripted_expert succeeded in 0/2 greedy episodes of turn_on_the_stove "
+                                             r"\(0%\), below the floor of 50%.*pi05_libero_base"):
+        run_preflight(job, out)
+    assert not out.exists()

@@ -291,3 +291,17 @@ def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_conf
     cfg["backbones"] = cfg["backbones"] + [{"name": "vla", "kind": kind, "model": str(directory), "cameras": CAMS}]
     with pytest.raises(ConfigError, match=rf"backbones\[vla\]: .*trained on {n}x{n}"):
         validate_config(cfg)
+
+
+def test_preflight_stops_a_random_pi05(tiny_dir, tmp_path):
+    """The preflight with a tiny random Pi0.5 (real LeRobot code, untrained weights) fails naming the checkpoint,
+    and writes no result that the policy jobs could start from."""
+    from vlaprobe.preflight import PreflightError, PreflightJob, run_preflight
+
+    job = PreflightJob(suite="libero_goal", task="put_the_bowl_on_the_stove", episodes=2, min_success=0.5,
+                       policy="pi05", policy_options={"model": str(tiny_dir)}, height=64, width=64, max_steps=10,
+                       settle_steps=2)
+    out = tmp_path / "policy.json"
+    with pytest.raises(PreflightError, match=rf"pi05 \({tiny_dir}\) succeeded in 0/2 greedy episodes"):
+        run_preflight(job, out)
+    assert not out.exists()

@@ -120,3 +120,26 @@ def test_snakefmt_is_clean(root):
     exe = shutil.which("snakefmt") or str(Path(sys.executable).parent / "snakefmt")
     res = subprocess.run([exe, "--check", "Snakefile", "workflow/rules"], capture_output=True, text=True, cwd=root)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_preflight_gates_the_policy_jobs_and_passes_a_policy_that_succeeds(root, tiny_config, tmp_path):
+    """With the preflight on, every rollout, online and diagnostic job waits for it (dry run); through the rule,
+    the scripted expert passes it and its file records each greedy episode."""
+    import json
+    import re
+
+    cfg = yaml.safe_load(tiny_config.read_text())
+    cfg["preflight"] = {"enabled": True, "task": "turn_on_the_stove", "episodes": 2, "min_success": 0.5}
+    path = tmp_path / "preflight.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    plain = planned_jobs(smk(root, tmp_path, "-n", "--cores", "1", "--configfile", str(tiny_config)).stdout)
+    dry = smk(root, tmp_path, "-n", "--cores", "1", "--configfile", str(path)).stdout
+    assert planned_jobs(dry) == {**plain, "policy_preflight": 1}
+    jobs = re.split(r"\n\s*rule ", dry)
+    for rule in ("rollout_shard", "online_episodes", "scorer_diagnostic", "report_summary"):
+        mine = [j for j in jobs if j.startswith(rule + ":")]
+        assert mine and all("results/preflight/policy.json" in j.split("output:")[0] for j in mine), rule
+    smk(root, tmp_path, "results/preflight/policy.json", "--cores", "1", "--configfile", str(path))
+    result = json.loads((tmp_path / "results/preflight/policy.json").read_text())
+    assert result["passed"] and result["task"] == "turn_on_the_stove" and len(result["outcomes"]) == 2
+    assert result["successes"] == sum(result["outcomes"]) >= 1

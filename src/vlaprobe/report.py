@@ -104,10 +104,24 @@ def summary_html(facts: list[tuple[str, str]], tables_dir: str | Path, plots: li
     return "\n".join(parts)
 
 
+def preflight_facts(paths: list[str]) -> list[tuple[str, str]]:
+    """The preflight's result (where the run had one) as summary facts."""
+    import json
+
+    out = []
+    for p in paths:
+        r = json.loads(Path(p).read_text())
+        who = f"{r['policy']} ({r['model']})" if r.get("model") else r["policy"]
+        out.append(("preflight", f"{who}: {r['successes']}/{r['episodes']} greedy successes on {r['task']} "
+                                 f"(floor {100 * r['min_success']:.0f}%): passed"))
+    return out
+
+
 def write_summary(facts: list[tuple[str, str]], tables_dir: str | Path, plots: list[str], md_out: str | Path,
-                  html_out: str | Path, videos: list[str] = ()) -> None:
+                  html_out: str | Path, videos: list[str] = (), preflight: list[str] = ()) -> None:
     from .atomic import atomic_outputs
 
+    facts = list(facts) + preflight_facts(list(preflight))
     with atomic_outputs({"md": md_out, "html": html_out}) as tmp:
         tmp["md"].write_text(summary_markdown(facts, tables_dir, plots, md_out, videos))
         tmp["html"].write_text(summary_html(facts, tables_dir, plots, videos))

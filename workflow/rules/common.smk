@@ -26,6 +26,8 @@ from vlaprobe.config import (
     result,
     policy_gpus,
     policy_mem_mb,
+    preflight_enabled,
+    preflight_params,
     rollout_params,
     suite_instructions,
     tasks_of,
@@ -66,6 +68,11 @@ wildcard_constraints:
     family=r"[a-z0-9_]+",
     server=r"[A-Za-z0-9_]+",
     strategy=r"[a-z_]+",
+
+
+def preflight_input(*_):
+    """The preflight's result where this config runs one: an input of every job that runs the policy."""
+    return [result("preflight")] if preflight_enabled(config) else []
 
 
 def rollout_shards():

@@ -5,6 +5,7 @@
 rule online_episodes:
     input:
         probe=online_probe_input,
+        preflight=preflight_input,
     output:
         episodes=result("online_episodes"),
         replans=result("online_replans"),
@@ -31,6 +32,7 @@ rule online_episodes:
 rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
+        preflight=preflight_input,
     output:
         result("scorer_diagnostic"),
     log:

@@ -63,6 +63,7 @@ rule report_summary:
         tables=table_outputs() + online_outputs() + diagnostic_outputs(),
         plots=[f"results/plots/{name}.svg" for name in plot_inputs()],
         videos=video_outputs(),
+        preflight=preflight_input,
     output:
         md="results/report/summary.md",
         html=report(

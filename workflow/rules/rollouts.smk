@@ -2,6 +2,8 @@
 
 
 rule rollout_shard:
+    input:
+        preflight=preflight_input,
     output:
         result("rollout_shard"),
     log:

@@ -35,6 +35,29 @@ def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, An
     })
 
 
+def preflight_enabled(cfg: dict) -> bool:
+    """Whether the DAG runs the preflight before its policy jobs (``auto``: a VLA policy)."""
+    from ..policies import VLA_KINDS
+
+    flag = cfg["preflight"]["enabled"]
+    return cfg["policy"]["name"] in VLA_KINDS if flag == "auto" else bool(flag)
+
+
+def preflight_params(cfg: dict) -> dict[str, Any]:
+    """Plain-dict settings of the preflight (``PreflightJob`` kwargs): the policy as its section configures it
+    for the preflight task, the simulator settings and the ``preflight`` section's sizes."""
+    from .selection import policy_options
+
+    p, s = cfg["preflight"], cfg["sim"]
+    return canonical({
+        "suite": cfg["suite"], "task": p["task"], "episodes": p["episodes"], "min_success": p["min_success"],
+        "seed": p["seed"], "replan_every": cfg["rollouts"]["replan_every"], "policy": cfg["policy"]["name"],
+        "policy_options": policy_options(cfg, p["task"]), "cameras": list(s["cameras"]), "height": s["height"],
+        "width": s["width"], "max_steps": s["max_steps"], "settle_steps": s["settle_steps"],
+        "render_backend": s["render_backend"], "render_quality": s["render_quality"],
+    })
+
+
 def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
     """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
     probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""

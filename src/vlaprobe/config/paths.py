@@ -20,6 +20,7 @@ PATTERNS: dict[str, str] = {
     "online_replans": "online/{family}/{server}/{task}/{strategy}.replans.parquet",
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
     "rollout_video": "videos/{suite}/{task}.mp4",
+    "preflight": "preflight/policy.json",
 }
 PROBE_OUTPUTS = {"probe": "npz", "metrics": "json", "predictions": "parquet"}  # a probe run's files by kind
 

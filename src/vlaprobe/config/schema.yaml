@@ -75,6 +75,22 @@ properties:
       num_inference_steps: {type: integer, minimum: 1, description: "VLA policies: flow-matching steps (else the checkpoint's)."}
       revision: {type: string, description: "VLA policies: the model revision in the local HF cache."}
       allow_random_weights: {type: boolean, description: "VLA policies: accept a checkpoint whose weights did not load (tests only)."}
+  preflight:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >
+      Greedy episodes of a task the paper's policy solves at ceiling, before any rollout, online or diagnostic
+      job; a policy below the floor stops the DAG naming what it saw and the known causes.
+    properties:
+      enabled:
+        enum: [auto, true, false]
+        default: auto
+        description: "auto: for VLA policies only (a scripted expert needs no preflight)."
+      task: {type: string, default: put_the_bowl_on_the_stove, description: "The task (the paper's Pi0.5: >= 98% greedy on bowl on the stove)."}
+      episodes: {type: integer, minimum: 1, default: 10, description: Greedy episodes.}
+      min_success: {type: number, minimum: 0, maximum: 1, default: 0.5, description: Success rate below which the DAG stops.}
+      seed: {type: integer, minimum: 0, default: 0, description: Episode seeds (own stream of the preflight's base seed).}
   rollouts:
     type: object
     additionalProperties: false
