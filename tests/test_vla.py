@@ -305,3 +305,45 @@ def test_preflight_stops_a_random_pi05(tiny_dir, tmp_path):
     with pytest.raises(PreflightError, match=rf"pi05 \({tiny_dir}\) succeeded in 0/2 greedy episodes"):
         run_preflight(job, out)
     assert not out.exists()
+
+
+def test_pi05_inputs_equal_lerobot_libero_processing(tiny, env_factory):
+    """Our Pi0.5/SmolVLA inputs from one LIBERO observation equal what LeRobot 0.6.1's own LIBERO env, its
+    observation preprocessing and LiberoProcessorStep make of robosuite's raw observation at the same simulator
+    state (set in LeRobot's env from ours): images bit-identical, the 8-d state within 1e-6."""
+    import torch
+    from lerobot.envs.libero import LiberoEnv as LeRobotLiberoEnv, _get_suite
+    from lerobot.envs.utils import preprocess_observation
+    from lerobot.processor.env_processor import LiberoProcessorStep
+
+    from vlaprobe.sim import list_tasks
+
+    kind, directory = tiny
+    vla = load_vla(VLAConfig(kind=kind, model=str(directory), cameras=tuple(CAMS)))
+    env = env_factory(TASK, cameras=tuple(CAMS))
+    obs = env.reset(2, 11)
+    for _ in range(4):
+        obs, *_ = env.step(np.array([0.4, -0.2, 0.1, 0.0, 0.0, 0.1, -1.0]), render=False)
+    obs["images"] = env.render()
+    ours = vla.raw_batch([obs["images"]], np.asarray([obs["state"]]), ["x"])
+
+    theirs_env = LeRobotLiberoEnv(_get_suite("libero_goal"), list_tasks("libero_goal").index(TASK), "libero_goal",
+                                  obs_type="pixels_agent_pos", observation_width=64, observation_height=64,
+                                  init_states=False)  # the state is set from ours
+    try:
+        theirs_env._ensure_env()
+        theirs_env._env.seed(11)  # the reset's seed places the fixtures (baked into the model, not in qpos)
+        theirs_env._env.reset()
+        d = env.sim.data
+        raw = theirs_env._env.set_init_state(np.concatenate([[d.time], d.qpos, d.qvel]))
+        batch = preprocess_observation(theirs_env._format_raw_obs(raw))
+        flat = {k: v for k, v in batch.items() if k != "observation.robot_state"}
+        flat["observation.robot_state"] = {g: {k: torch.as_tensor(v).unsqueeze(0) for k, v in part.items()}
+                                           for g, part in theirs_env._format_raw_obs(raw)["robot_state"].items()
+                                           if g in ("eef", "gripper")}
+        theirs = LiberoProcessorStep()._process_observation(flat)
+    finally:
+        theirs_env.close()
+    for key in vla.image_keys:
+        assert torch.equal(ours[key], theirs[key]), key
+    np.testing.assert_allclose(ours["observation.state"].numpy(), theirs["observation.state"].numpy(), atol=1e-6)
