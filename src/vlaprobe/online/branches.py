@@ -102,6 +102,7 @@ class BranchPool:
         self._conns: list[Any] = []
         self._procs: list[mp.Process] = []
         self._episode: tuple[int, ...] | None = None  # (env token) of the episode the workers follow
+        self._acks = 0  # commit replies not read yet (read before the next command that needs an answer)
         if workers > 1:
             ctx = mp.get_context("spawn")  # no fork: the parent holds GL contexts and torch threads
             settings = {f.name: getattr(job, f.name) for f in dataclasses.fields(EpisodeJob)}  # the env's settings
@@ -122,6 +123,10 @@ class BranchPool:
         self.close()
 
     def close(self) -> None:
+        try:
+            self._drain()
+        except (RuntimeError, EOFError, OSError):
+            pass  # a failed worker: its error was raised where it happened, or the job is being torn down
         for conn in self._conns:
             try:
                 conn.send(("stop",))
@@ -133,6 +138,14 @@ class BranchPool:
                 proc.kill()
         self._conns, self._procs = [], []
 
+    def _drain(self) -> None:
+        """Read the workers' replies to the last commit (sent without waiting, so that the live episode goes on
+        while the workers execute it)."""
+        for _ in range(self._acks):
+            for conn in self._conns:
+                self._recv(conn)
+        self._acks = 0
+
     @staticmethod
     def _recv(conn):
         status, value = conn.recv()
@@ -142,6 +155,7 @@ class BranchPool:
 
     def _follow(self, env) -> None:
         """Start the live env's episode in every worker if they are not in it yet."""
+        self._drain()
         if self._episode != (env.episode_token,):
             for conn in self._conns:
                 conn.send(("reset", *env.episode_start))
@@ -178,12 +192,11 @@ class BranchPool:
     def commit(self, env, prefixes: list[np.ndarray], branches: list[Branch], k: int) -> tuple[Any, dict]:
         """Move the live env (and every worker) to the end of branch ``k``: (end snapshot, end observation)."""
         b = branches[k]
+        for conn in self._conns:  # the workers execute it while this process does (their replies are read later)
+            conn.send(("commit", prefixes[k]))
+        self._acks += 1 if self._conns else 0
         if b.end is None:  # it ran in a worker: execute its prefix here from the replan state
             env.restore(self._start, render=False)
             env.run_prefix(prefixes[k])
             b.end = env.snapshot()
-        for conn in self._conns:
-            conn.send(("commit", prefixes[k]))
-        for conn in self._conns:
-            self._recv(conn)
         return b.end, b.obs
