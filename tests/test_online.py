@@ -86,9 +86,10 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
     a = tmp_path / "a.parquet"
     b = tmp_path / "b.parquet"
     run_online_job(job("value", probe_file), str(a), str(tmp_path / "a.replans.parquet"))
-    run_online_job(job("value", probe_file), str(b), str(tmp_path / "b.replans.parquet"))
-    ra, rb = pl.read_parquet(tmp_path / "a.replans.parquet"), pl.read_parquet(tmp_path / "b.replans.parquet")
-    assert pl.read_parquet(a).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING))
+    run_online_job(job("value", probe_file, episodes=2), str(b), str(tmp_path / "b.replans.parquet"))
+    ra = pl.read_parquet(tmp_path / "a.replans.parquet")
+    rb = pl.read_parquet(tmp_path / "b.replans.parquet").filter(pl.col("episode_index") == 0)
+    assert pl.read_parquet(a).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING).head(1))
     assert pl.read_parquet(a)["render_quality"].to_list() == ["libero"]
     assert ra.equals(rb) and ra.height == 5 and ra["scores"].list.len().to_list() == [3] * 5
     assert len(set(ra["chosen"])) > 1 or len({tuple(s) for s in ra["scores"]}) > 1
@@ -99,16 +100,12 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
         assert r["chosen"] == _combined(r["rewards"], r["scores"]), r
     with pytest.raises(ValueError, match="needs a probe"):
         job("value")
-    # two episodes with the K branches spread over 2 processes (a worker env follows each episode) and the
-    # same two serially: bit-identical episodes and replans
-    runs = {}
-    for workers in (1, 2):
-        out = tmp_path / f"two_{workers}.parquet"
-        run_online_job(job("value", probe_file, episodes=2, branch_workers=workers), str(out),
-                       str(tmp_path / f"two_{workers}.replans.parquet"))
-        runs[workers] = (pl.read_parquet(out).drop(TIMING), pl.read_parquet(tmp_path / f"two_{workers}.replans.parquet"))
-    assert runs[1][0].equals(runs[2][0]) and runs[1][1].equals(runs[2][1]) and runs[2][0].height == 2
-    assert runs[2][0].head(1).equals(pl.read_parquet(a).drop(TIMING)) and runs[2][1]["replan"].n_unique() > 1
+    # the two episodes with the K branches spread over 2 processes (a worker env follows each episode):
+    # bit-identical episodes and replans
+    c = tmp_path / "c.parquet"
+    run_online_job(job("value", probe_file, episodes=2, branch_workers=2), str(c), str(tmp_path / "c.replans.parquet"))
+    assert pl.read_parquet(c).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING)) and pl.read_parquet(c).height == 2
+    assert pl.read_parquet(tmp_path / "c.replans.parquet").equals(pl.read_parquet(tmp_path / "b.replans.parquet"))
 
 
 class Recording:
