@@ -119,7 +119,11 @@ def main() -> None:
                 out[f"value_replan_times_workers{workers}"] = {k: round(v, 4) for k, v in plan.times.items()}
                 out[f"value_replan_chosen_workers{workers}"] = chosen
         env.close()
+    chosen = [v for k, v in out.items() if k.startswith("value_replan_chosen_")]
+    out["ok"] = bool(out["batched_equals_single_max_abs"] < 1e-4 and all(c == chosen[0] for c in chosen))
     print(json.dumps(out, indent=1))
+    if not out["ok"]:
+        raise SystemExit("GPU check failed: batched and single sampling, or serial and parallel branches, differ")
 
 
 if __name__ == "__main__":

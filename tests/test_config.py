@@ -203,3 +203,14 @@ def test_config_files_with_duplicate_keys_or_bad_yaml_are_refused(tiny_config, t
     sweep["online"]["families"].append({**cfg["online"]["families"][0], "name": "k4", "K": 4,
                                         "shares_servers_with": ["tiny"]})
     validate_config(sweep)
+
+
+def test_preflight_task_is_checked_before_any_job(tiny_config):
+    from vlaprobe.config import ConfigError, load_yaml, validate_config
+
+    cfg = load_yaml(tiny_config)
+    cfg["preflight"] = {"enabled": True, "task": "turn_on_the_oven"}
+    with pytest.raises(ConfigError, match="preflight.task: .*turn_on_the_oven"):
+        validate_config(cfg)
+    cfg["preflight"]["task"] = "turn_on_the_stove"
+    assert validate_config(cfg)["preflight"]["episodes"] == 10

@@ -85,6 +85,7 @@ def test_a_flipped_bit_in_a_small_table_fails_the_merge(tmp_path):
     parquet.write_frame(pl.DataFrame({"episode_seed": list(range(1000, 1400)), "wall_s": [0.5] * 400}), good)
     bad = tmp_path / "bad.parquet"
     flip_bit_in("episode_seed")(good, bad)
-    pl.read_parquet(bad)  # no checksum verification: reads a changed cell without a word
+    changed = pl.read_parquet(bad)  # polars verifies no checksum: it reads the changed cell without a word
+    assert not changed.equals(pl.read_parquet(good))
     with pytest.raises(DamagedFileError, match=re.escape(str(bad)) + ": damaged"):
         load_episodes([str(bad)])

@@ -108,6 +108,39 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
     assert pl.read_parquet(tmp_path / "c.replans.parquet").equals(pl.read_parquet(tmp_path / "b.replans.parquet"))
 
 
+def test_branch_pool_returns_the_serial_branches_images_included(env_factory):
+    """Spread over 2 processes, and over more processes than candidates, the branches of one replan are the
+    serial loop's: rewards, outcomes, end observations with their rendered images; committing a branch that
+    ran in a worker leaves the live env in the serial branch's exact end state."""
+    from vlaprobe.episodes import EpisodeJob
+    from vlaprobe.online.branches import BranchPool, _run
+
+    env = env_factory(TASK)
+    job = EpisodeJob(suite="libero_goal", task=TASK, height=64, width=64, max_steps=env.max_steps,
+                     settle_steps=env.settle_steps)
+    rng = np.random.default_rng(0)
+    cands = [np.concatenate([rng.uniform(-0.8, 0.8, (5, 6)), -np.ones((5, 1))], axis=1) for _ in range(3)]
+    env.reset(0, 5)
+    serial = _run(env, cands, {"sim_s": 0.0, "render_s": 0.0})
+    ends = []
+    for b in serial:
+        env.restore(b.end, render=False)
+        ends.append(env.sim_state())
+    assert len({e.tobytes() for e in ends}) == 3
+    for workers in (2, 5):
+        env.reset(0, 5)
+        with BranchPool(job, workers) as pool:
+            branches, _ = pool.branch(env, cands)
+            for a, b in zip(serial, branches):
+                assert (a.reward, a.success) == (b.reward, b.success)
+                for key in ("t", "proprio", "object_state", "action_history"):
+                    assert np.array_equal(np.asarray(a.obs[key]), np.asarray(b.obs[key])), key
+                assert np.array_equal(a.obs["images"]["agentview"], b.obs["images"]["agentview"])
+            assert branches[1].end is None  # candidate 1 ran in a worker
+            _, obs = pool.commit(env, cands, branches, 1)
+            assert np.array_equal(env.sim_state(), ends[1]) and obs["t"] == serial[1].obs["t"]
+
+
 class Recording:
     """A policy that records every chunk the strategy draws from it (all else passes through)."""
 

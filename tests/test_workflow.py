@@ -143,3 +143,22 @@ def test_preflight_gates_the_policy_jobs_and_passes_a_policy_that_succeeds(root,
     result = json.loads((tmp_path / "results/preflight/policy.json").read_text())
     assert result["passed"] and result["task"] == "turn_on_the_stove" and len(result["outcomes"]) == 2
     assert result["successes"] == sum(result["outcomes"]) >= 1
+
+
+def test_branch_workers_through_the_rule_reproduce_the_serial_job(root, tiny_config, tiny_run, tmp_path):
+    """online.branch_workers: 2 through Snakemake's own script runner (whose main script the workers must not
+    re-run): the value job, forced to rerun, writes the serial run's episodes and replans."""
+    work = tmp_path / "run"
+    shutil.copytree(tiny_run, work, symlinks=True)
+    target = "results/online/tiny/s1/turn_on_the_stove/value"
+    timing = ["wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"]
+    before = (pl.read_parquet(work / f"{target}.parquet").drop(timing), pl.read_parquet(work / f"{target}.replans.parquet"))
+    cfg = yaml.safe_load(tiny_config.read_text())
+    cfg["online"]["branch_workers"] = 2
+    path = tmp_path / "workers.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    smk(root, work, f"{target}.parquet", "--forcerun", "online_episodes", "--cores", "2", "--configfile", str(path),
+        timeout=600)
+    assert "branch pool: 1 worker processes" in (work / "results/logs/online/tiny/s1/turn_on_the_stove/value.log").read_text()
+    after = (pl.read_parquet(work / f"{target}.parquet").drop(timing), pl.read_parquet(work / f"{target}.replans.parquet"))
+    assert after[0].equals(before[0]) and after[1].equals(before[1])

@@ -1,5 +1,6 @@
 """Rollout videos: per task, a held-out success beside a held-out failure, with the step, the outcome, the
-primary probe's value and the Monte-Carlo target drawn under each frame.
+primary probe's value and the Monte-Carlo target drawn under each frame (a task the probe's split trains on
+entirely shows training episodes, marked "(train)").
 
 Encoded as H.264 MP4 through PyAV (FFmpeg's encoder); the numbers drawn are also in the container's
 ``comment`` tag as JSON (episode ids, outcomes, per-frame scores and targets), so a reader can check the
@@ -97,7 +98,7 @@ def write_task_video(task: str, rollouts: list[str], predictions: str, out: str 
                 panels = []
                 for name, d in drawn.items():
                     t = min(i, d["T"] - 1)
-                    outcome = "success" if d["success"] else "failure"
+                    outcome = ("success" if d["success"] else "failure") + (" (train)" if d["role"] == "train" else "")
                     panels.append(_panel(images[name][t], [f"t {t}/{d['T']}  {outcome}",
                                                            f"value {d['score'][t]:.2f}  MC {d['label'][t]:.2f}"],
                                          GREEN if d["success"] else RED))

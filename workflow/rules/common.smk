@@ -72,7 +72,8 @@ wildcard_constraints:
 
 def preflight_input(*_):
     """The preflight's result where this config runs one: an input of every job that runs the policy."""
-    return [result("preflight")] if preflight_enabled(config) else []
+    # ancient: a rerun preflight (new mtime) must not rerun every rollout and online job downstream
+    return [ancient(result("preflight"))] if preflight_enabled(config) else []
 
 
 def rollout_shards():

@@ -7,7 +7,9 @@ setup_logging(snakemake.log[0])
 settings = dict(snakemake.params.job)
 if settings["probe"] is not None:
     settings["probe"] = {**settings["probe"], "path": snakemake.input.probe[0]}
-# threads and branch workers change no episode (volatile fields): a change reruns nothing
-workers = min(snakemake.config["online"]["branch_workers"], snakemake.threads)
-run_online_job(OnlineJob(**settings, threads=snakemake.threads, branch_workers=workers), snakemake.output.episodes,
-               snakemake.output.replans)
+# Torch threads stay online.threads whatever the rule's threads (which also count the branch workers): a
+# scorer's floats must not depend on the number of workers. Neither changes an episode; neither reruns a job.
+online = snakemake.config["online"]
+workers = min(online["branch_workers"], snakemake.threads)
+run_online_job(OnlineJob(**settings, threads=min(online["threads"], snakemake.threads), branch_workers=workers),
+               snakemake.output.episodes, snakemake.output.replans)

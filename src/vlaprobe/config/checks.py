@@ -44,6 +44,7 @@ def check_config(cfg: dict) -> None:
                 f"tasks: no scripted expert for {task!r} yet; tasks with experts: {', '.join(expert_tasks())}"
             )
     check_cameras(cfg)
+    check_preflight(cfg)
     from ..backbones import make_backbone
 
     names = [b["name"] for b in cfg["backbones"]]
@@ -111,6 +112,28 @@ def _check_vla_images(where: str, kind: str, model: str, revision: str | None, c
             raise ConfigError(f"{where}: checkpoint {model!r} was trained on {shape[-2]}x{shape[-1]} images (image "
                               f"feature {key!r}); sim renders {sim['height']}x{sim['width']} (set sim.height and "
                               f"sim.width to {shape[-2]} and {shape[-1]})")
+
+
+def check_preflight(cfg: dict) -> None:
+    """Where the DAG runs the preflight, its task exists in the suite and the policy can run it."""
+    from ..policies import VLA_KINDS, VLAConfig, expert_tasks
+    from ..sim import UnknownTaskError, get_task
+    from .jobs import preflight_enabled
+
+    if not preflight_enabled(cfg):
+        return
+    task, policy = cfg["preflight"]["task"], cfg["policy"]["name"]
+    try:
+        get_task(cfg["suite"], task)
+    except UnknownTaskError as exc:
+        raise ConfigError(f"preflight.task: {exc}") from exc
+    if policy == "scripted_expert" and task not in expert_tasks():
+        raise ConfigError(f"preflight.task: no scripted expert for {task!r}; tasks with experts: {', '.join(expert_tasks())}")
+    if policy in VLA_KINDS:
+        try:
+            VLAConfig(kind=policy, **policy_options(cfg, task))
+        except ValueError as exc:
+            raise ConfigError(f"preflight: {exc}") from exc
 
 
 def check_policy(cfg: dict) -> None:

@@ -92,7 +92,13 @@ def _branches(strategy: str | None) -> bool:
 def online_threads(cfg: dict, strategy: str | None = None) -> int:
     """``threads`` of an online job: its torch threads, and for a branching strategy its branch workers."""
     o = cfg["online"]
-    return max(o["threads"], o["branch_workers"]) if _branches(strategy) else o["threads"]
+    return max(o["threads"], _workers(cfg)) if _branches(strategy) else o["threads"]
+
+
+def _workers(cfg: dict) -> int:
+    """Branch workers a job can use: ``online.branch_workers``, at most the largest K (one branch each)."""
+    fams = cfg["online"]["families"]
+    return min(cfg["online"]["branch_workers"], max(f["K"] for f in fams)) if fams else 1
 
 
 def online_mem_mb(cfg: dict, strategy: str | None = None) -> int:
@@ -102,7 +108,7 @@ def online_mem_mb(cfg: dict, strategy: str | None = None) -> int:
     if probe_backbones(cfg):
         mem = max(mem, backbone_resources(cfg)[online_probe(cfg)["backbone"]]["mem_mb"])
     if _branches(strategy):
-        mem += (cfg["online"]["branch_workers"] - 1) * BRANCH_WORKER_MB
+        mem += (_workers(cfg) - 1) * BRANCH_WORKER_MB
     return mem
 
 

@@ -90,7 +90,7 @@ properties:
       task: {type: string, default: put_the_bowl_on_the_stove, description: "The task (the paper's Pi0.5: >= 98% greedy on bowl on the stove)."}
       episodes: {type: integer, minimum: 1, default: 10, description: Greedy episodes.}
       min_success: {type: number, minimum: 0, maximum: 1, default: 0.5, description: Success rate below which the DAG stops.}
-      seed: {type: integer, minimum: 0, default: 0, description: Episode seeds (own stream of the preflight's base seed).}
+      seed: {type: integer, minimum: 0, default: 0, description: "Base seed of its episodes, derived as rollouts derive theirs from rollouts.seed (equal seeds: preflight episode i is rollout episode i of that task)."}
   rollouts:
     type: object
     additionalProperties: false

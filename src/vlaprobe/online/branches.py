@@ -5,15 +5,19 @@ env starts (same initial state and env seed) and executes every committed prefix
 stands in the same exact state as the live env (checked by the executed-action history, ``action_history``).
 Candidate k runs in worker ``k % n`` (worker 0 is this process) from that state and returns its end
 observation, rendered; the live env commits the chosen branch by restoring its end snapshot where it ran
-here, or by executing its prefix (bit-identical: snapshots are exact, physics is deterministic). Results
-are therefore bit-identical to the serial loop, whatever the number of workers.
+here, or by executing its prefix (bit-identical: snapshots are exact, physics is deterministic) and then
+checking its own end observation against the worker's. Results are therefore bit-identical to the serial
+loop, whatever the number of workers; a worker out of step, failed or dead breaks the pool with an error.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import multiprocessing as mp
+import multiprocessing.connection
+import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -91,6 +95,22 @@ def _worker(conn, settings: dict[str, Any]) -> None:
             conn.send(("error", traceback.format_exc()))
 
 
+@contextlib.contextmanager
+def _main_not_rerun():
+    """Start spawned workers without re-running this process's main script: a Snakemake ``script:`` (or any
+    script without a ``__main__`` guard) would otherwise run its whole job again in every worker. The
+    workers need nothing from it (their target lives in this module)."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is not None:
+        del main.__file__
+    try:
+        yield
+    finally:
+        if path is not None:
+            main.__file__ = path
+
+
 class BranchPool:
     """``workers`` processes in all (this one included) for the branches of value replans; 1 runs serially
     with no worker process. Use as a context manager: workers stop with it, or with this process."""
@@ -103,17 +123,24 @@ class BranchPool:
         self._procs: list[mp.Process] = []
         self._episode: tuple[int, ...] | None = None  # (env token) of the episode the workers follow
         self._acks = 0  # commit replies not read yet (read before the next command that needs an answer)
+        self._broken = False
         if workers > 1:
             ctx = mp.get_context("spawn")  # no fork: the parent holds GL contexts and torch threads
             settings = {f.name: getattr(job, f.name) for f in dataclasses.fields(EpisodeJob)}  # the env's settings
-            for _ in range(workers - 1):
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker, args=(child, settings), daemon=True)
-                proc.start()
-                self._conns.append(parent)
-                self._procs.append(proc)
-            for conn in self._conns:
-                self._recv(conn)
+            try:
+                with _main_not_rerun():
+                    for _ in range(workers - 1):
+                        parent, child = ctx.Pipe()
+                        proc = ctx.Process(target=_worker, args=(child, settings), daemon=True)
+                        proc.start()
+                        child.close()  # the worker's end: a dead worker is then EOF here, not a hang
+                        self._conns.append(parent)
+                        self._procs.append(proc)
+                for i in range(len(self._conns)):
+                    self._recv(i)
+            except BaseException:
+                self.close()
+                raise
             log.info("branch pool: %d worker processes beside this one", workers - 1)
 
     def __enter__(self) -> "BranchPool":
@@ -123,34 +150,47 @@ class BranchPool:
         self.close()
 
     def close(self) -> None:
-        try:
-            self._drain()
-        except (RuntimeError, EOFError, OSError):
-            pass  # a failed worker: its error was raised where it happened, or the job is being torn down
-        for conn in self._conns:
+        """Stop the workers: a clean stop where the protocol is in step, else closing the pipes (a worker
+        blocked on a reply nobody reads then fails its send and exits); stragglers are killed."""
+        if not self._broken:
             try:
-                conn.send(("stop",))
-            except (BrokenPipeError, OSError):
-                pass
+                self._drain()
+                for conn in self._conns:
+                    conn.send(("stop",))
+            except (RuntimeError, OSError):
+                self._broken = True
+        for conn in self._conns:
+            conn.close()
+        deadline = time.monotonic() + 30
         for proc in self._procs:
-            proc.join(timeout=30)
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+        for proc in self._procs:
             if proc.is_alive():
                 proc.kill()
+                proc.join()
         self._conns, self._procs = [], []
 
     def _drain(self) -> None:
         """Read the workers' replies to the last commit (sent without waiting, so that the live episode goes on
         while the workers execute it)."""
         for _ in range(self._acks):
-            for conn in self._conns:
-                self._recv(conn)
+            for i in range(len(self._conns)):
+                self._recv(i)
         self._acks = 0
 
-    @staticmethod
-    def _recv(conn):
-        status, value = conn.recv()
+    def _recv(self, i: int):
+        """Worker ``i``'s reply; a worker error, or a worker that died, breaks the pool."""
+        conn, proc = self._conns[i], self._procs[i]
+        mp.connection.wait([conn, proc.sentinel])
+        try:
+            status, value = conn.recv()
+        except (EOFError, OSError):
+            self._broken = True
+            proc.join(timeout=5)
+            raise RuntimeError(f"branch worker {i + 1} died (exit code {proc.exitcode}) before it answered") from None
         if status == "error":
-            raise RuntimeError(f"branch worker failed:\n{value}")
+            self._broken = True
+            raise RuntimeError(f"branch worker {i + 1} failed:\n{value}")
         return value
 
     def _follow(self, env) -> None:
@@ -159,8 +199,8 @@ class BranchPool:
         if self._episode != (env.episode_token,):
             for conn in self._conns:
                 conn.send(("reset", *env.episode_start))
-            for conn in self._conns:
-                self._recv(conn)
+            for i in range(len(self._conns)):
+                self._recv(i)
             self._episode = (env.episode_token,)
 
     def branch(self, env, prefixes: list[np.ndarray]) -> tuple[list[Branch], dict[str, float]]:
@@ -180,8 +220,8 @@ class BranchPool:
         own_times = {"sim_s": 0.0, "render_s": 0.0}
         for k, b in zip(share[0], _run(env, [prefixes[k] for k in share[0]], own_times)):
             out[k] = b
-        for w, conn in enumerate(self._conns, 1):
-            results, _ = self._recv(conn)
+        for w in range(1, self.workers):
+            results, _ = self._recv(w - 1)
             for k, (obs, reward, success) in zip(share[w], results):
                 out[k] = Branch(obs, reward, success)
         # the branch phase's wall time: this process's renders, the rest (its physics and the wait) as sim
@@ -197,6 +237,11 @@ class BranchPool:
         self._acks += 1 if self._conns else 0
         if b.end is None:  # it ran in a worker: execute its prefix here from the replan state
             env.restore(self._start, render=False)
-            env.run_prefix(prefixes[k])
+            live = env.run_prefix(prefixes[k])[0]
+            for key in ("t", "proprio", "object_state", "success", "action_history"):
+                if not np.array_equal(np.asarray(live[key]), np.asarray(b.obs[key])):
+                    self._broken = True
+                    raise RuntimeError(f"branch worker out of step with the live episode: {key!r} differs after "
+                                       f"candidate {k} (t={live['t']})")
             b.end = env.snapshot()
         return b.end, b.obs

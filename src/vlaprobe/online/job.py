@@ -7,6 +7,7 @@ same state with the same seed, and random and value-guided runs see the same can
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -113,10 +114,11 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
     strategy = make_strategy(job.strategy)
     policy = job.make_policy()
     job.prepare_backend()
-    workers = job.branch_workers if strategy.branches else 1
     with JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals, \
-            BranchPool(job, workers) as branches:
+            contextlib.ExitStack() as stack:
         todo = journals.todo(range(job.episodes))
+        workers = min(job.branch_workers, job.K) if strategy.branches and todo else 1  # no idle workers
+        branches = stack.enter_context(BranchPool(job, workers))
         env = job.make_env()
         scorer = None
         if strategy.needs_probe:
