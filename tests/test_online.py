@@ -127,7 +127,7 @@ def test_branch_pool_returns_the_serial_branches_images_included(env_factory):
         env.restore(b.end, render=False)
         ends.append(env.sim_state())
     assert len({e.tobytes() for e in ends}) == 3
-    for workers in (2, 5):
+    for workers in (2, 4):
         env.reset(0, 5)
         with BranchPool(job, workers) as pool:
             branches, _ = pool.branch(env, cands)
@@ -191,10 +191,10 @@ def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, roo
     # lands at a known point however fast the machine is.
     script = (f"import pathlib, time; import vlaprobe.online.job as m; from tests.test_online import job\n"
               f"real = m.run_online_episode\n"
-              f"def held(env, policy, strategy, j, i, scorer=None):\n"
+              f"def held(env, policy, strategy, j, i, *args):\n"
               f"    if i == 1:\n"
               f"        pathlib.Path({str(marker)!r}).touch(); time.sleep(600)\n"
-              f"    return real(env, policy, strategy, j, i, scorer)\n"
+              f"    return real(env, policy, strategy, j, i, *args)\n"
               f"m.run_online_episode = held\n"
               f"m.run_online_job(job('random', episodes=3), {str(out)!r}, {str(tmp_path / 'killed.replans.parquet')!r})")
     proc = subprocess.Popen([sys.executable, "-c", script], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
