@@ -57,7 +57,7 @@ def test_episode_start_cap_and_state(env_factory):
 
 def test_goal_roles_follow_the_bddl_goal(env_factory):
     """object_state ends with the goal in roles: the carried object and its target site, or (an articulated
-    goal) the gripper, the region site and the drawer joint, read from the live simulator."""
+    goal) the gripper, the fixture and its joint (the stove's knob), read from the live simulator."""
     env = env_factory("put_the_bowl_on_the_stove")
     obs = env.reset(1, 0)
     at = {n: i for i, n in enumerate(env.object_state_names)}
@@ -65,16 +65,16 @@ def test_goal_roles_follow_the_bddl_goal(env_factory):
     assert np.allclose(goal("carried"), env.scene.body_pos("akita_black_bowl_1_main"), atol=1e-6)
     assert np.allclose(goal("target"), env.scene.site_pos("flat_stove_1_cook_region"), atol=1e-6)
     assert obs["object_state"][at["goal/joint"]] == 0.0
-    env = env_factory("open_the_middle_drawer_of_the_cabinet")
+    env = env_factory("turn_on_the_stove")  # the env the online tests use too
     obs = env.reset(1, 0)
     for _ in range(3):
         obs, *_ = env.step(np.array([0.3, 0, 0, 0, 0, 0, -1.0]), render=False)
     at = {n: i for i, n in enumerate(env.object_state_names)}
     state = obs["object_state"]
     assert np.allclose(state[[at[f"goal/carried/{c}"] for c in "xyz"]], obs["eef_pos"], atol=1e-6)
-    assert np.allclose(state[[at[f"goal/target/{c}"] for c in "xyz"]],
-                       env.scene.site_pos("wooden_cabinet_1_middle_region"), atol=1e-6)
-    assert np.isclose(state[at["goal/joint"]], env.scene.joint_qpos("wooden_cabinet_1_middle_level"), atol=1e-6)
+    assert np.allclose(state[[at[f"goal/target/{c}"] for c in "xyz"]], env.scene.body_pos("flat_stove_1_main"),
+                       atol=1e-6)
+    assert np.isclose(state[at["goal/joint"]], env.scene.joint_qpos("flat_stove_1_button"), atol=1e-6)
 
 
 def test_fast_render_quality_drops_reflections_and_msaa_after_every_reset(env_factory):
