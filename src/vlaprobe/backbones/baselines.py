@@ -13,6 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from .. import seeds
+from ..sim.libero_env import GOAL_ENTRIES, GOAL_PREFIX
 from ..frames import decode_images
 from .base import BackboneSpec, check_options
 
@@ -50,10 +51,6 @@ class Proprio(_Baseline):
 
 OBJECT_STATE_KEY = b"vlaprobe.object_state"  # the rollout shard's metadata: names of the object_state entries
 JOINT_STEP = 0.01  # fixture joints rounded to 1 cm / 0.01 rad: a joint at rest is exactly constant
-
-
-GOAL_PREFIX = "goal/"  # the env's goal-role entries (vlaprobe.sim.libero_env.GOAL_PREFIX)
-GOAL_ENTRIES = [f"{GOAL_PREFIX}{r}/{c}" for r in ("carried", "target") for c in "xyz"] + [f"{GOAL_PREFIX}joint"]
 
 
 def object_state_layout(names: list[str]) -> tuple[list[str], list[int]]:

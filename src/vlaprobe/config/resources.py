@@ -95,6 +95,14 @@ def online_threads(cfg: dict, strategy: str | None = None) -> int:
     return max(o["threads"], _workers(cfg)) if _branches(strategy) else o["threads"]
 
 
+def online_job_threads(cfg: dict, rule_threads: int) -> dict[str, int]:
+    """``OnlineJob`` kwargs from the rule's threads: torch keeps ``online.threads`` (a scorer's floats must
+    not depend on the number of workers), the rest of the rule's threads are branch workers. Neither
+    changes an episode, so neither is a rerun trigger."""
+    o = cfg["online"]
+    return {"threads": min(o["threads"], rule_threads), "branch_workers": min(o["branch_workers"], rule_threads)}
+
+
 def _workers(cfg: dict) -> int:
     """Branch workers a job can use: ``online.branch_workers``, at most the largest K (one branch each)."""
     fams = cfg["online"]["families"]

@@ -41,10 +41,10 @@ class Branch:
     end: Any = None
 
 
-def _run(env, prefixes: list[np.ndarray], times: dict[str, float]) -> list[Branch]:
-    """Run each prefix from the env's current state (restored between them); the env ends at the last
-    branch's end state. Sim and render seconds go into ``times``."""
-    snap, out = env.snapshot(), []
+def _run(env, prefixes: list[np.ndarray], times: dict[str, float], snap=None) -> list[Branch]:
+    """Run each prefix from the env's current state (``snap``, taken here where None; restored between them);
+    the env ends at the last branch's end state. Sim and render seconds go into ``times``."""
+    snap, out = env.snapshot() if snap is None else snap, []
     for i, prefix in enumerate(prefixes):
         t0 = time.perf_counter()
         if i:
@@ -85,7 +85,7 @@ def _worker(conn, settings: dict[str, Any]) -> None:
                     raise RuntimeError("branch worker out of step with the live episode (action histories differ)")
                 times = {"sim_s": 0.0, "render_s": 0.0}
                 snap = env.snapshot()
-                branches = _run(env, prefixes, times)
+                branches = _run(env, prefixes, times, snap)
                 env.restore(snap, render=False)
                 conn.send(("ok", ([(b.obs, b.reward, b.success) for b in branches], times)))
             elif cmd == "commit":
@@ -218,7 +218,7 @@ class BranchPool:
         out: list[Branch | None] = [None] * len(prefixes)
         self._start = env.snapshot()
         own_times = {"sim_s": 0.0, "render_s": 0.0}
-        for k, b in zip(share[0], _run(env, [prefixes[k] for k in share[0]], own_times)):
+        for k, b in zip(share[0], _run(env, [prefixes[k] for k in share[0]], own_times, self._start)):
             out[k] = b
         for w in range(1, self.workers):
             results, _ = self._recv(w - 1)

@@ -22,7 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import seeds
-from .render import RENDER_QUALITIES, apply_render_quality
+from .render import apply_render_quality, check_render_quality
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -31,6 +31,7 @@ ACTION_DIM = 7
 
 
 GOAL_PREFIX = "goal/"  # object_state entries that carry the task's goal in roles (LiberoEnv._goal_roles)
+GOAL_ENTRIES = [f"{GOAL_PREFIX}{r}/{c}" for r in ("carried", "target") for c in "xyz"] + [f"{GOAL_PREFIX}joint"]
 
 
 class EpisodeOverError(RuntimeError):
@@ -108,8 +109,7 @@ class LiberoEnv:
         self.height, self.width = int(height), int(width)
         self.max_steps = int(max_steps if max_steps is not None else spec.max_steps)
         self.settle_steps = int(settle_steps)
-        if render_quality not in RENDER_QUALITIES:
-            raise ValueError(f"unknown render quality {render_quality!r}; valid: {', '.join(RENDER_QUALITIES)}")
+        check_render_quality(render_quality)  # before the (slow) build
         self.render_quality = render_quality
         kwargs = dict(
             bddl_file_name=spec.bddl_file,
@@ -269,8 +269,7 @@ class LiberoEnv:
         self._obj_bodies = np.asarray(bodies, dtype=int)
         self._fixture_q = np.asarray(joints, dtype=int)
         self._goal = self._goal_roles()
-        self.object_state_names = names + [f"{GOAL_PREFIX}{role}/{c}" for role in ("carried", "target")
-                                           for c in "xyz"] + [f"{GOAL_PREFIX}joint"]
+        self.object_state_names = names + GOAL_ENTRIES
 
     def _goal_roles(self) -> tuple[int | None, tuple[str, int], int | None]:
         """The task's goal in roles, from its BDDL goal predicates: the body that must be carried (the first

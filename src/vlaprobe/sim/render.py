@@ -19,6 +19,11 @@ RENDER_QUALITIES: dict[str, dict[str, bool]] = {
 }
 
 
+def check_render_quality(quality: str) -> None:
+    if quality not in RENDER_QUALITIES:
+        raise ValueError(f"unknown render quality {quality!r}; valid: {', '.join(RENDER_QUALITIES)}")
+
+
 def apply_render_quality(env, quality: str) -> None:
     """Give a robosuite env (LIBERO's, under ``ControlEnv.env``) the renderer settings of ``quality``; call it
     after every reset. The scene flags go on the current offscreen context. MSAA is fixed when a context is
@@ -27,8 +32,7 @@ def apply_render_quality(env, quality: str) -> None:
     context instead breaks the other envs' contexts in the process)."""
     import mujoco
 
-    if quality not in RENDER_QUALITIES:
-        raise ValueError(f"unknown render quality {quality!r}; valid: {', '.join(RENDER_QUALITIES)}")
+    check_render_quality(quality)
     q = RENDER_QUALITIES[quality]
     if not q["msaa"] and not getattr(env, "_vlaprobe_no_msaa", False):
         build = env._initialize_sim
