@@ -9,6 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import torch
+import yaml
 
 from vlaprobe.backbones import ModelNotFoundError, make_backbone
 from vlaprobe.config import ConfigError, load_config, suite_instructions, validate_config
@@ -71,7 +72,7 @@ def test_hf_vision_layers_match_the_model(kind, hf_models, rollout, tmp_path):
     assert np.array_equal(features(again), features(outs["last"]))
 
 
-def test_hf_vision_errors_name_the_model_and_the_fix(hf_models, tmp_path):
+def test_hf_vision_errors_name_the_model_and_the_fix(hf_models, tmp_path, tiny_config):
     with pytest.raises(ModelNotFoundError) as err:
         make_backbone({"name": "d", "kind": "dinov2", "model": "facebook/dinov2-small"}).load()
     assert "facebook/dinov2-small" in str(err.value) and "local directory" in str(err.value)
@@ -80,6 +81,13 @@ def test_hf_vision_errors_name_the_model_and_the_fix(hf_models, tmp_path):
     with pytest.raises(ValueError, match="out of range"):
         make_backbone({"name": "d", "kind": "dinov2", "model": str(hf_models["dinov2"][0]),
                        "layers": ["hidden.9"]}).load()
+    # Before any job: validation reads the depth from config.json (3 layers, hidden.0..hidden.3), no weights.
+    cfg = yaml.safe_load(tiny_config.read_text())
+    cfg["backbones"].append({"name": "d", "kind": "dinov2", "model": str(hf_models["dinov2"][0]), "layers": ["hidden.4"]})
+    with pytest.raises(ConfigError, match=r"backbones: backbone 'd': hidden.4 out of range: hidden.0..hidden.3"):
+        validate_config(cfg)
+    cfg["backbones"][-1]["layers"] = ["hidden.3"]
+    validate_config(cfg)
     with pytest.raises(ValueError, match="no CLS token"):
         make_backbone({"name": "s", "kind": "siglip_vision", "model": "x", "pooling": "cls"})
     with pytest.raises(ValueError, match="`model`"):

@@ -104,6 +104,9 @@ def test_refusals(tmp_path, llava):
         make_backbone({"name": "vla", "kind": "openvla", "model": str(tmp_path / "absent"), "trust_remote_code": True}).load()
     with pytest.raises(ValueError, match="out of range"):
         make_backbone({"name": "x", "kind": "hf_vlm", "model": str(llava), "layers": [f"llm.{DEPTH}"]}).load()
+    with pytest.raises(ValueError, match=f"llm.{DEPTH} out of range: llm.0..llm.{DEPTH - 1}"):  # config.json alone
+        make_backbone({"name": "x", "kind": "hf_vlm", "model": str(llava), "layers": [f"llm.{DEPTH}"]}).check_layers_offline()
+    make_backbone({"name": "x", "kind": "hf_vlm", "model": str(llava), "layers": [f"llm.{DEPTH - 1}"]}).check_layers_offline()
     with pytest.raises(ValueError, match="instruction"):
         make_backbone({"name": "x", "kind": "hf_vlm", "model": str(llava), "prompt": "no goal"})
     with pytest.raises(ValueError, match="pooling"):

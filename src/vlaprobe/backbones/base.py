@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -106,6 +107,23 @@ class TorchEncoder:
     @property
     def device(self) -> str:
         return str(self.spec.options.get("device", "cpu"))
+
+    def check_layers_offline(self) -> None:
+        """Refuse layer indices beyond the checkpoint's depth before any job, where its ``config.json`` is on
+        this machine (no weights load); kinds that can tell their depth from it override this."""
+
+    def checkpoint_config(self, model: str, revision: str | None = None) -> dict | None:
+        """The checkpoint's ``config.json`` where it is on this machine; None where it is not (loading then
+        fails naming the model)."""
+        import json
+
+        from ..hub import ModelNotFoundError, local_checkpoint
+
+        try:
+            path = Path(local_checkpoint(str(model), f"backbone {self.spec.name!r}", revision))
+        except ModelNotFoundError:
+            return None
+        return json.loads((path / "config.json").read_text())
 
     def image_batch(self, frames: pa.Table, mean, std, size: int | None = None):
         """Policy-camera PNGs of ``frames`` as a normalised (B, 3, H, W) float32 tensor on the device,

@@ -55,6 +55,12 @@ class HFVisionEncoder(TorchEncoder):
         self._model = None
         self._size: int | None = spec.options.get("image_size")
 
+    def check_layers_offline(self) -> None:
+        conf = self.checkpoint_config(self.model_ref, self.spec.options.get("revision"))
+        conf = (conf or {}).get("vision_config", conf)  # a full CLIP/SigLIP checkpoint nests its tower's config
+        if conf and "num_hidden_layers" in conf:
+            _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, int(conf["num_hidden_layers"]))
+
     def load(self):
         if self._model is None:
             net = load_pretrained(self.cls_name, self.model_ref, f"backbone {self.spec.name!r}",

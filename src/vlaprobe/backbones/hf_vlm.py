@@ -72,6 +72,13 @@ class HFVLMFeatures(TorchEncoder):
 
         return get_class_from_dynamic_module(ref, str(path), local_files_only=True)
 
+    def check_layers_offline(self) -> None:
+        conf = self.checkpoint_config(str(Path(self.model_ref).expanduser()), self.spec.options.get("revision"))
+        depth = ((conf or {}).get("text_config") or {}).get("num_hidden_layers")  # OpenVLA's config has none
+        if depth:
+            _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, int(depth) - 1,
+                                f" (llm_final is the normed output after layer {int(depth) - 1})")
+
     def load(self):
         if self._model is None:
             import torch

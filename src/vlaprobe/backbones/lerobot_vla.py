@@ -41,14 +41,24 @@ class VLAFeatures(TorchEncoder):
         self.columns = ("image", "proprio", "instruction", *(f"image_{c}" for c in self.cfg.cameras[1:]))
         self._vla = None
 
+    def _check_depth(self, depth: int) -> None:
+        _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, depth - 1,
+                            f" (vlm_final is the normed output after layer {depth - 1})")
+
+    def check_layers_offline(self) -> None:
+        from ..vla import adapter
+
+        conf = self.checkpoint_config(self.cfg.model, self.cfg.revision)
+        depth = adapter(self.spec.kind).config_depth(conf, self.cfg.vlm) if conf else None
+        if depth:
+            self._check_depth(depth)
+
     def load(self):
         if self._vla is None:
             from ..vla import load_vla
 
             vla = load_vla(self.cfg)
-            depth = vla.vlm_depth()
-            _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, depth - 1,
-                                f" (vlm_final is the normed output after layer {depth - 1})")
+            self._check_depth(vla.vlm_depth())
             self._vla = vla
         return self._vla
 

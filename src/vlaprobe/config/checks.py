@@ -53,7 +53,9 @@ def check_config(cfg: dict) -> None:
         raise ConfigError(f"backbones: names must be unique; repeated: {', '.join(dupes)}")
     for entry in cfg["backbones"]:
         try:
-            make_backbone(entry)
+            backbone = make_backbone(entry)
+            if hasattr(backbone, "check_layers_offline"):  # model backbones: layer N against the checkpoint's depth
+                backbone.check_layers_offline()
         except (KeyError, ValueError) as exc:
             raise ConfigError(f"backbones: {exc.args[0]}") from exc
     for key in ("goal_swap", "probes"):

@@ -24,6 +24,11 @@ class VLAAdapter:
         if num_inference_steps:
             config.num_inference_steps = int(num_inference_steps)
 
+    def config_depth(self, config: dict, vlm: str | None) -> int | None:
+        """The VLM's number of layers from the checkpoint's ``config.json`` alone (no LeRobot import, no
+        weights), for config-time layer checks; None where the config does not tell."""
+        return None
+
     def images(self, policy: Any, batch: dict) -> tuple[list, list]:
         """The policy's preprocessed images and their masks, as its ``sample_actions`` makes them."""
         raise NotImplementedError

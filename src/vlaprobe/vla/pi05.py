@@ -7,10 +7,17 @@ from typing import Any
 from .base import VLAAdapter
 
 
+# LeRobot's ``get_gemma_config`` variants (0.6.1): the PaliGemma variant names its VLM depth.
+GEMMA_DEPTH = {"gemma_300m": 18, "gemma_2b": 18}
+
+
 class Pi05Adapter(VLAAdapter):
     kind = "pi05"
     module = "lerobot.policies.pi05"
     policy_class = "PI05Policy"
+
+    def config_depth(self, config: dict, vlm: str | None) -> int | None:
+        return GEMMA_DEPTH.get(config.get("paligemma_variant", "gemma_2b"))
 
     def images(self, policy: Any, batch: dict) -> tuple[list, list]:
         return policy._preprocess_images(batch)

@@ -22,6 +22,20 @@ class SmolVLAAdapter(VLAAdapter):
             config.vlm_model_name = str(Path(vlm).expanduser())
         config.load_vlm_weights = False
 
+    def config_depth(self, config: dict, vlm: str | None) -> int | None:
+        """SmolVLA keeps the first ``num_vlm_layers`` of its SmolVLM (all where <= 0); the SmolVLM's own
+        depth is read where its directory is on this machine."""
+        import json
+
+        keep = int(config.get("num_vlm_layers", 16))
+        vlm_conf = Path(vlm or config.get("vlm_model_name", "")).expanduser() / "config.json"
+        full = None
+        if vlm_conf.is_file():
+            full = json.loads(vlm_conf.read_text()).get("text_config", {}).get("num_hidden_layers")
+        if full is None:
+            return keep if keep > 0 else None
+        return min(keep, int(full)) if keep > 0 else int(full)
+
     def images(self, policy: Any, batch: dict) -> tuple[list, list]:
         return policy.prepare_images(batch)
 
