@@ -17,6 +17,9 @@ tasks: all
 sim:
   render_backend: egl
   render_quality: libero   # LIBERO's own rendering: what the VLA checkpoints were trained on
+  # LeRobot's lerobot-eval (where pi05_libero_finetuned scores 98% on LIBERO-Goal) and openpi's client read
+  # robosuite's observations as robosuite returns them: one physics substep stale.
+  observation_timing: stale
   # LeRobot's LIBERO convention for Pi0.5: the agent view and the wrist camera, 256x256 (the policy resizes
   # with padding to 224x224).
   cameras: [agentview, robot0_eye_in_hand]

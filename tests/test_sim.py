@@ -112,6 +112,50 @@ def test_reset_is_reproducible_and_uses_the_official_state(env_factory):
     assert not np.array_equal(a["object_state"], c["object_state"])  # another official initial state
 
 
+def test_stale_timing_reads_robosuites_sample_and_keeps_the_physics(env_factory):
+    """``stale`` observations are robosuite's own: its end-effector observable, returned by its step, equals
+    our state's position exactly; the physics (and so every later step) is that of ``fresh`` timing; a
+    snapshot restores the stale observation and its sampling phase exactly. (The vla environment compares
+    whole episodes, images included, with LeRobot's own LIBERO env.)"""
+    env = env_factory("put_the_bowl_on_the_stove")
+    raw_step, returned = env._env.step, {}
+
+    def step(action):  # robosuite's observation as its step returns it (what LeRobot's env formats)
+        out = raw_step(action)
+        returned["eef"] = out[0]["robot0_eef_pos"] if "robot0_eef_pos" in out[0] else None
+        return out
+
+    a = np.array([0.6, -0.4, 0.3, 0.0, 0.2, 0.1, -1.0])
+    runs = {}
+    env._env.step = step
+    try:
+        for timing in ("stale", "fresh"):
+            env.observation_timing = timing
+            obs = env.reset(1, 5)
+            for _ in range(8):
+                obs, *_ = env.step(a)
+            runs[timing] = (env.sim_state(), obs, returned["eef"])
+            if timing == "stale":
+                snap = env.snapshot()
+                later = [env.step(-a)[0] for _ in range(3)]
+                back = env.restore(snap)
+                again = [env.step(-a)[0] for _ in range(3)]
+                assert np.array_equal(back["state"], obs["state"])
+                assert np.array_equal(back["images"]["agentview"], obs["images"]["agentview"])
+                for x, y in zip(later, again):
+                    assert np.array_equal(x["state"], y["state"])
+                    assert np.array_equal(x["images"]["agentview"], y["images"]["agentview"])
+    finally:
+        env.observation_timing = "fresh"
+        del env._env.step
+    (s_state, stale, eef), (f_state, fresh, _) = runs["stale"], runs["fresh"]
+    assert np.array_equal(s_state, f_state)  # the same physics
+    assert np.array_equal(stale["eef_pos"], eef)  # robosuite's own reading
+    lag = np.abs(stale["eef_pos"] - fresh["eef_pos"]).max()
+    assert 1e-5 < lag < 5e-3  # a few substeps of motion
+    assert not np.array_equal(stale["images"]["agentview"], fresh["images"]["agentview"])
+
+
 def test_image_convention_is_the_rotated_render(env_factory):
     """The policy image is MuJoCo's bottom-up buffer rotated 180 degrees (openpi/LeRobot)."""
     env = env_factory("put_the_bowl_on_the_stove")

@@ -9,6 +9,8 @@ installed, unless VLAPROBE_REQUIRE_VLA=1 (CI's second environment), where a miss
 from __future__ import annotations
 
 import os
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import polars as pl
@@ -30,6 +32,8 @@ CAMS = ["agentview", "robot0_eye_in_hand"]
 
 
 BUILDERS = {"pi05": build_tiny_pi05, "smolvla": build_tiny_smolvla}
+# LeRobot's own variant table, taken before the tiny architecture patches it.
+_LEROBOT_GEMMA_CONFIG = __import__("lerobot.policies.pi05.modeling_pi05", fromlist=["x"]).get_gemma_config
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -85,6 +89,32 @@ def test_chunks_are_seeded_explicit_and_batched(tiny, obs):
                                           noise=torch.as_tensor(vla.noise(seeds.generator(1)))[None])
     np.testing.assert_allclose(a, vla.post(raw)[0].numpy(), rtol=1e-5, atol=1e-6)
     assert not np.allclose(a, p.sample_chunks(obs, [seeds.generator(1)], temperature=0.5)[0])
+
+
+def test_the_tokenized_prompt_is_the_checkpoints_prompt(tiny, obs):
+    """Both prompt styles, written out by hand from openpi's and SmolVLA's formats: Pi0.5 reads the task and the
+    quantile-normalised state in 256 bins ("Task: ..., State: ...;\\nAction: "), SmolVLA the task and a newline.
+    Our batch's tokens are that string through the checkpoint's own tokenizer."""
+    from transformers import AutoTokenizer
+    from vla_tiny import quantile_stats
+
+    kind, directory = tiny
+    vla = load_vla(VLAConfig(kind=kind, model=str(directory), cameras=tuple(CAMS)))
+    instruction = "open the middle drawer of the cabinet"
+    batch = vla.batch([obs["images"]], obs["state"][None], [instruction])
+    if kind == "pi05":
+        q = quantile_stats()["observation.state"]
+        norm = 2 * (obs["state"][:8].astype(np.float32) - q["q01"]) / (q["q99"] - q["q01"]) - 1
+        bins = np.digitize(norm, bins=np.linspace(-1, 1, 257)[:-1]) - 1
+        assert 0 < bins.min() and bins.max() < 255  # the state sits inside the bins, not at a clipped edge
+        expected, tokenizer = f"Task: {instruction}, State: {' '.join(map(str, bins))};\nAction: ", directory / "tokenizer"
+    else:
+        expected, tokenizer = f"{instruction}\n", directory / "vlm"
+    ids = AutoTokenizer.from_pretrained(str(tokenizer))(expected)["input_ids"]
+    tokens, mask = batch["observation.language.tokens"][0], batch["observation.language.attention_mask"][0].bool()
+    assert tokens[mask].tolist() == ids
+    other = vla.batch([obs["images"]], obs["state"][None] + 0.05, [instruction])["observation.language.tokens"][0]
+    assert (other.tolist() != tokens.tolist()) == (kind == "pi05")  # only Pi0.5's prompt carries the state
 
 
 def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny, obs):
@@ -291,6 +321,21 @@ def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_conf
     cfg["backbones"] = cfg["backbones"] + [{"name": "vla", "kind": kind, "model": str(directory), "cameras": CAMS}]
     with pytest.raises(ConfigError, match=rf"backbones\[vla\]: .*trained on {n}x{n}"):
         validate_config(cfg)
+    # Layer depth from config.json alone: Pi0.5's PaliGemma variant (LeRobot's table: 18 layers, the tiny
+    # architecture patch is a test-only change the config cannot see), SmolVLA's num_vlm_layers (3 here).
+    top = {"pi05": 18, "smolvla": DEPTH}[kind]
+    cfg["sim"]["height"] = cfg["sim"]["width"] = n
+    cfg["backbones"][-1]["layers"] = [f"vlm.{top - 1}", "vlm_final"]
+    validate_config(copy.deepcopy(cfg))
+    cfg["backbones"][-1]["layers"] = [f"vlm.{top}"]
+    with pytest.raises(ConfigError, match=rf"backbones: backbone 'vla': vlm.{top} out of range: vlm.0..vlm.{top - 1}"):
+        validate_config(cfg)
+
+
+def test_config_time_gemma_depths_are_lerobots():
+    from vlaprobe.vla.pi05 import GEMMA_DEPTH
+
+    assert {v: _LEROBOT_GEMMA_CONFIG(v).depth for v in GEMMA_DEPTH} == GEMMA_DEPTH
 
 
 def test_preflight_stops_a_random_pi05(tiny_dir, tmp_path):
@@ -307,17 +352,42 @@ def test_preflight_stops_a_random_pi05(tiny_dir, tmp_path):
     assert not out.exists()
 
 
-def test_pi05_inputs_equal_lerobot_libero_processing(tiny, env_factory):
-    """Our Pi0.5/SmolVLA inputs from one LIBERO observation equal what LeRobot 0.6.1's own LIBERO env, its
-    observation preprocessing and LiberoProcessorStep make of robosuite's raw observation at the same simulator
-    state (set in LeRobot's env from ours): images bit-identical, the 8-d state within 1e-6."""
+def _lerobot_inputs(formatted: dict) -> dict:
+    """LeRobot 0.6.1's policy inputs from its LIBERO env's formatted observation: its observation
+    preprocessing, then LiberoProcessorStep (cameras flipped, eef quaternion to axis-angle, 8-d state)."""
     import torch
-    from lerobot.envs.libero import LiberoEnv as LeRobotLiberoEnv, _get_suite
     from lerobot.envs.utils import preprocess_observation
     from lerobot.processor.env_processor import LiberoProcessorStep
 
+    batch = preprocess_observation(formatted)
+    flat = {k: v for k, v in batch.items() if k != "observation.robot_state"}
+    flat["observation.robot_state"] = {g: {k: torch.as_tensor(v).unsqueeze(0) for k, v in part.items()}
+                                       for g, part in formatted["robot_state"].items() if g in ("eef", "gripper")}
+    return LiberoProcessorStep()._process_observation(flat)
+
+
+def _lerobot_env(**kw):
+    from lerobot.envs.libero import LiberoEnv as LeRobotLiberoEnv, _get_suite
+
     from vlaprobe.sim import list_tasks
 
+    return LeRobotLiberoEnv(_get_suite("libero_goal"), list_tasks("libero_goal").index(TASK), "libero_goal",
+                            obs_type="pixels_agent_pos", observation_width=64, observation_height=64, **kw)
+
+
+def _assert_same_inputs(vla, ours: dict, theirs: dict) -> None:
+    import torch
+
+    for key in vla.image_keys:
+        assert torch.equal(ours[key], theirs[key]), key
+    np.testing.assert_allclose(ours["observation.state"].numpy(), theirs["observation.state"].numpy(), atol=1e-6)
+
+
+def test_pi05_inputs_equal_lerobot_libero_processing(tiny, env_factory):
+    """Our Pi0.5/SmolVLA inputs from one LIBERO observation equal what LeRobot 0.6.1's own LIBERO env, its
+    observation preprocessing and LiberoProcessorStep make of robosuite's raw observation at the same simulator
+    state (set in LeRobot's env from ours, which recomputes it: fresh timing on both sides): images
+    bit-identical, the 8-d state within 1e-6."""
     kind, directory = tiny
     vla = load_vla(VLAConfig(kind=kind, model=str(directory), cameras=tuple(CAMS)))
     env = env_factory(TASK, cameras=tuple(CAMS))
@@ -326,24 +396,46 @@ def test_pi05_inputs_equal_lerobot_libero_processing(tiny, env_factory):
         obs, *_ = env.step(np.array([0.4, -0.2, 0.1, 0.0, 0.0, 0.1, -1.0]), render=False)
     obs["images"] = env.render()
     ours = vla.raw_batch([obs["images"]], np.asarray([obs["state"]]), ["x"])
-
-    theirs_env = LeRobotLiberoEnv(_get_suite("libero_goal"), list_tasks("libero_goal").index(TASK), "libero_goal",
-                                  obs_type="pixels_agent_pos", observation_width=64, observation_height=64,
-                                  init_states=False)  # the state is set from ours
+    theirs_env = _lerobot_env(init_states=False)  # the state is set from ours
     try:
         theirs_env._ensure_env()
         theirs_env._env.seed(11)  # the reset's seed places the fixtures (baked into the model, not in qpos)
         theirs_env._env.reset()
         d = env.sim.data
         raw = theirs_env._env.set_init_state(np.concatenate([[d.time], d.qpos, d.qvel]))
-        batch = preprocess_observation(theirs_env._format_raw_obs(raw))
-        flat = {k: v for k, v in batch.items() if k != "observation.robot_state"}
-        flat["observation.robot_state"] = {g: {k: torch.as_tensor(v).unsqueeze(0) for k, v in part.items()}
-                                           for g, part in theirs_env._format_raw_obs(raw)["robot_state"].items()
-                                           if g in ("eef", "gripper")}
-        theirs = LiberoProcessorStep()._process_observation(flat)
+        theirs = _lerobot_inputs(theirs_env._format_raw_obs(raw))
     finally:
         theirs_env.close()
-    for key in vla.image_keys:
-        assert torch.equal(ours[key], theirs[key]), key
-    np.testing.assert_allclose(ours["observation.state"].numpy(), theirs["observation.state"].numpy(), atol=1e-6)
+    _assert_same_inputs(vla, ours, theirs)
+
+
+def test_stale_timing_sees_what_lerobots_own_episode_sees(env_factory):
+    """``sim.observation_timing: stale``: an episode of ours and one of LeRobot's own LIBERO env (its reset from
+    the same official state and seed, its 10 settle steps, the same actions) give the policy the same inputs at
+    every step, read where robosuite's observables sample them: images bit-identical, state within 1e-6."""
+    directory = BUILDERS["pi05"](Path(tempfile.mkdtemp()) / "stale_pi05", cameras=2)
+    vla = load_vla(VLAConfig(kind="pi05", model=str(directory), cameras=tuple(CAMS)))
+    env = env_factory(TASK, cameras=tuple(CAMS))
+    rng = np.random.default_rng(4)
+    actions = np.concatenate([rng.uniform(-0.6, 0.6, (6, 6)), np.full((6, 1), -1.0)], axis=1)
+    env.observation_timing = "stale"
+    from vlaprobe.sim import init_states
+
+    # LeRobot's own reset, from the official state 2: its loader expects torch pickles where this LIBERO ships
+    # .npz files, so the states it would load are handed to it (as LIBERO's benchmark API reads them).
+    theirs_env = _lerobot_env(init_states=False)
+    theirs_env.init_states, theirs_env._init_states, theirs_env.init_state_id = True, init_states("libero_goal", TASK), 2
+    try:
+        obs = env.reset(2, 11)
+        formatted, _ = theirs_env.reset(seed=11)
+        seen = [(obs, formatted)]
+        for a in actions:
+            obs, *_ = env.step(a)
+            formatted, *_ = theirs_env.step(a)
+            seen.append((obs, formatted))
+    finally:
+        env.observation_timing = "fresh"
+        theirs_env.close()
+    for obs, formatted in seen:
+        ours = vla.raw_batch([obs["images"]], np.asarray([obs["state"]]), ["x"])
+        _assert_same_inputs(vla, ours, _lerobot_inputs(formatted))

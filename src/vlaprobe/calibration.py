@@ -71,7 +71,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
                  points: str | Iterable[str | float] = ("phases", 0.25, 0.5, 0.75), seed: int = 0,
                  max_steps: int | None = None, policy: str = "scripted_expert", scorer=None,
                  camera: str = "agentview", height: int = 128, width: int = 128, render_quality: str = "libero",
-                 **policy_options) -> pl.DataFrame:
+                 observation_timing: str = "fresh", **policy_options) -> pl.DataFrame:
     """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
     greedy episode at the online cadence (the first ``h`` actions of each greedy chunk, the policy's own
     sampled decode); where it fails, at the chosen replans each of the K candidate prefixes the online
@@ -87,7 +87,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
 
     points = [points] if isinstance(points, str) else list(points)
     env = make_env(suite, task, cameras=(camera,) if scorer is not None else (), height=height, width=width,
-                   max_steps=max_steps, render_quality=render_quality)
+                   max_steps=max_steps, render_quality=render_quality, observation_timing=observation_timing)
     pol = make_policy(policy, task, **policy_options)
     rows = []
     for i in range(n_init):
@@ -302,7 +302,8 @@ def run_scorer_diagnostic(settings: dict, probe_path: str, out: str, threads: in
     table = rescue_table(s["suite"], s["task"], n_init=s["n_init"], K=s["K"], h=s["h"], points=s["points"],
                          seed=s["seed"], max_steps=s["max_steps"], policy=s["policy"], scorer=scorer,
                          camera=s["camera"], height=s["height"], width=s["width"],
-                         render_quality=s["render_quality"], **s["policy_options"])
+                         render_quality=s["render_quality"], observation_timing=s["observation_timing"],
+                         **s["policy_options"])
     log.info("%s", rescue_summary(table))
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_frame(table, tmp["out"])

@@ -36,6 +36,7 @@ class EpisodeJob:
     settle_steps: int = 10
     render_backend: str = "egl"
     render_quality: str = "libero"
+    observation_timing: str = "fresh"
 
     volatile: ClassVar[tuple[str, ...]] = ()  # fields that change no episode (e.g. threads)
 
@@ -63,7 +64,7 @@ class EpisodeJob:
         from .sim import make_env
 
         return make_env(self.suite, self.task, self.cameras, self.height, self.width, self.max_steps,
-                        self.settle_steps, self.render_quality)
+                        self.settle_steps, self.render_quality, self.observation_timing)
 
 
 def start_episode(env, policy: Policy, suite: str, task: str, base_seed: int,

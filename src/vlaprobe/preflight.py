@@ -23,6 +23,7 @@ KNOWN_CAUSES = (
     "cameras fed to the wrong image features, or a camera missing (policy.cameras, sim.cameras)",
     "images at another size or rendering than the checkpoint was trained on (sim.height/width, sim.render_quality)",
     "a prompt format the checkpoint was not trained with",
+    "observations read at another timing than the checkpoint was evaluated with (sim.observation_timing)",
     "weights that did not load (a random policy)",
 )
 

@@ -32,6 +32,7 @@ def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, An
         "settle_steps": s["settle_steps"],
         "render_backend": s["render_backend"],
         "render_quality": s["render_quality"],
+        "observation_timing": s["observation_timing"],
     })
 
 
@@ -55,6 +56,7 @@ def preflight_params(cfg: dict) -> dict[str, Any]:
         "policy_options": policy_options(cfg, p["task"]), "cameras": list(s["cameras"]), "height": s["height"],
         "width": s["width"], "max_steps": s["max_steps"], "settle_steps": s["settle_steps"],
         "render_backend": s["render_backend"], "render_quality": s["render_quality"],
+        "observation_timing": s["observation_timing"],
     })
 
 
@@ -70,7 +72,8 @@ def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
         "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
         "points": list(d["points"]), "seed": d["seed"], "max_steps": job["max_steps"], "policy": job["policy"],
         "policy_options": job["policy_options"], "camera": job["cameras"][0], "height": job["height"],
-        "width": job["width"], "render_quality": job["render_quality"], "probe": job["probe"],
+        "width": job["width"], "render_quality": job["render_quality"],
+        "observation_timing": job["observation_timing"], "probe": job["probe"],
     })
 
 
@@ -94,5 +97,5 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
         "policy": cfg["policy"]["name"], "policy_options": opts, "cameras": list(s["cameras"]),
         "height": s["height"], "width": s["width"], "max_steps": cfg["online"]["max_steps"],
         "settle_steps": s["settle_steps"], "render_backend": s["render_backend"],
-        "render_quality": s["render_quality"], "probe": probe,
+        "render_quality": s["render_quality"], "observation_timing": s["observation_timing"], "probe": probe,
     })

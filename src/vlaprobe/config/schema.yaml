@@ -34,6 +34,11 @@ properties:
         enum: [libero, fast]
         default: libero
         description: "libero: LIBERO's own rendering (what VLA checkpoints were trained on); fast: no reflections, no MSAA (about half the cost of a frame on a software GL; the images differ slightly)."
+      observation_timing:
+        type: string
+        enum: [fresh, stale]
+        default: fresh
+        description: "fresh: images and state computed from the state each step produced; stale: read as robosuite (and so LeRobot's and openpi's LIBERO evaluation) reads them, one 2 ms physics substep old. The physics, and the episode's future, is the same under both; the observations differ slightly."
       cameras:
         type: array
         items: {type: string}

@@ -29,6 +29,7 @@ EPISODE_SCHEMA = pa.schema([
     ("init_index", pa.int32()), ("strategy", pa.string()), ("K", pa.int32()), ("h", pa.int32()),
     ("temperature", pa.float64()), ("success", pa.bool_()), ("steps", pa.int32()), ("replans", pa.int32()),
     ("wall_s", pa.float64()), *((k, pa.float64()) for k in TIME_KEYS), ("render_quality", pa.string()),
+    ("observation_timing", pa.string()),
 ])
 REPLAN_SCHEMA = pa.schema([
     ("family", pa.string()), ("server", pa.string()), ("task", pa.string()), ("episode_index", pa.int32()),
@@ -103,7 +104,7 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
               "strategy": job.strategy, "K": job.K, "h": job.h,
               "temperature": float(job.policy_options.get("temperature", float("nan"))), "success": success,
               "steps": env.t, "replans": r, "wall_s": time.perf_counter() - t0, **times,
-              "render_quality": job.render_quality}
+              "render_quality": job.render_quality, "observation_timing": job.observation_timing}
     return record, replans
 
 

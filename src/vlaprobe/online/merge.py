@@ -52,7 +52,7 @@ def check_pairing(df: pl.DataFrame) -> None:
         raise MergeError(f"family {r['family']!r}, task {r['task']!r}: paired units {r['units'][:2]} share episode "
                          f"seed {r['episode_seed']}: identical episodes are not independent units (servers with one seed?)")
     for col, what in (("episode_seed", "episode seeds"), ("K", "candidate counts K"), ("h", "prefix lengths h"),
-                      ("render_quality", "render qualities")):
+                      ("render_quality", "render qualities"), ("observation_timing", "observation timings")):
         if col not in df.columns:
             continue
         bad = df.group_by(UNIT).agg(pl.col(col).n_unique().alias("n")).filter(pl.col("n") > 1)

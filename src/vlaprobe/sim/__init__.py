@@ -7,7 +7,7 @@ import sys
 # duplicate entries (keeping the first of each) restores a single root without changing import order.
 sys.path[:] = list(dict.fromkeys(sys.path))
 
-from .libero_env import ACTION_DIM, NOOP_ACTION, EpisodeOverError, LiberoEnv, SceneView, make_env
+from .libero_env import ACTION_DIM, NOOP_ACTION, OBSERVATION_TIMINGS, EpisodeOverError, LiberoEnv, SceneView, make_env
 from .render import BACKENDS, RENDER_QUALITIES, RenderBackendError, check_backend, select_backend
 from .snapshot import Snapshot
 from .tasks import MAX_STEPS, SCENE_CAMERAS, TaskSpec, UnknownTaskError, get_task, init_states, list_suites, list_tasks
@@ -17,6 +17,7 @@ __all__ = [
     "BACKENDS",
     "MAX_STEPS",
     "NOOP_ACTION",
+    "OBSERVATION_TIMINGS",
     "EpisodeOverError",
     "LiberoEnv",
     "RENDER_QUALITIES",

@@ -9,8 +9,10 @@ Images follow the convention of openpi and LeRobot's LIBERO integration: MuJoCo 
 (OpenGL), and the policy sees that buffer rotated by 180 degrees (``raw[::-1, ::-1]``), i.e. upright and
 mirrored left-right. Only the configured cameras are rendered, and only when asked: robosuite's own
 observables are disabled, so physics-only steps (simulator branches) cost no rendering at all.
-Observations are computed from the state after each step (see ``_forward``), so ``sim_state()``
-re-renders a frame exactly.
+``observation_timing`` (see ``_forward``): ``fresh`` computes observations from the state after each step,
+so ``sim_state()`` re-renders a frame exactly; ``stale`` reads them where robosuite's observables sample
+them, as LeRobot and openpi see them: inside the step's substep loop, a few 2 ms substeps old (the physics,
+and so the episode's future, is the same in both).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from .tasks import TaskSpec, get_task, init_states
 
 NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 ACTION_DIM = 7
+OBSERVATION_TIMINGS = ("fresh", "stale")  # see LiberoEnv._forward
 
 
 GOAL_PREFIX = "goal/"  # object_state entries that carry the task's goal in roles (LiberoEnv._goal_roles)
@@ -99,6 +102,7 @@ class LiberoEnv:
         max_steps: int | None = None,
         settle_steps: int = 10,
         render_quality: str = "libero",
+        observation_timing: str = "fresh",
     ):
         from libero.libero.envs.env_wrapper import ControlEnv, OffScreenRenderEnv
 
@@ -111,6 +115,10 @@ class LiberoEnv:
         self.settle_steps = int(settle_steps)
         check_render_quality(render_quality)  # before the (slow) build
         self.render_quality = render_quality
+        if observation_timing not in OBSERVATION_TIMINGS:
+            raise ValueError(f"observation_timing must be one of {', '.join(OBSERVATION_TIMINGS)}, got "
+                             f"{observation_timing!r}")
+        self.observation_timing = observation_timing
         kwargs = dict(
             bddl_file_name=spec.bddl_file,
             camera_heights=self.height,
@@ -132,6 +140,8 @@ class LiberoEnv:
         self._history = b""  # seeds.history_key chain of the actions executed since reset
         self._token = 0
         self._success = False
+        self._sampler: Any = None  # stale timing: robosuite's observable whose sampling we follow
+        self._sampled_data: Any = None  # ... and the MjData copied when it sampled
         self._validate_cameras()
         self._index_scene()
         apply_render_quality(self.raw, self.render_quality)
@@ -180,8 +190,12 @@ class LiberoEnv:
             )
         self._env.seed(int(seed) % (2**32))
         self._make_current()  # the reset frees this env's render context: free it in its own GL context
+        # stale timing samples with robosuite's eef observable: enabled before the reset, whose forced update
+        # starts its timer as in robosuite's own envs (all observables on, as LeRobot's env has them)
+        self._eef_observable().set_enabled(self.observation_timing == "stale")
         self._env.reset()
         apply_render_quality(self.raw, self.render_quality)  # the reset rebuilt the simulator and its context
+        self._hook_sampling()  # ... and robosuite's observables
         self._env.set_init_state(self._init_states[init_index])
         for _ in range(self.settle_steps):
             self._env.step(NOOP_ACTION)
@@ -237,16 +251,49 @@ class LiberoEnv:
 
     # ------------------------------------------------------------------ observation
     def _forward(self) -> None:
-        """Recompute derived quantities for the state the step produced.
+        """Recompute derived quantities for the state the step produced (``fresh`` timing only).
 
-        After ``mj_step`` MuJoCo's positions still describe the state before the last 2 ms substep (robosuite's
-        own observations are that stale). Observations and images are computed after ``mj_forward`` here, so
-        they are exactly those of ``sim_state()``. The future is unchanged: robosuite calls ``forward`` before
-        every substep anyway, and ``forward`` does not touch the warm-start.
+        After ``mj_step`` MuJoCo's positions still describe the state before the last 2 ms substep. With
+        ``fresh`` timing observations and images are computed after ``mj_forward``, exactly those of
+        ``sim_state()``; ``stale`` timing reads the data robosuite's observables sampled (``_hook_sampling``).
+        The future is the same either way: robosuite calls ``forward`` before every substep anyway, and
+        ``forward`` does not touch the warm-start.
         """
+        if self.observation_timing == "stale":
+            return
         import mujoco
 
         mujoco.mj_forward(self.sim.model._model, self.sim.data._data)
+
+    def _hook_sampling(self) -> None:
+        """``stale`` timing: keep a copy of the simulator data at the moment robosuite samples its observables.
+
+        robosuite samples every observable at the first substep after its timer wraps (at 20 Hz control and
+        500 Hz physics: after the 24th of 25 substeps, where body positions are those after the 23rd), and
+        the wrap drifts with float sums of the timer. Its end-effector position sensor stands for all of them
+        (one rate, one timer phase): its sensor call copies the data (about 0.7 ms a step), and its timer
+        is part of every snapshot. A hard reset gives the observables new sensors, so this runs after every
+        reset (the observable is enabled before it, see ``reset``)."""
+        self._sampler = None
+        if self.observation_timing != "stale":
+            return
+        sampler = self._eef_observable()
+        sensor = sampler._sensor
+
+        def sample(cache):
+            self._sampled_data = copy.copy(self.sim.data._data)
+            return sensor(cache)
+
+        sample.__modality__ = sensor.__modality__  # robosuite groups observations by their sensor's modality
+        sampler._sensor = sample
+        self._sampler = sampler
+
+    def _eef_observable(self):
+        return self.raw._observables[f"{self.raw.robots[0].robot_model.naming_prefix}eef_pos"]
+
+    def _observed_data(self):
+        """The MjData the current observation is read from: the live data, or robosuite's sample (``stale``)."""
+        return self._sampled_data if self.observation_timing == "stale" else self.sim.data._data
 
     def _index_scene(self) -> None:
         sim = self.sim
@@ -308,27 +355,37 @@ class LiberoEnv:
             ctx.gl_ctx.make_current()
 
     def render(self) -> dict[str, np.ndarray]:
-        """Render the configured cameras now, in the policy's image convention (see module docstring)."""
+        """Render the configured cameras of the current observation, in the policy's image convention (see
+        module docstring)."""
+        return self._render(self._observed_data())
+
+    def _render(self, data) -> dict[str, np.ndarray]:
+        """Render the scene of ``data`` (an MjData of this model); the live data is put back afterwards."""
         self._make_current()
-        return {
-            cam: np.ascontiguousarray(
-                self.sim.render(camera_name=cam, width=self.width, height=self.height)[::-1, ::-1]
-            )
-            for cam in self.cameras
-        }
+        live = self.sim.data._data
+        self.sim.data._data = data
+        try:
+            return {
+                cam: np.ascontiguousarray(
+                    self.sim.render(camera_name=cam, width=self.width, height=self.height)[::-1, ::-1]
+                )
+                for cam in self.cameras
+            }
+        finally:
+            self.sim.data._data = live
 
     def observe(self, render: bool = True) -> dict[str, Any]:
         """The observation at the current step (images only if ``render``)."""
         import mujoco
 
-        d = self.sim.data
+        d = self._observed_data()
         eef_pos = d.site_xpos[self._eef_site].copy()
-        wxyz = d.body_xquat[self._eef_body]
+        wxyz = d.xquat[self._eef_body]
         eef_quat = np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]])
         gripper_qpos = d.qpos[self._gripper_q].copy()
         joint_pos = d.qpos[self._arm_q].copy()
         twist = np.empty(6)
-        mujoco.mj_objectVelocity(self.sim.model._model, d._data, mujoco.mjtObj.mjOBJ_SITE, self._eef_site, twist, 0)
+        mujoco.mj_objectVelocity(self.sim.model._model, d, mujoco.mjtObj.mjOBJ_SITE, self._eef_site, twist, 0)
         eef_vel = np.concatenate([twist[3:], twist[:3]])  # (linear, angular), world frame, per second
         state = np.concatenate([eef_pos, quat_xyzw_to_axisangle(eef_quat), gripper_qpos]).astype(np.float32)
         quats = d.xquat[self._obj_bodies][:, [1, 2, 3, 0]]
@@ -361,7 +418,8 @@ class LiberoEnv:
     def sim_state(self) -> np.ndarray:
         """MuJoCo's physics state (float64: time, qpos, qvel, act, plugin state) of the current step.
 
-        Enough to re-render the frame (``render_state``) or to restart physics from it; an exact
+        Enough to re-render the frame (``render_state``; under ``stale`` timing that render is one substep
+        newer than the observed frame) or to restart physics from it; an exact
         continuation of the episode needs a :meth:`snapshot` (warm-starts and controller state too).
         """
         import mujoco
@@ -381,7 +439,7 @@ class LiberoEnv:
         mujoco.mj_setState(m, d, np.asarray(state, dtype=np.float64), mujoco.mjtState.mjSTATE_FULLPHYSICS)
         mujoco.mj_forward(m, d)
         self.raw._post_process()  # object flags and the colours that depend on them (stove burner)
-        images = self.render()
+        images = self._render(d)
         self.restore(snap, render=False)
         return images
 
@@ -392,6 +450,8 @@ class LiberoEnv:
         for robot in self.raw.robots:
             objs += [robot, robot.controller, robot.gripper]
             objs += [v for v in vars(robot).values() if isinstance(v, Buffer)]
+        if self._sampler is not None:  # stale timing: the sampling timer decides which substep is observed
+            objs.append(self._sampler)
         return objs
 
     def snapshot(self) -> Snapshot:
@@ -414,7 +474,8 @@ class LiberoEnv:
             geom_rgba=m.geom_rgba.copy(),
             python_state=objects,
             wrapper_state={"success": self._success, "last_action": self._last_action, "history": self._history,
-                           "object_properties": props},
+                           "object_properties": props,
+                           "sampled_data": None if self._sampler is None else copy.copy(self._sampled_data)},
         )
 
     def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
@@ -437,6 +498,8 @@ class LiberoEnv:
         self._success = snap.wrapper_state["success"]
         self._last_action = snap.wrapper_state["last_action"]
         self._history = snap.wrapper_state["history"]
+        if self._sampler is not None:
+            self._sampled_data = copy.copy(snap.wrapper_state["sampled_data"])
         return self.observe(render=render)
 
     def close(self) -> None:
@@ -453,6 +516,8 @@ def make_env(
     max_steps: int | None = None,
     settle_steps: int = 10,
     render_quality: str = "libero",
+    observation_timing: str = "fresh",
 ) -> LiberoEnv:
     """Build the env of ``task`` in ``suite`` (names as LIBERO spells them, e.g. ``libero_goal``)."""
-    return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps, render_quality)
+    return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps, render_quality,
+                     observation_timing)
