@@ -233,13 +233,14 @@ def test_perception_is_redone_at_every_replan_until_a_gripper_event_commits(env_
         ScriptedExpertConfig(perception_bias_share=1.5)
 
 
-def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
+def test_rescue_table_counts_branches_that_succeed_after_greedy_fails(env_factory):
     from vlaprobe.calibration import rescue_table
 
     # The drawer with a large perception error: greedy misses the handle from state 0; K sampled prefixes
-    # are branched at the start and followed by greedy decoding.
+    # are branched at the start and followed by greedy decoding. One physics-only env serves every call.
+    env = env_factory("open_the_middle_drawer_of_the_cabinet", cameras=(), max_steps=120)
     table = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
-                         max_steps=120, temperature=1.0, perception_temperature=12.0)
+                         temperature=1.0, perception_temperature=12.0, env=env)
     row = table.row(0, named=True)
     assert table.height == 1 and row["K"] == 3
     assert not row["greedy_success"] and row["replan"] == 0 and len(row["outcomes"]) == 3
@@ -248,9 +249,6 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
     # the policy's own greedy decoding to the cap.
     from vlaprobe.episodes import start_episode
     from vlaprobe.online.strategies import sample_candidates
-    from vlaprobe.sim import make_env
-
-    env = make_env("libero_goal", "open_the_middle_drawer_of_the_cabinet", cameras=(), max_steps=120)
     fresh = []
     for k in range(3):
         pol = make_policy("scripted_expert", "open_the_middle_drawer_of_the_cabinet", temperature=1.0,
@@ -260,17 +258,16 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails():
         while not (ok or done):
             obs, _, ok, done = env.run_prefix(pol.greedy_chunk(obs)[:5])
         fresh.append(ok)
-    env.close()
     assert row["outcomes"] == fresh
     again = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
-                         max_steps=120, temperature=1.0, perception_temperature=12.0)
+                         temperature=1.0, perception_temperature=12.0, env=env)
     assert again.equals(table)
     # Default branch points: the replans whose greedy prefix enters a new recipe phase (several per episode).
-    entries = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=0, max_steps=120,
-                           temperature=1.0, perception_temperature=12.0)
+    entries = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=0,
+                           temperature=1.0, perception_temperature=12.0, env=env)
     assert entries.height >= 3 and entries["replan"].is_sorted() and entries["replan"].n_unique() == entries.height
     clean = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
-                         temperature=0.0)
+                         temperature=0.0, env=env_factory("open_the_middle_drawer_of_the_cabinet", cameras=()))
     assert clean["greedy_success"].to_list() == [True] and clean["rescued"].to_list() == [None]
 
 

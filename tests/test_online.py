@@ -105,9 +105,10 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
 
 
 def test_branch_pool_returns_the_serial_branches_images_included(env_factory):
-    """Spread over 2 processes, and over more processes than candidates, the branches of one replan are the
-    serial loop's: rewards, outcomes, end observations with their rendered images; committing a branch that
-    ran in a worker leaves the live env in the serial branch's exact end state."""
+    """Spread unevenly over 2 processes (3 candidates), the branches of one replan are the serial loop's:
+    rewards, outcomes, end observations with their rendered images; committing a branch that ran in a worker
+    leaves the live env in the serial branch's exact end state. (Online jobs never start more workers than
+    candidates: ``run_online_job``.)"""
     from vlaprobe.episodes import EpisodeJob
     from vlaprobe.online.branches import BranchPool, _run
 
@@ -123,7 +124,7 @@ def test_branch_pool_returns_the_serial_branches_images_included(env_factory):
         env.restore(b.end, render=False)
         ends.append(env.sim_state())
     assert len({e.tobytes() for e in ends}) == 3
-    for workers in (2, 4):
+    for workers in (2,):
         env.reset(0, 5)
         with BranchPool(job, workers) as pool:
             branches, _ = pool.branch(env, cands)

@@ -71,7 +71,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
                  points: str | Iterable[str | float] = ("phases", 0.25, 0.5, 0.75), seed: int = 0,
                  max_steps: int | None = None, policy: str = "scripted_expert", scorer=None,
                  camera: str = "agentview", height: int = 128, width: int = 128, render_quality: str = "libero",
-                 observation_timing: str = "fresh", **policy_options) -> pl.DataFrame:
+                 observation_timing: str = "fresh", env=None, **policy_options) -> pl.DataFrame:
     """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
     greedy episode at the online cadence (the first ``h`` actions of each greedy chunk, the policy's own
     sampled decode); where it fails, at the chosen replans each of the K candidate prefixes the online
@@ -81,13 +81,18 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     ``phase`` its greedy prefix runs in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
     recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
     each branch's end observation after its prefix is rendered and scored as the value strategy scores it
-    (``scores``); else physics only, no rendering."""
+    (``scores``); else physics only, no rendering. ``env``: an env of ``task`` to reuse instead of building
+    one (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
     from .online.strategies import sample_candidates
     from .sim import make_env
 
     points = [points] if isinstance(points, str) else list(points)
-    env = make_env(suite, task, cameras=(camera,) if scorer is not None else (), height=height, width=width,
-                   max_steps=max_steps, render_quality=render_quality, observation_timing=observation_timing)
+    own = env is None
+    if own:
+        env = make_env(suite, task, cameras=(camera,) if scorer is not None else (), height=height, width=width,
+                       max_steps=max_steps, render_quality=render_quality, observation_timing=observation_timing)
+    elif env.spec.name != task:
+        raise ValueError(f"rescue_table: the env given runs {env.spec.name!r}, not {task!r}")
     pol = make_policy(policy, task, **policy_options)
     rows = []
     for i in range(n_init):
@@ -137,7 +142,8 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
             rescued.append(sum(outcomes))
         log.info("%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)", task, init,
                  K, sorted(replans), rescued, time.perf_counter() - t0)
-    env.close()
+    if own:
+        env.close()
     return pl.DataFrame(rows, infer_schema_length=None)
 
 
