@@ -270,10 +270,10 @@ class LiberoEnv:
 
         robosuite samples every observable at the first substep after its timer wraps (at 20 Hz control and
         500 Hz physics: after the 24th of 25 substeps, where body positions are those after the 23rd; where
-        the timer's float sums put it, so it is followed, not assumed). Its end-effector position sensor stands for all of them
-        (one rate, one timer phase): its sensor call copies the data (about 0.7 ms a step), and its timer
-        is part of every snapshot. A hard reset gives the observables new sensors, so this runs after every
-        reset (the observable is enabled before it, see ``reset``)."""
+        the timer's float sums put it, so it is followed, not assumed). Its end-effector position sensor
+        stands for all of them (one rate, one timer phase): its sensor call copies the data (about 0.7 ms a
+        step), and its timer is part of every snapshot. A hard reset gives the observables new sensors, so
+        this runs after every reset (the observable is enabled before it, see ``reset``)."""
         self._sampler = None
         if self.observation_timing != "stale":
             return
