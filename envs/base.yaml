@@ -25,4 +25,5 @@ dependencies:
       - statsmodels>=0.14
       - matplotlib>=3.8
       - av>=14,<20
+      - flow_matching==1.0.10
       - -e ../

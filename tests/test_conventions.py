@@ -83,8 +83,9 @@ def test_profiles_leave_machine_settings_to_the_run(root):
 
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.
 LAYERS = [
-    {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "parquet", "journal", "logs", "stats"},
-    {"sim"}, {"vla"}, {"policies"}, {"episodes"}, {"rollouts"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
+    {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "parquet", "journal", "logs", "stats",
+     "encoders"},
+    {"sim"}, {"vla"}, {"learned"}, {"policies"}, {"episodes"}, {"rollouts"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
     {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos"}, {"report"}, {"config"}, {"cli"},
 ]
 

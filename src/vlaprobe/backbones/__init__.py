@@ -1,6 +1,6 @@
 """Feature extractors ("backbones") and their registry: the paper's baselines, frozen vision encoders and
-language-conditioned features, transformers VLMs/VLAs (OpenVLA), and LeRobot VLAs
-(Pi0.5, SmolVLA). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
+language-conditioned features, the learned imitation policy's own layers, transformers VLMs/VLAs (OpenVLA),
+and LeRobot VLAs (Pi0.5, SmolVLA). A config entry's ``kind`` is a key of :data:`BACKBONE_KINDS`."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from .hf_vision import FAMILIES, HFVisionEncoder
 from .hf_vlm import KINDS as VLM_KINDS
 from .hf_vlm import HFVLMFeatures
 from .language import GoalConditioned, InstructionEmbedding
+from .learned_policy import LearnedPolicyFeatures
 from .lerobot_vla import VLAFeatures
 
 BACKBONE_KINDS: dict[str, type] = {
@@ -27,6 +28,7 @@ BACKBONE_KINDS: dict[str, type] = {
     **{family: HFVisionEncoder for family in FAMILIES},
     "minilm": InstructionEmbedding,
     "goal_conditioned": GoalConditioned,
+    "learned_policy": LearnedPolicyFeatures,
     **{kind: HFVLMFeatures for kind in VLM_KINDS},
     "pi05": VLAFeatures,
     "smolvla": VLAFeatures,

@@ -128,15 +128,7 @@ class TorchEncoder:
     def image_batch(self, frames: pa.Table, mean, std, size: int | None = None):
         """Policy-camera PNGs of ``frames`` as a normalised (B, 3, H, W) float32 tensor on the device,
         bilinearly resized to ``size`` x ``size`` when given."""
-        import torch
-
+        from ..encoders import image_tensor
         from ..frames import decode_images
 
-        images = np.stack(decode_images(frames))
-        x = torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))).to(self.device)
-        x = x.float().div_(255.0)
-        if size is not None and tuple(x.shape[-2:]) != (size, size):
-            x = torch.nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
-        m = torch.as_tensor(np.asarray(mean, np.float32), device=x.device).view(1, 3, 1, 1)
-        s = torch.as_tensor(np.asarray(std, np.float32), device=x.device).view(1, 3, 1, 1)
-        return (x - m) / s
+        return image_tensor(np.stack(decode_images(frames)), mean, std, self.device, size)

@@ -55,7 +55,7 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      name: {type: string, default: scripted_expert, description: "Policy registry name: scripted_expert (CPU default), pi05 or smolvla (vla extra)."}
+      name: {type: string, default: scripted_expert, description: "Policy registry name: scripted_expert (CPU default), learned (the imitation policy trained in the DAG), pi05 or smolvla (vla extra)."}
       chunk_size: {type: integer, minimum: 1, default: 10, description: "Actions per chunk the scripted expert plans (h of them execute per replan)."}
       temperature: {type: number, minimum: 0, default: 1.0, description: "Scale of all of the policys sampling noise (scripted expert: perception and chunk noise; VLA: the candidates flow-matching noise)."}
       waypoint_sigma: {type: number, minimum: 0, default: 0.01, description: Per-chunk target offset (m) at temperature 1.}
@@ -69,7 +69,9 @@ properties:
         additionalProperties: {type: number, minimum: 0}
         description: Per-task temperature overrides (task name -> temperature).
       model: {type: string, description: "VLA policies (pi05, smolvla): a local LeRobot checkpoint directory or a model id in the local HF cache."}
-      device: {type: string, description: "VLA policies: torch device (cpu, cuda, cuda:1); cuda makes its jobs ask for a GPU."}
+      device: {type: string, description: "VLA and learned policies: torch device (cpu, cuda, cuda:1); cuda makes its jobs ask for a GPU."}
+      checkpoint: {type: string, description: "Learned policy: its trained checkpoint file (results/policies/<name>/policy.pt)."}
+      threads: {type: integer, minimum: 1, description: "Learned policy: torch threads of its encoders and model."}
       cameras:
         type: array
         minItems: 1
