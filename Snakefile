@@ -11,6 +11,7 @@ report: "workflow/report/workflow.rst"
 
 
 include: "workflow/rules/common.smk"
+include: "workflow/rules/learned.smk"
 include: "workflow/rules/preflight.smk"
 include: "workflow/rules/rollouts.smk"
 include: "workflow/rules/features.smk"
@@ -24,6 +25,9 @@ include: "workflow/rules/report.smk"
 rule all:
     default_target: True
     input:
+        [result("policy_checkpoint"), result("policy_training")]
+        if trains_policy(config)
+        else [],
         rollout_shards(),
         "results/rollouts/summary.csv",
         feature_shards(),

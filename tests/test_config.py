@@ -169,6 +169,54 @@ def test_paper_config_builds_the_full_dag_with_gpu_jobs(root, tmp_path):
     assert plan["probe_fit"] == 5 * 2 * sum(len(b.get("layers", [None])) for b in cfg["backbones"])
 
 
+def test_learned_config_trains_the_policy_it_rolls_out(root):
+    """config/learned.yaml: the policy and the learned_policy backbone read the DAG's checkpoint; demonstration
+    shards are the scripted experts' at the demonstration temperature, with the rollouts' simulator."""
+    from vlaprobe import config as c
+
+    cfg = load_config(root / "config" / "learned.yaml")
+    assert c.trains_policy(cfg) and cfg["policy"]["checkpoint"] == c.learned_checkpoint() == "results/policies/learned/policy.pt"
+    assert c.backbone_entry(cfg, "learned")["checkpoint"] == c.learned_checkpoint()
+    demo = c.demo_params(cfg, "libero_goal", "turn_on_the_stove", 1)
+    rollout = c.rollout_params(cfg, "libero_goal", "turn_on_the_stove", 1)
+    assert (demo["policy"], demo["policy_options"], demo["episodes_per_block"], demo["seed"]) == \
+        ("scripted_expert", {"temperature": 0.3}, 10, 7)
+    assert rollout["policy"] == "learned" and rollout["policy_options"]["checkpoint"] == c.learned_checkpoint()
+    assert {k: demo[k] for k in ("cameras", "height", "width", "render_quality", "max_steps")} == \
+        {k: rollout[k] for k in ("cameras", "height", "width", "render_quality", "max_steps")}
+    assert c.learned_model_params(cfg)["depth"] == 3 and not c.trains_policy(load_config(root / "config" / "config.yaml"))
+    with pytest.raises(ConfigError, match="block 2 out of range: learned.demos.blocks = 2"):
+        c.demo_params(cfg, "libero_goal", "turn_on_the_stove", 2)
+    bad = yaml.safe_load((root / "config" / "learned.yaml").read_text())
+    bad["learned"]["model"]["image_layers"] = []
+    with pytest.raises(ConfigError, match="learned.model.image_layers"):
+        validate_config(bad)
+    bad["learned"]["model"]["image_layers"] = ["head"]
+    bad["backbones"][0]["layers"] = ["trunk.x"]
+    with pytest.raises(ConfigError, match="layers must be 'input', 'final' or 'trunk.N'"):
+        validate_config(bad)
+
+
+@pytest.mark.workflow
+def test_learned_config_plans_demos_training_and_the_jobs_that_read_the_checkpoint(root, tmp_path):
+    """The learned DAG: 20 demonstration shards, their features, one training job, and an edge from it to
+    every job that runs the policy or reads its layers."""
+    import re
+
+    from smk import planned_jobs, smk
+
+    cfg = ["--configfile", str(root / "config" / "learned.yaml")]
+    plan = planned_jobs(smk(root, tmp_path, "-n", *cfg).stdout)
+    assert (plan["demo_rollout_shard"], plan["demo_feature_shard"], plan["train_policy"], plan["rollout_shard"]) == \
+        (20, 20, 1, 20)
+    dot = smk(root, tmp_path, "--rulegraph", *cfg).stdout
+    names = dict(re.findall(r'(\d+)\[label = "([a-z_0-9]+)"', dot))
+    after = {names[b] for a, b in re.findall(r"(\d+) -> (\d+)", dot) if names[a] == "train_policy"}
+    assert {"rollout_shard", "online_episodes", "scorer_diagnostic", "feature_shard_learned",
+            "goal_swap_shard_learned"} <= after
+    assert "feature_shard_efficientnet_lite0" not in after
+
+
 @pytest.mark.parametrize("mutate, message", [
     (lambda c: c["policy"].update(chunk_size=20), "has no option 'chunk_size'"),
     (lambda c: c["policy"].update(temperature=0.0), "temperature must be > 0"),

@@ -9,8 +9,11 @@ from vlaprobe.config import (
     backbone_resources,
     backbone_thread_counts,
     conda_env,
+    demo_params,
     diagnostic_params,
     goal_swap_backbones,
+    learned_checkpoint,
+    learned_model_params,
     load_yaml,
     online_env,
     online_gpus,
@@ -31,6 +34,7 @@ from vlaprobe.config import (
     rollout_params,
     suite_instructions,
     tasks_of,
+    trains_policy,
     validate_config,
 )
 from vlaprobe.online.strategies import needs_probe
@@ -56,6 +60,8 @@ POLICY_ENV = conda_env(config["policy"]["name"])
 ONLINE_ENV = online_env(config)
 BACKBONE_ENVS = {b["name"]: conda_env(b["kind"]) for b in config["backbones"]}
 PRIMARY = primary_probe(config) if probe_backbones(config) else None
+DEMO_LAYERS = list(config["learned"]["model"]["image_layers"])
+DEMO_BLOCKS = list(range(config["learned"]["demos"]["blocks"]))
 
 
 wildcard_constraints:
@@ -74,6 +80,40 @@ def preflight_input(*_):
     """The preflight's result where this config runs one: an input of every job that runs the policy."""
     # ancient: a rerun preflight (new mtime) must not rerun every rollout and online job downstream
     return [ancient(result("preflight"))] if preflight_enabled(config) else []
+
+
+def policy_checkpoint_input(*_):
+    """The DAG's learned-policy checkpoint where the config's policy reads it: an input of every job that
+    runs the policy (the preflight included)."""
+    dag = learned_checkpoint()
+    policy = config["policy"]
+    return (
+        [dag] if policy["name"] == "learned" and policy.get("checkpoint") == dag else []
+    )
+
+
+def backbone_checkpoint_input(name):
+    """The DAG's learned-policy checkpoint where backbone ``name`` reads it."""
+    entry = backbone_entry(config, name)
+    dag = learned_checkpoint()
+    return (
+        [dag]
+        if entry["kind"] == "learned_policy" and entry.get("checkpoint") == dag
+        else []
+    )
+
+
+def demo_shards():
+    return expand(result("demo_shard"), suite=SUITE, task=TASKS, block=DEMO_BLOCKS)
+
+
+def demo_feature_shards(layer):
+    return expand(
+        result("demo_feature_shard", layer=layer),
+        suite=SUITE,
+        task=TASKS,
+        block=DEMO_BLOCKS,
+    )
 
 
 def rollout_shards():

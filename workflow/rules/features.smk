@@ -8,6 +8,7 @@ for _name, _layers in LAYERS.items():
             f"feature_shard_{_name}"
         input:
             result("rollout_shard"),
+            backbone_checkpoint_input(_name),
         output:
             [
                 result("feature_shard", stage="features", backbone=_name, layer=la)
@@ -43,6 +44,7 @@ for _name in goal_swap_backbones(config):
             f"goal_swap_shard_{_name}"
         input:
             result("rollout_shard"),
+            backbone_checkpoint_input(_name),
         output:
             [
                 result("feature_shard", stage="goal_swap", backbone=_name, layer=la)

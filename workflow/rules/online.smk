@@ -6,6 +6,7 @@ rule online_episodes:
     input:
         probe=online_probe_input,
         preflight=preflight_input,
+        checkpoint=policy_checkpoint_input,
     output:
         episodes=result("online_episodes"),
         replans=result("online_replans"),
@@ -33,6 +34,7 @@ rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
         preflight=preflight_input,
+        checkpoint=policy_checkpoint_input,
     output:
         result("scorer_diagnostic"),
     log:

@@ -3,6 +3,8 @@
 
 
 rule policy_preflight:
+    input:
+        checkpoint=policy_checkpoint_input,
     output:
         report(
             result("preflight"),

@@ -4,6 +4,7 @@
 rule rollout_shard:
     input:
         preflight=preflight_input,
+        checkpoint=policy_checkpoint_input,
     output:
         result("rollout_shard"),
     log:

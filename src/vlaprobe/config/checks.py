@@ -245,10 +245,41 @@ def check_online(cfg: dict) -> None:
                               f"layers: {', '.join(layers)}")
 
 
+def fill_learned_checkpoints(cfg: dict) -> None:
+    """A learned policy or ``learned_policy`` backbone without a ``checkpoint`` reads the one the DAG trains."""
+    from .jobs import learned_checkpoint
+
+    if cfg["policy"]["name"] == "learned":
+        cfg["policy"].setdefault("checkpoint", learned_checkpoint())
+    for b in cfg["backbones"]:
+        if b["kind"] == "learned_policy":
+            b.setdefault("checkpoint", learned_checkpoint())
+
+
+def check_learned(cfg: dict) -> None:
+    """Where the DAG trains the learned policy, every task has a scripted expert to demonstrate it, and the
+    model settings build a config."""
+    from ..learned import LearnedPolicyConfig
+    from ..policies import expert_tasks
+    from .jobs import trains_policy
+
+    if not trains_policy(cfg):
+        return
+    missing = [t for t in tasks_of(cfg) if t not in expert_tasks()]
+    if missing:
+        raise ConfigError(f"learned.demos: no scripted expert to demonstrate {missing[0]!r}")
+    try:
+        LearnedPolicyConfig(**cfg["learned"]["model"])
+    except ValueError as exc:
+        raise ConfigError(f"learned.model: {exc}") from exc
+
+
 def validate_config(config: dict, schema: dict | None = None) -> dict:
     """Validate against the schema and fill defaults (in a copy); then the semantic checks. Returns the config."""
     cfg = apply_schema(config, schema)
+    fill_learned_checkpoints(cfg)
     check_config(cfg)
+    check_learned(cfg)
     return cfg
 
 

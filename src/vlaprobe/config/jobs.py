@@ -99,3 +99,34 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
         "settle_steps": s["settle_steps"], "render_backend": s["render_backend"],
         "render_quality": s["render_quality"], "observation_timing": s["observation_timing"], "probe": probe,
     })
+
+
+def learned_checkpoint() -> str:
+    """The checkpoint the DAG's train_policy rule writes (the default of policy/backbone ``checkpoint``)."""
+    from .paths import result
+
+    return result("policy_checkpoint")
+
+
+def trains_policy(cfg: dict) -> bool:
+    """Whether the config's policy or a backbone reads the DAG's learned-policy checkpoint (then the DAG
+    records demonstrations and trains it, and those jobs take it as input)."""
+    dag = learned_checkpoint()
+    return (cfg["policy"]["name"] == "learned" and cfg["policy"].get("checkpoint") == dag) or any(
+        b["kind"] == "learned_policy" and b.get("checkpoint") == dag for b in cfg["backbones"])
+
+
+def demo_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
+    """``RolloutJob`` kwargs of one demonstration shard: the task's scripted expert at the demonstration
+    temperature, with the rollouts' simulator settings."""
+    d = cfg["learned"]["demos"]
+    if not 0 <= block < d["blocks"]:
+        raise ConfigError(f"block {block} out of range: learned.demos.blocks = {d['blocks']}")
+    job = rollout_params({**cfg, "rollouts": {**cfg["rollouts"], "blocks": d["blocks"]}}, suite, task, block)
+    return canonical({**job, "policy": "scripted_expert", "policy_options": {"temperature": d["temperature"]},
+                      "episodes_per_block": d["episodes_per_block"], "seed": d["seed"], "mode": "sample"})
+
+
+def learned_model_params(cfg: dict) -> dict[str, Any]:
+    """``LearnedPolicyConfig`` kwargs of the DAG's learned policy."""
+    return canonical(dict(cfg["learned"]["model"]))

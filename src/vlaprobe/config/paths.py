@@ -21,6 +21,10 @@ PATTERNS: dict[str, str] = {
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
     "rollout_video": "videos/{suite}/{task}.mp4",
     "preflight": "preflight/policy.json",
+    "demo_shard": "demos/{suite}/{task}/block{block}.parquet",
+    "demo_feature_shard": "demos/efficientnet_lite0/{layer}/{suite}/{task}/block{block}.parquet",
+    "policy_checkpoint": "policies/learned/policy.pt",
+    "policy_training": "policies/learned/training.json",
 }
 PROBE_OUTPUTS = {"probe": "npz", "metrics": "json", "predictions": "parquet"}  # a probe run's files by kind
 

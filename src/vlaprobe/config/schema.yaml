@@ -98,6 +98,44 @@ properties:
       episodes: {type: integer, minimum: 1, default: 10, description: Greedy episodes.}
       min_success: {type: number, minimum: 0, maximum: 1, default: 0.5, description: Success rate below which the DAG stops.}
       seed: {type: integer, minimum: 0, default: 0, description: "Base seed of its episodes, derived as rollouts derive theirs from rollouts.seed (equal seeds: preflight episode i is rollout episode i of that task)."}
+  learned:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >
+      The learned imitation policy the DAG trains (policy `learned`, backbone kind `learned_policy`; their
+      `checkpoint` defaults to the DAG's results/policies/learned/policy.pt): the scripted experts'
+      demonstrations, the model and its training. Unused unless a policy or backbone reads that checkpoint.
+    properties:
+      demos:
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          blocks: {type: integer, minimum: 1, default: 2, description: Demonstration shards (jobs) per task.}
+          episodes_per_block: {type: integer, minimum: 1, default: 10, description: "Expert episodes per shard; only successful ones are learned from."}
+          temperature: {type: number, minimum: 0, default: 0.3, description: "The scripted experts' temperature (all their noise) while demonstrating."}
+          seed: {type: integer, minimum: 0, default: 7, description: "Base seed of the demonstration episodes (derived as rollout seeds are)."}
+      model:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: "LearnedPolicyConfig fields: chunk_size, image_layers, width, depth, head_width, head_depth, time_dim, ode_steps, epochs, batch_size, lr, weight_decay, seed (vlaprobe.learned.model)."
+        properties:
+          chunk_size: {type: integer, minimum: 1, default: 10}
+          image_layers: {type: array, minItems: 1, items: {type: string}, default: [head], description: "EfficientNet-Lite0 layers of the agent view it reads (head, blocks.N)."}
+          width: {type: integer, minimum: 1, default: 256}
+          depth: {type: integer, minimum: 1, default: 3, description: "Trunk layers (the backbone's trunk.0 .. trunk.{depth-1})."}
+          head_width: {type: integer, minimum: 1, default: 256}
+          head_depth: {type: integer, minimum: 1, default: 3}
+          time_dim: {type: integer, minimum: 1, default: 32}
+          ode_steps: {type: integer, minimum: 1, default: 10, description: Euler steps from noise to chunk.}
+          epochs: {type: integer, minimum: 1, default: 40}
+          batch_size: {type: integer, minimum: 1, default: 256}
+          lr: {type: number, exclusiveMinimum: 0, default: 0.001}
+          weight_decay: {type: number, minimum: 0, default: 0.0001}
+          seed: {type: integer, minimum: 0, default: 0}
+      threads: {type: integer, minimum: 1, default: 2, description: Torch threads of the training job (its result depends on them).}
   rollouts:
     type: object
     additionalProperties: false

@@ -77,3 +77,29 @@ def describe(model: LearnedPolicyModel) -> dict[str, Any]:
 
     return {"config": dataclasses.asdict(model.cfg), "dims": dataclasses.asdict(model.dims),
             "parameters": int(sum(p.numel() for p in model.net.parameters())), **model.metadata}
+
+
+def run_training(demos: list[str], features: dict[str, list[str]], checkpoint: str, training: str,
+                 model: dict[str, Any], threads: int = 2) -> LearnedPolicyModel:
+    """The train_policy job: demonstrations (rollout shards and their EfficientNet-Lite0 feature shards per
+    layer) -> the checkpoint and a JSON of its settings, data, curve and time; both appear together."""
+    import json
+    import resource
+
+    from ..atomic import atomic_outputs
+    from .data import ObservationEncoder, load_demonstrations
+
+    cfg = LearnedPolicyConfig(**model)
+    t0 = time.perf_counter()
+    data = load_demonstrations(demos, features, cfg.chunk_size, ObservationEncoder(cfg.image_layers))
+    log.info("demonstrations: %d successful episodes, %d frames from %d shards (%.1f s); per task %s",
+             len(data.episodes), len(data.inputs), len(demos), time.perf_counter() - t0, data.tasks)
+    trained = train_policy(data, cfg, threads=threads, log_every=max(1, cfg.epochs // 10))
+    summary = describe(trained) | {"load_s": time.perf_counter() - t0 - trained.metadata["train_s"],
+                                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    with atomic_outputs({"checkpoint": checkpoint, "training": training}) as tmp:
+        trained.save(tmp["checkpoint"])
+        tmp["training"].write_text(json.dumps(summary, indent=1))
+    log.info("wrote %s: final loss %.4f after %d epochs in %.0f s", checkpoint, trained.metadata["curve"][-1],
+             cfg.epochs, trained.metadata["train_s"])
+    return trained
