@@ -4,7 +4,7 @@
 # the rollouts, is probed on its own layers beside EfficientNet and the baselines, and is steered online by
 # the probe on its own final layer over its own sampled chunks.
 #   snakemake --cores 2 --configfile config/learned.yaml
-# Its numbers (greedy screening, Table 1 rows, Table 3) are in the README, "The learned policy".
+# What was measured with it so far is in the README, "The learned policy".
 suite: libero_goal
 tasks: all
 
@@ -68,8 +68,9 @@ online:
     families: [learned]
     states: 4
   families:
-    # Tasks where the policy's greedy success is 20-50% in its screening (benchmarks/learned_policy.py,
-    # 20 states per task), declared before any value episode.
+    # PROVISIONAL: the online tasks are to be the ones where the policy's greedy success is 20-50% in its
+    # screening (benchmarks/learned_policy.py, 20 states per task), declared before any value episode; until
+    # a screening of this very policy is in, these are the default config's hard-3.
     - name: learned
       tasks: [open_the_middle_drawer_of_the_cabinet, push_the_plate_to_the_front_of_the_stove,
               put_the_wine_bottle_on_the_rack]

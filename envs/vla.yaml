@@ -26,6 +26,7 @@ dependencies:
       - statsmodels>=0.14
       - matplotlib>=3.8
       - av>=14,<20
+      - flow_matching==1.0.10
       - lerobot[pi,smolvla]==0.6.1
       - torch>=2.7,<2.12
       - transformers>=5.4,<5.6

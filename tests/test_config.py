@@ -182,8 +182,8 @@ def test_learned_config_trains_the_policy_it_rolls_out(root):
     assert (demo["policy"], demo["policy_options"], demo["episodes_per_block"], demo["seed"]) == \
         ("scripted_expert", {"temperature": 0.3}, 10, 7)
     assert rollout["policy"] == "learned" and rollout["policy_options"]["checkpoint"] == c.learned_checkpoint()
-    assert {k: demo[k] for k in ("cameras", "height", "width", "render_quality", "max_steps")} == \
-        {k: rollout[k] for k in ("cameras", "height", "width", "render_quality", "max_steps")}
+    same = ("cameras", "height", "width", "render_quality", "observation_timing", "max_steps", "settle_steps")
+    assert {k: demo[k] for k in same} == {k: rollout[k] for k in same}
     assert c.learned_model_params(cfg)["depth"] == 3 and not c.trains_policy(load_config(root / "config" / "config.yaml"))
     with pytest.raises(ConfigError, match="block 2 out of range: learned.demos.blocks = 2"):
         c.demo_params(cfg, "libero_goal", "turn_on_the_stove", 2)

@@ -86,7 +86,8 @@ LAYERS = [
     {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "parquet", "journal", "logs", "stats",
      "encoders"},
     {"sim"}, {"vla"}, {"learned"}, {"policies"}, {"episodes"}, {"rollouts"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
-    {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos"}, {"report"}, {"config"}, {"cli"},
+    {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos", "filmstrips"}, {"report"}, {"config"},
+    {"cli"},
 ]
 
 

@@ -10,7 +10,6 @@ import pytest
 import torch
 
 from vlaprobe import seeds
-from vlaprobe.backbones import make_backbone
 from vlaprobe.features import run_feature_shard
 from vlaprobe.learned import (CheckpointError, Dims, LearnedPolicyConfig, ObservationEncoder, chunk_targets,
                               load_demonstrations, load_model, train_policy)
@@ -49,6 +48,20 @@ def test_demonstrations_pair_each_frame_with_the_actions_that_followed(demos, ro
     np.testing.assert_array_equal(demos.chunks[: len(first)], chunk_targets(actions, 4))
     np.testing.assert_array_equal(demos.chunks[len(first) - 1], np.repeat(actions[-1:], 4, axis=0))  # padded
     np.testing.assert_array_equal(demos.inputs[: len(first), 1280:1295], np.asarray([table["proprio"][i] for i in first]))
+
+
+def test_training_rows_are_what_the_policy_sees_live(demos, rollout):
+    """A demonstration row (from the feature stage's EfficientNet shard, batched over PNG frames) equals the
+    row the policy builds from that frame as a live observation (one image, no PNG): training and acting
+    see the same inputs."""
+    from vlaprobe.frames import decode_png
+
+    table = pq.read_table(rollout, columns=["image", "proprio", "instruction", "t"]).to_pydict()
+    encoder = ObservationEncoder(("head",))
+    for i in (0, 5, len(table["t"]) - 1):
+        obs = {"images": {"agentview": decode_png(table["image"][i])}, "proprio": np.asarray(table["proprio"][i]),
+               "instruction": table["instruction"][i], "t": table["t"][i]}
+        np.testing.assert_allclose(encoder.observation(obs)[0], demos.inputs[i], rtol=1e-4, atol=1e-4)
 
 
 def test_training_is_seeded_and_the_checkpoint_reloads_to_the_same_chunks(demos, checkpoint):
@@ -132,8 +145,23 @@ def test_missing_or_mismatched_checkpoints_are_refused_naming_them(checkpoint, t
         load_model(checkpoint, "t", expect=Dims(image=112, proprio=15, text=384))
     with pytest.raises(ValueError, match="option `checkpoint`"):
         make_policy("learned", TASK)
+    with pytest.raises(ValueError, match=r"reset\(\) it with the episode"):
+        make_policy("learned", TASK, checkpoint=str(checkpoint)).greedy_chunk({"t": 0, "images": {}})
     cfg = yaml.safe_load(tiny_config.read_text())
     cfg["backbones"].append({"name": "learned", "kind": "learned_policy", "checkpoint": str(checkpoint),
                              "layers": ["trunk.2"]})
     with pytest.raises(ConfigError, match=r"backbone 'learned': trunk.2 out of range: trunk.0..trunk.1"):
         validate_config(cfg)
+
+
+def test_rescue_branches_of_the_learned_policy_render_what_it_reads(checkpoint, env_factory):
+    """The scorer diagnostic's rescue branches run the learned policy, which reads the camera: every greedy
+    step after a physics-only prefix renders its observation first (as online episodes do)."""
+    from vlaprobe.calibration import rescue_table
+
+    env = env_factory(TASK, max_steps=15)
+    table = rescue_table("libero_goal", TASK, n_init=1, K=2, points=(0.0,), policy="learned",
+                         checkpoint=str(checkpoint), env=env)
+    row = table.row(0, named=True)
+    assert table.height == 1 and not row["greedy_success"] and row["greedy_steps"] == 15
+    assert row["replan"] == 0 and row["outcomes"] == [False, False]

@@ -68,6 +68,31 @@ def test_plots_carry_the_numbers_of_their_tables(tiny_run):
     assert drawn["mixed_replans"].to_list() == diag["mixed_replans"].to_list()
 
 
+def test_filmstrip_draws_the_value_jobs_own_replans(tiny_run):
+    """The filmstrip of the tiny family's value job: the numbers it drew are the replans table's (every
+    candidate's score and reward, the choice), it shows the most mattering replan, the re-run reproduced the
+    job (else no file), and the summary page inlines it."""
+    from vlaprobe.filmstrips import choose, mattering
+    from vlaprobe.plots import plot_data
+
+    res = tiny_run / "results"
+    svg = res / "plots/filmstrips/tiny/turn_on_the_stove.svg"
+    table = pl.read_parquet(res / "online/tiny/s1/turn_on_the_stove/value.replans.parquet")
+    drawn = plot_data(svg)
+    episode, shown = choose(table, 3, 0)
+    ep = table.filter(pl.col("episode_index") == episode).sort("replan")
+    assert drawn["episode_index"].unique().to_list() == [episode]
+    assert drawn.height == sum(len(s) for s in ep["scores"])
+    for r in ep.iter_rows(named=True):
+        rows = drawn.filter(pl.col("replan") == r["replan"]).sort("candidate")
+        assert rows["score"].to_list() == r["scores"] and rows["reward"].to_list() == r["rewards"]
+        assert rows["chosen"].to_list() == [c == r["chosen"] for c in range(len(r["scores"]))]
+    assert sorted(drawn.filter(pl.col("shown"))["replan"].unique().to_list()) == shown
+    assert int(mattering(table)["replan"][0]) in shown
+    assert svg.read_text().count("<image") == len(shown) * len(ep["scores"][0])  # K frames per shown replan
+    assert "turn on the stove: value, K=2, server s1" in (res / "report/summary.html").read_text()
+
+
 def test_rollout_videos_draw_the_probe_file_on_the_rollout_frames(tiny_run):
     """Each task's MP4 holds a held-out success beside a failure where both exist: the numbers it drew are the
     primary probe's predictions of those episodes, its frames are the rollout's (H.264 is lossy: close, and

@@ -9,8 +9,6 @@ installed, unless VLAPROBE_REQUIRE_VLA=1 (CI's second environment), where a miss
 from __future__ import annotations
 
 import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import polars as pl
@@ -409,11 +407,11 @@ def test_pi05_inputs_equal_lerobot_libero_processing(tiny, env_factory):
     _assert_same_inputs(vla, ours, theirs)
 
 
-def test_stale_timing_sees_what_lerobots_own_episode_sees(env_factory):
+def test_stale_timing_sees_what_lerobots_own_episode_sees(env_factory, tmp_path):
     """``sim.observation_timing: stale``: an episode of ours and one of LeRobot's own LIBERO env (its reset from
     the same official state and seed, its 10 settle steps, the same actions) give the policy the same inputs at
     every step, read where robosuite's observables sample them: images bit-identical, state within 1e-6."""
-    directory = BUILDERS["pi05"](Path(tempfile.mkdtemp()) / "stale_pi05", cameras=2)
+    directory = BUILDERS["pi05"](tmp_path / "stale_pi05", cameras=2)
     vla = load_vla(VLAConfig(kind="pi05", model=str(directory), cameras=tuple(CAMS)))
     env = env_factory(TASK, cameras=tuple(CAMS))
     rng = np.random.default_rng(4)

@@ -54,9 +54,17 @@ def calibrate(suite: str, tasks: Iterable[str], temperatures: Iterable[float], *
     return pl.DataFrame(rows)
 
 
+def _seen(env, pol, obs: dict) -> dict:
+    """``obs`` with its camera images rendered (in place) where the policy reads them and a physics-only
+    prefix left them out."""
+    if getattr(pol, "reads_images", True) and not obs.get("images"):
+        obs["images"] = env.render()
+    return obs
+
+
 def _greedy_step(env, pol, obs, h: int):
     """Execute the first ``h`` actions of the greedy chunk; returns (obs, ended, success)."""
-    obs, _, ok, done = env.run_prefix(np.asarray(pol.greedy_chunk(obs), np.float32)[:h])
+    obs, _, ok, done = env.run_prefix(np.asarray(pol.greedy_chunk(_seen(env, pol, obs)), np.float32)[:h])
     return obs, done, ok
 
 
@@ -87,13 +95,15 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     from .sim import make_env
 
     points = [points] if isinstance(points, str) else list(points)
+    pol = make_policy(policy, task, **policy_options)
+    sees = scorer is not None or getattr(pol, "reads_images", True)
     own = env is None
     if own:
-        env = make_env(suite, task, cameras=(camera,) if scorer is not None else (), height=height, width=width,
+        env = make_env(suite, task, cameras=(camera,) if sees else (), height=height, width=width,
                        max_steps=max_steps, render_quality=render_quality, observation_timing=observation_timing)
-    elif env.spec.name != task:
-        raise ValueError(f"rescue_table: the env given runs {env.spec.name!r}, not {task!r}")
-    pol = make_policy(policy, task, **policy_options)
+    elif env.spec.name != task or (env.observation_timing, env.render_quality) != (observation_timing, render_quality):
+        raise ValueError(f"rescue_table: the env given runs {env.spec.name!r} at {env.observation_timing} timing and "
+                         f"{env.render_quality} rendering, not {task!r} at {observation_timing} / {render_quality}")
     rows = []
     for i in range(n_init):
         t0 = time.perf_counter()
@@ -125,7 +135,8 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
             snap, state, obs_r = saved[r]
             outcomes, scores, ends = [], [], []
             pol.load_state(state)
-            cands = sample_candidates(pol, obs_r, ep_seed, r, K, h)  # the online selector's K, seeds and all
+            env.restore(snap, render=False)  # the replan's state (its images, where the policy reads them)
+            cands = sample_candidates(pol, _seen(env, pol, obs_r), ep_seed, r, K, h)  # the online selector's K
             planned = pol.save_state()  # with every candidate's plan, as a value replan has it
             for cand in cands:
                 env.restore(snap, render=False)

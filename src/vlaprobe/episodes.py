@@ -9,6 +9,7 @@ import hashlib
 import json
 import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar, Iterable
 
 import pyarrow as pa
@@ -44,8 +45,13 @@ class EpisodeJob:
         object.__setattr__(self, "cameras", tuple(self.cameras))
 
     def fingerprint(self) -> str:
-        """A hash of the package version and every non-volatile field: journals of other settings are not resumed."""
+        """A hash of the package version, every non-volatile field and the bytes of a policy checkpoint file
+        (a retrained learned policy at the same path is another policy): journals of other settings are not
+        resumed."""
         d = {k: v for k, v in dataclasses.asdict(self).items() if k not in self.volatile}
+        ckpt = Path(str(self.policy_options.get("checkpoint", ""))).expanduser()
+        if ckpt.is_file():
+            d["checkpoint_sha256"] = hashlib.sha256(ckpt.read_bytes()).hexdigest()
         blob = json.dumps(d, sort_keys=True, default=list)
         return hashlib.sha256(f"{__version__}|{blob}".encode()).hexdigest()[:16]
 

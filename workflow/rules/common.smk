@@ -14,6 +14,7 @@ from vlaprobe.config import (
     goal_swap_backbones,
     learned_checkpoint,
     learned_model_params,
+    reads_dag_checkpoint,
     load_yaml,
     online_env,
     online_gpus,
@@ -85,22 +86,13 @@ def preflight_input(*_):
 def policy_checkpoint_input(*_):
     """The DAG's learned-policy checkpoint where the config's policy reads it: an input of every job that
     runs the policy (the preflight included)."""
-    dag = learned_checkpoint()
-    policy = config["policy"]
-    return (
-        [dag] if policy["name"] == "learned" and policy.get("checkpoint") == dag else []
-    )
+    return [learned_checkpoint()] if reads_dag_checkpoint(config["policy"]) else []
 
 
 def backbone_checkpoint_input(name):
     """The DAG's learned-policy checkpoint where backbone ``name`` reads it."""
     entry = backbone_entry(config, name)
-    dag = learned_checkpoint()
-    return (
-        [dag]
-        if entry["kind"] == "learned_policy" and entry.get("checkpoint") == dag
-        else []
-    )
+    return [learned_checkpoint()] if reads_dag_checkpoint(entry) else []
 
 
 def demo_shards():
@@ -271,10 +263,35 @@ def video_outputs():
     return expand(result("rollout_video"), suite=SUITE, task=TASKS)
 
 
+def filmstrip_units():
+    """[family, task] of every filmstrip: each value-guided family's tasks, from its first server."""
+    return [
+        [f["name"], t]
+        for f in config["online"]["families"]
+        if "value" in f["strategies"]
+        for t in f["tasks"]
+    ]
+
+
+def filmstrip_outputs():
+    return [result("filmstrip", family=f, task=t) for f, t in filmstrip_units()]
+
+
+def first_server(family):
+    return next(
+        iter(
+            next(f for f in config["online"]["families"] if f["name"] == family)[
+                "servers"
+            ]
+        )
+    )
+
+
 def report_outputs():
     return (
         [f"results/plots/{name}.svg" for name in plot_inputs()]
         + video_outputs()
+        + filmstrip_outputs()
         + [
             "results/report/summary.md",
             "results/report/summary.html",

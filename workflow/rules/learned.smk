@@ -51,8 +51,8 @@ rule demo_feature_shard:
 
 rule train_policy:
     input:
+        **{f"features_{la}": demo_feature_shards(la) for la in DEMO_LAYERS},
         demos=demo_shards(),
-        features=[p for la in DEMO_LAYERS for p in demo_feature_shards(la)],
     output:
         checkpoint=result("policy_checkpoint"),
         training=result("policy_training"),
@@ -69,5 +69,7 @@ rule train_policy:
     params:
         model=learned_model_params(config),
         layers=DEMO_LAYERS,
+        # the checkpoint depends on torch's threads: the setting, not the scheduler's grant, decides them
+        threads=config["learned"]["threads"],
     script:
         "../scripts/train_policy.py"

@@ -58,10 +58,47 @@ rule rollout_video:
         "../scripts/rollout_video.py"
 
 
+rule online_filmstrip:
+    input:
+        replans=lambda w: result(
+            "online_replans",
+            family=w.family,
+            server=first_server(w.family),
+            task=w.task,
+            strategy="value",
+        ),
+        probe=lambda w: [probe_path(online_probe(config), "probe")],
+        checkpoint=policy_checkpoint_input,
+    output:
+        report(
+            result("filmstrip"),
+            caption="../report/filmstrip.rst",
+            category="Plots",
+        ),
+    log:
+        "results/logs/report/filmstrip_{family}_{task}.log",
+    benchmark:
+        "results/benchmarks/report/filmstrip_{family}_{task}.tsv"
+    conda:
+        ONLINE_ENV
+    threads: 1
+    resources:
+        mem_mb=lambda w: online_mem_mb(config, "value"),
+        runtime=60,
+        gpu=online_gpus(config),
+    params:
+        job=lambda w: online_params(
+            config, w.family, first_server(w.family), w.task, "value"
+        ),
+    script:
+        "../scripts/online_filmstrip.py"
+
+
 rule report_summary:
     input:
         tables=table_outputs() + online_outputs() + diagnostic_outputs(),
-        plots=[f"results/plots/{name}.svg" for name in plot_inputs()],
+        plots=[f"results/plots/{name}.svg" for name in plot_inputs()]
+        + filmstrip_outputs(),
         videos=video_outputs(),
         preflight=preflight_input,
     output:

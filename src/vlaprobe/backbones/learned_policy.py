@@ -26,30 +26,32 @@ class LearnedPolicyFeatures(TorchEncoder):
         self.spec = spec
         if not spec.options.get("checkpoint"):
             raise ValueError(f"backbone {spec.name!r} (learned_policy): option `checkpoint` (the trained policy "
-                             f"file, results/policies/<name>/policy.pt) is required")
+                             f"file, e.g. the DAG's results/policies/learned/policy.pt) is required")
         self.checkpoint = str(spec.options["checkpoint"])
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("final",)))
         self._model = self._encoder = None
 
-    def _check_depth(self, depth: int) -> None:
+    def check_depth(self, depth: int) -> None:
+        """Refuse ``trunk.N`` beyond a model of ``depth`` trunk layers."""
         _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, depth - 1,
                             f" (final is the normed output of trunk.{depth - 1})")
 
     def check_layers_offline(self) -> None:
-        """Where the checkpoint exists already (the DAG may train it later), its depth bounds ``trunk.N``."""
+        """Where an external checkpoint exists, its depth bounds ``trunk.N`` (the DAG's own is checked against
+        ``learned.model.depth`` instead: the DAG retrains it when that changes)."""
         from pathlib import Path
 
         from ..learned import read_checkpoint
 
         if Path(self.checkpoint).expanduser().is_file():
-            self._check_depth(int(read_checkpoint(self.checkpoint, f"backbone {self.spec.name!r}")["config"]["depth"]))
+            self.check_depth(int(read_checkpoint(self.checkpoint, f"backbone {self.spec.name!r}")["config"]["depth"]))
 
     def load(self):
         if self._model is None:
             from ..learned import ObservationEncoder, load_model
 
             model = load_model(self.checkpoint, f"backbone {self.spec.name!r}")
-            self._check_depth(model.cfg.depth)
+            self.check_depth(model.cfg.depth)
             self._encoder = ObservationEncoder(model.cfg.image_layers, self.device)
             self._model = model
         return self._model

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .jobs import reads_dag_checkpoint
 from .schema import ConfigError, apply_schema, load_schema, load_yaml
 from .selection import FAMILY_POLICY_KEYS, backbone_layers, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
 
@@ -54,7 +55,9 @@ def check_config(cfg: dict) -> None:
     for entry in cfg["backbones"]:
         try:
             backbone = make_backbone(entry)
-            if hasattr(backbone, "check_layers_offline"):  # model backbones: layer N against the checkpoint's depth
+            if reads_dag_checkpoint(entry):  # the DAG trains it: its depth is the config's
+                backbone.check_depth(int(cfg["learned"]["model"]["depth"]))
+            elif hasattr(backbone, "check_layers_offline"):  # model backbones: layer N against the checkpoint's depth
                 backbone.check_layers_offline()
         except (KeyError, ValueError) as exc:
             raise ConfigError(f"backbones: {exc.args[0]}") from exc
@@ -265,13 +268,24 @@ def check_learned(cfg: dict) -> None:
 
     if not trains_policy(cfg):
         return
+    from ..backbones import make_backbone
+
     missing = [t for t in tasks_of(cfg) if t not in expert_tasks()]
     if missing:
         raise ConfigError(f"learned.demos: no scripted expert to demonstrate {missing[0]!r}")
     try:
-        LearnedPolicyConfig(**cfg["learned"]["model"])
+        model = LearnedPolicyConfig(**cfg["learned"]["model"])
+        make_backbone({"name": "learned.model.image_layers", "kind": "efficientnet_lite0",
+                       "layers": list(model.image_layers)})
     except ValueError as exc:
         raise ConfigError(f"learned.model: {exc}") from exc
+    if reads_dag_checkpoint(cfg["policy"]):
+        cadences = [("rollouts.replan_every", cfg["rollouts"]["replan_every"])]
+        cadences += [(f"online.families[{f['name']}].h", f["h"]) for f in cfg["online"]["families"]]
+        for where, h in cadences:
+            if h > model.chunk_size:
+                raise ConfigError(f"{where}: {h} actions per replan, but the learned policy's chunks have "
+                                  f"learned.model.chunk_size = {model.chunk_size}")
 
 
 def validate_config(config: dict, schema: dict | None = None) -> dict:

@@ -108,12 +108,17 @@ def learned_checkpoint() -> str:
     return result("policy_checkpoint")
 
 
+def reads_dag_checkpoint(entry: dict) -> bool:
+    """Whether a ``policy`` section (``name: learned``) or a backbone entry (``kind: learned_policy``) reads
+    the checkpoint the DAG trains (then its jobs take it as input)."""
+    learned = entry["kind"] == "learned_policy" if "kind" in entry else entry.get("name") == "learned"
+    return learned and entry.get("checkpoint") == learned_checkpoint()
+
+
 def trains_policy(cfg: dict) -> bool:
     """Whether the config's policy or a backbone reads the DAG's learned-policy checkpoint (then the DAG
-    records demonstrations and trains it, and those jobs take it as input)."""
-    dag = learned_checkpoint()
-    return (cfg["policy"]["name"] == "learned" and cfg["policy"].get("checkpoint") == dag) or any(
-        b["kind"] == "learned_policy" and b.get("checkpoint") == dag for b in cfg["backbones"])
+    records demonstrations and trains it)."""
+    return reads_dag_checkpoint(cfg["policy"]) or any(reads_dag_checkpoint(b) for b in cfg["backbones"])
 
 
 def demo_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:

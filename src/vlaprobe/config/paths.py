@@ -20,6 +20,7 @@ PATTERNS: dict[str, str] = {
     "online_replans": "online/{family}/{server}/{task}/{strategy}.replans.parquet",
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
     "rollout_video": "videos/{suite}/{task}.mp4",
+    "filmstrip": "plots/filmstrips/{family}/{task}.svg",
     "preflight": "preflight/policy.json",
     "demo_shard": "demos/{suite}/{task}/block{block}.parquet",
     "demo_feature_shard": "demos/efficientnet_lite0/{layer}/{suite}/{task}/block{block}.parquet",

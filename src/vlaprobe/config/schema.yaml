@@ -38,7 +38,7 @@ properties:
         type: string
         enum: [fresh, stale]
         default: fresh
-        description: "fresh: images and state computed from the state each step produced; stale: read as robosuite (and so LeRobot's and openpi's LIBERO evaluation) reads them, one 2 ms physics substep old. The physics, and the episode's future, is the same under both; the observations differ slightly."
+        description: "fresh: images and state computed from the state each step produced; stale: read where robosuite's observables sample them (what LeRobot's and openpi's LIBERO evaluation sees): inside the step's substep loop, body positions and images two 2 ms substeps old, joint positions one. The physics, and the episode's future, is the same under both; the observations differ slightly."
       cameras:
         type: array
         items: {type: string}
@@ -69,9 +69,8 @@ properties:
         additionalProperties: {type: number, minimum: 0}
         description: Per-task temperature overrides (task name -> temperature).
       model: {type: string, description: "VLA policies (pi05, smolvla): a local LeRobot checkpoint directory or a model id in the local HF cache."}
-      device: {type: string, description: "VLA and learned policies: torch device (cpu, cuda, cuda:1); cuda makes its jobs ask for a GPU."}
-      checkpoint: {type: string, description: "Learned policy: its trained checkpoint file (results/policies/<name>/policy.pt)."}
-      threads: {type: integer, minimum: 1, description: "Learned policy: torch threads of its encoders and model."}
+      device: {type: string, description: "VLA policies: torch device (cpu, cuda, cuda:1); cuda makes its jobs ask for a GPU."}
+      checkpoint: {type: string, description: "Learned policy (CPU only): its trained checkpoint file; default the DAG's results/policies/learned/policy.pt."}
       cameras:
         type: array
         minItems: 1

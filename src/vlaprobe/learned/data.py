@@ -73,7 +73,7 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
         if len(features.get(layer, ())) != len(rollouts):
             raise ValueError(f"learned policy: need one {layer!r} feature shard per rollout shard "
                              f"({len(rollouts)}), got {len(features.get(layer, ()))}")
-    inputs, chunks, episodes, tasks = [], [], [], {}
+    inputs, chunks, episodes, tasks, seen = [], [], [], {}, set()
     for i, path in enumerate(rollouts):
         table = check_rollout_table(path, columns=("episode_id", "task", "instruction", "t", "T", "success",
                                                    "value_mc", "progress", "time_to_go", "action", "proprio"))
@@ -88,6 +88,7 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
             feats.append(np.stack(ft.column("feature").to_numpy(zero_copy_only=False)).astype(np.float32))
         image = np.concatenate(feats, axis=1)
         ids = np.asarray(df["episode_id"])
+        seen |= set(df["task"])
         for ep in dict.fromkeys(df["episode_id"]):
             rows = np.flatnonzero(ids == ep)
             if only_successful and not df["success"][rows[0]]:
@@ -102,6 +103,10 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
             tasks[df["task"][rows[0]]] = tasks.get(df["task"][rows[0]], 0) + 1
     if not inputs:
         raise ValueError(f"learned policy: no successful episode in {len(rollouts)} demonstration shard(s)")
+    bare = sorted(seen - set(tasks))
+    if bare:
+        raise ValueError(f"learned policy: no successful demonstration of task(s) {bare}: it would roll out tasks "
+                         f"it never saw solved (more learned.demos episodes, or a lower temperature)")
     x = np.concatenate(inputs)
     d_image = image.shape[1]
     dims = Dims(image=d_image, proprio=proprio.shape[1], text=x.shape[1] - d_image - proprio.shape[1])

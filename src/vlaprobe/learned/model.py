@@ -216,7 +216,7 @@ def read_checkpoint(path: str | Path, who: str) -> dict[str, Any]:
     path = Path(path).expanduser()
     if not path.is_file():
         raise CheckpointError(f"{who}: no learned-policy checkpoint at {str(path)!r} (the train_policy rule writes "
-                              f"it: results/policies/<name>/policy.pt)")
+                              f"the DAG's: results/policies/learned/policy.pt)")
     try:
         blob = torch.load(str(path), map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is the same refusal

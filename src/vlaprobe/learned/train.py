@@ -1,7 +1,7 @@
 """Behaviour cloning of the learned policy by conditional flow matching (``flow_matching``'s affine
 conditional-OT path: x_t = t x_1 + (1 - t) x_0 from noise x_0 to the demonstrated chunk x_1, the model
 regresses the path's velocity x_1 - x_0). Seeded: the same data, settings and thread count give the same
-checkpoint bit for bit."""
+weights bit for bit (the checkpoint's metadata also holds the training time)."""
 
 from __future__ import annotations
 

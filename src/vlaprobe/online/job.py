@@ -65,9 +65,22 @@ class OnlineJob(EpisodeJob):
             raise ValueError(f"strategy {self.strategy!r} needs a probe (online.probe / probes.primary)")
 
 
-def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None):
+def job_scorer(job: OnlineJob, env):
+    """The probe scorer of a job whose strategy scores candidates (None for the others)."""
+    from .scorer import ProbeScorer
+
+    if not make_strategy(job.strategy).needs_probe:
+        return None
+    p = job.probe
+    return ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task, env.instruction,
+                       camera=job.cameras[0], threads=job.threads)
+
+
+def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None,
+                       capture=None):
     """One episode under ``strategy``: returns its record (the online-episode contract) and replan rows.
-    ``branches`` (a ``BranchPool``) runs a branching strategy's simulator branches; serial where None."""
+    ``branches`` (a ``BranchPool``) runs a branching strategy's simulator branches; serial where None.
+    ``capture(r, t, plan)`` sees every replan's ``Replan`` (its candidates' end observations included)."""
     t0 = time.perf_counter()
     obs, ep_seed, init_index = start_episode(env, policy, job.suite, job.task, job.server_seed, episode_index)
     times = dict.fromkeys(TIME_KEYS, 0.0)
@@ -76,6 +89,8 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
     while not success and env.t < env.max_steps:
         t_before = env.t
         plan = strategy.replan(env, policy, obs, ep_seed, r, job.K, job.h, scorer, branches)
+        if capture is not None:
+            capture(r, t_before, plan)
         for key, v in plan.times.items():
             times[key] += v
         t1 = time.perf_counter()
@@ -110,8 +125,6 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
 
 def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[str, Any]:
     """Run (or resume) a job's episodes; each finished episode is journaled before the next starts."""
-    from .scorer import ProbeScorer
-
     strategy = make_strategy(job.strategy)
     policy = job.make_policy()
     job.prepare_backend()
@@ -121,11 +134,7 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
         workers = min(job.branch_workers, job.K) if strategy.branches and todo else 1  # no idle workers
         branches = stack.enter_context(BranchPool(job, workers))
         env = job.make_env()
-        scorer = None
-        if strategy.needs_probe:
-            p = job.probe
-            scorer = ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task, env.instruction,
-                                 camera=job.cameras[0], threads=job.threads)
+        scorer = job_scorer(job, env)
         wins = 0
         for n, i in enumerate(todo, 1):
             record, replans = run_online_episode(env, policy, strategy, job, i, scorer, branches)

@@ -42,6 +42,8 @@ class Replan:
     rewards: list[float] = field(default_factory=list)
     end_state: Any = None                  # (snapshot, observation) after the chosen branch (value strategies)
     times: dict[str, float] = field(default_factory=dict)
+    ends: list[dict] = field(default_factory=list, repr=False)  # each candidate's end observation (branching)
+    successes: list[bool] = field(default_factory=list)  # each candidate's branch ended in success
 
 
 class Greedy:
@@ -117,7 +119,8 @@ class ValueGuided:
         end_state = pool.commit(env, cands, runs, k)
         times["sim_s"] += time.perf_counter() - t1
         return Replan(prefix=cands[k], chosen=k, n_success=int(success.sum()), scores=scores.tolist(),
-                      rewards=rewards.tolist(), end_state=end_state, times=times)
+                      rewards=rewards.tolist(), end_state=end_state, times=times, ends=observations,
+                      successes=success.tolist())
 
 
 class ProbeOnly(ValueGuided):

@@ -24,6 +24,15 @@ class EpisodeContext:
     env: Any = field(default=None, repr=False, compare=False)
 
 
+def greedy_generator(episode: EpisodeContext | None, obs: dict[str, Any]) -> np.random.Generator:
+    """The noise of a noise-driven policy's standard decode: one draw seeded by (episode seed, step), so greedy
+    is reproducible and is one sample of the same sampler as the candidates."""
+    from .. import seeds
+
+    seed = 0 if episode is None else episode.episode_seed
+    return seeds.generator(seed, seeds.STREAM_GREEDY_NOISE, int(obs["t"]))
+
+
 @runtime_checkable
 class Policy(Protocol):
     """A chunking policy: each call returns an (H, 7) action chunk for the current observation.
@@ -36,6 +45,7 @@ class Policy(Protocol):
 
     name: str
     chunk_size: int
+    reads_images: bool  # whether its chunks read the camera images (then callers render before asking)
 
     def reset(self, episode: EpisodeContext) -> None: ...
 

@@ -9,19 +9,16 @@ from typing import Any
 
 import numpy as np
 
-from .. import seeds
 from ..learned import LearnedPolicyModel, ObservationEncoder, load_model
-from .base import EpisodeContext
+from .base import EpisodeContext, greedy_generator
 
 
 @dataclass(frozen=True)
 class LearnedOptions:
     """Config options of policy ``learned``."""
 
-    checkpoint: str = ""  # the train_policy rule's results/policies/<name>/policy.pt
+    checkpoint: str = ""  # the trained policy file (the DAG's: results/policies/learned/policy.pt)
     temperature: float = 1.0  # scale of the candidates' noise (greedy always draws at 1)
-    device: str = "cpu"
-    threads: int = 1  # torch threads of the encoders and the model
 
     def __post_init__(self) -> None:
         if not self.checkpoint:
@@ -34,6 +31,7 @@ class LearnedPolicy:
     """A trained flow-matching chunk policy; the checkpoint is read on first use."""
 
     name = "learned"
+    reads_images = True
 
     def __init__(self, task: str, cfg: LearnedOptions):
         self.task, self.cfg = task, cfg
@@ -44,12 +42,9 @@ class LearnedPolicy:
 
     @property
     def model(self) -> LearnedPolicyModel:
-        if self._model is None:
-            import torch
-
-            torch.set_num_threads(max(1, int(self.cfg.threads)))
+        if self._model is None:  # on the CPU, with the torch threads its job set (the policy sets none)
             self._model = load_model(self.cfg.checkpoint, f"policy learned ({self.task})")
-            self._encoder = ObservationEncoder(self._model.cfg.image_layers, self.cfg.device)
+            self._encoder = ObservationEncoder(self._model.cfg.image_layers)
         return self._model
 
     def _load_encoder(self) -> ObservationEncoder:
@@ -66,6 +61,8 @@ class LearnedPolicy:
 
     def inputs(self, obs: dict[str, Any]) -> np.ndarray:
         """The observation's input row; the K candidates of one replan share one encoder pass."""
+        if self._episode is None:
+            raise ValueError("policy learned: reset() it with the episode before asking for chunks")
         key = (id(self._episode), int(obs["t"]), obs.get("action_history"))
         if self._cached is None or self._cached[0] != key:
             encoder = self._encoder if self._model is not None else self._load_encoder()
@@ -91,6 +88,4 @@ class LearnedPolicy:
         return self.sample_chunks(obs, [rng])[0]
 
     def greedy_chunk(self, obs: dict[str, Any]) -> np.ndarray:
-        seed = 0 if self._episode is None else self._episode.episode_seed
-        rng = seeds.generator(seed, seeds.STREAM_GREEDY_NOISE, int(obs["t"]))
-        return self.sample_chunks(obs, [rng], temperature=1.0)[0]
+        return self.sample_chunks(obs, [greedy_generator(self._episode, obs)], temperature=1.0)[0]

@@ -8,9 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import seeds
 from ..vla import LoadedVLA, VLAConfig, load_vla
-from .base import EpisodeContext
+from .base import EpisodeContext, greedy_generator
 
 
 class VLAPolicy:
@@ -25,6 +24,7 @@ class VLAPolicy:
     def __init__(self, task: str, cfg: VLAConfig):
         self.task, self.cfg = task, cfg
         self.name = cfg.kind
+        self.reads_images = True
         self._vla: LoadedVLA | None = None
         self._episode: EpisodeContext | None = None
 
@@ -60,6 +60,4 @@ class VLAPolicy:
         return self.sample_chunks(obs, [rng])[0]
 
     def greedy_chunk(self, obs: dict[str, Any]) -> np.ndarray:
-        seed = 0 if self._episode is None else self._episode.episode_seed
-        rng = seeds.generator(seed, seeds.STREAM_GREEDY_NOISE, int(obs["t"]))
-        return self.sample_chunks(obs, [rng], temperature=1.0)[0]
+        return self.sample_chunks(obs, [greedy_generator(self._episode, obs)], temperature=1.0)[0]

@@ -274,17 +274,18 @@ class LiberoEnv:
         stands for all of them (one rate, one timer phase): its sensor call copies the data (about 0.7 ms a
         step), and its timer is part of every snapshot. A hard reset gives the observables new sensors, so
         this runs after every reset (the observable is enabled before it, see ``reset``)."""
-        self._sampler = None
+        self._sampler, self._sampled_data = None, None
         if self.observation_timing != "stale":
             return
         sampler = self._eef_observable()
-        sensor = sampler._sensor
+        sensor = getattr(sampler._sensor, "unhooked", sampler._sensor)  # never a hook around a hook
 
         def sample(cache):
             self._sampled_data = copy.copy(self.sim.data._data)
             return sensor(cache)
 
         sample.__modality__ = sensor.__modality__  # robosuite groups observations by their sensor's modality
+        sample.unhooked = sensor
         sampler._sensor = sample
         self._sampler = sampler
 
@@ -293,7 +294,11 @@ class LiberoEnv:
 
     def _observed_data(self):
         """The MjData the current observation is read from: the live data, or robosuite's sample (``stale``)."""
-        return self._sampled_data if self.observation_timing == "stale" else self.sim.data._data
+        if self.observation_timing != "stale":
+            return self.sim.data._data
+        if self._sampled_data is None:
+            raise EpisodeOverError("stale timing: robosuite has sampled no observation yet (reset() first)")
+        return self._sampled_data
 
     def _index_scene(self) -> None:
         sim = self.sim

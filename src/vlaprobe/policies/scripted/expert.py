@@ -77,6 +77,7 @@ class ScriptedExpert:
     """A privileged waypoint expert for one LIBERO task (reads poses through ``EpisodeContext.env``)."""
 
     name = "scripted_expert"
+    reads_images = False  # privileged: it reads object poses from the scene, not the camera
 
     def __init__(self, task: str, config: ScriptedExpertConfig = ScriptedExpertConfig(), gains: Gains = Gains()):
         if task not in RECIPES:
