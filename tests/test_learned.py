@@ -165,3 +165,18 @@ def test_rescue_branches_of_the_learned_policy_render_what_it_reads(checkpoint, 
     row = table.row(0, named=True)
     assert table.height == 1 and not row["greedy_success"] and row["greedy_steps"] == 15
     assert row["replan"] == 0 and row["outcomes"] == [False, False]
+
+
+def test_the_same_seed_gives_the_same_episode(checkpoint, env_factory):
+    """Two rollouts of the learned policy with one seed are the same episode, action for action (its noise is
+    all seeded: greedy by (episode, step), sampled chunks by (episode, chunk))."""
+    from vlaprobe.rollouts import run_episode
+
+    env = env_factory(TASK, max_steps=12)
+    runs = [run_episode(env, make_policy("learned", TASK, checkpoint=str(checkpoint)), suite="libero_goal", task=TASK,
+                        base_seed=5, episode_index=1, replan_every=4, mode=mode)
+            for mode in ("greedy", "greedy", "sample", "sample")]
+    actions = [np.asarray(r.frames["action"]) for r in runs]
+    assert actions[0].shape == (12, 7)
+    assert np.array_equal(actions[0], actions[1]) and np.array_equal(actions[2], actions[3])
+    assert not np.allclose(actions[0], actions[2])  # sampled chunks are other draws than greedy's
