@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import multiprocessing
 import resource
 import sys
 import time
@@ -33,7 +34,7 @@ def _rollout(args: tuple) -> tuple[str, float]:
     if not Path(out).exists():
         job = RolloutJob(suite="libero_goal", task=task, policy=policy, policy_options=options, block=block,
                          episodes_per_block=episodes, seed=seed, mode=mode, **SIM)
-        run_rollout_shard(job, out)
+        run_rollout_shard(job, out, threads=1)
     return out, time.perf_counter() - t0
 
 
@@ -71,12 +72,14 @@ def main() -> None:
     half = max(1, args.demos // 2)
     jobs = [(t, b, half, 7, "scripted_expert", {"temperature": args.demo_temperature}, "sample",
              str(out / "demos" / f"{t}.block{b}.parquet")) for t in tasks for b in (0, 1)]
+    # spawned, never forked: a fork after this process ran torch (training) deadlocks in OpenMP
+    spawn = multiprocessing.get_context("spawn")
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool:
         shards = [p for p, _ in pool.map(_rollout, jobs)]
     summary["demos_wall_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool:
         feats = [p for p, _ in pool.map(_features, [(s, str(out / "features" / Path(s).name)) for s in shards])]
     summary["features_wall_s"] = time.perf_counter() - t0
 
@@ -93,7 +96,7 @@ def main() -> None:
     t0 = time.perf_counter()
     screen = [(t, 0, args.states, 12345, "learned", {"checkpoint": str(ckpt)}, "greedy",
                str(out / "screen" / f"{t}.parquet")) for t in tasks]
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool:
         done = list(pool.map(_rollout, screen))
     summary["screen_wall_s"] = time.perf_counter() - t0
 

@@ -20,7 +20,7 @@ import pyarrow as pa
 
 from . import __version__, parquet, seeds, targets
 from .contracts import rollout_schema
-from .episodes import EpisodeJob, JobJournals, start_episode
+from .episodes import EpisodeJob, JobJournals, limit_torch_threads, start_episode
 from .frames import IMAGE_CONVENTION, encode_png
 from .policies import Policy
 
@@ -161,10 +161,14 @@ def shard_metadata(job: RolloutJob, env) -> dict[str, str]:
     }
 
 
-def run_rollout_shard(job: RolloutJob, output: str) -> dict[str, Any]:
-    """Run (or resume) one shard and write it to ``output``; returns a summary. Progress goes to the log."""
+def run_rollout_shard(job: RolloutJob, output: str, threads: int | None = None) -> dict[str, Any]:
+    """Run (or resume) one shard and write it to ``output``; returns a summary. Progress goes to the log.
+    ``threads``: the job's share of the machine, which bounds torch's threads for a policy that runs torch
+    (None: the process's setting stays)."""
     from .sim import get_task
 
+    if threads is not None:
+        limit_torch_threads(threads)
     spec = get_task(job.suite, job.task)  # unknown names fail here, before any simulation
     policy = job.make_policy()
     job.prepare_backend()
