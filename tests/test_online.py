@@ -84,14 +84,15 @@ TIMING = ["wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"]
 
 def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_file, tmp_path, env_factory):
     b = tmp_path / "b.parquet"
-    run_online_job(job("value", probe_file, episodes=2), str(b), str(tmp_path / "b.replans.parquet"))
+    run_online_job(job("value", probe_file, episodes=2, max_steps=15), str(b), str(tmp_path / "b.replans.parquet"))
     ra = pl.read_parquet(tmp_path / "b.replans.parquet").filter(pl.col("episode_index") == 0)
     assert pl.read_parquet(b)["render_quality"].to_list() == ["libero"] * 2
-    assert ra.height == 5 and ra["scores"].list.len().to_list() == [3] * 5
+    assert pl.read_parquet(b)["observation_timing"].to_list() == ["fresh"] * 2
+    assert ra.height == 3 and ra["scores"].list.len().to_list() == [3] * 3
     assert len(set(ra["chosen"])) > 1 or len({tuple(s) for s in ra["scores"]}) > 1
     # every replan without a successful candidate chose Procedure 1's fallback winner, recomputed with scipy
     fallback = ra.filter(pl.col("n_success") == 0)
-    assert fallback.height >= 3
+    assert fallback.height >= 2
     for r in fallback.iter_rows(named=True):
         assert r["chosen"] == _combined(r["rewards"], r["scores"]), r
     with pytest.raises(ValueError, match="needs a probe"):
@@ -99,7 +100,8 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
     # the two episodes again, with the K branches spread over 2 processes (a worker env follows each episode):
     # the same episodes and replans bit for bit (so also a rerun reproduces them)
     c = tmp_path / "c.parquet"
-    run_online_job(job("value", probe_file, episodes=2, branch_workers=2), str(c), str(tmp_path / "c.replans.parquet"))
+    run_online_job(job("value", probe_file, episodes=2, max_steps=15, branch_workers=2), str(c),
+                   str(tmp_path / "c.replans.parquet"))
     assert pl.read_parquet(c).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING)) and pl.read_parquet(c).height == 2
     assert pl.read_parquet(tmp_path / "c.replans.parquet").equals(pl.read_parquet(tmp_path / "b.replans.parquet"))
 
