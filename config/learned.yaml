@@ -68,12 +68,13 @@ online:
     families: [learned]
     states: 4
   families:
-    # PROVISIONAL: the online tasks are to be the ones where the policy's greedy success is 20-50% in its
-    # screening (benchmarks/learned_policy.py, 20 states per task), declared before any value episode; until
-    # a screening of this very policy is in, these are the default config's hard-3.
+    # The tasks where the policy's greedy success was 20-50% in its screening, declared before any value
+    # episode (`python benchmarks/learned_policy.py --out <dir> --demos 20 --states 20`: these demonstration
+    # settings, model and seeds; 20 states per task, Wilson 95%): middle drawer 5/20 [11, 47], top drawer and
+    # bowl 6/20 [15, 52], push plate 6/20 [15, 52]. The other seven: 12-19/20 (README, "The learned policy").
     - name: learned
-      tasks: [open_the_middle_drawer_of_the_cabinet, push_the_plate_to_the_front_of_the_stove,
-              put_the_wine_bottle_on_the_rack]
+      tasks: [open_the_middle_drawer_of_the_cabinet, open_the_top_drawer_and_put_the_bowl_inside,
+              push_the_plate_to_the_front_of_the_stove]
       strategies: [greedy, random, value]
       episodes_per_server: 2
       servers: {s1: 1111, s2: 2222, s3: 3333}
