@@ -172,11 +172,12 @@ def test_the_same_seed_gives_the_same_episode(checkpoint, env_factory):
     all seeded: greedy by (episode, step), sampled chunks by (episode, chunk))."""
     from vlaprobe.rollouts import run_episode
 
-    env = env_factory(TASK, max_steps=12)
-    runs = [run_episode(env, make_policy("learned", TASK, checkpoint=str(checkpoint)), suite="libero_goal", task=TASK,
-                        base_seed=5, episode_index=1, replan_every=4, mode=mode)
-            for mode in ("greedy", "greedy", "sample", "sample")]
+    env = env_factory(TASK, max_steps=15)  # the rescue test's env
+    policy = make_policy("learned", TASK, checkpoint=str(checkpoint))  # one policy: each episode resets it
+    runs = [run_episode(env, policy, suite="libero_goal", task=TASK, base_seed=5, episode_index=1, replan_every=4,
+                        mode=mode) for mode in ("greedy", "sample", "greedy", "sample")]
     actions = [np.asarray(r.frames["action"]) for r in runs]
-    assert actions[0].shape == (12, 7)
+    assert actions[0].shape == (15, 7)
+    actions = [actions[0], actions[2], actions[1], actions[3]]  # greedy, greedy, sample, sample
     assert np.array_equal(actions[0], actions[1]) and np.array_equal(actions[2], actions[3])
     assert not np.allclose(actions[0], actions[2])  # sampled chunks are other draws than greedy's

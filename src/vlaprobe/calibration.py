@@ -92,9 +92,10 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     (``scores``); else physics only, no rendering. ``env``: an env of ``task`` to reuse instead of building
     one (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
     from .online.strategies import sample_candidates
-    from .sim import make_env
+    from .sim import get_task, make_env
 
     points = [points] if isinstance(points, str) else list(points)
+    get_task(suite, task)  # an unknown name fails here, naming the valid ones
     pol = make_policy(policy, task, **policy_options)
     sees = scorer is not None or getattr(pol, "reads_images", True)
     own = env is None
