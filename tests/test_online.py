@@ -188,7 +188,10 @@ def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, roo
     marker = tmp_path / "in_episode_1"
     # The child holds at the start of episode 1 (after episode 0 is journaled) until it is killed: the kill
     # lands at a known point however fast the machine is.
-    script = (f"import pathlib, time; import vlaprobe.online.job as m; from tests.test_online import job\n"
+    # test_online is imported from tests/ itself: `tests` may name another package in site-packages
+    # (flow_matching 1.0.10's wheel installs one)
+    script = (f"import pathlib, sys, time; sys.path.insert(0, {str(root / 'tests')!r})\n"
+              f"import vlaprobe.online.job as m; from test_online import job\n"
               f"real = m.run_online_episode\n"
               f"def held(env, policy, strategy, j, i, *args):\n"
               f"    if i == 1:\n"

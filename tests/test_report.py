@@ -170,9 +170,10 @@ def test_summary_markdown_and_html(tiny_run):
     rep_md = (res / "tables" / "representation.md").read_text().strip()
     assert rep_md in md
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
-    assert len(links) == 8 and all((res / "report" / link).resolve().exists() for link in links)
+    assert len(links) == 9 and all((res / "report" / link).resolve().exists() for link in links)  # 8 plots, 1 filmstrip
+    assert sum("filmstrips/" in link for link in links) == 1
     html = (res / "report" / "summary.html").read_text()
-    assert html.count("<svg") == 8 and "<table>" in html and "scorer diagnostic" in html
+    assert html.count("<svg") == 9 and "<table>" in html and "scorer diagnostic" in html
     assert "rollouts" in html and "seed 3" in html
     assert md.count("](../videos/") == 3
 
