@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .jobs import reads_dag_checkpoint
+from .jobs import learned_checkpoint, reads_dag_checkpoint, trains_policy
 from .schema import ConfigError, apply_schema, load_schema, load_yaml
 from .selection import FAMILY_POLICY_KEYS, backbone_layers, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
 
@@ -250,8 +250,6 @@ def check_online(cfg: dict) -> None:
 
 def fill_learned_checkpoints(cfg: dict) -> None:
     """A learned policy or ``learned_policy`` backbone without a ``checkpoint`` reads the one the DAG trains."""
-    from .jobs import learned_checkpoint
-
     if cfg["policy"]["name"] == "learned":
         cfg["policy"].setdefault("checkpoint", learned_checkpoint())
     for b in cfg["backbones"]:
@@ -264,7 +262,6 @@ def check_learned(cfg: dict) -> None:
     model settings build a config."""
     from ..learned import LearnedPolicyConfig
     from ..policies import expert_tasks
-    from .jobs import trains_policy
 
     if not trains_policy(cfg):
         return

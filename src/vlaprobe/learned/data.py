@@ -37,9 +37,9 @@ class ObservationEncoder:
 
     def observation(self, obs: dict) -> np.ndarray:
         """The (1, D) input row of one live observation (its first camera is the agent view)."""
-        image = next(iter(obs["images"].values())) if obs["images"] else None
-        if image is None:
+        if not obs["images"]:
             raise ValueError("learned policy: the observation has no image; render the agent view")
+        image = next(iter(obs["images"].values()))
         return self.rows(self.image_features(image[None]), np.asarray(obs["proprio"])[None], [obs["instruction"]])
 
 

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..learned import LearnedPolicyModel, ObservationEncoder, load_model
+from ..learned.model import ACTION_DIM
 from .base import EpisodeContext, greedy_generator
 
 
@@ -40,17 +41,17 @@ class LearnedPolicy:
         self._episode: EpisodeContext | None = None
         self._cached: tuple[Any, np.ndarray] | None = None  # (observation key, its input row)
 
-    @property
-    def model(self) -> LearnedPolicyModel:
-        if self._model is None:  # on the CPU, with the torch threads its job set (the policy sets none)
+    def _load(self) -> tuple[LearnedPolicyModel, ObservationEncoder]:
+        """The model and its input encoder, built on first use (on the CPU, with the torch threads its job
+        set: the policy sets none)."""
+        if self._model is None or self._encoder is None:
             self._model = load_model(self.cfg.checkpoint, f"policy learned ({self.task})")
             self._encoder = ObservationEncoder(self._model.cfg.image_layers)
-        return self._model
+        return self._model, self._encoder
 
-    def _load_encoder(self) -> ObservationEncoder:
-        self.model  # noqa: B018 - loading the checkpoint builds its encoder
-        assert self._encoder is not None
-        return self._encoder
+    @property
+    def model(self) -> LearnedPolicyModel:
+        return self._load()[0]
 
     @property
     def chunk_size(self) -> int:
@@ -65,15 +66,14 @@ class LearnedPolicy:
             raise ValueError("policy learned: reset() it with the episode before asking for chunks")
         key = (id(self._episode), int(obs["t"]), obs.get("action_history"))
         if self._cached is None or self._cached[0] != key:
-            encoder = self._encoder if self._model is not None else self._load_encoder()
-            self._cached = (key, encoder.observation(obs))
+            self._cached = (key, self._load()[1].observation(obs))
         return self._cached[1]
 
     def sample_chunks(self, obs: dict[str, Any], rngs: list[np.random.Generator],
                       temperature: float | None = None) -> np.ndarray:
         """K chunks (K, H, 7) in one batched ODE solve, candidate k's noise drawn from ``rngs[k]``."""
         temp = self.cfg.temperature if temperature is None else temperature
-        shape = (self.chunk_size, 7)
+        shape = (self.chunk_size, ACTION_DIM)
         noise = np.stack([rng.standard_normal(shape, dtype=np.float32) * np.float32(temp) for rng in rngs])
         return self.model.sample(self.inputs(obs), noise)
 
