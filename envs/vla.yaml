@@ -27,7 +27,7 @@ dependencies:
       - matplotlib>=3.8
       - av>=14,<20
       - flow_matching==1.0.10
-      - lerobot[pi,smolvla]==0.6.1
+      - lerobot[pi,smolvla,dataset]==0.6.1
       - torch>=2.7,<2.12
       - transformers>=5.4,<5.6
       - timm>=0.9.10,<0.9.17

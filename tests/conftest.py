@@ -29,7 +29,7 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.workflow)
         if module == "test_slurm":
             item.add_marker(pytest.mark.slurm)
-        if module == "test_vla":
+        if module in {"test_vla", "test_lerobot_dataset"}:
             item.add_marker(pytest.mark.vla)
         slow = {m.name for m in item.iter_markers()} & {"workflow", "slurm", "vla"}
         if module in SIM_MODULES or SIM_FIXTURES & set(item.fixturenames):

@@ -35,9 +35,12 @@ def test_every_rule_logs_benchmarks_and_declares_its_resources(root):
             assert f"\n    {directive}" in f"\n{body}" or f"\n        {directive}" in f"\n{body}", (name, directive)
         res = body.split("resources:", 1)[1]
         assert "mem_mb=" in res and "runtime=" in res, name
-        envs |= set(re.findall(r'conda:\s*\n\s*"([^"]+)"', body))
+        named = set(re.findall(r'conda:\s*\n\s*"([^"]+)"', body))
+        # Only the LeRobot dataset export needs the vla environment whatever the config: LeRobot's dataset API.
+        assert named <= ({"../../envs/vla.yaml"} if name == "lerobot_dataset" else {"../../envs/base.yaml"}), name
+        envs |= named
         names |= set(re.findall(r"conda:\s*\n\s*([A-Z_]+)", body))
-    assert envs == {"../../envs/base.yaml"}
+    assert envs == {"../../envs/base.yaml", "../../envs/vla.yaml"}
     # Rules that may run a VLA take their environment from config.conda_env (base or vla) via common.smk.
     assert names == {"POLICY_ENV", "ONLINE_ENV"} | {"BACKBONE_ENVS"}, names
     envs |= {conda_env("scripted_expert"), conda_env("pi05")}
@@ -85,7 +88,7 @@ def test_profiles_leave_machine_settings_to_the_run(root):
 LAYERS = [
     {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "parquet", "journal", "logs", "stats",
      "encoders"},
-    {"sim"}, {"vla"}, {"learned"}, {"policies"}, {"episodes"}, {"rollouts"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
+    {"sim"}, {"vla"}, {"learned"}, {"policies"}, {"episodes"}, {"rollouts"}, {"lerobot_dataset"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
     {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos", "filmstrips"}, {"report"}, {"config"},
     {"cli"},
 ]
@@ -128,7 +131,7 @@ def _layer(module: str) -> int:
 
 def test_imports_only_point_down_the_layer_order(root):
     """Every import in src/vlaprobe points to its own layer or one below (seeds/frames/hub -> sim -> vla ->
-    policies -> episodes -> rollouts -> preflight -> backbones -> features -> probes -> controls -> online -> calibration -> tables -> plots ->
+    policies -> episodes -> rollouts -> lerobot_dataset -> preflight -> backbones -> features -> probes -> controls -> online -> calibration -> tables -> plots ->
     videos -> report -> config -> cli), function-level imports included; within a subpackage the modules form no cycle."""
     known = {m.split(".")[1] for m, _ in _imports(root) if "." in m}
     assert known <= set().union(*LAYERS), known - set().union(*LAYERS)

@@ -111,6 +111,34 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_lerobot(args: argparse.Namespace) -> int:
+    import shutil
+    from pathlib import Path
+
+    from .config import shard_paths
+    from .lerobot_dataset import export_lerobot
+
+    shards = args.shards or shard_paths(load_config(args.config), "rollout_shard", args.results)
+    setup_logging(args.log)
+    if args.force and Path(args.out).exists():
+        shutil.rmtree(args.out)
+    print(json.dumps(export_lerobot(shards, args.out, repo_id=args.repo_id)))
+    return 0
+
+
+def _cmd_import_lerobot(args: argparse.Namespace) -> int:
+    from .config import result
+    from .lerobot_dataset import import_lerobot
+
+    setup_logging(args.log)
+    written = import_lerobot(args.dataset, result("rollout_shard", args.results), repo_id=args.repo_id,
+                             suite=args.suite, success_key=args.success_key, gamma=args.gamma, policy=args.policy,
+                             overwrite=args.force)
+    for path in written:
+        print(path)
+    return 0
+
+
 def _write_and_print(table, out: str) -> None:
     """A result table to ``out`` (Parquet if it ends in .parquet, else CSV with list cells as JSON), and all
     of its rows to stdout."""
@@ -311,13 +339,36 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("check-rollouts", help="check rollout shards against the frame-table contract")
     s.add_argument("paths", nargs="+")
     s.set_defaults(func=_cmd_check_rollouts)
+
+    s = sub.add_parser("export-lerobot", help="rollout shards as one LeRobot dataset (the `vla` environment)")
+    s.add_argument("shards", nargs="*", help="rollout shards (default: every shard of --config under --results)")
+    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument("--results", default="results")
+    s.add_argument("--out", required=True, help="the dataset's root directory (must not exist)")
+    s.add_argument("--repo-id", default="vlaprobe/rollouts", help="the dataset's name in its metadata")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_export_lerobot)
+
+    s = sub.add_parser("import-lerobot", help="a LeRobot dataset with an outcome label as rollout shards under "
+                                              "--results, where the offline stages read them")
+    s.add_argument("dataset", help="the dataset's root directory")
+    s.add_argument("--results", default="results")
+    s.add_argument("--suite", default=None, help="its LIBERO suite (needed unless vlaprobe exported it)")
+    s.add_argument("--success-key", default="success", help="the per-frame outcome feature (e.g. next.success)")
+    s.add_argument("--gamma", type=float, default=None, help="discount of value_mc (default: the exported "
+                                                              "shards', else 0.99)")
+    s.add_argument("--policy", default=None, help="the policy column (default: lerobot:<repo id>)")
+    s.add_argument("--repo-id", default="vlaprobe/rollouts")
+    s.add_argument("--force", action="store_true", help="replace rollout shards that already exist")
+    s.add_argument("--log", default=None)
+    s.set_defaults(func=_cmd_import_lerobot)
     for name in WRITES_RESULTS:
         sub.choices[name].add_argument("--force", action="store_true", help="replace outputs that already exist")
     return p
 
 
 # Commands whose outputs are results: they refuse to replace existing ones unless --force.
-WRITES_RESULTS = ("rollout", "features", "probe", "online", "calibrate", "rescue", "regime")
+WRITES_RESULTS = ("rollout", "features", "probe", "online", "calibrate", "rescue", "regime", "export-lerobot")
 
 
 def _replans_path(out: str) -> str:

@@ -43,3 +43,24 @@ rule rollout_summary:
         runtime=10,
     script:
         "../scripts/rollout_summary.py"
+
+
+# On request only (`snakemake --sdm conda results/lerobot/<suite>`): LeRobot's dataset API runs in the `vla`
+# environment, which the CPU default does not need.
+rule lerobot_dataset:
+    input:
+        rollout_shards(),
+    output:
+        directory(result("lerobot_dataset")),
+    log:
+        "results/logs/lerobot/{suite}.log",
+    benchmark:
+        "results/benchmarks/lerobot/{suite}.tsv"
+    conda:
+        "../../envs/vla.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    script:
+        "../scripts/lerobot_dataset.py"

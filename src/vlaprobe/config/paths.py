@@ -20,6 +20,7 @@ PATTERNS: dict[str, str] = {
     "online_replans": "online/{family}/{server}/{task}/{strategy}.replans.parquet",
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
     "rollout_video": "videos/{suite}/{task}.mp4",
+    "lerobot_dataset": "lerobot/{suite}",  # a directory: the rollouts as one LeRobot dataset
     "filmstrip": "plots/filmstrips/{family}/{task}.svg",
     "preflight": "preflight/policy.json",
     "demo_shard": "demos/{suite}/{task}/block{block}.parquet",
