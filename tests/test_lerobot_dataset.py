@@ -1,6 +1,7 @@
-"""Rollout shards through LeRobot's own dataset API and back: a real LIBERO shard exported with
-`export_lerobot` loads with `LeRobotDataset` frame for frame, imports back to the same non-image columns, and a
-dataset recorded elsewhere (made here with LeRobot's writer) enters the feature stage without re-simulating.
+"""Rollout shards through LeRobot's own dataset API and back: real LIBERO shards (two cameras, two seed blocks)
+exported with `export_lerobot` load with `LeRobotDataset` row for row, import back to the same non-image columns
+and metadata, and a dataset recorded elsewhere (made here with LeRobot's writer) enters the feature stage
+without re-simulating.
 
 Runs in the `vla` environment (LeRobot 0.6.1 with its `dataset` extra); skipped elsewhere unless
 VLAPROBE_REQUIRE_VLA=1 (CI's second environment), where a missing LeRobot fails.
@@ -20,88 +21,117 @@ if os.environ.get("VLAPROBE_REQUIRE_VLA") != "1":
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
 from vlaprobe import targets  # noqa: E402
+from vlaprobe.cli import main  # noqa: E402
 from vlaprobe.contracts import check_rollout_table  # noqa: E402
 from vlaprobe.frames import decode_images  # noqa: E402
-from vlaprobe.lerobot_dataset import LeRobotFormatError, export_lerobot, import_lerobot  # noqa: E402
+from vlaprobe.lerobot_dataset import (SCALARS, STRINGS, VECTORS, LeRobotFormatError, export_lerobot,  # noqa: E402
+                                      import_lerobot)
 
 TASK = "put_the_cream_cheese_in_the_bowl"  # under the tiny config: one episode succeeds (91 steps), one fails
+CAMS = ["agentview", "robot0_eye_in_hand"]
 LAYOUT = "{suite}/{task}/block{block}.parquet"
 # AV1 (LeRobot's default encoder, CRF 30) is lossy: the mean absolute pixel error of a decoded frame against
-# its PNG, measured 2.4/255 on 128 px LIBERO frames; the bound leaves room for 64 px frames and codec builds.
-MEAN_ABS_PIXEL_ERROR = 6.0
+# its PNG was 2.4/255 on 128 px LIBERO frames; the per-frame bound leaves room for 64 px frames and codec builds.
+MEAN_ABS_PIXEL_ERROR = 8.0
 
 
 @pytest.fixture(scope="module")
-def mixed_shard(tiny_config, tmp_path_factory):
-    """A real rollout shard with one successful and one failed episode (so value_mc is not all zero)."""
+def shards(tiny_config, tmp_path_factory):
+    """Two real rollout shards of one task with both cameras: block 0 (one success, one failure, so value_mc
+    is not all zero) and block 1 cut to 12 steps."""
     from vlaprobe.config import load_config, rollout_params
     from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 
-    out = tmp_path_factory.mktemp("mixed") / "block0.parquet"
-    run_rollout_shard(RolloutJob(**rollout_params(load_config(tiny_config), "libero_goal", TASK, 0)), str(out))
-    return out
+    cfg = load_config(tiny_config)
+    cfg["rollouts"]["blocks"] = 2
+    out = tmp_path_factory.mktemp("shards")
+    paths = []
+    for block, steps in ((0, 95), (1, 12)):
+        job = RolloutJob(**{**rollout_params(cfg, "libero_goal", TASK, block), "cameras": CAMS, "max_steps": steps})
+        paths.append(out / f"block{block}.parquet")
+        run_rollout_shard(job, str(paths[-1]))
+    return paths
 
 
-def _images(path_or_table, column="image"):
-    table = pq.read_table(path_or_table) if not hasattr(path_or_table, "column") else path_or_table
+def _images(table, column):
     return np.stack(decode_images(table, column)).astype(np.int16)
 
 
-def test_exported_rollouts_load_in_lerobot_and_import_back_exactly(mixed_shard, rollout, tmp_path):
-    shards = [mixed_shard, rollout]
+def _frame_errors(got: np.ndarray, want: np.ndarray) -> None:
+    """Each decoded frame is its own PNG's within the codec's tolerance, and nearer to it than to the frames
+    before and after (so no frame is shifted or swapped), wherever those differ from it."""
+    err = np.abs(got - want).mean(axis=(1, 2, 3))
+    assert err.max() < MEAN_ABS_PIXEL_ERROR, err.max()
+    for d in (-1, 1):
+        other = np.abs(got - np.roll(want, d, axis=0)).mean(axis=(1, 2, 3))
+        apart = np.abs(want - np.roll(want, d, axis=0)).mean(axis=(1, 2, 3)) > 2 * MEAN_ABS_PIXEL_ERROR
+        assert np.all(err[apart] < other[apart])
+
+
+def test_exported_rollouts_load_in_lerobot_and_import_back_exactly(shards, tmp_path):
     tables = [pq.read_table(p) for p in shards]
     assert {bool(s) for s in tables[0].column("success").to_pylist()} == {True, False}
-    summary = export_lerobot(shards, tmp_path / "ds", repo_id="test/rollouts")
+    root = tmp_path / "ds"
+    assert main(["export-lerobot", *map(str, shards), "--out", str(root), "--repo-id", "test/rollouts"]) == 0
     frames = sum(t.num_rows for t in tables)
-    assert summary["episodes"] == 4 and summary["frames"] == frames
-    with pytest.raises(LeRobotFormatError, match="exists"):
-        export_lerobot(shards, tmp_path / "ds")
 
-    # LeRobot's own reader: every frame is ours, images within the codec's tolerance; the stored values are
-    # exact (LeRobot's torch view casts float64 features to float32, so those compare at float32 there).
-    ds = LeRobotDataset("test/rollouts", root=tmp_path / "ds", video_backend="pyav")
+    # LeRobot's own reader, every row: the stored values are ours exactly (LeRobot's torch view casts float64
+    # features to float32, so those compare at float32 there), the videos decode to our frames.
+    ds = LeRobotDataset("test/rollouts", root=root, video_backend="pyav")
     assert len(ds) == frames and ds.num_episodes == 4 and ds.fps == 20
-    stored = ds.hf_dataset.with_format(None)
-    ours = [(t, r) for t in tables for r in range(t.num_rows)]  # episodes in shard order, each in t order
-    picks = [0, 45, 90, 91, 150, frames - 1]
-    decoded = []
-    for i in picks:
-        item, raw, (table, r) = ds[i], stored[i], ours[i]
-        row = {c: table.column(c)[r].as_py() for c in table.column_names if not c.startswith("image")}
-        assert item["frame_index"].item() == raw["frame_index"] == row["t"]
-        assert item["task"] == row["instruction"] and raw["vlaprobe.episode_id"] == row["episode_id"]
-        for ours_col, feature in (("action", "action"), ("proprio", "observation.state"),
-                                  ("object_state", "observation.environment_state"),
-                                  ("sim_state", "vlaprobe.sim_state")):
-            assert raw[feature] == row[ours_col], ours_col
-            np.testing.assert_array_equal(item[feature].numpy(), np.asarray(row[ours_col], np.float32))
-        assert raw["success"] == row["success"] and raw["value_mc"] == row["value_mc"]
-        assert raw["vlaprobe.episode_seed"] == row["episode_seed"] and raw["vlaprobe.render_s"] == row["render_s"]
-        decoded.append((item["observation.images.agentview"].numpy().transpose(1, 2, 0) * 255).round())
-    want = np.concatenate([_images(t) for t in tables])[picks]
-    assert np.abs(np.stack(decoded) - want).mean() < MEAN_ABS_PIXEL_ERROR
+    stored = ds.hf_dataset.with_format(None).to_dict()
+    ours = {c: [v for t in tables for v in t.column(c).to_pylist()] for c in tables[0].column_names
+            if not c.startswith("image")}
+    assert stored["frame_index"] == ours["t"]
+    order = {e: i for i, e in enumerate(dict.fromkeys(ours["episode_id"]))}  # one LeRobot episode per ours
+    assert stored["episode_index"] == [order[e] for e in ours["episode_id"]]
+    assert [ds.meta.tasks.iloc[i].name for i in stored["task_index"]] == ours["instruction"]
+    for col, (name, _) in {**VECTORS, **SCALARS}.items():
+        assert stored[name] == ours[col], col
+    for col, name in STRINGS.items():
+        assert stored[name] == ours[col], col
+    for i in (0, frames - 1):
+        np.testing.assert_array_equal(ds[i]["vlaprobe.sim_state"].numpy(), np.float32(ours["sim_state"][i]))
+    for r in (0, 45, 90, 150):
+        for cam, col in zip(CAMS, ("image", f"image_{CAMS[1]}")):
+            got = (ds[r][f"observation.images.{cam}"].numpy().transpose(1, 2, 0) * 255).round()
+            want = _images(tables[0], col)[r]
+            assert np.abs(got - want).mean() < MEAN_ABS_PIXEL_ERROR
 
     # And back: shard for shard, every non-image column and the shard metadata exactly.
-    written = import_lerobot(tmp_path / "ds", str(tmp_path / "back" / LAYOUT), repo_id="test/rollouts")
-    assert len(written) == 2
-    for table, path in zip(tables, sorted(written, key=lambda p: TASK not in str(p))):
-        back = check_rollout_table(path)
+    back_dir = tmp_path / "back"
+    assert main(["import-lerobot", str(root), "--results", str(back_dir)]) == 0
+    for block, table in enumerate(tables):
+        back = check_rollout_table(back_dir / "rollouts" / LAYOUT.format(suite="libero_goal", task=TASK, block=block))
         assert back.column_names == table.column_names
         for c in table.column_names:
             if not c.startswith("image"):
                 assert back.column(c).equals(table.column(c)), c
         meta = dict(back.schema.metadata)
-        assert meta.pop(b"vlaprobe.imported_from") == str(tmp_path / "ds").encode()
+        assert meta.pop(b"vlaprobe.imported_from") == str(root).encode()
         assert meta == table.schema.metadata
-        assert np.abs(_images(back) - _images(table)).mean() < MEAN_ABS_PIXEL_ERROR
-    with pytest.raises(LeRobotFormatError, match="would be replaced"):
-        import_lerobot(tmp_path / "ds", str(tmp_path / "back" / LAYOUT), repo_id="test/rollouts")
+        for col in ("image", f"image_{CAMS[1]}"):
+            _frame_errors(_images(back, col), _images(table, col))
+
+    # Refusals: existing outputs (the CLI, then the library), a shard given twice, a gamma of its own.
+    assert main(["import-lerobot", str(root), "--results", str(back_dir)]) == 2
+    assert main(["export-lerobot", str(shards[1]), "--out", str(root)]) == 2
+    with pytest.raises(LeRobotFormatError, match="is no LeRobot dataset"):
+        export_lerobot(shards, tmp_path / "back", overwrite=True)
+    with pytest.raises(LeRobotFormatError, match="both libero_goal/.*/1"):
+        export_lerobot([shards[1], shards[1]], tmp_path / "twice")
+    assert not (tmp_path / "twice").exists()
+    with pytest.raises(LeRobotFormatError, match="give neither"):
+        import_lerobot(root, str(tmp_path / "g" / LAYOUT), gamma=0.9)
+    # --force replaces a dataset, with the new shards only.
+    assert main(["export-lerobot", str(shards[1]), "--out", str(root), "--force"]) == 0
+    assert LeRobotDataset("test/rollouts", root=root, video_backend="pyav").num_episodes == 2
 
 
-def test_a_dataset_recorded_elsewhere_enters_the_feature_stage(mixed_shard, tmp_path):
+def test_a_dataset_recorded_elsewhere_enters_the_feature_stage(shards, tmp_path):
     """LeRobot's writer with LIBERO-style keys (8-d state, `next.success` true at the last step), no vlaprobe
     columns: the import labels its episodes from the outcome and the instruction, and features read it."""
-    src = pq.read_table(mixed_shard)
+    src = pq.read_table(shards[0])
     images = decode_images(src)
     root = tmp_path / "elsewhere"
     feats = {"observation.images.agentview": {"dtype": "video", "shape": images[0].shape,
@@ -127,26 +157,25 @@ def test_a_dataset_recorded_elsewhere_enters_the_feature_stage(mixed_shard, tmp_
 
     layout = str(tmp_path / "results" / LAYOUT)
     with pytest.raises(LeRobotFormatError, match="name its LIBERO suite"):
-        import_lerobot(root, layout, repo_id="lab/libero_runs", success_key="next.success")
-    with pytest.raises(LeRobotFormatError, match="no outcome feature 'success'"):
-        import_lerobot(root, layout, repo_id="lab/libero_runs", suite="libero_goal")
+        import_lerobot(root, layout, success_key="next.success")
+    with pytest.raises(LeRobotFormatError, match="no feature 'success'"):
+        import_lerobot(root, layout, suite="libero_goal")
     with pytest.raises(LeRobotFormatError, match="is no instruction of suite 'libero_10'"):
-        import_lerobot(root, layout, repo_id="lab/libero_runs", suite="libero_10", success_key="next.success")
-    [path] = import_lerobot(root, layout, repo_id="lab/libero_runs", suite="libero_goal",
-                            success_key="next.success", gamma=0.9)
+        import_lerobot(root, layout, suite="libero_10", success_key="next.success")
+    [path] = import_lerobot(root, layout, suite="libero_goal", success_key="next.success", gamma=0.9)
     assert path == tmp_path / "results" / "libero_goal" / TASK / "block0.parquet"
     got = check_rollout_table(path)
     assert got.schema.metadata[b"vlaprobe.gamma"] == b"0.9"
     lengths = [ids.count(e) for e in dict.fromkeys(ids)]
-    assert got.column("policy").unique().to_pylist() == ["lerobot:lab/libero_runs"]
+    assert got.column("policy").unique().to_pylist() == ["lerobot:elsewhere"]
     assert got.column("T").to_pylist() == [T for T in lengths for _ in range(T)]
     np.testing.assert_array_equal(got.column("value_mc").to_numpy(),
                                   np.concatenate([targets.value_mc(T, s, 0.9) for T, s in zip(lengths, outcomes)]))
     assert got.column("success").to_pylist() == src.column("success").to_pylist()
     assert got.column("action").equals(src.column("action"))
-    assert got.column("proprio").to_pylist() == [p[:8] for p in pq.read_table(mixed_shard).column("proprio")
-                                                 .to_pylist()]
+    assert got.column("proprio").to_pylist() == [p[:8] for p in src.column("proprio").to_pylist()]
     assert set(got.column("init_index").to_pylist()) == {-1}
+    _frame_errors(_images(got, "image"), _images(src, "image"))
 
     # The offline stages read it in place: an EfficientNet feature shard of the imported frames.
     from vlaprobe.features import run_feature_shard

@@ -112,17 +112,12 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_lerobot(args: argparse.Namespace) -> int:
-    import shutil
-    from pathlib import Path
-
     from .config import shard_paths
     from .lerobot_dataset import export_lerobot
 
     shards = args.shards or shard_paths(load_config(args.config), "rollout_shard", args.results)
     setup_logging(args.log)
-    if args.force and Path(args.out).exists():
-        shutil.rmtree(args.out)
-    print(json.dumps(export_lerobot(shards, args.out, repo_id=args.repo_id)))
+    print(json.dumps(export_lerobot(shards, args.out, repo_id=args.repo_id, overwrite=args.force)))
     return 0
 
 
@@ -131,9 +126,8 @@ def _cmd_import_lerobot(args: argparse.Namespace) -> int:
     from .lerobot_dataset import import_lerobot
 
     setup_logging(args.log)
-    written = import_lerobot(args.dataset, result("rollout_shard", args.results), repo_id=args.repo_id,
-                             suite=args.suite, success_key=args.success_key, gamma=args.gamma, policy=args.policy,
-                             overwrite=args.force)
+    written = import_lerobot(args.dataset, result("rollout_shard", args.results), suite=args.suite,
+                             success_key=args.success_key, gamma=args.gamma, policy=args.policy, overwrite=args.force)
     for path in written:
         print(path)
     return 0
@@ -344,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("shards", nargs="*", help="rollout shards (default: every shard of --config under --results)")
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--results", default="results")
-    s.add_argument("--out", required=True, help="the dataset's root directory (must not exist)")
+    s.add_argument("--out", required=True, help="the dataset's root directory (--force replaces a dataset there)")
     s.add_argument("--repo-id", default="vlaprobe/rollouts", help="the dataset's name in its metadata")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_export_lerobot)
@@ -355,10 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", default="results")
     s.add_argument("--suite", default=None, help="its LIBERO suite (needed unless vlaprobe exported it)")
     s.add_argument("--success-key", default="success", help="the per-frame outcome feature (e.g. next.success)")
-    s.add_argument("--gamma", type=float, default=None, help="discount of value_mc (default: the exported "
-                                                              "shards', else 0.99)")
-    s.add_argument("--policy", default=None, help="the policy column (default: lerobot:<repo id>)")
-    s.add_argument("--repo-id", default="vlaprobe/rollouts")
+    s.add_argument("--gamma", type=float, default=None, help="discount of value_mc (default 0.99; an exported "
+                                                              "dataset keeps its shards' own)")
+    s.add_argument("--policy", default=None, help="the policy column (default: lerobot:<dataset folder name>)")
     s.add_argument("--force", action="store_true", help="replace rollout shards that already exist")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_import_lerobot)

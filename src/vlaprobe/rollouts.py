@@ -127,12 +127,7 @@ def episode_table(ep: Episode, job: RolloutJob, instruction: str, schema: pa.Sch
         "init_index": np.full(T, ep.init_index, np.int32),
         "episode_seed": np.full(T, ep.seed, np.int64),
         "policy": [job.policy] * T,
-        "t": np.asarray(f["t"], np.int32),
-        "T": np.full(T, T, np.int32),
-        "success": np.full(T, ep.success),
-        "value_mc": targets.value_mc(T, ep.success, job.gamma),
-        "progress": targets.progress(T),
-        "time_to_go": targets.time_to_go(T),
+        **targets.episode_labels(T, ep.success, job.gamma),  # t, T, success, value_mc, progress, time_to_go
         "action": [np.asarray(a, np.float32) for a in f["action"]],
         "reward": np.asarray(f["reward"], np.float32),
         "proprio": f["proprio"],

@@ -56,8 +56,11 @@ rule lerobot_dataset:
         "results/logs/lerobot/{suite}.log",
     benchmark:
         "results/benchmarks/lerobot/{suite}.tsv"
+    wildcard_constraints:
+        suite=SUITE,
     conda:
         "../../envs/vla.yaml"
+    # LeRobot encodes the cameras of an episode in parallel processes.
     threads: 2
     resources:
         mem_mb=4000,
