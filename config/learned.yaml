@@ -75,7 +75,9 @@ online:
     - name: learned
       tasks: [open_the_middle_drawer_of_the_cabinet, open_the_top_drawer_and_put_the_bowl_inside,
               push_the_plate_to_the_front_of_the_stove]
-      strategies: [greedy, random, value]
+      # reward_only: Procedure 1 without the probe (a successful branch first, else the first candidate:
+      # LIBERO's reward is the success flag), to separate the probe's share from the success lookahead.
+      strategies: [greedy, random, value, reward_only]
       episodes_per_server: 2
       servers: {s1: 1111, s2: 2222, s3: 3333}
       K: 8
