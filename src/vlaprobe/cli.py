@@ -187,14 +187,11 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _cmd_regime(args: argparse.Namespace) -> int:
     from .calibration import regime_lines, regime_summary, regime_table
-    from .config import family_task_policy
+    from .config import family_entry, family_task_policy
 
     cfg = load_config(args.config)
     setup_logging(args.log)
-    fams = {f["name"]: f for f in cfg["online"]["families"]}
-    if args.family not in fams:
-        raise ConfigError(f"no online family {args.family!r}; configured: {', '.join(fams)}")
-    fam = fams[args.family]
+    fam = family_entry(cfg, args.family)
     tasks = args.task or fam["tasks"]
     outside = [t for t in tasks if t not in fam["tasks"]]
     if outside:

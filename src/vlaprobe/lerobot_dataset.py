@@ -147,8 +147,7 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
     t0 = time.perf_counter()
     keys: dict[tuple[str, str, int], str] = {}
     for path in shards:  # the contract and the keys first, from the label columns: nothing is written yet
-        labels = check_rollout_table(path, columns=LABEL_COLUMNS + SHARD_KEY)
-        key = _shard_key(path, labels)
+        key = _shard_key(path, check_rollout_table(path, columns=LABEL_COLUMNS + SHARD_KEY))
         if key in keys:
             raise LeRobotFormatError(f"{path} and {keys[key]} are both {'/'.join(map(str, key))}: one dataset holds "
                                      "each (suite, task, block) once")
@@ -159,8 +158,8 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
     episodes = frames = 0
     ds = feats = None
     try:
-        for path in shards:  # one shard in memory at a time
-            table = check_rollout_table(path)
+        for (suite, task, block), path in zip(keys, shards):  # one shard in memory at a time (checked above)
+            table = parquet.read_table(path)
             cams = _image_columns(table)
             if feats is None:
                 feats = _features(table, cams)
@@ -189,7 +188,6 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
                 ds.save_episode()
                 frames += len(rows)
             episodes += len(eps)
-            suite, task, block = _shard_key(path, table)
             meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
             sidecar["shards"].append({"source": str(path), "suite": suite, "task": task, "block": block,
                                       "episodes": len(eps), "metadata": meta})
@@ -264,6 +262,7 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
     if ours and (gamma is not None or policy is not None):
         raise LeRobotFormatError(f"{root} was exported by vlaprobe: its gamma and policy are its shards' own "
                                  "(give neither)")
+    gamma = 0.99 if gamma is None else float(gamma)  # a foreign dataset's; an exported one keeps its shards'
     if not ours and suite is None:
         raise LeRobotFormatError(f"{root} was not exported by vlaprobe: name its LIBERO suite (suite=..., --suite)")
     if not ours and ds.fps != FPS:
@@ -310,7 +309,7 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
     for ep, rec, instruction, key in plan:
         T = len(rec["frame_index"])
         success = bool(any(_scalar(v) for v in rec[success_key]))
-        g = float(shard_meta.get(key, {}).get("vlaprobe.gamma", 0.99) if ours else 0.99 if gamma is None else gamma)
+        g = float(shard_meta.get(key, {}).get("vlaprobe.gamma", 0.99)) if ours else gamma
         cols: dict[str, list] = {k: v.tolist() for k, v in targets.episode_labels(T, success, g).items()}
         cols["instruction"] = [instruction] * T
         if ours:
@@ -342,7 +341,7 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
     tables = {}
     for key, parts in groups.items():
         meta = shard_meta.get(key) or {
-            "vlaprobe.gamma": repr(float(0.99 if gamma is None else gamma)), "vlaprobe.cameras": json.dumps(cams),
+            "vlaprobe.gamma": repr(gamma), "vlaprobe.cameras": json.dumps(cams),
             "vlaprobe.image_convention": f"as stored in {root} (assumed: {IMAGE_CONVENTION})",
         }
         schema = rollout_schema(tuple(cams[1:])).with_metadata(meta | {"vlaprobe.imported_from": str(root)})

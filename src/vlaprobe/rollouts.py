@@ -80,7 +80,7 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, base_seed: int, e
     ``replan_every`` actions of each chunk."""
     obs, ep_seed, init_index = start_episode(env, policy, suite, task, base_seed, episode_index)
     cams = env.cameras
-    frames: dict[str, list] = {k: [] for k in ("t", "action", "reward", "proprio", "object_state", "sim_state",
+    frames: dict[str, list] = {k: [] for k in ("action", "reward", "proprio", "object_state", "sim_state",
                                                 "step_s", "render_s", *(f"img:{c}" for c in cams))}
     queue: list[np.ndarray] = []
     chunk_index = 0
@@ -96,7 +96,6 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, base_seed: int, e
             chunk_index += 1
         action = queue.pop(0)
         if record:
-            frames["t"].append(env.t)
             frames["proprio"].append(obs["proprio"])
             frames["object_state"].append(obs["object_state"])
             frames["sim_state"].append(env.sim_state())

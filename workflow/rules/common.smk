@@ -11,6 +11,8 @@ from vlaprobe.config import (
     conda_env,
     demo_params,
     diagnostic_params,
+    family_entry,
+    first_server,
     goal_swap_backbones,
     learned_checkpoint,
     learned_model_params,
@@ -206,11 +208,10 @@ def online_probe_input(wildcards):
 
 def diagnostic_units():
     """[family, task] of every scorer-diagnostic job (online.diagnostic.families)."""
-    fams = {f["name"]: f for f in config["online"]["families"]}
     return [
         [f, t]
         for f in config["online"]["diagnostic"]["families"]
-        for t in fams[f]["tasks"]
+        for t in family_entry(config, f)["tasks"]
     ]
 
 
@@ -275,16 +276,6 @@ def filmstrip_units():
 
 def filmstrip_outputs():
     return [result("filmstrip", family=f, task=t) for f, t in filmstrip_units()]
-
-
-def first_server(family):
-    return next(
-        iter(
-            next(f for f in config["online"]["families"] if f["name"] == family)[
-                "servers"
-            ]
-        )
-    )
 
 
 def report_outputs():

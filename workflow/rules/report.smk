@@ -63,7 +63,7 @@ rule online_filmstrip:
         replans=lambda w: result(
             "online_replans",
             family=w.family,
-            server=first_server(w.family),
+            server=first_server(config, w.family),
             task=w.task,
             strategy="value",
         ),
@@ -88,7 +88,7 @@ rule online_filmstrip:
         gpu=online_gpus(config),
     params:
         job=lambda w: online_params(
-            config, w.family, first_server(w.family), w.task, "value"
+            config, w.family, first_server(config, w.family), w.task, "value"
         ),
     script:
         "../scripts/online_filmstrip.py"

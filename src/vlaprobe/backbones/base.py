@@ -38,6 +38,13 @@ def check_options(spec: BackboneSpec, allowed: tuple[str, ...] | set[str]) -> No
                          f"allowed: {sorted(known)}")
 
 
+def required_option(spec: BackboneSpec, key: str, what: str) -> str:
+    """The value of option ``key``, which the backbone kind cannot do without (``what``: what it names)."""
+    if not spec.options.get(key):
+        raise ValueError(f"backbone {spec.name!r} ({spec.kind}): option `{key}` ({what}) is required")
+    return str(spec.options[key])
+
+
 @dataclass(frozen=True)
 class LayerNames:
     """The layer names a backbone kind accepts: fixed names and ``<prefix>.N``. Names are checked from the

@@ -18,7 +18,7 @@ import numpy as np
 import pyarrow as pa
 
 from ..hub import load_pretrained
-from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options, required_option
 
 _LAYERS = LayerNames(("last", "pooled"), "hidden")
 
@@ -39,12 +39,9 @@ class HFVisionEncoder(TorchEncoder):
         check_options(spec, ("model", "layers", "pooling", "image_size", "revision"))
         if spec.kind not in FAMILIES:
             raise ValueError(f"backbone {spec.name!r}: no HF vision family {spec.kind!r}; known: {sorted(FAMILIES)}")
-        if not spec.options.get("model"):
-            raise ValueError(f"backbone {spec.name!r} ({spec.kind}): option `model` (a model id or a local "
-                             f"directory) is required")
+        self.model_ref = required_option(spec, "model", "a model id or a local directory")
         self.spec = spec
         self.cls_name, mean, std, self.has_cls = FAMILIES[spec.kind]
-        self.model_ref = str(spec.options["model"])
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("last",)))
         self.pooling = spec.options.get("pooling", "cls" if self.has_cls else "mean")
         if self.pooling not in ("cls", "mean"):

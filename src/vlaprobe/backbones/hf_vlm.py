@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options, required_option
 from ..hub import ModelNotFoundError, load_pretrained, local_checkpoint
 
 _LAYERS = LayerNames(("vision", "llm_final"), "llm")
@@ -40,10 +40,7 @@ class HFVLMFeatures(TorchEncoder):
     def __init__(self, spec: BackboneSpec):
         check_options(spec, ("model", "layers", "pooling", "prompt", "dtype", "revision", "trust_remote_code"))
         self.spec = spec
-        if not spec.options.get("model"):
-            raise ValueError(f"backbone {spec.name!r} ({spec.kind}): option `model` (a local checkpoint directory) "
-                             f"is required")
-        self.model_ref = str(spec.options["model"])
+        self.model_ref = required_option(spec, "model", "a local checkpoint directory")
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("llm_final",)))
         self.pooling = spec.options.get("pooling", "mean")
         if self.pooling not in ("mean", "last"):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
-from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options, required_option
 
 _LAYERS = LayerNames(("input", "final"), "trunk")
 
@@ -24,10 +24,8 @@ class LearnedPolicyFeatures(TorchEncoder):
     def __init__(self, spec: BackboneSpec):
         check_options(spec, ("checkpoint", "layers"))
         self.spec = spec
-        if not spec.options.get("checkpoint"):
-            raise ValueError(f"backbone {spec.name!r} (learned_policy): option `checkpoint` (the trained policy "
-                             f"file, e.g. the DAG's results/policies/learned/policy.pt) is required")
-        self.checkpoint = str(spec.options["checkpoint"])
+        self.checkpoint = required_option(
+            spec, "checkpoint", "the trained policy file, e.g. the DAG's results/policies/learned/policy.pt")
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("final",)))
         self._model = self._encoder = None
 

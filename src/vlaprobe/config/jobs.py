@@ -6,7 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from .schema import ConfigError
-from .selection import backbone_entry, canonical, family_task_policy, online_probe, rollout_policy_options
+from .selection import (backbone_entry, canonical, family_entry, family_task_policy, first_server, online_probe,
+                        rollout_policy_options)
 
 
 def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
@@ -63,10 +64,7 @@ def preflight_params(cfg: dict) -> dict[str, Any]:
 def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
     """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
     probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""
-    fams = {f["name"]: f for f in cfg["online"]["families"]}
-    if family not in fams:
-        raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
-    job = online_params(cfg, family, next(iter(fams[family]["servers"])), task, "value")  # any server: same settings
+    job = online_params(cfg, family, first_server(cfg, family), task, "value")  # any server: same settings
     d = cfg["online"]["diagnostic"]
     return canonical({
         "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
@@ -80,10 +78,7 @@ def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
 def online_params(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:
     """Plain-dict settings of one online job (Snakemake params and ``OnlineJob`` kwargs, minus the probe
     file, which is the rule's input)."""
-    fams = {f["name"]: f for f in cfg["online"]["families"]}
-    if family not in fams:
-        raise ConfigError(f"no online family {family!r}; configured: {', '.join(fams)}")
-    f, s = fams[family], cfg["sim"]
+    f, s = family_entry(cfg, family), cfg["sim"]
     opts = family_task_policy(cfg, f, task)
     probe = None
     from ..online.strategies import needs_probe

@@ -87,6 +87,20 @@ def backbone_entry(cfg: dict, name: str) -> dict[str, Any]:
     raise ConfigError(f"no backbone named {name!r}; configured: {', '.join(b['name'] for b in cfg['backbones'])}")
 
 
+def family_entry(cfg: dict, name: str) -> dict[str, Any]:
+    """The online family named ``name``."""
+    fams = {f["name"]: f for f in cfg["online"]["families"]}
+    if name not in fams:
+        raise ConfigError(f"no online family {name!r}; configured: {', '.join(fams)}")
+    return fams[name]
+
+
+def first_server(cfg: dict, family: str) -> str:
+    """The first server of an online family: the one whose episodes a single-episode job re-runs (filmstrips)
+    or whose settings stand for all (they differ only in the seed)."""
+    return next(iter(family_entry(cfg, family)["servers"]))
+
+
 def backbone_batch_size(cfg: dict, name: str) -> int:
     """Frames per call of a backbone: its own ``batch_size``, else ``features.batch_size``."""
     return int(backbone_entry(cfg, name).get("batch_size", cfg["features"]["batch_size"]))
