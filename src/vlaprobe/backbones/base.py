@@ -103,7 +103,9 @@ class TorchEncoder:
 
     columns: tuple[str, ...] = ("image",)
     oracle = False
-    default_threads = 2
+    # One thread per job: on a 2-core machine two one-thread feature jobs side by side finish two shards in the
+    # time one two-thread job takes for 1.5 (8.6 s vs 6.5 s a shard, EfficientNet-Lite0, 499 frames).
+    default_threads = 1
 
     def set_threads(self, n: int) -> None:
         """Bound torch's intra-op threads to the job's share of the machine (the rule's ``threads``)."""

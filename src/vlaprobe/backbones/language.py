@@ -24,7 +24,6 @@ class InstructionEmbedding(TorchEncoder):
     """The instruction's sentence embedding alone: what language says about the frame, nothing seen."""
 
     columns = ("instruction",)
-    default_threads = 1
     layers = ("embedding",)
 
     def __init__(self, spec: BackboneSpec):
@@ -83,12 +82,14 @@ class GoalConditioned(TorchEncoder):
             self._proj[key] = rng.standard_normal(key, dtype=np.float32)
         return self._proj[key]
 
+    def fuse(self, img: np.ndarray, txt: np.ndarray) -> np.ndarray:
+        """One layer's fused features from its image features and the instruction embeddings, row for row
+        (what ``extract`` computes; a feature job given its parts' stored shards calls it directly)."""
+        parts = [img, txt]
+        if self.fusion == "bilinear":
+            parts.append(img * (txt @ self.projection(txt.shape[1], img.shape[1])))
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
         txt = self.text.encode(frames.column("instruction").to_pylist())
-        out = {}
-        for layer, img in self.image.extract(frames).items():
-            parts = [img, txt]
-            if self.fusion == "bilinear":
-                parts.append(img * (txt @ self.projection(txt.shape[1], img.shape[1])))
-            out[layer] = np.concatenate(parts, axis=1).astype(np.float32)
-        return out
+        return {layer: self.fuse(img, txt) for layer, img in self.image.extract(frames).items()}
