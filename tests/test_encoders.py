@@ -185,3 +185,52 @@ def test_goal_swap_config_names_configured_backbones(tiny_config):
     cfg["goal_swap"] = {"backbones": ["nope"]}
     with pytest.raises(ConfigError, match="goal_swap.backbones"):
         validate_config(cfg)
+
+
+def test_goal_conditioned_fuses_its_parts_shards_bit_identically(rollout, tmp_path, tiny_config):
+    """A fused job given its parts' stored shards writes what running both encoders itself writes, float for
+    float, for the feature and the goal-swap stage; misaligned parts are refused."""
+    from vlaprobe.config import composite_parts
+
+    instructions = suite_instructions(load_config(tiny_config))
+    layers = ["blocks.10", "head"]
+    image = {"name": "eff", "kind": "efficientnet_lite0", "layers": layers}
+    text = {"name": "lm", "kind": "minilm"}
+    fused = {"name": "gc", "kind": "goal_conditioned", "image": {"kind": "efficientnet_lite0", "layers": layers}}
+
+    def run(stage, entry, names, parts=None):
+        outs = {la: str(tmp_path / f"{stage}_{entry['name']}_{la}_{bool(parts)}.parquet") for la in names}
+        if stage == "features":
+            run_feature_shard(entry, str(rollout), outs, batch_size=5, parts=parts)
+        else:
+            run_goal_swap_shard(entry, str(rollout), outs, instructions, frames=5, seed=0, batch_size=4, parts=parts)
+        return outs
+
+    for stage in ("features", "goal_swap"):
+        direct = run(stage, fused, layers)
+        img, txt = run(stage, image, layers), run(stage, text, ["embedding"])
+        reused = run(stage, fused, layers, {"image": img, "text": txt["embedding"]})
+        for la in layers:
+            a, b = pq.read_table(direct[la]), pq.read_table(reused[la])
+            assert a.equals(b) and a.schema.metadata == b.schema.metadata, (stage, la)
+            if stage == "features":
+                check_feature_shard(reused[la], rollout)
+    short = tmp_path / "short.parquet"
+    pq.write_table(pq.read_table(img["head"]).slice(1), short)
+    with pytest.raises(Exception, match="not those of the shard"):
+        run("features", fused, layers, {"image": {**img, "head": str(short)}, "text": txt["embedding"]})
+    # the config names the parts only where they compute the same floats
+    def config(*backbones, swaps=("gc",)):
+        cfg = yaml.safe_load(tiny_config.read_text())
+        cfg.update(backbones=list(backbones), goal_swap={"frames": 3, "backbones": list(swaps)})
+        cfg["probes"].update(backbones=["gc"], primary={"backbone": "gc", "layer": "head"})
+        return validate_config(cfg)
+
+    assert composite_parts(config(image, text, fused), "gc") == {"image": "eff", "text": "lm"}
+    assert composite_parts(config(image, text, fused), "gc", "goal_swap") is None  # no goal-swap shards of parts
+    assert composite_parts(config(image, text, fused, swaps=("gc", "eff", "lm")), "gc", "goal_swap") == \
+        {"image": "eff", "text": "lm"}
+    for other in ({**image, "batch_size": 3}, {**image, "layers": ["head"]}, {**image, "threads": 2},
+                  {"name": "eff", "kind": "random_projection"}):
+        assert composite_parts(config(other, text, fused), "gc") is None, other
+    assert composite_parts(config(image, {**text, "device": "cuda"}, fused), "gc") is None

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import pyarrow as pa
@@ -84,13 +84,75 @@ def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
         raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
 
 
+def _part_table(path: str, keys: pa.Table, columns: list[str], what: str) -> pa.Table:
+    """A part backbone's stored shard (``columns``), refused unless its rows are ``keys``' rows in order."""
+    table = parquet.read_table(path, columns=[*keys.column_names, *columns])
+    if not table.select(keys.column_names).equals(keys):
+        raise ContractError(f"{path}: the rows of this {what} shard are not those of the shard it is fused "
+                            f"with; rebuild it")
+    return table
+
+
+def _matrix(table: pa.Table, column: str) -> np.ndarray:
+    col = table.column(column).combine_chunks()
+    return col.values.to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
+
+
+def _fuses(bb) -> None:
+    if not hasattr(bb, "fuse"):
+        raise ValueError(f"backbone {bb.spec.name!r} ({bb.spec.kind}) is not built from parts; it takes no parts")
+
+
+def _fuse_feature_shard(bb, src: pq.ParquetFile, rollout: str, n_rows: int, outputs: dict[str, str],
+                        parts: dict[str, Any], batch_size: int) -> dict[str, Any]:
+    """``run_feature_shard`` from the parts' stored shards: the same batches as extraction, each fused."""
+    _fuses(bb)
+    t0 = time.perf_counter()
+    keys = parquet.read_table(rollout, columns=["episode_id", "t"])
+    text = _matrix(_part_table(parts["text"], keys, ["feature"], "text part"), "feature")
+    bounds, lo = [], 0
+    for batch in parquet.iter_batches(src, rollout, batch_size=batch_size, columns=["t"]):
+        bounds.append((lo, batch.num_rows))  # extraction's own batches: the matmuls see the same shapes
+        lo += batch.num_rows
+    with atomic_outputs(outputs) as tmps:
+        for layer in bb.layers:
+            img = _matrix(_part_table(parts["image"][layer], keys, ["feature"], f"image part {layer}"), "feature")
+            writer = None
+            for lo, n in bounds:
+                x = bb.fuse(img[lo:lo + n], text[lo:lo + n])
+                _check_finite(bb, layer, x, n)
+                table = feature_table(keys.column("episode_id").slice(lo, n).combine_chunks(),
+                                      keys.column("t").slice(lo, n).combine_chunks(), x)
+                if writer is None:
+                    meta = _metadata(bb, layer, x.shape[1], n_rows, **_layout(bb, layer, src))
+                    writer = parquet.writer(tmps[layer], table.schema.with_metadata(meta))
+                writer.write_table(table)
+            writer.close()
+    wall = time.perf_counter() - t0
+    log.info("%s: fused %d layer shard(s) of %d frames from its parts' shards in %.1f s", bb.spec.name,
+             len(outputs), n_rows, wall)
+    return {"frames": n_rows, "wall_s": wall, "model_s": 0.0}
+
+
+def named_parts(inputs: Mapping[str, str], layers: list[str]) -> dict[str, Any] | None:
+    """``parts`` from a rule's named inputs (``part_image_<i>`` per layer in order, ``part_text``), if any."""
+    if "part_text" not in inputs:
+        return None
+    return {"image": {la: inputs[f"part_image_{i}"] for i, la in enumerate(layers)}, "text": inputs["part_text"]}
+
+
 def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
-                      batch_size: int = 64, threads: int = 1) -> dict[str, Any]:
+                      batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None) -> dict[str, Any]:
     """Extract ``backbone`` features of every frame of ``rollout`` into ``outputs`` (layer -> path).
 
     ``threads`` (the rule's ``threads``) bounds the intra-op threads of backbones that run a model.
+    ``parts`` (a backbone built from others, e.g. ``goal_conditioned``): the shards of this rollout that its
+    parts' own backbones wrote, ``{"image": {layer: path}, "text": path}``, which it fuses instead of running
+    both encoders again (bit-identical where the parts' settings equal its own: ``config.composite_parts``).
     """
     bb, src, n_rows = _open(backbone, rollout, outputs, threads)
+    if parts:
+        return _fuse_feature_shard(bb, src, rollout, n_rows, outputs, parts, batch_size)
     writers: dict[str, pq.ParquetWriter] = {}
     done, t_model, t0 = 0, 0.0, time.perf_counter()
     with atomic_outputs(outputs) as tmps:
@@ -125,14 +187,59 @@ def goal_swap_rows(n_rows: int, frames: int, seed: int, task: str, block: int) -
     return np.sort(rng.choice(n_rows, size=min(frames, n_rows), replace=False))
 
 
+GOAL_SWAP_KEYS = ["episode_id", "t", "task", "swap_task", "swap_instruction"]
+
+
+def _goal_swap_metadata(bb, layer: str, table: pa.Table, n_rows: int, frames: int, seed: int) -> dict[str, str]:
+    return _metadata(bb, layer, table.schema.field("feature").type.list_size, n_rows, **{
+        "vlaprobe.goal_swap.frames": str(frames), "vlaprobe.goal_swap.seed": str(seed),
+        "vlaprobe.goal_swap.takes_instruction": json.dumps(takes_instruction(bb))})
+
+
+def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[str, Any], frames: set,
+                          seed: int, batch_size: int) -> dict[str, Any]:
+    """``run_goal_swap_shard`` from the parts' goal-swap shards: the image part's features of each frame (its
+    own instruction's, which a vision-only part keeps under every swap) fused with the text part's swapped
+    and own instruction embeddings, in the blocks extraction uses (one swap of one batch of frames)."""
+    _fuses(bb)
+    t0 = time.perf_counter()
+    text = parquet.read_table(parts["text"], columns=[*GOAL_SWAP_KEYS, "feature", "feature_orig"])
+    keys = text.select(GOAL_SWAP_KEYS)
+    if set(zip(keys.column("episode_id").to_pylist(), keys.column("t").to_pylist())) != frames:
+        raise ContractError(f"{parts['text']}: not the goal-swap frames of these settings; rebuild it")
+    swapped, own = _matrix(text, "feature"), _matrix(text, "feature_orig")
+    swap = keys.column("swap_task").to_pylist()
+    blocks, lo = [], 0
+    for i in range(1, len(swap) + 1):  # runs of one swap task, at most one extraction batch each
+        if i == len(swap) or swap[i] != swap[lo] or i - lo == batch_size:
+            blocks.append((lo, i - lo))
+            lo = i
+    with atomic_outputs(outputs) as tmps:
+        for layer in bb.layers:
+            img = _matrix(_part_table(parts["image"][layer], keys, ["feature_orig"], f"image part {layer}"),
+                          "feature_orig")
+            fused = [(bb.fuse(img[lo:lo + n], swapped[lo:lo + n]), bb.fuse(img[lo:lo + n], own[lo:lo + n]))
+                     for lo, n in blocks]
+            for (lo, n), (x, x0) in zip(blocks, fused, strict=True):
+                _check_finite(bb, layer, x, n)
+            table = keys.append_column("feature", feature_column(np.concatenate([x for x, _ in fused]))) \
+                .append_column("feature_orig", feature_column(np.concatenate([x0 for _, x0 in fused])))
+            meta = _goal_swap_metadata(bb, layer, table, n_rows, len(frames), seed)
+            parquet.write_table(table.replace_schema_metadata(meta), tmps[layer])
+    wall = time.perf_counter() - t0
+    log.info("%s goal swap: fused %d rows from its parts' shards in %.1f s", bb.spec.name, keys.num_rows, wall)
+    return {"frames": len(frames), "swaps": len(set(swap)), "wall_s": wall}
+
+
 def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
                         instructions: dict[str, str], frames: int = 8, seed: int = 0,
-                        batch_size: int = 64, threads: int = 1) -> dict[str, Any]:
+                        batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None) -> dict[str, Any]:
     """Features of a seeded subset of ``rollout``'s frames under every other task's instruction.
 
     ``instructions`` maps each task of the suite to its instruction. Each output row is one (frame,
     swap task): ``episode_id``, ``t``, ``task``, ``swap_task``, ``swap_instruction``, ``feature`` (under
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
+    ``parts``: as for ``run_feature_shard``, the parts' goal-swap shards of this rollout.
     """
     bb, src, n_rows = _open(backbone, rollout, outputs, threads)
     head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()  # _open refused 0 rows
@@ -140,6 +247,10 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     if task not in instructions:
         raise ValueError(f"{rollout}: task {task!r} not among the suite's instructions {sorted(instructions)}")
     rows = goal_swap_rows(n_rows, frames, seed, task, block)
+    if parts:
+        picked = parquet.read_table(rollout, columns=["episode_id", "t"]).take(pa.array(rows))
+        return _fuse_goal_swap_shard(bb, n_rows, outputs, parts, set(zip(*picked.to_pydict().values())), seed,
+                                     batch_size)
     cols = list(dict.fromkeys(["episode_id", "t", "task", "instruction", *bb.columns]))
     picked, start = [], 0
     for batch in parquet.iter_batches(src, rollout, batch_size=256, columns=cols):
@@ -171,10 +282,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     with atomic_outputs(outputs) as tmps:
         for layer in outputs:
             table = pa.concat_tables(per_layer[layer])
-            dim = table.schema.field("feature").type.list_size
-            meta = _metadata(bb, layer, dim, n_rows, **{
-                "vlaprobe.goal_swap.frames": str(len(rows)), "vlaprobe.goal_swap.seed": str(seed),
-                "vlaprobe.goal_swap.takes_instruction": json.dumps(takes_instruction(bb))})
+            meta = _goal_swap_metadata(bb, layer, table, n_rows, len(rows), seed)
             parquet.write_table(table.replace_schema_metadata(meta), tmps[layer])
     wall = time.perf_counter() - t0
     log.info("%s goal swap: %d frames x %d swaps in %.1f s", bb.spec.name, len(rows), len(swaps), wall)

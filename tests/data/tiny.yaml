@@ -15,12 +15,14 @@ backbones:
   - {name: efficientnet_lite0, kind: efficientnet_lite0, layers: [blocks.10, head]}
   - {name: proprio, kind: proprio}
   - {name: random_projection, kind: random_projection, dim: 32, seed: 0}
-  - {name: goal_rp, kind: goal_conditioned, image: {kind: random_projection, dim: 16}}
+  - {name: minilm, kind: minilm}
+  # its parts are the two backbones above: its jobs fuse their shards (config.composite_parts)
+  - {name: goal_rp, kind: goal_conditioned, image: {kind: random_projection, dim: 32, seed: 0}}
 features:
   batch_size: 8
 goal_swap:
   frames: 3
-  backbones: [random_projection, goal_rp]
+  backbones: [random_projection, goal_rp, minilm]
 probes:
   backbones: [proprio, random_projection, goal_rp, efficientnet_lite0]
   seeds: [0, 1]

@@ -8,6 +8,7 @@ from vlaprobe.config import (
     backbone_layers,
     backbone_resources,
     backbone_thread_counts,
+    composite_parts,
     conda_env,
     demo_params,
     diagnostic_params,
@@ -95,6 +96,26 @@ def backbone_checkpoint_input(name):
     """The DAG's learned-policy checkpoint where backbone ``name`` reads it."""
     entry = backbone_entry(config, name)
     return [learned_checkpoint()] if reads_dag_checkpoint(entry) else []
+
+
+def part_inputs(name, stage):
+    """Named inputs of a composite backbone's job: its parts' shards of the same rollout shard
+    (``composite_parts``: one per fused layer, then the text), none where the config lacks them.
+    """
+    parts = composite_parts(config, name, stage)
+    if not parts:
+        return {}
+    inputs = {
+        f"part_image_{i}": result(
+            "feature_shard", stage=stage, backbone=parts["image"], layer=la
+        )
+        for i, la in enumerate(LAYERS[name])
+    }
+    text = parts["text"]
+    inputs["part_text"] = result(
+        "feature_shard", stage=stage, backbone=text, layer=LAYERS[text][0]
+    )
+    return inputs
 
 
 def demo_shards():
@@ -204,6 +225,34 @@ def online_probe_input(wildcards):
     if not needs_probe(wildcards.strategy):
         return []
     return [probe_path(online_probe(config), "probe")]
+
+
+# Scheduling: the chain to the online probe first (rollouts, that probe's backbone and its parts, its fit),
+# then the long jobs that wait for it (value episodes, the scorer diagnostic), so that none is left for last.
+FIRST, EARLY = 20, 10
+
+
+def probe_chain_backbones():
+    """The online probe's backbone and the backbones whose shards it fuses."""
+    if not probe_backbones(config):
+        return set()
+    name = online_probe(config)["backbone"]
+    return {name, *(composite_parts(config, name) or {}).values()}
+
+
+def backbone_priority(name):
+    return EARLY if name in probe_chain_backbones() else 0
+
+
+def probe_priority(wildcards):
+    """EARLY for the fit of the probe the online jobs score with, 0 for the rest."""
+    run = online_probe(config) if probe_backbones(config) else {}
+    keys = ("backbone", "layer", "target", "split", "seed")
+    return EARLY if all(str(run.get(k)) == str(wildcards[k]) for k in keys) else 0
+
+
+def online_priority(wildcards):
+    return EARLY if needs_probe(wildcards.strategy) else 0
 
 
 def diagnostic_units():

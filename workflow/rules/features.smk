@@ -1,5 +1,6 @@
 # Stage 2: per-backbone feature shards of every rollout shard, one file per layer (rows 1:1 with frames).
-# One rule per configured backbone, so that one job writes all layers of its backbone.
+# One rule per configured backbone, so that one job writes all layers of its backbone. A composite backbone
+# whose parts are configured backbones too fuses their shards (part_inputs) instead of rerunning them.
 
 for _name, _layers in LAYERS.items():
 
@@ -9,6 +10,7 @@ for _name, _layers in LAYERS.items():
         input:
             result("rollout_shard"),
             backbone_checkpoint_input(_name),
+            **part_inputs(_name, "features"),
         output:
             [
                 result("feature_shard", stage="features", backbone=_name, layer=la)
@@ -18,6 +20,7 @@ for _name, _layers in LAYERS.items():
             f"results/logs/features/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:
             f"results/benchmarks/features/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
+        priority: backbone_priority(_name)
         # Every backbone's shards of one rollout shard: one cluster submission.
         group:
             "features_{suite}_{task}_{block}"
@@ -45,6 +48,7 @@ for _name in goal_swap_backbones(config):
         input:
             result("rollout_shard"),
             backbone_checkpoint_input(_name),
+            **part_inputs(_name, "goal_swap"),
         output:
             [
                 result("feature_shard", stage="goal_swap", backbone=_name, layer=la)
@@ -54,6 +58,7 @@ for _name in goal_swap_backbones(config):
             f"results/logs/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:
             f"results/benchmarks/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
+        priority: backbone_priority(_name)
         # Every backbone's shards of one rollout shard: one cluster submission.
         group:
             "features_{suite}_{task}_{block}"

@@ -1,6 +1,6 @@
 """Snakemake glue: one backbone over one rollout shard, one output per layer (logic: vlaprobe.features)."""
 
-from vlaprobe.features import run_feature_shard
+from vlaprobe.features import named_parts, run_feature_shard
 from vlaprobe.logs import setup_logging
 
 setup_logging(snakemake.log[0])
@@ -10,4 +10,5 @@ run_feature_shard(
     dict(zip(snakemake.params.layers, snakemake.output)),
     batch_size=snakemake.params.batch_size,
     threads=snakemake.threads,
+    parts=named_parts(dict(snakemake.input.items()), snakemake.params.layers),
 )

@@ -1,6 +1,6 @@
 """Snakemake glue: goal-swap features of one rollout shard, one output per layer (logic: vlaprobe.features)."""
 
-from vlaprobe.features import run_goal_swap_shard
+from vlaprobe.features import named_parts, run_goal_swap_shard
 from vlaprobe.logs import setup_logging
 
 setup_logging(snakemake.log[0])
@@ -13,4 +13,5 @@ run_goal_swap_shard(
     seed=snakemake.params.seed,
     batch_size=snakemake.params.batch_size,
     threads=snakemake.threads,
+    parts=named_parts(dict(snakemake.input.items()), snakemake.params.layers),
 )

@@ -106,6 +106,46 @@ def backbone_batch_size(cfg: dict, name: str) -> int:
     return int(backbone_entry(cfg, name).get("batch_size", cfg["features"]["batch_size"]))
 
 
+# Entry keys that say where and how big a backbone's jobs are, not what it computes (threads and batch size
+# do change the floats, so a part must match them too: ``composite_parts`` compares them separately).
+_JOB_KEYS = ("name", "layers", "threads", "batch_size", "mem_mb", "runtime")
+
+
+def composite_parts(cfg: dict, name: str, stage: str = "features") -> dict[str, str] | None:
+    """For a ``goal_conditioned`` backbone, the configured backbones that compute its two parts, ``{"image":
+    name, "text": name}``, so that its jobs fuse their shards instead of running both encoders again; None
+    where the config lacks either (its jobs then run them). A part matches where it computes the same floats:
+    the same kind and options (the image part with every fused layer; the text part a ``minilm`` of the same
+    ``text_model``), device, threads and batch size. ``stage="goal_swap"``: both parts get goal-swap shards."""
+    from .resources import backbone_thread_counts
+
+    entry = backbone_entry(cfg, name)
+    if entry["kind"] != "goal_conditioned":
+        return None
+    threads, layers = backbone_thread_counts(cfg), backbone_layers(cfg)
+    image = dict(entry["image"])
+    for key in ("device", "threads"):
+        if key in entry:
+            image.setdefault(key, entry[key])
+    swaps = set(goal_swap_backbones(cfg)) if stage == "goal_swap" else None
+
+    def same_job(b: dict) -> bool:
+        return (b["name"] != name and threads[b["name"]] == threads[name]
+                and backbone_batch_size(cfg, b["name"]) == backbone_batch_size(cfg, name)
+                and str(b.get("device", "cpu")) == str(entry.get("device", "cpu"))
+                and (swaps is None or b["name"] in swaps))
+
+    def computes(b: dict, want: dict) -> bool:
+        return canonical({k: v for k, v in b.items() if k not in _JOB_KEYS + ("device",)}) == \
+            canonical({k: v for k, v in want.items() if k not in _JOB_KEYS + ("device",)})
+
+    img = next((b["name"] for b in cfg["backbones"] if same_job(b) and computes(b, image)
+                and set(layers[name]) <= set(layers[b["name"]])), None)
+    text = next((b["name"] for b in cfg["backbones"] if same_job(b) and b["kind"] == "minilm"
+                 and b.get("text_model") == entry.get("text_model")), None)
+    return {"image": img, "text": text} if img and text else None
+
+
 def goal_swap_backbones(cfg: dict) -> list[str]:
     """Names of the backbones that get goal-swap shards."""
     swap = cfg["goal_swap"]["backbones"]
