@@ -14,6 +14,7 @@ rule online_episodes:
         "results/logs/online/{family}/{server}/{task}/{strategy}.log",
     benchmark:
         "results/benchmarks/online/{family}/{server}/{task}/{strategy}.tsv"
+    priority: online_priority
     # One cluster submission per seed block (with the slurm profile's group-components).
     group:
         "online_{family}_{server}"
@@ -41,6 +42,7 @@ rule scorer_diagnostic:
         "results/logs/online/diagnostic/{family}/{task}.log",
     benchmark:
         "results/benchmarks/online/diagnostic/{family}/{task}.tsv"
+    priority: EARLY
     group:
         "diagnostic_{family}"
     conda:

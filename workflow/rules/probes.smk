@@ -11,6 +11,7 @@ rule probe_fit:
         "results/logs/probes/{backbone}/{layer}/{target}/{split}/seed{seed}.log",
     benchmark:
         "results/benchmarks/probes/{backbone}/{layer}/{target}/{split}/seed{seed}.tsv"
+    priority: probe_priority
     # One cluster submission per probe seed sweep (with the slurm profile's group-components).
     group:
         "probes_{backbone}_{layer}_{target}_{split}"

@@ -11,6 +11,7 @@ rule rollout_shard:
         "results/logs/rollouts/{suite}/{task}/block{block}.log",
     benchmark:
         "results/benchmarks/rollouts/{suite}/{task}/block{block}.tsv"
+    priority: FIRST
     conda:
         POLICY_ENV
     threads: 1
