@@ -212,7 +212,7 @@ def test_learned_config_plans_demos_training_and_the_jobs_that_read_the_checkpoi
     dot = smk(root, tmp_path, "--rulegraph", *cfg).stdout
     names = dict(re.findall(r'(\d+)\[label = "([a-z_0-9]+)"', dot))
     after = {names[b] for a, b in re.findall(r"(\d+) -> (\d+)", dot) if names[a] == "train_policy"}
-    assert {"rollout_shard", "online_episodes", "scorer_diagnostic", "feature_shard_learned",
+    assert {"rollout_shard", "online_episodes", "rescue_branches", "feature_shard_learned",
             "goal_swap_shard_learned"} <= after
     assert "feature_shard_efficientnet_lite0" not in after
 

@@ -81,7 +81,8 @@ def test_profiles_leave_machine_settings_to_the_run(root):
     smk_text = "\n".join(p.read_text() for p in (root / "workflow" / "rules").glob("*.smk"))
     declared = set(re.findall(r'group:\s*\n\s*"([^"]+)"', smk_text))
     assert groups == declared == {"features_{suite}_{task}_{block}", "online_{family}_{server}",
-                                  "probes_{backbone}_{layer}_{target}_{split}", "diagnostic_{family}"}
+                                  "probes_{backbone}_{layer}_{target}_{split}", "diagnostic_{family}",
+                                  "rescue_{family}"}
 
 
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.

@@ -375,6 +375,43 @@ def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
     assert summary["replans_rescuing"] == sum(sum(r["outcomes"]) > 0 for r in rows)
 
 
+def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(tmp_path):
+    """The diagnostic's branch job (no probe) stores every branch's end observation; its scoring job scores
+    them afterwards. The scored table equals ``rescue_table`` with the probe scoring inline, bit for bit (an
+    image probe: the stored PNGs are the frames the inline scorer encodes), and a wrong K is refused."""
+    from vlaprobe import parquet
+    from vlaprobe.calibration import rescue_table, run_rescue_branches, run_scorer_diagnostic, score_rescue_table
+    from vlaprobe.online.scorer import ProbeScorer
+    from vlaprobe.sim import get_task
+
+    rng = np.random.default_rng(1)
+    X = rng.standard_normal((200, 8))
+    path = tmp_path / "probe.npz"
+    np.savez(path, **RidgeProbe(cv=2).fit(X, X[:, 0] - X[:, 3], np.arange(200) % 4).state())
+    backbone = {"name": "rp", "kind": "random_projection", "dim": 8}
+    task = "open_the_middle_drawer_of_the_cabinet"
+    options = {"temperature": 1.0, "perception_temperature": 12.0}  # greedy misses the handle from state 0
+    settings = dict(suite="libero_goal", task=task, n_init=1, K=3, h=5, points=[0.0, 0.5], seed=0, max_steps=40,
+                    policy="scripted_expert", policy_options=options, camera="agentview", height=64, width=64,
+                    render_quality="fast", observation_timing="fresh")
+    scorer = ProbeScorer(backbone, "features", str(path), "libero_goal", task, get_task("libero_goal", task).instruction)
+    s = {k: v for k, v in settings.items() if k not in ("suite", "task", "policy_options")}
+    inline = rescue_table("libero_goal", task, scorer=scorer, **s, **options)
+    branches, ends = tmp_path / "rescue.parquet", tmp_path / "rescue.ends.parquet"
+    run_rescue_branches(settings, str(branches), str(ends))
+    stored = parquet.read_table(ends)
+    assert stored.num_rows == 6 and stored.column("candidate").to_pylist() == [0, 1, 2] * 2
+    assert parquet.read_frame(branches)["scores"].null_count() == 2  # unscored
+    out = tmp_path / "diag.parquet"
+    scoring = {"probe": {"backbone": backbone, "layer": "features"}, "suite": "libero_goal", "task": task,
+               "camera": "agentview"}
+    scored = run_scorer_diagnostic(scoring, str(path), str(branches), str(ends), str(out))
+    assert inline["scores"].list.len().to_list() == [3, 3]
+    assert parquet.read_frame(out).equals(inline) and scored.equals(inline)
+    with pytest.raises(ValueError, match="2 stored branch ends for K = 3"):
+        score_rescue_table(inline, stored.slice(1), scorer)
+
+
 @pytest.mark.workflow
 def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     """`snakemake` killed with SIGKILL mid-job (no cleanup at all), then rerun: the job resumes after its

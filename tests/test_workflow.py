@@ -136,7 +136,7 @@ def test_preflight_gates_the_policy_jobs_and_passes_a_policy_that_succeeds(root,
     dry = smk(root, tmp_path, "-n", "--cores", "1", "--configfile", str(path)).stdout
     assert planned_jobs(dry) == {**plain, "policy_preflight": 1}
     jobs = re.split(r"\n\s*rule ", dry)
-    for rule in ("rollout_shard", "online_episodes", "scorer_diagnostic", "report_summary"):
+    for rule in ("rollout_shard", "online_episodes", "rescue_branches", "report_summary"):
         mine = [j for j in jobs if j.startswith(rule + ":")]
         assert mine and all("results/preflight/policy.json" in j.split("output:")[0] for j in mine), rule
     smk(root, tmp_path, "results/preflight/policy.json", "--cores", "1", "--configfile", str(path))

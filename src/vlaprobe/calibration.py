@@ -79,7 +79,8 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
                  points: str | Iterable[str | float] = ("phases", 0.25, 0.5, 0.75), seed: int = 0,
                  max_steps: int | None = None, policy: str = "scripted_expert", scorer=None,
                  camera: str = "agentview", height: int = 128, width: int = 128, render_quality: str = "libero",
-                 observation_timing: str = "fresh", env=None, **policy_options) -> pl.DataFrame:
+                 observation_timing: str = "fresh", env=None, ends: list | None = None,
+                 **policy_options) -> pl.DataFrame:
     """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
     greedy episode at the online cadence (the first ``h`` actions of each greedy chunk, the policy's own
     sampled decode); where it fails, at the chosen replans each of the K candidate prefixes the online
@@ -89,15 +90,18 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     ``phase`` its greedy prefix runs in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
     recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
     each branch's end observation after its prefix is rendered and scored as the value strategy scores it
-    (``scores``); else physics only, no rendering. ``env``: an env of ``task`` to reuse instead of building
-    one (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
+    (``scores``); else physics only, no rendering. ``ends``: a list that receives every branch's rendered end
+    observation (with ``init_index``, ``replan``, ``candidate``) for scoring later, exactly as a scorer here
+    would see it (``score_rescue_table``). ``env``: an env of ``task`` to reuse instead of building one
+    (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
     from .online.strategies import sample_candidates
     from .sim import get_task, make_env
 
     points = [points] if isinstance(points, str) else list(points)
     get_task(suite, task)  # an unknown name fails here, naming the valid ones
     pol = make_policy(policy, task, **policy_options)
-    sees = scorer is not None or getattr(pol, "reads_images", True)
+    keeps = scorer is not None or ends is not None
+    sees = keeps or getattr(pol, "reads_images", True)
     own = env is None
     if own:
         env = make_env(suite, task, cameras=(camera,) if sees else (), height=height, width=width,
@@ -134,20 +138,22 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
         rescued = []
         for r in sorted(replans):
             snap, state, obs_r = saved[r]
-            outcomes, scores, ends = [], [], []
+            outcomes, scores, end_obs = [], [], []
             pol.load_state(state)
             env.restore(snap, render=False)  # the replan's state (its images, where the policy reads them)
             cands = sample_candidates(pol, _seen(env, pol, obs_r), ep_seed, r, K, h)  # the online selector's K
             planned = pol.save_state()  # with every candidate's plan, as a value replan has it
-            for cand in cands:
+            for k, cand in enumerate(cands):
                 env.restore(snap, render=False)
                 pol.load_state(planned)
                 obs, _, ok, done = env.run_prefix(cand)
-                if scorer is not None:
-                    ends.append({**obs, "images": env.render()})
+                if keeps:
+                    end_obs.append({**obs, "images": env.render()})
+                    if ends is not None:
+                        ends.append({"init_index": init, "replan": r, "candidate": k, **end_obs[-1]})
                 outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
-            if scorer is not None and ends:
-                scores = [float(v) for v in scorer.score(ends)[0]]
+            if scorer is not None and end_obs:
+                scores = [float(v) for v in scorer.score(end_obs)[0]]
             phase = phases[r + 2] if r + 2 < len(phases) else phases[r + 1]  # the phase replan r's prefix runs in
             rows.append(base | {"replan": r, "t": r * h, "phase": phase, "K": K, "rescued": sum(outcomes),
                                 "outcomes": outcomes, "scores": scores or None})
@@ -306,23 +312,78 @@ def regime_lines(summary: pl.DataFrame, baseline: str = "greedy") -> list[str]:
     return lines
 
 
-def run_scorer_diagnostic(settings: dict, probe_path: str, out: str, threads: int = 1) -> pl.DataFrame:
-    """One (family, task) diagnostic job: the scored ``rescue_table`` (``config.diagnostic_params`` settings) as
-    Parquet at ``out``, one row per (state, replan) with each branch's outcome and probe score."""
+def run_rescue_branches(settings: dict, out: str, ends_out: str) -> pl.DataFrame:
+    """One (family, task) branch job of the scorer diagnostic, which needs no probe: the unscored
+    ``rescue_table`` (``config.diagnostic_params`` settings) at ``out`` and every branch's end observation as
+    rollout-style frame rows at ``ends_out`` (``init_index``, ``replan``, ``candidate`` and the columns an
+    online scorer can read), which ``run_scorer_diagnostic`` scores: a new probe reruns the scoring only."""
+    import pyarrow as pa
+
+    from .atomic import atomic_outputs
+    from .online.scorer import ONLINE_COLUMNS, observation_frames
+    from .sim import get_task
+
+    s, kept = dict(settings), []
+    table = rescue_table(s["suite"], s["task"], n_init=s["n_init"], K=s["K"], h=s["h"], points=s["points"],
+                         seed=s["seed"], max_steps=s["max_steps"], policy=s["policy"], ends=kept,
+                         camera=s["camera"], height=s["height"], width=s["width"],
+                         render_quality=s["render_quality"], observation_timing=s["observation_timing"],
+                         **s["policy_options"])
+    log.info("%s", rescue_summary(table))
+    constants = {"instruction": get_task(s["suite"], s["task"]).instruction, "suite": s["suite"], "task": s["task"]}
+    frames = observation_frames(sorted(ONLINE_COLUMNS), kept, s["camera"], constants)
+    keys = {k: pa.array([e[k] for e in kept], pa.int64()) for k in END_KEYS}
+    ends = pa.table({**keys, **{c: frames.column(c) for c in frames.column_names}})
+    with atomic_outputs({"out": out, "ends": ends_out}) as tmp:
+        parquet.write_frame(table, tmp["out"])
+        parquet.write_table(ends, tmp["ends"])
+    return table
+
+
+END_KEYS = ("init_index", "replan", "candidate")  # a stored branch end: its state, replan and candidate
+
+
+def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
+    """``table`` (an unscored ``rescue_table``) with each branched replan's ``scores``: its K stored end
+    observations (``ends``, ``run_rescue_branches``' frame table) scored together, as the value strategy and
+    ``rescue_table``'s own scorer score a replan's candidates, so the scores are theirs bit for bit."""
+    cols = list(scorer.backbone.columns)
+    missing = [c for c in cols if c not in ends.column_names]
+    if missing:
+        raise ValueError(f"the probe's backbone {scorer.backbone.spec.name!r} reads {missing}, which the stored "
+                         f"branch ends do not have")
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, (s, r) in enumerate(zip(ends.column("init_index").to_pylist(), ends.column("replan").to_pylist())):
+        groups.setdefault((s, r), []).append(i)
+    order = ends.column("candidate").to_pylist()
+    scores = []
+    for row in table.iter_rows(named=True):
+        if row["replan"] is None or not row["K"]:
+            scores.append(None)
+            continue
+        rows = sorted(groups.get((row["init_index"], row["replan"]), []), key=order.__getitem__)
+        if len(rows) != row["K"]:
+            raise ValueError(f"state {row['init_index']} replan {row['replan']}: {len(rows)} stored branch ends "
+                             f"for K = {row['K']}")
+        scores.append([float(v) for v in scorer.score_frames(ends.take(rows).select(cols))[0]])
+    return table.with_columns(pl.Series("scores", scores, dtype=pl.List(pl.Float64)))
+
+
+def run_scorer_diagnostic(settings: dict, probe_path: str, branches: str, ends: str, out: str,
+                          threads: int = 1) -> pl.DataFrame:
+    """One (family, task) scoring job: ``run_rescue_branches``' table (``branches``) with every branched
+    replan's candidates scored by the probe (``settings``: the probe's backbone and layer, suite, task and
+    camera) from their stored end observations (``ends``), as Parquet at ``out``: one row per (state,
+    replan) with each branch's outcome and probe score."""
     from .atomic import atomic_outputs
     from .online.scorer import ProbeScorer
     from .sim import get_task
 
     s = dict(settings)
-    probe = s.pop("probe")
+    probe = s["probe"]
     scorer = ProbeScorer(probe["backbone"], probe["layer"], probe_path, s["suite"], s["task"],
                          get_task(s["suite"], s["task"]).instruction, camera=s["camera"], threads=threads)
-    table = rescue_table(s["suite"], s["task"], n_init=s["n_init"], K=s["K"], h=s["h"], points=s["points"],
-                         seed=s["seed"], max_steps=s["max_steps"], policy=s["policy"], scorer=scorer,
-                         camera=s["camera"], height=s["height"], width=s["width"],
-                         render_quality=s["render_quality"], observation_timing=s["observation_timing"],
-                         **s["policy_options"])
-    log.info("%s", rescue_summary(table))
+    table = score_rescue_table(parquet.read_frame(branches), parquet.read_table(ends), scorer)
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_frame(table, tmp["out"])
     return table

@@ -12,6 +12,7 @@ from vlaprobe.config import (
     conda_env,
     demo_params,
     diagnostic_params,
+    diagnostic_scoring_params,
     family_entry,
     first_server,
     goal_swap_backbones,

@@ -1,5 +1,6 @@
-# Stage 6: best-of-K online selection, one job per (family, server, task, strategy), and the rescue-branch
-# scorer diagnostic per (family, task); their tables are built in tables.smk.
+# Stage 6: best-of-K online selection, one job per (family, server, task, strategy), and the scorer
+# diagnostic per (family, task): its rescue branches (no probe needed), then their scoring; the tables are
+# built in tables.smk.
 
 
 rule online_episodes:
@@ -31,18 +32,46 @@ rule online_episodes:
         "../scripts/online_episodes.py"
 
 
+rule rescue_branches:
+    input:
+        preflight=preflight_input,
+        checkpoint=policy_checkpoint_input,
+    output:
+        table=result("rescue_branches"),
+        ends=result("rescue_ends"),
+    log:
+        "results/logs/online/rescue/{family}/{task}.log",
+    benchmark:
+        "results/benchmarks/online/rescue/{family}/{task}.tsv"
+    # the longest jobs of a run: they need no probe, so they start beside the rollouts' tail
+    priority: EARLY
+    # its own submission: a group waits for every member's inputs, and these need no probe
+    group:
+        "rescue_{family}"
+    conda:
+        ONLINE_ENV
+    threads: 1
+    resources:
+        mem_mb=online_mem_mb(config),
+        runtime=240,
+        gpu=policy_gpus(config),
+    params:
+        job=lambda w: diagnostic_params(config, w.family, w.task),
+    script:
+        "../scripts/rescue_branches.py"
+
+
 rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
-        preflight=preflight_input,
-        checkpoint=policy_checkpoint_input,
+        branches=result("rescue_branches"),
+        ends=result("rescue_ends"),
     output:
         result("scorer_diagnostic"),
     log:
         "results/logs/online/diagnostic/{family}/{task}.log",
     benchmark:
         "results/benchmarks/online/diagnostic/{family}/{task}.tsv"
-    priority: EARLY
     group:
         "diagnostic_{family}"
     conda:
@@ -50,9 +79,9 @@ rule scorer_diagnostic:
     threads: config["online"]["threads"]
     resources:
         mem_mb=online_mem_mb(config),
-        runtime=240,
+        runtime=30,
         gpu=online_gpus(config),
     params:
-        job=lambda w: diagnostic_params(config, w.family, w.task),
+        scoring=lambda w: diagnostic_scoring_params(config, w.family, w.task),
     script:
         "../scripts/scorer_diagnostic.py"

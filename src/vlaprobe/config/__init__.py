@@ -12,7 +12,7 @@ from __future__ import annotations
 from .schema import ConfigError, SCHEMA_PATH, apply_schema, load_schema, load_yaml
 from .selection import FAMILY_POLICY_KEYS, backbone_batch_size, backbone_entry, backbone_layers, canonical, composite_parts, family_entry, family_policy, family_task_policy, first_server, goal_swap_backbones, online_probe, policy_options, primary_probe, probe_backbones, probe_data_mismatches, probe_info, probe_settings, rollout_policy_options, suite_instructions, tasks_of
 from .checks import check_config, check_online, check_policy, load_config, validate_config
-from .jobs import demo_params, diagnostic_params, learned_checkpoint, learned_model_params, online_params, preflight_enabled, preflight_params, reads_dag_checkpoint, rollout_params, trains_policy
+from .jobs import demo_params, diagnostic_params, diagnostic_scoring_params, learned_checkpoint, learned_model_params, online_params, preflight_enabled, preflight_params, reads_dag_checkpoint, rollout_params, trains_policy
 from .paths import PROBE_OUTPUTS, RESULTS, result, shard_paths
 from .resources import HEAVY_JOB, LIGHT_JOB, backbone_gpu_counts, backbone_gpus, backbone_resources, backbone_thread_counts, conda_env, is_vla, online_env, online_gpus, online_job_threads, online_mem_mb, online_threads, policy_gpus, policy_mem_mb
 

@@ -62,8 +62,8 @@ def preflight_params(cfg: dict) -> dict[str, Any]:
 
 
 def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
-    """Plain-dict settings of one scorer-diagnostic job (``calibration.run_scorer_diagnostic`` kwargs minus the
-    probe file): the family's K, h and policy for ``task``, the online probe, ``online.diagnostic``'s sizes."""
+    """Plain-dict settings of one rescue-branch job of the scorer diagnostic (``calibration.run_rescue_branches``):
+    the family's K, h and policy for ``task``, ``online.diagnostic``'s sizes; no probe (its scoring job has it)."""
     job = online_params(cfg, family, first_server(cfg, family), task, "value")  # any server: same settings
     d = cfg["online"]["diagnostic"]
     return canonical({
@@ -71,8 +71,15 @@ def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
         "points": list(d["points"]), "seed": d["seed"], "max_steps": job["max_steps"], "policy": job["policy"],
         "policy_options": job["policy_options"], "camera": job["cameras"][0], "height": job["height"],
         "width": job["width"], "render_quality": job["render_quality"],
-        "observation_timing": job["observation_timing"], "probe": job["probe"],
+        "observation_timing": job["observation_timing"],
     })
+
+
+def diagnostic_scoring_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
+    """Plain-dict settings of one scoring job of the scorer diagnostic (``calibration.run_scorer_diagnostic``
+    minus its files): the online probe's backbone and layer, and where the branch ends came from."""
+    job = online_params(cfg, family, first_server(cfg, family), task, "value")
+    return canonical({"probe": job["probe"], "suite": job["suite"], "task": task, "camera": job["cameras"][0]})
 
 
 def online_params(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:

@@ -18,6 +18,8 @@ PATTERNS: dict[str, str] = {
     "goal_swap_scores": "controls/goal_swap/{backbone}/{layer}.parquet",
     "online_episodes": "online/{family}/{server}/{task}/{strategy}.parquet",
     "online_replans": "online/{family}/{server}/{task}/{strategy}.replans.parquet",
+    "rescue_branches": "online/rescue/{family}/{task}.parquet",
+    "rescue_ends": "online/rescue/{family}/{task}.ends.parquet",  # each branch's end observation, for scoring
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
     "rollout_video": "videos/{suite}/{task}.mp4",
     "lerobot_dataset": "lerobot/{suite}",  # a directory: the rollouts as one LeRobot dataset

@@ -63,8 +63,12 @@ class ProbeScorer:
 
     def score(self, observations: list[dict[str, Any]]) -> tuple[np.ndarray, dict[str, float]]:
         """Probe scores of the observations (one batched extraction) and the time spent on each part."""
+        return self.score_frames(self.frames(observations))
+
+    def score_frames(self, frames: pa.Table) -> tuple[np.ndarray, dict[str, float]]:
+        """``score`` of observations already in frame rows (stored branch ends, for one)."""
         t0 = time.perf_counter()
-        feats = self.backbone.extract(self.frames(observations))[self.layer]
+        feats = self.backbone.extract(frames)[self.layer]
         t1 = time.perf_counter()
         scores = self.probe.predict(feats)
         return scores, {"features_s": t1 - t0, "scoring_s": time.perf_counter() - t1}

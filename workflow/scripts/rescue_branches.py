@@ -1,0 +1,7 @@
+"""Snakemake glue: one rescue-branch job of the scorer diagnostic (logic: vlaprobe.calibration.run_rescue_branches)."""
+
+from vlaprobe.calibration import run_rescue_branches
+from vlaprobe.logs import setup_logging
+
+setup_logging(snakemake.log[0])
+run_rescue_branches(dict(snakemake.params.job), snakemake.output.table, snakemake.output.ends)
