@@ -91,16 +91,21 @@ def measure_features_and_probe() -> dict:
 
 
 def run_stages(run: Path) -> dict:
-    """Summed Snakemake benchmark seconds and job counts per stage of a finished run."""
-    sums, counts = defaultdict(float), defaultdict(int)
+    """Summed Snakemake benchmark seconds (wall and CPU) and job counts per stage of a finished run; a job's
+    CPU time below its wall time is time it waited for a core."""
+    sums, cpu, counts = defaultdict(float), defaultdict(float), defaultdict(int)
     for tsv in (run / "results" / "benchmarks").rglob("*.tsv"):
         stage = tsv.relative_to(run / "results" / "benchmarks").parts[0]
-        if stage == "online" and "diagnostic" in tsv.parts:
-            stage = "online diagnostic"
-        rows = tsv.read_text().splitlines()
-        sums[stage] += float(rows[-1].split("\t")[0])
+        for part in ("diagnostic", "rescue"):
+            if stage == "online" and part in tsv.parts:
+                stage = f"online {part}"
+        header, *rows = tsv.read_text().splitlines()
+        row = dict(zip(header.split("\t"), rows[-1].split("\t")))
+        sums[stage] += float(row["s"])
+        cpu[stage] += float(row.get("cpu_time", "nan"))
         counts[stage] += 1
-    return {s: {"jobs": counts[s], "job_min": round(sums[s] / 60, 1)} for s in sorted(sums)}
+    return {s: {"jobs": counts[s], "job_min": round(sums[s] / 60, 1), "cpu_min": round(cpu[s] / 60, 1)}
+            for s in sorted(sums)}
 
 
 def paper_online(cfg: dict, m: dict, gpu_sample_s: float, gpu_features_s: float, steps: float,
@@ -148,8 +153,11 @@ def main() -> None:
     if args.run:
         stages = run_stages(args.run)
         total = sum(s["job_min"] for s in stages.values())
-        out["default_run"] = {"stages": stages, "job_min_total": round(total, 1),
+        cpu = sum(s["cpu_min"] for s in stages.values())
+        out["default_run"] = {"stages": stages, "job_min_total": round(total, 1), "cpu_min_total": round(cpu, 1),
                               "model_wall_min": round(total / args.cores, 1), "measured_wall_min": args.wall_min}
+        if args.wall_min:
+            out["default_run"]["cores_busy"] = round(cpu / (args.wall_min * args.cores), 2)
     paper = paper_online(load_config(args.paper_config), measured, args.gpu_sample_s, args.gpu_features_s,
                          args.steps, args.node_cores - 1)
     paper["assumptions"] = {"gpu_sample_s": args.gpu_sample_s, "gpu_features_s": args.gpu_features_s,
