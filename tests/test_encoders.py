@@ -215,10 +215,15 @@ def test_goal_conditioned_fuses_its_parts_shards_bit_identically(rollout, tmp_pa
             assert a.equals(b) and a.schema.metadata == b.schema.metadata, (stage, la)
             if stage == "features":
                 check_feature_shard(reused[la], rollout)
+        if stage == "features":
+            feature_parts = img, txt
+    img, txt = feature_parts
     short = tmp_path / "short.parquet"
     pq.write_table(pq.read_table(img["head"]).slice(1), short)
     with pytest.raises(Exception, match="not those of the shard"):
         run("features", fused, layers, {"image": {**img, "head": str(short)}, "text": txt["embedding"]})
+    with pytest.raises(Exception, match="a minilm shard, not the efficientnet_lite0 image part"):
+        run("features", fused, layers, {"image": {**img, "head": txt["embedding"]}, "text": txt["embedding"]})
     # the config names the parts only where they compute the same floats
     def config(*backbones, swaps=("gc",)):
         cfg = yaml.safe_load(tiny_config.read_text())
@@ -234,3 +239,6 @@ def test_goal_conditioned_fuses_its_parts_shards_bit_identically(rollout, tmp_pa
                   {"name": "eff", "kind": "random_projection"}):
         assert composite_parts(config(other, text, fused), "gc") is None, other
     assert composite_parts(config(image, {**text, "device": "cuda"}, fused), "gc") is None
+    on_gpu = {**fused, "image": {**fused["image"], "device": "cuda"}}  # its image encoder runs elsewhere
+    assert composite_parts(config(image, text, on_gpu), "gc") is None
+    assert composite_parts(config(image, {**text, "text_model": "elsewhere"}, fused), "gc") is None

@@ -408,7 +408,7 @@ def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(t
     scored = run_scorer_diagnostic(scoring, str(path), str(branches), str(ends), str(out))
     assert inline["scores"].list.len().to_list() == [3, 3]
     assert parquet.read_frame(out).equals(inline) and scored.equals(inline)
-    with pytest.raises(ValueError, match="2 stored branch ends for K = 3"):
+    with pytest.raises(ValueError, match="2 stored branch ends for K = 3"):  # one end of state 0's first replan lost
         score_rescue_table(inline, stored.slice(1), scorer)
 
 

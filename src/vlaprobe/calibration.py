@@ -1,4 +1,5 @@
-"""Regime measurements of a stochastic policy, physics only (no rendering unless a scorer needs it).
+"""Regime measurements of a stochastic policy, physics only (no rendering unless a scorer needs it or the
+branch ends are kept for one).
 
 ``calibrate``: success rate against temperature per task, for both decodes (``greedy``, the policy's
 seeded standard draw, and ``sample``, every chunk from the rollout stream; one distribution, two streams).
@@ -90,8 +91,8 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     ``phase`` its greedy prefix runs in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
     recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
     each branch's end observation after its prefix is rendered and scored as the value strategy scores it
-    (``scores``); else physics only, no rendering. ``ends``: a list that receives every branch's rendered end
-    observation (with ``init_index``, ``replan``, ``candidate``) for scoring later, exactly as a scorer here
+    (``scores``); else physics only, no rendering (unless ``ends`` keeps them). ``ends``: a list that receives every branch's rendered end
+    observation (with ``episode_seed``, ``replan``, ``candidate``) for scoring later, exactly as a scorer here
     would see it (``score_rescue_table``). ``env``: an env of ``task`` to reuse instead of building one
     (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
     from .online.strategies import sample_candidates
@@ -150,7 +151,7 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
                 if keeps:
                     end_obs.append({**obs, "images": env.render()})
                     if ends is not None:
-                        ends.append({"init_index": init, "replan": r, "candidate": k, **end_obs[-1]})
+                        ends.append({"episode_seed": ep_seed, "replan": r, "candidate": k, **end_obs[-1]})
                 outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
             if scorer is not None and end_obs:
                 scores = [float(v) for v in scorer.score(end_obs)[0]]
@@ -312,17 +313,20 @@ def regime_lines(summary: pl.DataFrame, baseline: str = "greedy") -> list[str]:
     return lines
 
 
-def run_rescue_branches(settings: dict, out: str, ends_out: str) -> pl.DataFrame:
+def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 1) -> pl.DataFrame:
     """One (family, task) branch job of the scorer diagnostic, which needs no probe: the unscored
     ``rescue_table`` (``config.diagnostic_params`` settings) at ``out`` and every branch's end observation as
-    rollout-style frame rows at ``ends_out`` (``init_index``, ``replan``, ``candidate`` and the columns an
-    online scorer can read), which ``run_scorer_diagnostic`` scores: a new probe reruns the scoring only."""
+    rollout-style frame rows at ``ends_out`` (``episode_seed``, ``replan``, ``candidate`` and the columns an
+    online scorer can read), which ``run_scorer_diagnostic`` scores: a new probe reruns the scoring only.
+    ``threads`` bounds torch's threads (a policy that runs torch), as the single scored job's scorer did."""
     import pyarrow as pa
 
     from .atomic import atomic_outputs
+    from .episodes import limit_torch_threads
     from .online.scorer import ONLINE_COLUMNS, observation_frames
     from .sim import get_task
 
+    limit_torch_threads(threads)
     s, kept = dict(settings), []
     table = rescue_table(s["suite"], s["task"], n_init=s["n_init"], K=s["K"], h=s["h"], points=s["points"],
                          seed=s["seed"], max_steps=s["max_steps"], policy=s["policy"], ends=kept,
@@ -340,7 +344,7 @@ def run_rescue_branches(settings: dict, out: str, ends_out: str) -> pl.DataFrame
     return table
 
 
-END_KEYS = ("init_index", "replan", "candidate")  # a stored branch end: its state, replan and candidate
+END_KEYS = ("episode_seed", "replan", "candidate")  # a stored branch end: its episode, replan and candidate
 
 
 def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
@@ -353,7 +357,7 @@ def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
         raise ValueError(f"the probe's backbone {scorer.backbone.spec.name!r} reads {missing}, which the stored "
                          f"branch ends do not have")
     groups: dict[tuple[int, int], list[int]] = {}
-    for i, (s, r) in enumerate(zip(ends.column("init_index").to_pylist(), ends.column("replan").to_pylist())):
+    for i, (s, r) in enumerate(zip(ends.column("episode_seed").to_pylist(), ends.column("replan").to_pylist())):
         groups.setdefault((s, r), []).append(i)
     order = ends.column("candidate").to_pylist()
     scores = []
@@ -361,7 +365,7 @@ def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
         if row["replan"] is None or not row["K"]:
             scores.append(None)
             continue
-        rows = sorted(groups.get((row["init_index"], row["replan"]), []), key=order.__getitem__)
+        rows = sorted(groups.get((row["episode_seed"], row["replan"]), []), key=order.__getitem__)
         if len(rows) != row["K"]:
             raise ValueError(f"state {row['init_index']} replan {row['replan']}: {len(rows)} stored branch ends "
                              f"for K = {row['K']}")

@@ -84,9 +84,13 @@ def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
         raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
 
 
-def _part_table(path: str, keys: pa.Table, columns: list[str], what: str) -> pa.Table:
-    """A part backbone's stored shard (``columns``), refused unless its rows are ``keys``' rows in order."""
+def _part_table(path: str, keys: pa.Table, columns: list[str], what: str, kind: str) -> pa.Table:
+    """A part backbone's stored shard (``columns``), refused unless a backbone of ``kind`` wrote it and its
+    rows are ``keys``' rows in order."""
     table = parquet.read_table(path, columns=[*keys.column_names, *columns])
+    wrote = (table.schema.metadata or {}).get(b"vlaprobe.kind", b"").decode()
+    if wrote != kind:
+        raise ContractError(f"{path}: a {wrote or 'foreign'} shard, not the {kind} {what} it is fused as")
     if not table.select(keys.column_names).equals(keys):
         raise ContractError(f"{path}: the rows of this {what} shard are not those of the shard it is fused "
                             f"with; rebuild it")
@@ -109,14 +113,15 @@ def _fuse_feature_shard(bb, src: pq.ParquetFile, rollout: str, n_rows: int, outp
     _fuses(bb)
     t0 = time.perf_counter()
     keys = parquet.read_table(rollout, columns=["episode_id", "t"])
-    text = _matrix(_part_table(parts["text"], keys, ["feature"], "text part"), "feature")
+    text = _matrix(_part_table(parts["text"], keys, ["feature"], "text part", "minilm"), "feature")
     bounds, lo = [], 0
     for batch in parquet.iter_batches(src, rollout, batch_size=batch_size, columns=["t"]):
         bounds.append((lo, batch.num_rows))  # extraction's own batches: the matmuls see the same shapes
         lo += batch.num_rows
     with atomic_outputs(outputs) as tmps:
         for layer in bb.layers:
-            img = _matrix(_part_table(parts["image"][layer], keys, ["feature"], f"image part {layer}"), "feature")
+            img = _matrix(_part_table(parts["image"][layer], keys, ["feature"], f"image part {layer}",
+                                      bb.image.spec.kind), "feature")
             writer = None
             for lo, n in bounds:
                 x = bb.fuse(img[lo:lo + n], text[lo:lo + n])
@@ -197,16 +202,19 @@ def _goal_swap_metadata(bb, layer: str, table: pa.Table, n_rows: int, frames: in
 
 
 def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[str, Any], frames: set,
-                          seed: int, batch_size: int) -> dict[str, Any]:
+                          swaps: set, seed: int, batch_size: int) -> dict[str, Any]:
     """``run_goal_swap_shard`` from the parts' goal-swap shards: the image part's features of each frame (its
     own instruction's, which a vision-only part keeps under every swap) fused with the text part's swapped
     and own instruction embeddings, in the blocks extraction uses (one swap of one batch of frames)."""
     _fuses(bb)
     t0 = time.perf_counter()
     text = parquet.read_table(parts["text"], columns=[*GOAL_SWAP_KEYS, "feature", "feature_orig"])
+    if (text.schema.metadata or {}).get(b"vlaprobe.kind", b"").decode() != "minilm":
+        raise ContractError(f"{parts['text']}: not a minilm goal-swap shard, which a text part must be")
     keys = text.select(GOAL_SWAP_KEYS)
-    if set(zip(keys.column("episode_id").to_pylist(), keys.column("t").to_pylist())) != frames:
-        raise ContractError(f"{parts['text']}: not the goal-swap frames of these settings; rebuild it")
+    if set(zip(keys.column("episode_id").to_pylist(), keys.column("t").to_pylist())) != frames \
+            or set(keys.column("swap_task").to_pylist()) != swaps:
+        raise ContractError(f"{parts['text']}: not the goal-swap frames and swaps of these settings; rebuild it")
     swapped, own = _matrix(text, "feature"), _matrix(text, "feature_orig")
     swap = keys.column("swap_task").to_pylist()
     blocks, lo = [], 0
@@ -216,8 +224,8 @@ def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[
             lo = i
     with atomic_outputs(outputs) as tmps:
         for layer in bb.layers:
-            img = _matrix(_part_table(parts["image"][layer], keys, ["feature_orig"], f"image part {layer}"),
-                          "feature_orig")
+            img = _matrix(_part_table(parts["image"][layer], keys, ["feature_orig"], f"image part {layer}",
+                                      bb.image.spec.kind), "feature_orig")
             fused = [(bb.fuse(img[lo:lo + n], swapped[lo:lo + n]), bb.fuse(img[lo:lo + n], own[lo:lo + n]))
                      for lo, n in blocks]
             for (lo, n), (x, x0) in zip(blocks, fused, strict=True):
@@ -249,8 +257,8 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     rows = goal_swap_rows(n_rows, frames, seed, task, block)
     if parts:
         picked = parquet.read_table(rollout, columns=["episode_id", "t"]).take(pa.array(rows))
-        return _fuse_goal_swap_shard(bb, n_rows, outputs, parts, set(zip(*picked.to_pydict().values())), seed,
-                                     batch_size)
+        return _fuse_goal_swap_shard(bb, n_rows, outputs, parts, set(zip(*picked.to_pydict().values())),
+                                     set(instructions) - {task}, seed, batch_size)
     cols = list(dict.fromkeys(["episode_id", "t", "task", "instruction", *bb.columns]))
     picked, start = [], 0
     for batch in parquet.iter_batches(src, rollout, batch_size=256, columns=cols):

@@ -2,6 +2,7 @@
 from vlaprobe.config import (
     PROBE_OUTPUTS,
     ConfigError,
+    LIGHT_JOB,
     backbone_batch_size,
     backbone_entry,
     backbone_gpu_counts,
@@ -65,6 +66,15 @@ POLICY_ENV = conda_env(config["policy"]["name"])
 ONLINE_ENV = online_env(config)
 BACKBONE_ENVS = {b["name"]: conda_env(b["kind"]) for b in config["backbones"]}
 PRIMARY = primary_probe(config) if probe_backbones(config) else None
+SCORER = (
+    online_probe(config)["backbone"] if PRIMARY else None
+)  # the backbone of the probe online jobs use
+# Composite backbones' parts, by (backbone, stage): config.composite_parts builds backbones, so once.
+PARTS = {
+    (b["name"], stage): composite_parts(config, b["name"], stage)
+    for b in config["backbones"]
+    for stage in ("features", "goal_swap")
+}
 DEMO_LAYERS = list(config["learned"]["model"]["image_layers"])
 DEMO_BLOCKS = list(range(config["learned"]["demos"]["blocks"]))
 
@@ -103,7 +113,7 @@ def part_inputs(name, stage):
     """Named inputs of a composite backbone's job: its parts' shards of the same rollout shard
     (``composite_parts``: one per fused layer, then the text), none where the config lacks them.
     """
-    parts = composite_parts(config, name, stage)
+    parts = PARTS[(name, stage)]
     if not parts:
         return {}
     inputs = {
@@ -229,16 +239,15 @@ def online_probe_input(wildcards):
 
 
 # Scheduling: the chain to the online probe first (rollouts, that probe's backbone and its parts, its fit),
-# then the long jobs that wait for it (value episodes, the scorer diagnostic), so that none is left for last.
+# then the value episodes that wait for it, and the long rescue branches early, so none is left for last.
 FIRST, EARLY = 20, 10
 
 
 def probe_chain_backbones():
     """The online probe's backbone and the backbones whose shards it fuses."""
-    if not probe_backbones(config):
+    if SCORER is None:
         return set()
-    name = online_probe(config)["backbone"]
-    return {name, *(composite_parts(config, name) or {}).values()}
+    return {SCORER, *(PARTS[(SCORER, "features")] or {}).values()}
 
 
 def backbone_priority(name):

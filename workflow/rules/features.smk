@@ -58,7 +58,6 @@ for _name in goal_swap_backbones(config):
             f"results/logs/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.log",
         benchmark:
             f"results/benchmarks/goal_swap/{_name}/{{suite}}/{{task}}/block{{block}}.tsv"
-        priority: backbone_priority(_name)
         # Every backbone's shards of one rollout shard: one cluster submission.
         group:
             "features_{suite}_{task}_{block}"

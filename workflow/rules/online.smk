@@ -49,10 +49,10 @@ rule rescue_branches:
     group:
         "rescue_{family}"
     conda:
-        ONLINE_ENV
-    threads: 1
+        POLICY_ENV
+    threads: config["online"]["threads"]
     resources:
-        mem_mb=online_mem_mb(config),
+        mem_mb=policy_mem_mb(config),
         runtime=240,
         gpu=policy_gpus(config),
     params:
@@ -75,12 +75,12 @@ rule scorer_diagnostic:
     group:
         "diagnostic_{family}"
     conda:
-        ONLINE_ENV
+        BACKBONE_ENVS.get(SCORER, POLICY_ENV)
     threads: config["online"]["threads"]
     resources:
-        mem_mb=online_mem_mb(config),
+        mem_mb=RESOURCES.get(SCORER, LIGHT_JOB)["mem_mb"],
         runtime=30,
-        gpu=online_gpus(config),
+        gpu=GPUS.get(SCORER, 0),
     params:
         scoring=lambda w: diagnostic_scoring_params(config, w.family, w.task),
     script:

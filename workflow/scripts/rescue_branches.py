@@ -4,4 +4,5 @@ from vlaprobe.calibration import run_rescue_branches
 from vlaprobe.logs import setup_logging
 
 setup_logging(snakemake.log[0])
-run_rescue_branches(dict(snakemake.params.job), snakemake.output.table, snakemake.output.ends)
+run_rescue_branches(dict(snakemake.params.job), snakemake.output.table, snakemake.output.ends,
+                    threads=snakemake.threads)

@@ -25,13 +25,6 @@ def policy_gpus(cfg: dict) -> int:
     return int(is_vla(cfg["policy"]["name"]) and bool(backbone_gpus(cfg["policy"])))
 
 
-def backbone_thread_counts(cfg: dict) -> dict[str, int]:
-    """Threads of every configured backbone's feature job, by backbone name."""
-    from ..backbones import backbone_threads, make_backbone
-
-    return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
-
-
 # Scheduler resources of a job: light (baselines, CPU encoders) or one that holds a multi-billion-parameter
 # model in host memory while it moves to the GPU (the VLA/VLM kinds). A backbone's mem_mb/runtime override.
 LIGHT_JOB = {"mem_mb": 3000, "runtime": 30}

@@ -63,6 +63,13 @@ def probe_data_mismatches(cfg: dict) -> dict[tuple[str, str], str]:
     return out
 
 
+def backbone_thread_counts(cfg: dict) -> dict[str, int]:
+    """Threads of every configured backbone's feature job, by backbone name."""
+    from ..backbones import backbone_threads, make_backbone
+
+    return {b["name"]: backbone_threads(make_backbone(b)) for b in cfg["backbones"]}
+
+
 def backbone_layers(cfg: dict) -> dict[str, tuple[str, ...]]:
     """Layers of every configured backbone, by backbone name (the feature shards each job writes)."""
     from ..backbones import make_backbone
@@ -116,9 +123,9 @@ def composite_parts(cfg: dict, name: str, stage: str = "features") -> dict[str, 
     name, "text": name}``, so that its jobs fuse their shards instead of running both encoders again; None
     where the config lacks either (its jobs then run them). A part matches where it computes the same floats:
     the same kind and options (the image part with every fused layer; the text part a ``minilm`` of the same
-    ``text_model``), device, threads and batch size. ``stage="goal_swap"``: both parts get goal-swap shards."""
-    from .resources import backbone_thread_counts
-
+    ``text_model``), device (the image encoder's own where it has one), threads and batch size. Options are
+    compared as written: a part that spells out a default the other leaves out does not match (the fused job
+    then runs both encoders itself). ``stage="goal_swap"``: both parts get goal-swap shards."""
     entry = backbone_entry(cfg, name)
     if entry["kind"] != "goal_conditioned":
         return None
@@ -129,20 +136,19 @@ def composite_parts(cfg: dict, name: str, stage: str = "features") -> dict[str, 
             image.setdefault(key, entry[key])
     swaps = set(goal_swap_backbones(cfg)) if stage == "goal_swap" else None
 
-    def same_job(b: dict) -> bool:
+    def same_job(b: dict, device: str) -> bool:
         return (b["name"] != name and threads[b["name"]] == threads[name]
                 and backbone_batch_size(cfg, b["name"]) == backbone_batch_size(cfg, name)
-                and str(b.get("device", "cpu")) == str(entry.get("device", "cpu"))
-                and (swaps is None or b["name"] in swaps))
+                and str(b.get("device", "cpu")) == device and (swaps is None or b["name"] in swaps))
 
     def computes(b: dict, want: dict) -> bool:
         return canonical({k: v for k, v in b.items() if k not in _JOB_KEYS + ("device",)}) == \
             canonical({k: v for k, v in want.items() if k not in _JOB_KEYS + ("device",)})
 
-    img = next((b["name"] for b in cfg["backbones"] if same_job(b) and computes(b, image)
-                and set(layers[name]) <= set(layers[b["name"]])), None)
-    text = next((b["name"] for b in cfg["backbones"] if same_job(b) and b["kind"] == "minilm"
-                 and b.get("text_model") == entry.get("text_model")), None)
+    img = next((b["name"] for b in cfg["backbones"] if same_job(b, str(image.get("device", "cpu")))
+                and computes(b, image) and set(layers[name]) <= set(layers[b["name"]])), None)
+    text = next((b["name"] for b in cfg["backbones"] if same_job(b, str(entry.get("device", "cpu")))
+                 and b["kind"] == "minilm" and b.get("text_model") == entry.get("text_model")), None)
     return {"image": img, "text": text} if img and text else None
 
 
