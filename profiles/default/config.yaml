@@ -4,3 +4,9 @@
 # Every rule declares its own threads and resources (mem_mb, runtime, gpu).
 printshellcmds: true
 rerun-incomplete: true
+# Snakemake's default rate limit (100 jobs a second) re-runs job selection every second, statting every ready
+# job's inputs each time: a quarter of a core of the default run's 2 went to it. Selection on each finished
+# job, and once a minute, is all a DAG of minutes-long jobs needs; the greedy selector is the cheap one and
+# follows the rules' priorities.
+max-jobs-per-timespan: 1000/1m
+scheduler: greedy
