@@ -91,8 +91,8 @@ def measure_features_and_probe() -> dict:
 
 
 def run_stages(run: Path) -> dict:
-    """Summed Snakemake benchmark seconds (wall and CPU) and job counts per stage of a finished run; a job's
-    CPU time below its wall time is time it waited for a core."""
+    """Summed Snakemake benchmark seconds (wall and CPU) and job counts per stage of a finished run. Snakemake
+    samples a job's CPU time periodically, so short jobs' CPU is undercounted: read it as a lower bound."""
     sums, cpu, counts = defaultdict(float), defaultdict(float), defaultdict(int)
     for tsv in (run / "results" / "benchmarks").rglob("*.tsv"):
         stage = tsv.relative_to(run / "results" / "benchmarks").parts[0]
@@ -102,7 +102,10 @@ def run_stages(run: Path) -> dict:
         header, *rows = tsv.read_text().splitlines()
         row = dict(zip(header.split("\t"), rows[-1].split("\t")))
         sums[stage] += float(row["s"])
-        cpu[stage] += float(row.get("cpu_time", "nan"))
+        try:
+            cpu[stage] += float(row.get("cpu_time", "nan"))
+        except ValueError:  # "NA": the job ended before Snakemake's first sample
+            cpu[stage] += float("nan")
         counts[stage] += 1
     return {s: {"jobs": counts[s], "job_min": round(sums[s] / 60, 1), "cpu_min": round(cpu[s] / 60, 1)}
             for s in sorted(sums)}

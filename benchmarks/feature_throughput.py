@@ -2,7 +2,9 @@
 
 For each backbone: frames per second of the real ``run_feature_shard`` at the config's batch size, and for
 image backbones the time spent decoding the shard's PNGs alone (measured in the same run), as a share of
-the job.
+the job. For a composite backbone whose parts are configured backbones (``config.composite_parts``), its
+job run both ways side by side: encoding everything itself (the reference) and fusing the parts' shards
+written just before, with the whole call timed (model loading included) and the two outputs compared.
 
     python benchmarks/feature_throughput.py --rollout results/rollouts/libero_goal/put_the_bowl_on_the_plate/block0.parquet
 """
@@ -18,9 +20,31 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from vlaprobe.backbones import backbone_threads, make_backbone
-from vlaprobe.config import backbone_batch_size, load_config
+from vlaprobe.config import backbone_batch_size, composite_parts, load_config
 from vlaprobe.features import run_feature_shard
 from vlaprobe.frames import decode_png
+
+
+def fused_from_parts(cfg: dict, entry: dict, parts: dict, rollout: str, tmp: Path, direct: dict,
+                     threads: int) -> dict:
+    """The composite job both ways, each call timed whole: encoding itself, then from its parts' shards."""
+    batch = backbone_batch_size(cfg, entry["name"])
+    part_outs = {}
+    for role, name in parts.items():
+        part = next(b for b in cfg["backbones"] if b["name"] == name)
+        part_outs[role] = {la: str(tmp / f"part_{name}_{la}.parquet") for la in make_backbone(part).layers}
+        run_feature_shard(part, rollout, part_outs[role], batch_size=batch, threads=threads)
+    layers = list(direct)
+    timed = {}
+    for way, kw in (("encode", {}), ("fuse", {"parts": {"image": {la: part_outs["image"][la] for la in layers},
+                                                         "text": next(iter(part_outs["text"].values()))}})):
+        outs = {la: str(tmp / f"{way}_{entry['name']}_{la}.parquet") for la in layers}
+        t0 = time.perf_counter()
+        run_feature_shard(entry, rollout, outs, batch_size=batch, threads=threads, **kw)
+        timed[way] = (time.perf_counter() - t0, outs)
+    same = all(pq.read_table(timed["encode"][1][la]).equals(pq.read_table(timed["fuse"][1][la])) for la in layers)
+    return {"encode_s": round(timed["encode"][0], 2), "fuse_s": round(timed["fuse"][0], 2),
+            "speedup": round(timed["encode"][0] / timed["fuse"][0], 1), "bit_identical": same}
 
 
 def main() -> None:
@@ -46,6 +70,9 @@ def main() -> None:
                    "frames_per_s": r["frames"] / r["wall_s"], "batch_size": backbone_batch_size(cfg, entry["name"])}
             if "image" in bb.columns:
                 row["png_decode_share"] = decode_s / r["wall_s"]
+            parts = composite_parts(cfg, entry["name"])
+            if parts:
+                row["fused_from_parts"] = fused_from_parts(cfg, entry, parts, args.rollout, Path(tmp), outs, threads)
             results.append(row)
     print(json.dumps({"png_decode_frames_per_s": len(images) / decode_s, "backbones": results}, indent=2))
 
