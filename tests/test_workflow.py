@@ -87,7 +87,7 @@ def check_tables(results: Path, cfg: dict) -> None:
     assert sorted(per_task["strategy"]) == sorted(fam["strategies"])
     assert (per_task["episodes"] == len(fam["servers"])).all()
     episodes = pl.concat([pl.read_parquet(p) for p in (results / "online").rglob("*.parquet")
-                          if not p.name.endswith(".replans.parquet") and "diagnostic" not in p.parts])
+                          if not p.name.endswith(".replans.parquet") and not {"diagnostic", "rescue"} & set(p.parts)])
     assert episodes.height == len(fam["servers"]) * len(fam["strategies"])
     # the scorer diagnostic: one scored rescue table per task of the diagnosed family
     diag = pl.read_parquet(results / "online" / "diagnostic" / fam["name"] / f"{fam['tasks'][0]}.parquet")
@@ -95,6 +95,9 @@ def check_tables(results: Path, cfg: dict) -> None:
     branched = diag.filter(pl.col("rescued").is_not_null())
     assert (branched["outcomes"].list.len() == fam["K"]).all() and (branched["scores"].list.len() == fam["K"]).all()
     assert (branched["rescued"] == branched["outcomes"].list.sum()).all()
+    # ... from its probe-free branch job, whose stored ends it scored: one per branch
+    ends = pl.read_parquet(results / "online" / "rescue" / fam["name"] / f"{fam['tasks'][0]}.ends.parquet")
+    assert ends.height == branched["K"].sum() and ends["image"].null_count() == 0
 
 
 def test_bad_config_fails_at_parse_time(root, tiny_config, tmp_path):
