@@ -84,14 +84,14 @@ def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
         raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
 
 
-def _part_table(path: str, keys: pa.Table, columns: list[str], what: str, kind: str) -> pa.Table:
-    """A part backbone's stored shard (``columns``), refused unless a backbone of ``kind`` wrote it and its
-    rows are ``keys``' rows in order."""
-    table = parquet.read_table(path, columns=[*keys.column_names, *columns])
+def _part_table(path: str, columns: list[str], what: str, kind: str, keys: pa.Table | None = None) -> pa.Table:
+    """A part backbone's stored shard (``columns``, and ``keys``' columns), refused unless a backbone of
+    ``kind`` wrote it and, given ``keys``, its rows are ``keys``' rows in order."""
+    table = parquet.read_table(path, columns=[*(keys.column_names if keys is not None else []), *columns])
     wrote = (table.schema.metadata or {}).get(b"vlaprobe.kind", b"").decode()
     if wrote != kind:
         raise ContractError(f"{path}: a {wrote or 'foreign'} shard, not the {kind} {what} it is fused as")
-    if not table.select(keys.column_names).equals(keys):
+    if keys is not None and not table.select(keys.column_names).equals(keys):
         raise ContractError(f"{path}: the rows of this {what} shard are not those of the shard it is fused "
                             f"with; rebuild it")
     return table
@@ -113,15 +113,15 @@ def _fuse_feature_shard(bb, src: pq.ParquetFile, rollout: str, n_rows: int, outp
     _fuses(bb)
     t0 = time.perf_counter()
     keys = parquet.read_table(rollout, columns=["episode_id", "t"])
-    text = _matrix(_part_table(parts["text"], keys, ["feature"], "text part", "minilm"), "feature")
+    text = _matrix(_part_table(parts["text"], ["feature"], "text part", "minilm", keys), "feature")
     bounds, lo = [], 0
     for batch in parquet.iter_batches(src, rollout, batch_size=batch_size, columns=["t"]):
         bounds.append((lo, batch.num_rows))  # extraction's own batches: the matmuls see the same shapes
         lo += batch.num_rows
     with atomic_outputs(outputs) as tmps:
         for layer in bb.layers:
-            img = _matrix(_part_table(parts["image"][layer], keys, ["feature"], f"image part {layer}",
-                                      bb.image.spec.kind), "feature")
+            img = _matrix(_part_table(parts["image"][layer], ["feature"], f"image part {layer}",
+                                      bb.image.spec.kind, keys), "feature")
             writer = None
             for lo, n in bounds:
                 x = bb.fuse(img[lo:lo + n], text[lo:lo + n])
@@ -208,9 +208,7 @@ def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[
     and own instruction embeddings, in the blocks extraction uses (one swap of one batch of frames)."""
     _fuses(bb)
     t0 = time.perf_counter()
-    text = parquet.read_table(parts["text"], columns=[*GOAL_SWAP_KEYS, "feature", "feature_orig"])
-    if (text.schema.metadata or {}).get(b"vlaprobe.kind", b"").decode() != "minilm":
-        raise ContractError(f"{parts['text']}: not a minilm goal-swap shard, which a text part must be")
+    text = _part_table(parts["text"], [*GOAL_SWAP_KEYS, "feature", "feature_orig"], "text part", "minilm")
     keys = text.select(GOAL_SWAP_KEYS)
     if set(zip(keys.column("episode_id").to_pylist(), keys.column("t").to_pylist())) != frames \
             or set(keys.column("swap_task").to_pylist()) != swaps:
@@ -224,8 +222,8 @@ def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[
             lo = i
     with atomic_outputs(outputs) as tmps:
         for layer in bb.layers:
-            img = _matrix(_part_table(parts["image"][layer], keys, ["feature_orig"], f"image part {layer}",
-                                      bb.image.spec.kind), "feature_orig")
+            img = _matrix(_part_table(parts["image"][layer], ["feature_orig"], f"image part {layer}",
+                                      bb.image.spec.kind, keys), "feature_orig")
             fused = [(bb.fuse(img[lo:lo + n], swapped[lo:lo + n]), bb.fuse(img[lo:lo + n], own[lo:lo + n]))
                      for lo, n in blocks]
             for (lo, n), (x, x0) in zip(blocks, fused, strict=True):

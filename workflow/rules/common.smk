@@ -66,9 +66,9 @@ POLICY_ENV = conda_env(config["policy"]["name"])
 ONLINE_ENV = online_env(config)
 BACKBONE_ENVS = {b["name"]: conda_env(b["kind"]) for b in config["backbones"]}
 PRIMARY = primary_probe(config) if probe_backbones(config) else None
-SCORER = (
-    online_probe(config)["backbone"] if PRIMARY else None
-)  # the backbone of the probe online jobs use
+# the probe the online jobs score with, and its backbone
+ONLINE_PROBE = online_probe(config) if PRIMARY else None
+SCORER = ONLINE_PROBE["backbone"] if PRIMARY else None
 # Composite backbones' parts, by (backbone, stage): config.composite_parts builds backbones, so once.
 PARTS = {
     (b["name"], stage): composite_parts(config, b["name"], stage)
@@ -256,7 +256,7 @@ def backbone_priority(name):
 
 def probe_priority(wildcards):
     """EARLY for the fit of the probe the online jobs score with, 0 for the rest."""
-    run = online_probe(config) if probe_backbones(config) else {}
+    run = ONLINE_PROBE or {}
     keys = ("backbone", "layer", "target", "split", "seed")
     return EARLY if all(str(run.get(k)) == str(wildcards[k]) for k in keys) else 0
 
