@@ -91,9 +91,9 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     ``phase`` its greedy prefix runs in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
     recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
     each branch's end observation after its prefix is rendered and scored as the value strategy scores it
-    (``scores``); else physics only, no rendering (unless ``ends`` keeps them). ``ends``: a list that receives every branch's rendered end
-    observation (with ``episode_seed``, ``replan``, ``candidate``) for scoring later, exactly as a scorer here
-    would see it (``score_rescue_table``). ``env``: an env of ``task`` to reuse instead of building one
+    (``scores``); else physics only, no rendering (unless ``ends`` keeps them). ``ends``: a list that receives
+    every branch's rendered end observation (with ``episode_seed``, ``replan``, ``candidate``) for scoring
+    later, exactly as a scorer here would see it (``score_rescue_table``). ``env``: an env of ``task`` to reuse instead of building one
     (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
     from .online.strategies import sample_candidates
     from .sim import get_task, make_env
@@ -313,6 +313,9 @@ def regime_lines(summary: pl.DataFrame, baseline: str = "greedy") -> list[str]:
     return lines
 
 
+END_KEYS = ("episode_seed", "replan", "candidate")  # a stored branch end: its episode, replan and candidate
+
+
 def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 1) -> pl.DataFrame:
     """One (family, task) branch job of the scorer diagnostic, which needs no probe: the unscored
     ``rescue_table`` (``config.diagnostic_params`` settings) at ``out`` and every branch's end observation as
@@ -342,9 +345,6 @@ def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 
         parquet.write_frame(table, tmp["out"])
         parquet.write_table(ends, tmp["ends"])
     return table
-
-
-END_KEYS = ("episode_seed", "replan", "candidate")  # a stored branch end: its episode, replan and candidate
 
 
 def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
