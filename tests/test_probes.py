@@ -56,6 +56,28 @@ def test_grouped_cv_matches_gridsearchcv_with_groupkfold(seed, cv):
     assert np.allclose(probe.predict(X), search.predict(X), rtol=1e-6, atol=1e-9)
 
 
+def test_ridge_path_solves_a_numerically_indefinite_system_without_eigenvalues(monkeypatch):
+    # A float32 Gram of collinear features (the bilinear fusion's head) is PSD only up to rounding: at small
+    # alphas A + aI has negative eigenvalues, the SPD tridiagonal solve refuses it and an LU solve stands in.
+    from vlaprobe.probes.ridge import ridge_path
+
+    rng = np.random.default_rng(0)
+    V = np.linalg.qr(rng.standard_normal((60, 60)))[0]
+    lam = np.r_[rng.uniform(1, 100, 50), -rng.uniform(0.02, 0.05, 10)]  # indefinite at alpha < 0.05
+    A = (V * lam) @ V.T
+    A = (A + A.T) / 2
+    b = rng.standard_normal(60)
+    alphas = np.array([0.01, 0.1, 1.0, 100.0])
+
+    def no_eigh(*args, **kwargs):
+        raise AssertionError("the eigenvalue fallback ran")
+
+    monkeypatch.setattr(np.linalg, "eigh", no_eigh)
+    Y = ridge_path(A, b, alphas)
+    want = np.stack([np.linalg.solve(A + a * np.eye(60), b) for a in alphas], axis=1)
+    assert np.allclose(Y, want, rtol=1e-8, atol=1e-10 * np.abs(want).max())
+
+
 def test_float32_features_accumulate_in_float64():
     X, y, groups = synthetic(6, n=4000, d=20, dtype=np.float32)
     a = RidgeProbe(cv=4, chunk_rows=512).fit(X, y, groups)

@@ -111,7 +111,11 @@ def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, sh
         # Exactly constant columns of this fold: centered at their own value, they are exactly zero.
         s.value = np.where(np.diag(s.gram) == 0, own, np.nan)
         delta = own - shift  # x - shift = (x - own) + delta
-        s.gram += np.outer(delta, s.sx) + np.outer(s.sx, delta) + s.n * np.outer(delta, delta)
+        # delta sx^T + sx delta^T + n delta delta^T as M + M^T, M = delta (sx + n delta / 2)^T: one outer
+        # product and two in-place sums instead of three products and their temporaries (d^2 each).
+        m = np.outer(delta, s.sx + 0.5 * s.n * delta)
+        s.gram += m
+        s.gram += m.T
         s.sxy += delta * s.sy
         s.sx += s.n * delta
         out.append(s)
@@ -121,7 +125,8 @@ def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, sh
 def _standardized(tr: _Sums):
     """Mean, scale, standardized Gram and cross-product of a training part, from its sums."""
     mu = tr.sx / tr.n
-    A = tr.gram - tr.n * np.outer(mu, mu)  # the centered Gram (a new array: the sums stay intact)
+    A = np.outer(mu, -tr.n * mu)  # the centered Gram, gram - n mu mu^T (a new array: the sums stay intact)
+    A += tr.gram
     var = np.clip(np.diag(A) / tr.n, 0.0, None)
     scale = np.sqrt(var)
     # Constant columns get scale 1, as in StandardScaler, and an exactly zero row and column: their
@@ -142,8 +147,8 @@ def ridge_path(A: np.ndarray, b: np.ndarray, alphas: np.ndarray) -> np.ndarray:
     """Solutions of (A + alpha I) w = b for every alpha (columns), from one tridiagonal reduction.
 
     A = Q T Q^T (LAPACK ``dsytrd``, Householder reflectors); each alpha is then a tridiagonal SPD solve
-    (``dptsv``) between applying Q^T and Q, O(d) and O(d^2) instead of a factorization per alpha, and
-    cheaper than a full eigendecomposition (no eigenvectors are formed).
+    (``dptsv``; ``dgtsv`` where rounding made it indefinite) between applying Q^T and Q, O(d) and O(d^2)
+    instead of a factorization per alpha, and cheaper than a full eigendecomposition (no eigenvectors).
     """
     from scipy.linalg import lapack
 
@@ -162,9 +167,14 @@ def ridge_path(A: np.ndarray, b: np.ndarray, alphas: np.ndarray) -> np.ndarray:
     Y = np.empty((n, len(alphas)))
     for j, a in enumerate(alphas):
         _, _, Y[:, j], info = lapack.dptsv(diag + a, off, z)
-        if info != 0:  # A + aI numerically indefinite (rank-deficient float32 Gram): eigenvalues cope
-            lam, V = np.linalg.eigh(A)
-            return V @ ((V.T @ b)[:, None] / (lam[:, None] + alphas[None, :]))
+        if info != 0:  # T + aI numerically indefinite (a rank-deficient float32 Gram, a small alpha): the
+            # same tridiagonal system by LU with partial pivoting, still O(d); only an exactly singular one
+            # needs the eigenvalues (a full ``eigh`` costs about 2.5 times the reduction at d = 2944).
+            *_, x, info = lapack.dgtsv(off, diag + a, off, z[:, None])
+            Y[:, j] = x[:, 0]
+            if info != 0:
+                lam, V = np.linalg.eigh(A)
+                return V @ ((V.T @ b)[:, None] / (lam[:, None] + alphas[None, :]))
     for i in range(n - 2, -1, -1):  # Q Y = H(1) ... H(n-1) Y
         v = c[i + 1:, i].copy()
         v[0] = 1.0
