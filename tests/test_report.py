@@ -93,6 +93,24 @@ def test_filmstrip_draws_the_value_jobs_own_replans(tiny_run):
     assert "turn on the stove: value, K=2, server s1" in (res / "report/summary.html").read_text()
 
 
+def test_a_filmstrip_re_run_stopped_at_its_last_shown_replan_must_reproduce_the_job_that_far():
+    from vlaprobe.filmstrips import check_reproduced
+
+    table = pl.DataFrame({"episode_index": [0] * 4 + [1], "replan": [0, 1, 2, 3, 0], "t": [0, 5, 10, 15, 0],
+                          "chosen": [1, 0, 1, 1, 0], "n_success": [0, 1, 0, 2, 0],
+                          "scores": [[0.1, 0.2], [0.3, 0.1], [0.0, 0.5], [0.2, 0.4], [0.1, 0.1]],
+                          "rewards": [[0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0]]})
+    rows = table.filter(pl.col("episode_index") == 0).head(3).to_dicts()
+    check_reproduced(rows, table, 0, "job", last_replan=2)  # the first three replans, as the job had them
+    with pytest.raises(ValueError, match="did not reproduce"):
+        check_reproduced(rows[:2], table, 0, "job", last_replan=2)  # ended early: another episode
+    with pytest.raises(ValueError, match="did not reproduce"):
+        check_reproduced(rows, table, 0, "job")  # a whole re-run must have every replan
+    changed = [dict(rows[0]), rows[1], {**rows[2], "chosen": 0}]
+    with pytest.raises(ValueError, match="did not reproduce"):
+        check_reproduced(changed, table, 0, "job", last_replan=2)
+
+
 def test_rollout_videos_draw_the_probe_file_on_the_rollout_frames(tiny_run):
     """Each task's MP4 holds a held-out success beside a failure where both exist: the numbers it drew are the
     primary probe's predictions of those episodes, its frames are the rollout's (H.264 is lossy: close, and

@@ -2,8 +2,8 @@
 probe scores, rewards and outcomes, the chosen one framed, and the chosen score along the episode.
 
 The frames are not stored by the online jobs: the episode is re-run from its job settings (every draw is
-seeded, every branch starts from an exact snapshot), and the re-run must reproduce the job's replans table
-row for row, else the filmstrip is refused. Replans shown: those where the choice mattered most (the
+seeded, every branch starts from an exact snapshot) up to the last replan shown, and the re-run must
+reproduce the job's replans table that far, row for row, else the filmstrip is refused. Replans shown: those where the choice mattered most (the
 candidates disagree on success, then the widest score range) and one seeded draw among the rest.
 """
 
@@ -45,8 +45,8 @@ def choose(replans: pl.DataFrame, n: int, seed: int) -> tuple[int, list[int]]:
 
 
 def capture_episode(job, episode_index: int, wanted: set[int]) -> tuple[list[dict], dict[int, dict]]:
-    """Re-run one episode of an online job: (its replan rows, {replan: the candidates' end frames, scores,
-    rewards, outcomes, the choice and t}) for the ``wanted`` replans."""
+    """Re-run one episode of an online job up to the last ``wanted`` replan: (its replan rows, {replan: the
+    candidates' end frames, scores, rewards, outcomes, the choice and t}) for the ``wanted`` replans."""
     from .online.job import job_scorer, run_online_episode
     from .online.strategies import make_strategy
 
@@ -65,15 +65,20 @@ def capture_episode(job, episode_index: int, wanted: set[int]) -> tuple[list[dic
                          "successes": list(plan.successes), "images": [o["images"][camera] for o in plan.ends]}
 
     try:
-        _, rows = run_online_episode(env, policy, strategy, job, episode_index, job_scorer(job, env), capture=keep)
+        _, rows = run_online_episode(env, policy, strategy, job, episode_index, job_scorer(job, env), capture=keep,
+                                     last_replan=max(wanted))
     finally:
         env.close()
     return rows, frames
 
 
-def check_reproduced(rows: list[dict], table: pl.DataFrame, episode_index: int, where: str) -> None:
-    """The re-run's replans equal the job's (choice, successes, scores, rewards), else refuse."""
+def check_reproduced(rows: list[dict], table: pl.DataFrame, episode_index: int, where: str,
+                     last_replan: int | None = None) -> None:
+    """The re-run's replans equal the job's (choice, successes, scores, rewards), up to ``last_replan`` where
+    the re-run stopped there, else refuse."""
     ref = table.filter(pl.col("episode_index") == episode_index).sort("replan")
+    if last_replan is not None:
+        ref = ref.filter(pl.col("replan") <= last_replan)
     cols = ["replan", "t", "chosen", "n_success", "scores", "rewards"]
     mine = pl.DataFrame([{c: r[c] for c in cols} for r in rows], schema={c: ref.schema[c] for c in cols})
     if not mine.equals(ref.select(cols)):
@@ -147,7 +152,7 @@ def write_filmstrip(job_params: dict[str, Any], probe_path: str | None, replans_
     episode, shown = choose(table, n, seed)
     log.info("filmstrip of %s: episode %d, replans %s", replans_path, episode, shown)
     rows, frames = capture_episode(job, episode, set(shown))
-    check_reproduced(rows, table, episode, replans_path)
+    check_reproduced(rows, table, episode, replans_path, last_replan=max(shown))
     title = (f"{job.task.replace('_', ' ')}: {job.strategy}, K={job.K}, server {job.server}, episode {episode} "
              f"(blue: chosen; s: probe score, r: reward)")
     fig, data = filmstrip_figure(frames, episode_trace(table, episode), title)

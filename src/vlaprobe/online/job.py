@@ -77,10 +77,11 @@ def job_scorer(job: OnlineJob, env):
 
 
 def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None,
-                       capture=None):
+                       capture=None, last_replan: int | None = None):
     """One episode under ``strategy``: returns its record (the online-episode contract) and replan rows.
     ``branches`` (a ``BranchPool``) runs a branching strategy's simulator branches; serial where None.
-    ``capture(r, t, plan)`` sees every replan's ``Replan`` (its candidates' end observations included)."""
+    ``capture(r, t, plan)`` sees every replan's ``Replan`` (its candidates' end observations included).
+    ``last_replan`` stops after that replan: its rows are the episode's first ones, its record is no episode's."""
     t0 = time.perf_counter()
     obs, ep_seed, init_index = start_episode(env, policy, job.suite, job.task, job.server_seed, episode_index)
     times = dict.fromkeys(TIME_KEYS, 0.0)
@@ -111,6 +112,8 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
                         "chosen": plan.chosen, "n_success": plan.n_success, "scores": plan.scores,
                         "rewards": plan.rewards})
         r += 1
+        if last_replan is not None and r > last_replan:
+            break
         if r % 10 == 0:
             log.info("  episode %d: replan %d, t=%d, last choice %d (%d successful candidates)", episode_index, r,
                      env.t, plan.chosen, plan.n_success)
