@@ -3,8 +3,9 @@ probe scores, rewards and outcomes, the chosen one framed, and the chosen score 
 
 The frames are not stored by the online jobs: the episode is re-run from its job settings (every draw is
 seeded, every branch starts from an exact snapshot) up to the last replan shown, and the re-run must
-reproduce the job's replans table that far, row for row, else the filmstrip is refused. Replans shown: those where the choice mattered most (the
-candidates disagree on success, then the widest score range) and one seeded draw among the rest.
+reproduce the job's replans table that far, row for row, else the filmstrip is refused. Replans shown:
+those where the choice mattered most (the candidates disagree on success, then the widest score range) and
+one seeded draw among the rest.
 """
 
 from __future__ import annotations
