@@ -27,8 +27,6 @@ def pytest_collection_modifyitems(config, items):
         module = item.module.__name__.rsplit(".", 1)[-1]
         if "tiny_run" in item.fixturenames:
             item.add_marker(pytest.mark.workflow)
-            # One worker runs the tiny DAG and every test that reads it (`pytest -n 2 --dist loadgroup`).
-            item.add_marker(pytest.mark.xdist_group("tiny_run"))
         if module == "test_slurm":
             item.add_marker(pytest.mark.slurm)
         if module in {"test_vla", "test_lerobot_dataset"}:
