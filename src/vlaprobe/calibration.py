@@ -93,8 +93,9 @@ def rescue_table(suite: str, task: str, *, n_init: int = 10, K: int = 16, h: int
     each branch's end observation after its prefix is rendered and scored as the value strategy scores it
     (``scores``); else physics only, no rendering (unless ``ends`` keeps them). ``ends``: a list that receives
     every branch's rendered end observation (with ``episode_seed``, ``replan``, ``candidate``) for scoring
-    later, exactly as a scorer here would see it (``score_rescue_table``). ``env``: an env of ``task`` to reuse instead of building one
-    (building costs seconds); its own cameras, image size and step cap then apply, and the caller closes it."""
+    later, exactly as a scorer here would see it (``score_rescue_table``). ``env``: an env of ``task`` to
+    reuse instead of building one (building costs seconds); its own cameras, image size and step cap then
+    apply, and the caller closes it."""
     from .online.strategies import sample_candidates
     from .sim import get_task, make_env
 

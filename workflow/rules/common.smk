@@ -68,7 +68,7 @@ BACKBONE_ENVS = {b["name"]: conda_env(b["kind"]) for b in config["backbones"]}
 PRIMARY = primary_probe(config) if probe_backbones(config) else None
 # the probe the online jobs score with, and its backbone
 ONLINE_PROBE = online_probe(config) if PRIMARY else None
-SCORER = ONLINE_PROBE["backbone"] if PRIMARY else None
+SCORER = ONLINE_PROBE["backbone"] if ONLINE_PROBE else None
 # Composite backbones' parts, by (backbone, stage): config.composite_parts builds backbones, so once.
 PARTS = {
     (b["name"], stage): composite_parts(config, b["name"], stage)
