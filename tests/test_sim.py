@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vlaprobe import seeds
 from vlaprobe.sim import (EpisodeOverError, RenderBackendError, UnknownTaskError, check_backend, get_task,
                           list_suites, list_tasks, make_env)
 
@@ -113,28 +114,21 @@ def test_reset_is_reproducible_and_uses_the_official_state(env_factory):
 
 
 def test_stale_timing_reads_robosuites_sample_and_keeps_the_physics(env_factory):
-    """``stale`` observations are robosuite's own: its end-effector observable, returned by its step, equals
-    our state's position exactly; the physics (and so every later step) is that of ``fresh`` timing; a
-    snapshot restores the stale observation and its sampling phase exactly. (The vla environment compares
-    whole episodes, images included, with LeRobot's own LIBERO env.)"""
+    """``stale`` observations are robosuite's own: its end-effector observable (the value robosuite's step
+    returns) equals our state's position exactly; the physics (and so every later step) is that of ``fresh``
+    timing; a snapshot restores the stale observation and its sampling phase exactly. (The vla environment
+    compares whole episodes, images included, with LeRobot's own LIBERO env.)"""
     env = env_factory("put_the_bowl_on_the_stove")
-    raw_step, returned = env._env.step, {}
-
-    def step(action):  # robosuite's observation as its step returns it (what LeRobot's env formats)
-        out = raw_step(action)
-        returned["eef"] = out[0]["robot0_eef_pos"] if "robot0_eef_pos" in out[0] else None
-        return out
-
     a = np.array([0.6, -0.4, 0.3, 0.0, 0.2, 0.1, -1.0])
     runs = {}
-    env._env.step = step
     try:
         for timing in ("stale", "fresh"):
             env.observation_timing = timing
             obs = env.reset(1, 5)
             for _ in range(8):
                 obs, *_ = env.step(a)
-            runs[timing] = (env.sim_state(), obs, returned["eef"])
+            eef = env._eef_observable()
+            runs[timing] = (env.sim_state(), obs, np.array(eef.obs) if eef.is_enabled() else None)
             if timing == "stale":
                 snap = env.snapshot()
                 later = [env.step(-a)[0] for _ in range(3)]
@@ -147,13 +141,89 @@ def test_stale_timing_reads_robosuites_sample_and_keeps_the_physics(env_factory)
                     assert np.array_equal(x["images"]["agentview"], y["images"]["agentview"])
     finally:
         env.observation_timing = "fresh"
-        del env._env.step
     (s_state, stale, eef), (f_state, fresh, _) = runs["stale"], runs["fresh"]
     assert np.array_equal(s_state, f_state)  # the same physics
     assert np.array_equal(stale["eef_pos"], eef)  # robosuite's own reading
     lag = np.abs(stale["eef_pos"] - fresh["eef_pos"]).max()
     assert 1e-5 < lag < 5e-3  # a few substeps of motion
     assert not np.array_equal(stale["images"]["agentview"], fresh["images"]["agentview"])
+
+
+def _mjdata_arrays(env, data=None) -> dict[str, np.ndarray]:
+    """Every array of the env's MjData (or of ``data``, a copy of it) but its timers and the index arrays of matrices MuJoCo did not
+    compute in sparse form (arena memory left as it was, not results): ``efc_AR``'s where the solver
+    computes no ``efc_AR`` (Newton), ``efc_J``'s where the Jacobian is dense."""
+    import mujoco
+
+    m, d = env.sim.model._model, env.sim.data._data if data is None else data
+    skip = {"timer"} | ({"efc_AR_rowadr", "efc_AR_rownnz"} if d.efc_AR.size == 0 else set())
+    if not mujoco.mj_isSparse(m):
+        skip |= {"efc_J_colind", "efc_J_rowadr", "efc_J_rownnz", "efc_J_rowsuper"}
+    out = {}
+    for name in dir(d):
+        value = getattr(d, name) if not name.startswith("_") and name not in skip else None
+        if isinstance(value, np.ndarray):
+            out[name] = value.copy()
+    return out
+
+
+def _same_attrs(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same_attrs(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same_attrs(x, y) for x, y in zip(a, b))
+    return bool(np.array_equal(a, b)) if isinstance(a, np.ndarray) else a == b and type(a) is type(b)
+
+
+@pytest.mark.parametrize("timing", ["fresh", "stale"])  # stale: no forward pass between control steps
+def test_control_step_is_robosuites_step_bit_for_bit(env_factory, timing):
+    """Each substep's forward pass computed once (``sim/control_step.py``) is robosuite's own ``env.step``
+    exactly: from the same state, every MjData array, the episode clock, and the controller's, gripper's and
+    robot buffers' state agree after each of 120 steps of the expert grasping, lifting and carrying the
+    bowl (contacts, the gripper closing), on a twin env that steps through robosuite."""
+    from vlaprobe.sim.control_step import supports
+
+    task = "put_the_bowl_on_the_stove"
+    ours, theirs = env_factory(task, cameras=()), env_factory(task, cameras=(), max_steps=299)  # a twin
+    assert supports(ours.raw)
+    ours.observation_timing = theirs.observation_timing = timing
+    try:
+        _compare_with_robosuite(ours, theirs, task)
+    finally:
+        ours.observation_timing = theirs.observation_timing = "fresh"
+
+
+def _compare_with_robosuite(ours, theirs, task):
+    from vlaprobe.policies import EpisodeContext, ScriptedExpert
+    from vlaprobe.sim.snapshot import capture_attrs
+
+    expert = ScriptedExpert(task)
+    obs = ours.reset(2, seeds.env_seed(9))
+    expert.reset(EpisodeContext("libero_goal", task, ours.instruction, 2, 9, ours))
+    theirs.reset(2, seeds.env_seed(9))
+    assert _same_attrs(_mjdata_arrays(ours), _mjdata_arrays(theirs))
+    contacts, gripper = 0, set()
+    for t in range(120):
+        if t % 5 == 0:
+            chunk = expert.greedy_chunk(obs)
+        a = np.clip(np.asarray(chunk[t % 5], dtype=np.float64), -1.0, 1.0)
+        obs, reward, ok, _ = ours.step(a, render=False)
+        _, their_reward, their_done, _ = theirs._env.step(a)
+        theirs._forward()
+        assert (reward, ok) == (their_reward, their_done), t
+        for mine, ref in [(ours.sim.data._data, theirs.sim.data._data),
+                          (ours._sampled_data, theirs._sampled_data)]:  # stale: the data robosuite sampled
+            if mine is None:
+                continue
+            mine, ref = _mjdata_arrays(ours, mine), _mjdata_arrays(theirs, ref)
+            differ = sorted(k for k in mine if not np.array_equal(mine[k], ref[k], equal_nan=True))
+            assert not differ, f"step {t}: {differ}"
+        assert (ours.raw.timestep, ours.raw.cur_time) == (theirs.raw.timestep, theirs.raw.cur_time)
+        for x, y in zip(ours._python_objects(), theirs._python_objects()):
+            assert _same_attrs(capture_attrs(x), capture_attrs(y)), (t, type(x).__name__)
+        contacts = max(contacts, int(ours.sim.data._data.ncon))
+        gripper.add(float(np.sign(a[-1])))
+    assert contacts > 8 and gripper == {-1.0, 1.0}  # the grasp happened: the comparison saw contacts
 
 
 def test_image_convention_is_the_rotated_render(env_factory):

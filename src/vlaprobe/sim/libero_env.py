@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import seeds
+from .control_step import arm_substeps, control_step, supports
 from .render import apply_render_quality, check_render_quality
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
@@ -142,6 +143,7 @@ class LiberoEnv:
         self._success = False
         self._sampler: Any = None  # stale timing: robosuite's observable whose sampling we follow
         self._sampled_data: Any = None  # ... and the MjData copied when it sampled
+        self._arms: list | None = None  # control_step's per-robot substeps, built at each reset
         self._validate_cameras()
         self._index_scene()
         apply_render_quality(self.raw, self.render_quality)
@@ -196,9 +198,10 @@ class LiberoEnv:
         self._env.reset()
         apply_render_quality(self.raw, self.render_quality)  # the reset rebuilt the simulator and its context
         self._hook_sampling()  # ... and robosuite's observables
+        self._arms = arm_substeps(self.raw) if supports(self.raw) else None  # ... and perhaps the robots
         self._env.set_init_state(self._init_states[init_index])
         for _ in range(self.settle_steps):
-            self._env.step(NOOP_ACTION)
+            self._control(NOOP_ACTION)
         self._forward()
         self._index_scene()
         self._t = 0
@@ -219,7 +222,7 @@ class LiberoEnv:
         if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be 7 finite numbers, got {np.asarray(action).tolist()}")
         t0 = time.perf_counter()
-        _, reward, done, _ = self._env.step(np.clip(a, -1.0, 1.0))
+        reward, done = self._control(np.clip(a, -1.0, 1.0))
         self._forward()
         step_s = time.perf_counter() - t0
         self._t += 1
@@ -229,6 +232,15 @@ class LiberoEnv:
         obs = self.observe(render=render)
         info = {"step_s": step_s, "render_s": self.last_render_s}
         return obs, float(reward), self._success, info
+
+    def _control(self, action: np.ndarray) -> tuple[float, bool]:
+        """One control step of the raw env: ``control_step`` (robosuite's physics and controller bit for bit,
+        without their repeated forward passes and lookups) where it supports the robot, robosuite's step
+        otherwise."""
+        if self._arms is not None:
+            return control_step(self.raw, action, self._arms)
+        _, reward, done, _ = self._env.step(action)
+        return float(reward), bool(done)
 
     def run_prefix(self, actions) -> tuple[dict[str, Any], float, bool, bool]:
         """Execute an action prefix without rendering until success or the episode cap: (last observation,

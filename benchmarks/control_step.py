@@ -1,0 +1,77 @@
+"""Milliseconds per physics-only control step: robosuite's own ``env.step`` against vlaprobe's
+``control_step`` (``sim/control_step.py``), side by side in one run, with the states compared at the end.
+
+Two envs of one task, reset to the same initial state, execute the same actions (the scripted expert's
+greedy plan, recorded once, so the arm moves, grasps and carries); the rounds interleave the two so that
+machine load falls on both alike. Reports the median ms/step of each, the speed-up, and whether the final
+``MjData`` (every physics-state array) and the controller state are identical.
+
+    python benchmarks/control_step.py [--task put_the_bowl_on_the_stove] [--steps 150] [--rounds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+from vlaprobe import seeds
+from vlaprobe.policies import EpisodeContext, ScriptedExpert
+from vlaprobe.sim import make_env
+
+
+def expert_actions(env, task: str, steps: int) -> np.ndarray:
+    """The greedy expert's first ``steps`` actions from initial state 0 (replanning every 5 steps)."""
+    expert = ScriptedExpert(task)
+    obs = env.reset(0, seeds.env_seed(0))
+    expert.reset(EpisodeContext("libero_goal", task, env.instruction, 0, 0, env))
+    out = []
+    for t in range(steps):
+        if t % 5 == 0:
+            chunk = expert.greedy_chunk(obs)
+        out.append(np.clip(np.asarray(chunk[t % 5], dtype=np.float64), -1.0, 1.0))
+        obs, *_ = env.step(out[-1], render=False)
+    return np.stack(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="put_the_bowl_on_the_stove")
+    ap.add_argument("--steps", type=int, default=150, help="control steps per round (one episode prefix)")
+    ap.add_argument("--rounds", type=int, default=5)
+    args = ap.parse_args()
+    ours = make_env("libero_goal", args.task, cameras=())
+    theirs = make_env("libero_goal", args.task, cameras=())
+    actions = expert_actions(ours, args.task, args.steps)
+
+    def robosuite_step(a):  # what LiberoEnv.step ran before control_step: robosuite's step, then a forward
+        theirs._env.step(a)
+        theirs._forward()
+
+    ms: dict[str, list[float]] = {"robosuite": [], "control_step": []}
+    for _ in range(args.rounds):
+        for name, env, step in (("robosuite", theirs, robosuite_step),
+                                ("control_step", ours, lambda a: ours.step(a, render=False))):
+            env.reset(0, seeds.env_seed(0))
+            t0 = time.perf_counter()
+            for a in actions:
+                step(a)
+            ms[name].append((time.perf_counter() - t0) / len(actions) * 1e3)
+    identical = bool(np.array_equal(ours.sim_state(), theirs.sim_state())
+                     and np.array_equal(ours.sim.data.qacc_warmstart, theirs.sim.data.qacc_warmstart)
+                     and np.array_equal(ours.sim.data.ctrl, theirs.sim.data.ctrl)
+                     and np.array_equal(ours.raw.robots[0].controller.torques, theirs.raw.robots[0].controller.torques))
+    ref, new = statistics.median(ms["robosuite"]), statistics.median(ms["control_step"])
+    print(json.dumps({"task": args.task, "steps": args.steps, "rounds": args.rounds,
+                      "ms_per_step": {k: round(statistics.median(v), 2) for k, v in ms.items()},
+                      "ms_per_step_rounds": {k: [round(x, 2) for x in v] for k, v in ms.items()},
+                      "speedup": round(ref / new, 2), "final_state_identical": identical}, indent=1))
+    ours.close()
+    theirs.close()
+
+
+if __name__ == "__main__":
+    main()

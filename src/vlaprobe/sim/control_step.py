@@ -1,0 +1,162 @@
+"""One 50 ms control step of a LIBERO env: robosuite's physics and controller, without their redundancy.
+
+robosuite's ``MujocoEnv.step`` runs three forward passes per 2 ms substep: its own ``sim.forward()``, the
+controller's (``Controller.update`` calls it again on the same state), and the one inside ``mj_step``. One
+is needed: ``mj_step1`` computes positions and velocities (all the OSC controller and the gripper read:
+site poses, Jacobians, the mass matrix, bias forces), the controller sets ``ctrl``, and ``mj_step2``
+computes actuation, accelerations and constraints and integrates, the arithmetic ``mj_step`` would do. The
+policy substep (the first of a step) keeps robosuite's full forward and its own ``robot.control``: the goal
+is set there, and the robot records its force-torque sensor, an acceleration-stage reading. The other 24
+substeps run the OSC law through :class:`ArmSubstep`, which does robosuite's arithmetic (its own compiled
+kernels, the same numpy calls on the same array layouts) without the name lookups, property chains and
+copies around it, which took three quarters of a substep.
+
+The result is the same simulator, bit for bit (``tests/test_sim.py`` compares every ``MjData`` array and
+the controller's, gripper's and robot's state with robosuite's own step, under both observation timings).
+One difference is left, after a numerical blow-up only: ``mj_step1`` resets a diverged state before the
+controller runs where robosuite resets it inside ``mj_step`` after (MuJoCo warns either way). Robots whose
+controller is not the configuration checked here (``supports``) go through robosuite's step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+SUPPORTED_CONTROLLERS = ("OSC_POSE",)  # LIBERO's; it reads positions and velocities only
+
+
+class _ForwardDone:
+    """Make the MjSim's ``forward()`` a no-op while the controller runs: the state it would recompute is
+    computed already. An instance attribute shadows the method and is removed afterwards, also on error."""
+
+    def __init__(self, sim: Any):
+        self.sim = sim
+
+    def __enter__(self) -> None:
+        self.sim.forward = _no_forward
+
+    def __exit__(self, *exc: object) -> None:
+        del self.sim.forward
+
+
+def _no_forward() -> None:
+    return None
+
+
+def supports(raw: Any) -> bool:
+    """Whether ``raw`` (a robosuite env) is one this step reproduces exactly: no viewer, and single-arm robots
+    with a gripper under LIBERO's OSC configuration (fixed impedance, position and orientation uncoupled, no
+    interpolators; what ``ArmSubstep`` computes)."""
+    from robosuite.controllers.osc import OperationalSpaceController
+    from robosuite.robots.single_arm import SingleArm
+
+    def arm_ok(robot: Any) -> bool:
+        c = getattr(robot, "controller", None)
+        return (isinstance(robot, SingleArm) and robot.has_gripper and type(c) is OperationalSpaceController
+                and c.name in SUPPORTED_CONTROLLERS and c.uncoupling and c.interpolator_pos is None
+                and c.interpolator_ori is None)
+
+    return getattr(raw, "viewer", None) is None and all(arm_ok(r) for r in raw.robots)
+
+
+class ArmSubstep:
+    """robosuite's ``SingleArm.control`` for a substep that sets no goal (``policy_step=False``) under
+    ``OperationalSpaceController.run_controller``, with everything that does not change within an episode
+    looked up once: the site and actuator indices, the torque limits, the gripper's control range. Leaves
+    the controller, robot and gripper exactly as robosuite's call would."""
+
+    def __init__(self, robot: Any):
+        c, model = robot.controller, robot.sim.model
+        self.robot, self.controller = robot, c
+        self.site = model.site_name2id(c.eef_name)
+        self.nv = model.nv
+        # integer arrays index as robosuite's lists do (the same copies), without converting a list each time
+        self.qpos_index, self.qvel_index = np.asarray(c.qpos_index), np.asarray(c.qvel_index)
+        self.low, self.high = (np.array(x) for x in robot.torque_limits)
+        self.arm_actuators = np.asarray(robot._ref_joint_actuator_indexes)
+        self.grip_actuators = np.asarray([model.actuator_name2id(a) for a in robot.gripper.actuators])
+        ctrl_range = model.actuator_ctrlrange[self.grip_actuators]
+        self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
+        self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
+
+    def __call__(self, m: Any, d: Any, action: np.ndarray) -> None:
+        import mujoco
+        from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+
+        c, robot, nv, qpos_i, qvel_i = self.controller, self.robot, self.nv, self.qpos_index, self.qvel_index
+        # Controller.update (its forward pass is mj_step1's); one Jacobian call serves the velocities too
+        c.ee_pos = np.array(d.site_xpos[self.site])
+        c.ee_ori_mat = np.array(d.site_xmat[self.site].reshape([3, 3]))
+        jacp, jacr = np.zeros((3, nv)), np.zeros((3, nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, self.site)
+        qvel = d.qvel
+        c.ee_pos_vel = np.dot(jacp, qvel)
+        c.ee_ori_vel = np.dot(jacr, qvel)
+        c.joint_pos = d.qpos[qpos_i]
+        c.joint_vel = qvel[qvel_i]
+        c.J_pos = jacp[:, qvel_i]
+        c.J_ori = jacr[:, qvel_i]
+        c.J_full = np.concatenate([c.J_pos, c.J_ori])
+        mass = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
+        mujoco.mj_fullM(m, mass, d.qM)
+        c.mass_matrix = mass[qvel_i, :][:, qvel_i]
+        # OperationalSpaceController.run_controller, uncoupled, no interpolators
+        ori_error = orientation_error(np.array(c.goal_ori), c.ee_ori_mat)
+        desired_force = np.multiply(c.goal_pos - c.ee_pos, c.kp[0:3]) + np.multiply(-c.ee_pos_vel, c.kd[0:3])
+        desired_torque = np.multiply(ori_error, c.kp[3:6]) + np.multiply(-c.ee_ori_vel, c.kd[3:6])
+        _, lambda_pos, lambda_ori, nullspace = opspace_matrices(c.mass_matrix, c.J_full, c.J_pos, c.J_ori)
+        wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
+        c.torques = np.dot(c.J_full.T, wrench) + d.qfrc_bias[qvel_i]
+        c.torques += nullspace_torques(c.mass_matrix, nullspace, c.initial_joint, c.joint_pos, c.joint_vel)
+        c.new_update = True
+        # SingleArm.control: clip, the gripper (its own stateful action format), the actuators
+        robot.torques = np.clip(c.torques, self.low, self.high)
+        grip = robot.gripper.format_action(action[c.control_dim:])
+        ctrl = d.ctrl
+        ctrl[self.grip_actuators] = self.grip_bias + self.grip_weight * grip
+        ctrl[self.arm_actuators] = robot.torques
+
+
+def arm_substeps(raw: Any) -> list[ArmSubstep]:
+    """One :class:`ArmSubstep` per robot of ``raw``; build them again after every reset (it rebuilds the
+    simulator and may rebuild the robots)."""
+    return [ArmSubstep(robot) for robot in raw.robots]
+
+
+def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep]) -> tuple[float, bool]:
+    """Apply one action as robosuite's ``MujocoEnv.step`` and LIBERO's override would, without building an
+    observation (the env's observables are its caller's business); returns (reward, success). ``arms``:
+    ``arm_substeps(raw)`` of the current episode."""
+    import mujoco
+
+    if raw.done:
+        raise ValueError("executing action in terminated episode")
+    if len(action) != raw.action_dim:
+        raise ValueError(f"environment got invalid action dimension -- expected {raw.action_dim}, got {len(action)}")
+    raw.timestep += 1
+    sim = raw.sim
+    m, d = sim.model._model, sim.data._data  # read per step: a snapshot restore replaces the MjData
+    # robosuite's _update_observables, less the disabled observables, whose update is a no-op
+    live = [o for o in raw._observables.values() if o.is_enabled()]
+    parts, cut = [], 0
+    for arm in arms:
+        parts.append(action[cut:cut + arm.robot.action_dim])
+        cut += arm.robot.action_dim
+    for i in range(int(raw.control_timestep / raw.model_timestep)):
+        if i == 0:  # the policy substep: robosuite's own, less the controller's repeated forward pass
+            mujoco.mj_forward(m, d)
+            with _ForwardDone(sim):
+                raw._pre_action(action, True)
+            mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step1(m, d)
+            for arm, part in zip(arms, parts):
+                arm(m, d, part)
+            mujoco.mj_step2(m, d)
+        for observable in live:
+            observable.update(timestep=raw.model_timestep, obs_cache=raw._obs_cache)
+    raw.cur_time += raw.control_timestep  # all at once, as robosuite does
+    reward, _, _ = raw._post_action(action)
+    return float(reward), bool(raw._check_success())
