@@ -159,7 +159,10 @@ def _mjdata_arrays(env, data=None) -> dict[str, np.ndarray]:
     skip = {"timer"} | ({"efc_AR_rowadr", "efc_AR_rownnz"} if d.efc_AR.size == 0 else set())
     if not mujoco.mj_isSparse(m):
         skip |= {"efc_J_colind", "efc_J_rowadr", "efc_J_rownnz", "efc_J_rowsuper"}
-    out = {}
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION  # the full integration state (warm-start, controls, ...)
+    out = {"state": np.empty(mujoco.mj_stateSize(m, spec)),
+           "scalars": np.array([d.time, d.ncon, d.nefc, d.ne, d.nf, d.nl, d.nisland], dtype=np.float64)}
+    mujoco.mj_getState(m, d, out["state"], spec)
     for name in dir(d):
         value = getattr(d, name) if not name.startswith("_") and name not in skip else None
         if isinstance(value, np.ndarray):
@@ -172,15 +175,20 @@ def _same_attrs(a, b) -> bool:
         return a.keys() == b.keys() and all(_same_attrs(a[k], b[k]) for k in a)
     if isinstance(a, (list, tuple)):
         return len(a) == len(b) and all(_same_attrs(x, y) for x, y in zip(a, b))
-    return bool(np.array_equal(a, b)) if isinstance(a, np.ndarray) else a == b and type(a) is type(b)
+    if isinstance(a, np.ndarray):  # the layout too: robosuite's compiled kernels specialise on it
+        return (isinstance(b, np.ndarray) and (a.dtype, a.strides, a.flags.c_contiguous) == (b.dtype, b.strides,
+                b.flags.c_contiguous) and bool(np.array_equal(a, b)))
+    return a == b and type(a) is type(b)
 
 
 @pytest.mark.parametrize("timing", ["fresh", "stale"])  # stale: no forward pass between control steps
-def test_control_step_is_robosuites_step_bit_for_bit(env_factory, timing):
+def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, timing):
     """Each substep's forward pass computed once (``sim/control_step.py``) is robosuite's own ``env.step``
-    exactly: from the same state, every MjData array, the episode clock, and the controller's, gripper's and
-    robot buffers' state agree after each of 120 steps of the expert grasping, lifting and carrying the
-    bowl (contacts, the gripper closing), on a twin env that steps through robosuite."""
+    exactly: every MjData array and its integration state, the episode clock, and the controller's, gripper's
+    and robot buffers' state (values and array layouts) agree after each of 120 steps of the expert
+    grasping, lifting and carrying the bowl (contacts, the gripper closing), against a twin env that runs
+    robosuite's step from its reset on (the fallback for envs ``supports`` refuses)."""
+    from vlaprobe.sim import libero_env
     from vlaprobe.sim.control_step import supports
 
     task = "put_the_bowl_on_the_stove"
@@ -188,9 +196,14 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, timing):
     assert supports(ours.raw)
     ours.observation_timing = theirs.observation_timing = timing
     try:
+        with monkeypatch.context() as patch:  # the twin resets (and so steps) through robosuite's own step
+            patch.setattr(libero_env, "supports", lambda raw: False)
+            theirs.reset(2, seeds.env_seed(9))
+        assert theirs._arms is None
         _compare_with_robosuite(ours, theirs, task)
     finally:
         ours.observation_timing = theirs.observation_timing = "fresh"
+        theirs.reset(0, 0)  # back on control_step, should another test take this twin
 
 
 def _compare_with_robosuite(ours, theirs, task):
@@ -200,7 +213,6 @@ def _compare_with_robosuite(ours, theirs, task):
     expert = ScriptedExpert(task)
     obs = ours.reset(2, seeds.env_seed(9))
     expert.reset(EpisodeContext("libero_goal", task, ours.instruction, 2, 9, ours))
-    theirs.reset(2, seeds.env_seed(9))
     assert _same_attrs(_mjdata_arrays(ours), _mjdata_arrays(theirs))
     contacts, gripper = 0, set()
     for t in range(120):
@@ -208,9 +220,8 @@ def _compare_with_robosuite(ours, theirs, task):
             chunk = expert.greedy_chunk(obs)
         a = np.clip(np.asarray(chunk[t % 5], dtype=np.float64), -1.0, 1.0)
         obs, reward, ok, _ = ours.step(a, render=False)
-        _, their_reward, their_done, _ = theirs._env.step(a)
-        theirs._forward()
-        assert (reward, ok) == (their_reward, their_done), t
+        _, their_reward, their_ok, _ = theirs.step(a, render=False)
+        assert (reward, ok) == (their_reward, their_ok), t
         for mine, ref in [(ours.sim.data._data, theirs.sim.data._data),
                           (ours._sampled_data, theirs._sampled_data)]:  # stale: the data robosuite sampled
             if mine is None:
@@ -220,7 +231,10 @@ def _compare_with_robosuite(ours, theirs, task):
             assert not differ, f"step {t}: {differ}"
         assert (ours.raw.timestep, ours.raw.cur_time) == (theirs.raw.timestep, theirs.raw.cur_time)
         for x, y in zip(ours._python_objects(), theirs._python_objects()):
-            assert _same_attrs(capture_attrs(x), capture_attrs(y)), (t, type(x).__name__)
+            mine, ref = capture_attrs(x), capture_attrs(y)
+            for attrs in (mine, ref):  # LIBERO appends to it at every reset: it counts the env's resets
+                attrs.pop("visualization_sites_list", None)
+            assert _same_attrs(mine, ref), (t, type(x).__name__)
         contacts = max(contacts, int(ours.sim.data._data.ncon))
         gripper.add(float(np.sign(a[-1])))
     assert contacts > 8 and gripper == {-1.0, 1.0}  # the grasp happened: the comparison saw contacts

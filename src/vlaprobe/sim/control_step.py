@@ -14,8 +14,8 @@ copies around it, which took three quarters of a substep.
 The result is the same simulator, bit for bit (``tests/test_sim.py`` compares every ``MjData`` array and
 the controller's, gripper's and robot's state with robosuite's own step, under both observation timings).
 One difference is left, after a numerical blow-up only: ``mj_step1`` resets a diverged state before the
-controller runs where robosuite resets it inside ``mj_step`` after (MuJoCo warns either way). Robots whose
-controller is not the configuration checked here (``supports``) go through robosuite's step.
+controller runs where robosuite resets it inside ``mj_step`` after (MuJoCo warns either way). Envs that
+``supports`` does not accept go through robosuite's step.
 """
 
 from __future__ import annotations
@@ -29,16 +29,23 @@ SUPPORTED_CONTROLLERS = ("OSC_POSE",)  # LIBERO's; it reads positions and veloci
 
 class _ForwardDone:
     """Make the MjSim's ``forward()`` a no-op while the controller runs: the state it would recompute is
-    computed already. An instance attribute shadows the method and is removed afterwards, also on error."""
+    computed already. An instance attribute shadows the method; whatever was there before (a hook of
+    someone else's) is put back afterwards, also on error."""
+
+    _NONE = object()
 
     def __init__(self, sim: Any):
         self.sim = sim
 
     def __enter__(self) -> None:
+        self.before = vars(self.sim).get("forward", self._NONE)
         self.sim.forward = _no_forward
 
     def __exit__(self, *exc: object) -> None:
-        del self.sim.forward
+        if self.before is self._NONE:
+            del self.sim.forward
+        else:
+            self.sim.forward = self.before
 
 
 def _no_forward() -> None:
@@ -46,19 +53,30 @@ def _no_forward() -> None:
 
 
 def supports(raw: Any) -> bool:
-    """Whether ``raw`` (a robosuite env) is one this step reproduces exactly: no viewer, and single-arm robots
-    with a gripper under LIBERO's OSC configuration (fixed impedance, position and orientation uncoupled, no
-    interpolators; what ``ArmSubstep`` computes)."""
+    """Whether ``raw`` (a robosuite env) is one this step reproduces exactly: LIBERO's step, pre-action and
+    observable update (not a subclass's own), no viewer, no MuJoCo control callback, an integrator that
+    ``mj_step2`` runs as ``mj_step`` does (not RK4), and single-arm robots (not a subclass) with a gripper
+    under OSC_POSE with position and orientation uncoupled and no interpolators (what ``ArmSubstep``
+    computes; the gains are read at every substep, so any impedance mode)."""
+    import mujoco
+    from libero.libero.envs.bddl_base_domain import BDDLBaseDomain
     from robosuite.controllers.osc import OperationalSpaceController
+    from robosuite.environments.base import MujocoEnv
     from robosuite.robots.single_arm import SingleArm
 
     def arm_ok(robot: Any) -> bool:
         c = getattr(robot, "controller", None)
-        return (isinstance(robot, SingleArm) and robot.has_gripper and type(c) is OperationalSpaceController
+        return (type(robot) is SingleArm and robot.has_gripper and type(c) is OperationalSpaceController
                 and c.name in SUPPORTED_CONTROLLERS and c.uncoupling and c.interpolator_pos is None
                 and c.interpolator_ori is None)
 
-    return getattr(raw, "viewer", None) is None and all(arm_ok(r) for r in raw.robots)
+    kind = type(raw)
+    return (isinstance(raw, BDDLBaseDomain) and kind.step is BDDLBaseDomain.step
+            and kind._pre_action is BDDLBaseDomain._pre_action
+            and kind._update_observables is MujocoEnv._update_observables
+            and getattr(raw, "viewer", None) is None and mujoco.get_mjcb_control() is None
+            and raw.sim.model._model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
+            and all(arm_ok(r) for r in raw.robots))
 
 
 class ArmSubstep:
@@ -73,10 +91,13 @@ class ArmSubstep:
         self.site = model.site_name2id(c.eef_name)
         self.nv = model.nv
         # integer arrays index as robosuite's lists do (the same copies), without converting a list each time
-        self.qpos_index, self.qvel_index = np.asarray(c.qpos_index), np.asarray(c.qvel_index)
+        self.qpos_index = np.asarray(c.qpos_index, dtype=np.intp)
+        self.qvel_index = np.asarray(c.qvel_index, dtype=np.intp)
+        # the actuators' control ranges, which robosuite re-reads at every substep, are fixed for an episode
+        # (LIBERO randomizes no dynamics); the substeps are built again at every reset
         self.low, self.high = (np.array(x) for x in robot.torque_limits)
-        self.arm_actuators = np.asarray(robot._ref_joint_actuator_indexes)
-        self.grip_actuators = np.asarray([model.actuator_name2id(a) for a in robot.gripper.actuators])
+        self.arm_actuators = np.asarray(robot._ref_joint_actuator_indexes, dtype=np.intp)
+        self.grip_actuators = np.asarray([model.actuator_name2id(a) for a in robot.gripper.actuators], dtype=np.intp)
         ctrl_range = model.actuator_ctrlrange[self.grip_actuators]
         self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
         self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])

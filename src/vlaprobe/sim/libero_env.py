@@ -268,7 +268,8 @@ class LiberoEnv:
         After ``mj_step`` MuJoCo's positions still describe the state before the last 2 ms substep. With
         ``fresh`` timing observations and images are computed after ``mj_forward``, exactly those of
         ``sim_state()``; ``stale`` timing reads the data robosuite's observables sampled (``_hook_sampling``).
-        The future is the same either way: robosuite calls ``forward`` before every substep anyway, and
+        The future is the same either way: the policy substep of every control step starts with a forward
+        pass of its own anyway (``control_step``; robosuite's step runs one before every substep), and
         ``forward`` does not touch the warm-start.
         """
         if self.observation_timing == "stale":
