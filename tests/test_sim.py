@@ -150,9 +150,10 @@ def test_stale_timing_reads_robosuites_sample_and_keeps_the_physics(env_factory)
 
 
 def _mjdata_arrays(env, data=None) -> dict[str, np.ndarray]:
-    """Every array of the env's MjData (or of ``data``, a copy of it) but its timers and the index arrays of matrices MuJoCo did not
-    compute in sparse form (arena memory left as it was, not results): ``efc_AR``'s where the solver
-    computes no ``efc_AR`` (Newton), ``efc_J``'s where the Jacobian is dense."""
+    """Every array of the env's MjData (or of ``data``, a copy of it), its integration state and counters,
+    but its timers and the index arrays of matrices MuJoCo did not compute in sparse form (arena memory left
+    as it was, not results): ``efc_AR``'s where the solver computes no ``efc_AR`` (Newton), ``efc_J``'s
+    where the Jacobian is dense."""
     import mujoco
 
     m, d = env.sim.model._model, env.sim.data._data if data is None else data
