@@ -187,7 +187,7 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, t
     """Each substep's forward pass computed once (``sim/control_step.py``) is robosuite's own ``env.step``
     exactly: every MjData array and its integration state, the episode clock, and the controller's, gripper's
     and robot buffers' state (values and array layouts) agree after each of 120 steps of the expert
-    grasping, lifting and carrying the bowl (contacts, the gripper closing), against a twin env that runs
+    grasping, lifting and carrying the bowl (the fingers on it, the gripper closing), against a twin env that runs
     robosuite's step from its reset on (the fallback for envs ``supports`` refuses)."""
     from vlaprobe.sim import libero_env
     from vlaprobe.sim.control_step import supports
@@ -207,6 +207,19 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, t
         theirs.reset(0, 0)  # back on control_step, should another test take this twin
 
 
+def _finger_touches(env, name: str) -> bool:
+    """Whether a gripper finger is in contact with a body whose name contains ``name``."""
+    import mujoco
+
+    m, d = env.sim.model._model, env.sim.data._data
+
+    def body(geom) -> str:
+        return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[geom])) or ""
+
+    pairs = [(body(g1), body(g2)) for g1, g2 in zip(d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon])]
+    return any(("finger" in a and name in b) or ("finger" in b and name in a) for a, b in pairs)
+
+
 def _compare_with_robosuite(ours, theirs, task):
     from vlaprobe.policies import EpisodeContext, ScriptedExpert
     from vlaprobe.sim.snapshot import capture_attrs
@@ -215,7 +228,7 @@ def _compare_with_robosuite(ours, theirs, task):
     obs = ours.reset(2, seeds.env_seed(9))
     expert.reset(EpisodeContext("libero_goal", task, ours.instruction, 2, 9, ours))
     assert _same_attrs(_mjdata_arrays(ours), _mjdata_arrays(theirs))
-    contacts, gripper = 0, set()
+    contacts, gripper = 0, set()  # steps with a finger on the bowl; gripper commands seen
     for t in range(120):
         if t % 5 == 0:
             chunk = expert.greedy_chunk(obs)
@@ -236,9 +249,9 @@ def _compare_with_robosuite(ours, theirs, task):
             for attrs in (mine, ref):  # LIBERO appends to it at every reset: it counts the env's resets
                 attrs.pop("visualization_sites_list", None)
             assert _same_attrs(mine, ref), (t, type(x).__name__)
-        contacts = max(contacts, int(ours.sim.data._data.ncon))
+        contacts += _finger_touches(ours, "bowl")
         gripper.add(float(np.sign(a[-1])))
-    assert contacts > 8 and gripper == {-1.0, 1.0}  # the grasp happened: the comparison saw contacts
+    assert contacts > 0 and gripper == {-1.0, 1.0}  # the grasp happened: the comparison saw it
 
 
 def test_image_convention_is_the_rotated_render(env_factory):
