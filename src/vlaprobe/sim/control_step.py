@@ -9,7 +9,7 @@ policy substep (the first of a step) keeps robosuite's full forward and its own 
 is set there, and the robot records its force-torque sensor, an acceleration-stage reading. The other 24
 substeps run the OSC law through :class:`ArmSubstep`, which does robosuite's arithmetic (its own compiled
 kernels, the same numpy calls on the same array layouts) without the name lookups, property chains and
-copies around it, which took three quarters of a substep.
+copies around it, which were three quarters of a substep once the repeated forward passes were gone.
 
 The result is the same simulator, bit for bit (``tests/test_sim.py`` compares every ``MjData`` array and
 the controller's, gripper's and robot's state with robosuite's own step, under both observation timings).
