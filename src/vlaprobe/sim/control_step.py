@@ -86,6 +86,10 @@ class ArmSubstep:
     the controller, robot and gripper exactly as robosuite's call would."""
 
     def __init__(self, robot: Any):
+        import mujoco
+        from robosuite.utils import control_utils
+
+        self._mujoco, self._kernels = mujoco, control_utils  # resolved once, not at every substep
         c, model = robot.controller, robot.sim.model
         self.robot, self.controller = robot, c
         self.site = model.site_name2id(c.eef_name)
@@ -103,9 +107,7 @@ class ArmSubstep:
         self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
 
     def __call__(self, m: Any, d: Any, action: np.ndarray) -> None:
-        import mujoco
-        from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
-
+        mujoco, kernels = self._mujoco, self._kernels
         c, robot, nv, qpos_i, qvel_i = self.controller, self.robot, self.nv, self.qpos_index, self.qvel_index
         # Controller.update (its forward pass is mj_step1's); one Jacobian call serves the velocities too
         c.ee_pos = np.array(d.site_xpos[self.site])
@@ -124,13 +126,13 @@ class ArmSubstep:
         mujoco.mj_fullM(m, mass, d.qM)
         c.mass_matrix = mass[qvel_i, :][:, qvel_i]
         # OperationalSpaceController.run_controller, uncoupled, no interpolators
-        ori_error = orientation_error(np.array(c.goal_ori), c.ee_ori_mat)
+        ori_error = kernels.orientation_error(np.array(c.goal_ori), c.ee_ori_mat)
         desired_force = np.multiply(c.goal_pos - c.ee_pos, c.kp[0:3]) + np.multiply(-c.ee_pos_vel, c.kd[0:3])
         desired_torque = np.multiply(ori_error, c.kp[3:6]) + np.multiply(-c.ee_ori_vel, c.kd[3:6])
-        _, lambda_pos, lambda_ori, nullspace = opspace_matrices(c.mass_matrix, c.J_full, c.J_pos, c.J_ori)
+        _, lambda_pos, lambda_ori, nullspace = kernels.opspace_matrices(c.mass_matrix, c.J_full, c.J_pos, c.J_ori)
         wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
         c.torques = np.dot(c.J_full.T, wrench) + d.qfrc_bias[qvel_i]
-        c.torques += nullspace_torques(c.mass_matrix, nullspace, c.initial_joint, c.joint_pos, c.joint_vel)
+        c.torques += kernels.nullspace_torques(c.mass_matrix, nullspace, c.initial_joint, c.joint_pos, c.joint_vel)
         c.new_update = True
         # SingleArm.control: clip, the gripper (its own stateful action format), the actuators
         robot.torques = np.clip(c.torques, self.low, self.high)
