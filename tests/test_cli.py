@@ -16,6 +16,7 @@ def config(tiny_config, tmp_path):
     cfg = yaml.safe_load(tiny_config.read_text())
     cfg["backbones"] += [{"name": "dino", "kind": "dinov2", "model": str(tmp_path / "no_dinov2")},
                          {"name": "smol", "kind": "smolvla", "model": str(tmp_path / "no_smolvla")}]
+    cfg["sim"]["render_quality"] = "libero"  # what a smolvla checkpoint needs (the config check refuses fast)
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return str(path)

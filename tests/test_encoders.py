@@ -161,7 +161,9 @@ def test_goal_swap_moves_language_features_only(rollout, tmp_path, tiny_config):
         orig = np.stack(table["feature_orig"].to_numpy())
         index = {(e, t): i for i, (e, t) in enumerate(frames.iter_rows())}
         at = [index[(e, t)] for e, t in table.select("episode_id", "t").iter_rows()]
-        assert np.allclose(orig, full[at], atol=1e-5)  # the original features, recomputed
+        # the original features, recomputed in other batches: float32 noise only (up to 2.2e-5 seen, on
+        # features up to 6)
+        assert np.allclose(orig, full[at], rtol=1e-5, atol=1e-4)
     vision = shards["vision"]
     assert np.array_equal(np.stack(vision["feature"].to_numpy()), np.stack(vision["feature_orig"].to_numpy()))
     lang = shards["language"]
