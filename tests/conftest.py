@@ -27,6 +27,8 @@ def pytest_collection_modifyitems(config, items):
         module = item.module.__name__.rsplit(".", 1)[-1]
         if "tiny_run" in item.fixturenames:
             item.add_marker(pytest.mark.workflow)
+            # one xdist worker runs every reader of the tiny run (`-n 2 --dist loadgroup`), so it is run once
+            item.add_marker(pytest.mark.xdist_group("tiny_run"))
         if module == "test_slurm":
             item.add_marker(pytest.mark.slurm)
         if module in {"test_vla", "test_lerobot_dataset"}:
@@ -38,6 +40,9 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.unit)
         if not slow:
             item.add_marker(pytest.mark.fast)
+    # The SLURM test first: it builds the tiny run while its own cluster run goes on (stable: the rest keep
+    # their order)
+    items.sort(key=lambda item: item.module.__name__.rsplit(".", 1)[-1] != "test_slurm")
 
 
 @pytest.fixture(scope="session")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
-from smk import smk
+from smk import SNAKEMAKE
 
 REQUIRED = os.environ.get("VLAPROBE_REQUIRE_SLURM") == "1"
 
@@ -79,17 +79,32 @@ def slurm_targets(cfg: dict) -> list[str]:
             + [f"results/goal_swap/goal_rp/features/libero_goal/{t}/block0.parquet" for t in tasks])
 
 
-def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, tiny_run, slurm_cluster, tmp_path):
+@pytest.mark.xdist_group("tiny_run")
+def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster, tmp_path, request):
     import yaml
 
     cfg = yaml.safe_load(tiny_config.read_text())
-    res = smk(root, tmp_path, "--profile", "profiles/slurm", "--configfile", str(tiny_config),
-              # the node: 2 CPUs; no accounting database (README, "Cluster submission")
-              "--cores", "2", "--resources", "mem_mb=12000",
-              "--slurm-status-command", "squeue", "--slurm-no-account",
-              "--slurm-init-seconds-before-status-checks", "2", *slurm_targets(cfg), check=False, timeout=900)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    log = res.stdout + res.stderr
+    log_path = tmp_path / "snakemake.log"
+    with open(log_path, "w") as log_file:
+        proc = subprocess.Popen(
+            [*SNAKEMAKE, "-s", str(root / "Snakefile"), "--directory", str(tmp_path), "--profile", "profiles/slurm",
+             "--configfile", str(tiny_config),
+             # the node: 2 CPUs; no accounting database (README, "Cluster submission")
+             "--cores", "2", "--resources", "mem_mb=12000",
+             "--slurm-status-command", "squeue", "--slurm-no-account",
+             "--slurm-init-seconds-before-status-checks", "2", *slurm_targets(cfg)],
+            cwd=root, stdout=log_file, stderr=subprocess.STDOUT, text=True)
+        try:
+            # The local run of the same config, beside the cluster's (whose snakemake mostly waits on status
+            # checks): this test comes first among the tiny run's readers (conftest), so it builds it.
+            tiny_run = request.getfixturevalue("tiny_run")
+            returncode = proc.wait(timeout=900)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    log = log_path.read_text()
+    assert returncode == 0, log[-6000:]
     # Every compute job went to SLURM, grouped: one submission per rollout shard's features, per probe
     # seed sweep and per online seed block; nothing submitted one by one but the rollouts. (The executor
     # deletes the logs of successful jobs; their names stay in its own log.)
