@@ -74,7 +74,7 @@ def wrapped(args: list[str]) -> None:
 def synthetic(jobs: int, sleep: float, timespan: str) -> dict[str, str]:
     with tempfile.TemporaryDirectory() as tmp:
         Path(tmp, "Snakefile").write_text(SYNTHETIC.format(jobs=jobs, sleep=sleep))
-        res = subprocess.run([sys.executable, __file__, "--wrap", "--", "--cores", "2", "--quiet", "all",
+        res = subprocess.run([sys.executable, __file__, "--wrap", "--", "all", "--cores", "2", "--quiet", "progress", "rules",
                               "--scheduler", "greedy", "--max-jobs-per-timespan", f"1000/{timespan}"],
                              cwd=tmp, capture_output=True, text=True)
         line = [ln for ln in res.stderr.splitlines() if ln.startswith("SCHEDULER ")]

@@ -11,6 +11,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -79,6 +80,19 @@ def slurm_targets(cfg: dict) -> list[str]:
             + [f"results/goal_swap/goal_rp/features/libero_goal/{t}/block0.parquet" for t in tasks])
 
 
+def stop_process_group(proc: subprocess.Popen) -> None:
+    """End a snakemake still running (a failed or timed-out test) with its local jobs: SIGTERM to its
+    process group lets it stop them; SIGKILL after 30 s. (The module fixture cancels its SLURM jobs.)"""
+    if proc.poll() is not None:
+        return
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 @pytest.mark.xdist_group("tiny_run")
 def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster, tmp_path, request):
     import yaml
@@ -93,17 +107,18 @@ def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster
              "--cores", "2", "--resources", "mem_mb=12000",
              "--slurm-status-command", "squeue", "--slurm-no-account",
              "--slurm-init-seconds-before-status-checks", "2", *slurm_targets(cfg)],
-            cwd=root, stdout=log_file, stderr=subprocess.STDOUT, text=True)
+            cwd=root, stdout=log_file, stderr=subprocess.STDOUT, text=True, start_new_session=True)
         try:
             # The local run of the same config, beside the cluster's (whose snakemake mostly waits on status
             # checks): this test comes first among the tiny run's readers (conftest), so it builds it.
             tiny_run = request.getfixturevalue("tiny_run")
             returncode = proc.wait(timeout=900)
+        except subprocess.TimeoutExpired:
+            returncode = None
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            stop_process_group(proc)
     log = log_path.read_text()
+    assert returncode is not None, "the cluster run took over 900 s:\n" + log[-6000:]
     assert returncode == 0, log[-6000:]
     # Every compute job went to SLURM, grouped: one submission per rollout shard's features, per probe
     # seed sweep and per online seed block; nothing submitted one by one but the rollouts. (The executor

@@ -302,7 +302,7 @@ def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_conf
     kind, directory = tiny
     n = json.loads((directory / "config.json").read_text())["input_features"]["observation.images.image"]["shape"][-1]
     base = load_yaml(tiny_config)
-    base["sim"] = {**base["sim"], "cameras": CAMS, "height": n, "width": n}
+    base["sim"] = {**base["sim"], "render_quality": "libero", "cameras": CAMS, "height": n, "width": n}
     base["policy"] = {"name": kind, "model": str(directory), "cameras": CAMS}
     validate_config(copy.deepcopy(base))
     for change, match in (({"sim": {"height": n + 8, "width": n + 8}}, f"trained on {n}x{n} images .*renders {n + 8}x{n + 8}"),
