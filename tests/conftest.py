@@ -27,6 +27,7 @@ def pytest_collection_modifyitems(config, items):
         module = item.module.__name__.rsplit(".", 1)[-1]
         if "tiny_run" in item.fixturenames:
             item.add_marker(pytest.mark.workflow)
+        if "tiny_run" in item.fixturenames or module == "test_slurm":  # the SLURM test asks for it at run time
             # one xdist worker runs every reader of the tiny run (`-n 2 --dist loadgroup`), so it is run once
             item.add_marker(pytest.mark.xdist_group("tiny_run"))
         if module == "test_slurm":

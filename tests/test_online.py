@@ -418,7 +418,7 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     journaled episodes, and its tables equal an uninterrupted run's."""
     import yaml
 
-    from smk import SNAKEMAKE, smk
+    from smk import smk, smk_command
 
     cfg = yaml.safe_load(tiny_config.read_text())
     cfg["online"]["families"][0].update(episodes_per_server=3, strategies=["random"])
@@ -431,7 +431,7 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
 
     killed = tmp_path / "killed"
     killed.mkdir()
-    proc = subprocess.Popen([*SNAKEMAKE, "-s", str(root / "Snakefile"), "--directory", str(killed), *args],
+    proc = subprocess.Popen(smk_command(root, killed, *args),
                             cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     journal = killed / f"{target}.journal"
     deadline = time.time() + 300

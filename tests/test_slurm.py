@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
-from smk import SNAKEMAKE
+from smk import smk_command
 
 REQUIRED = os.environ.get("VLAPROBE_REQUIRE_SLURM") == "1"
 
@@ -93,7 +93,6 @@ def stop_process_group(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-@pytest.mark.xdist_group("tiny_run")
 def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster, tmp_path, request):
     import yaml
 
@@ -101,12 +100,11 @@ def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster
     log_path = tmp_path / "snakemake.log"
     with open(log_path, "w") as log_file:
         proc = subprocess.Popen(
-            [*SNAKEMAKE, "-s", str(root / "Snakefile"), "--directory", str(tmp_path), "--profile", "profiles/slurm",
-             "--configfile", str(tiny_config),
-             # the node: 2 CPUs; no accounting database (README, "Cluster submission")
-             "--cores", "2", "--resources", "mem_mb=12000",
-             "--slurm-status-command", "squeue", "--slurm-no-account",
-             "--slurm-init-seconds-before-status-checks", "2", *slurm_targets(cfg)],
+            smk_command(root, tmp_path, "--profile", "profiles/slurm", "--configfile", str(tiny_config),
+                        # the node: 2 CPUs; no accounting database (README, "Cluster submission")
+                        "--cores", "2", "--resources", "mem_mb=12000",
+                        "--slurm-status-command", "squeue", "--slurm-no-account",
+                        "--slurm-init-seconds-before-status-checks", "2", *slurm_targets(cfg)),
             cwd=root, stdout=log_file, stderr=subprocess.STDOUT, text=True, start_new_session=True)
         try:
             # The local run of the same config, beside the cluster's (whose snakemake mostly waits on status
