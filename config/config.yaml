@@ -5,7 +5,7 @@ tasks: all            # every LIBERO-Goal task that has a scripted expert
 
 sim:
   render_backend: egl
-  render_quality: fast   # no reflections, no MSAA: about half a frame's cost, for CPU encoders (benchmarks/render_quality.py)
+  render_quality: lowpoly   # no reflections, no MSAA, visual meshes simplified: a third of fast's frame cost, for CPU encoders (benchmarks/render_quality.py)
   cameras: [agentview]
   height: 128
   width: 128

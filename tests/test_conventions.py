@@ -174,12 +174,13 @@ def test_config_reference_and_schema_enums_match_their_sources(root):
     from vlaprobe.probes.ridge import DEFAULT_ALPHAS
     from vlaprobe.probes.splits import SPLITS
     from vlaprobe.rollouts import ROLLOUT_MODES
-    from vlaprobe.sim.render import BACKENDS
+    from vlaprobe.sim.render import BACKENDS, RENDER_QUALITIES
     from vlaprobe.targets import TARGETS
 
     assert (root / "config" / "README.md").read_text() == config_reference(), "run `vlaprobe config-docs --out config/README.md`"
     props = load_schema()["properties"]
     assert props["sim"]["properties"]["render_backend"]["enum"] == list(BACKENDS)
+    assert props["sim"]["properties"]["render_quality"]["enum"] == list(RENDER_QUALITIES)
     assert props["rollouts"]["properties"]["mode"]["enum"] == list(ROLLOUT_MODES)
     probes = props["probes"]["properties"]
     assert probes["targets"]["items"]["enum"] == list(TARGETS)

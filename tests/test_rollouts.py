@@ -44,7 +44,7 @@ def test_shard_follows_the_contract(shard, job):
     meta = pq.read_schema(shard).metadata
     assert float(meta[b"vlaprobe.gamma"]) == job.gamma
     assert len(df["object_state"][0]) == len(json.loads(meta[b"vlaprobe.object_state"]))
-    assert json.loads(meta[b"vlaprobe.job"])["render_quality"] == job.render_quality == "fast"  # the tiny config's, not the default
+    assert json.loads(meta[b"vlaprobe.job"])["render_quality"] == job.render_quality == "lowpoly"  # the tiny config's
     assert not (shard.parent / (shard.name + ".journal")).exists()
 
 

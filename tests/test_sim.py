@@ -98,8 +98,90 @@ def test_fast_render_quality_drops_reflections_and_msaa_after_every_reset(env_fa
             assert (ctx.con.offSamples > 0) == bool(on)
         diff = np.abs(a["images"]["agentview"].astype(int) - b["images"]["agentview"]).mean()
         assert 0 < diff < 10  # the same scene, a little darker and without antialiasing
-    with pytest.raises(ValueError, match="render quality 'pretty'.*libero, fast"):
+    with pytest.raises(ValueError, match="render quality 'pretty'.*libero, fast, lowpoly"):
         make_env("libero_goal", "turn_on_the_stove", render_quality="pretty")
+
+
+def test_lowpoly_render_quality_simplifies_only_meshes_that_never_collide(env_factory):
+    """``lowpoly`` draws fast's scene from clustered visual meshes at every reset's rebuild; every colliding
+    mesh, every compiled mass and the physics stay LIBERO's bit for bit."""
+    import mujoco
+
+    fast = env_factory("put_the_bowl_on_the_stove", render_quality="fast")
+    low = env_factory("put_the_bowl_on_the_stove", render_quality="lowpoly")
+    rng = np.random.default_rng(0)
+    for index in (3, 4):  # the second reset rebuilds the simulator again (and meets the cached clusters)
+        fast.reset(index, 5), low.reset(index, 5)
+        mf, ml = fast.sim.model._model, low.sim.model._model
+        assert ml.mesh_facenum.sum() < 0.4 * mf.mesh_facenum.sum()
+        colliding = {int(ml.geom_dataid[g]) for g in range(ml.ngeom)
+                     if ml.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH and (ml.geom_contype[g] or ml.geom_conaffinity[g])}
+        assert colliding and all(ml.mesh_facenum[m] == mf.mesh_facenum[m] for m in colliding)
+        for name in ("mesh_vert", "body_mass", "body_inertia", "geom_size", "geom_aabb"):
+            assert np.array_equal(getattr(mf, name), getattr(ml, name)), name
+        for _ in range(15):
+            a = np.r_[rng.uniform(-1, 1, 6), 1.0]
+            fast.step(a, render=False), low.step(a, render=False)
+        assert np.array_equal(fast.sim_state(), low.sim_state())
+        diff = np.abs(fast.render()["agentview"].astype(int) - low.render()["agentview"]).mean()
+        assert 0 < diff < 5  # the same scene from coarser triangles
+        assert low.sim._render_context_offscreen.con.offSamples == 0
+
+
+def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
+    """On a compiled sphere: the visual copy loses most triangles, keeps only original vertices and every kept
+    triangle's outward orientation; the colliding copy and a second build's result are unchanged/identical."""
+    import mujoco
+
+    from vlaprobe.sim.render import simplify_visual_meshes
+
+    # an icosphere of radius 5 cm, subdivided to 5120 triangles
+    t = (1 + 5 ** 0.5) / 2
+    verts = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
+             (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
+             (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11),
+             (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    v = [np.array(p, float) / np.linalg.norm(p) for p in verts]
+    for _ in range(4):
+        mid: dict = {}
+
+        def half(a, b):
+            if (min(a, b), max(a, b)) not in mid:
+                p = v[a] + v[b]
+                v.append(p / np.linalg.norm(p))
+                mid[min(a, b), max(a, b)] = len(v) - 1
+            return mid[min(a, b), max(a, b)]
+        faces = [f for a, b, c in faces for f in ((a, half(a, b), half(c, a)), (b, half(b, c), half(a, b)),
+                                                  (c, half(c, a), half(b, c)), (half(a, b), half(b, c), half(c, a)))]
+    vs = " ".join(f"{x:.6f}" for p in v for x in 0.05 * p)
+    fs = " ".join(str(i) for f in faces for i in f)
+    xml = f"""<mujoco><asset><mesh name="vis" vertex="{vs}" face="{fs}"/><mesh name="col" vertex="{vs}"
+        face="{fs}"/></asset><worldbody><body><freejoint/><geom type="mesh" mesh="vis" contype="0"
+        conaffinity="0" group="1"/><geom type="mesh" mesh="col"/></body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    before = m.mesh_face.copy()
+    mass = m.body_mass.copy()
+    left = simplify_visual_meshes(m, 0.008)
+    vis, col = m.mesh("vis").id, m.mesh("col").id
+    assert left == m.mesh_facenum[vis] < 0.25 * len(faces) and m.mesh_facenum[col] == len(faces)
+    fa, va = m.mesh_faceadr[col], m.mesh_vertadr[vis]
+    assert np.array_equal(m.mesh_face[fa:fa + len(faces)], before[fa:fa + len(faces)])
+    kept = m.mesh_face[m.mesh_faceadr[vis]:m.mesh_faceadr[vis] + left]
+    assert kept.min() >= 0 and kept.max() < m.mesh_vertnum[vis]
+    tri = m.mesh_vert[va + kept].astype(np.float64)  # (faces, 3 corners, xyz)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    outward = np.einsum("ij,ij->i", normal, tri.mean(axis=1))
+    area = np.linalg.norm(normal, axis=1)
+    real = area > 0.1 * np.median(area)  # slivers (nearly collinear corners) have no meaningful side
+    assert real.mean() > 0.9 and np.all(outward[real] > 0)  # none turned over
+    assert len({tuple(sorted(f)) for f in kept.tolist()}) == left  # no triangle twice
+    assert np.array_equal(m.body_mass, mass)
+    again = mujoco.MjModel.from_xml_string(xml)
+    simplify_visual_meshes(again, 0.008)
+    assert np.array_equal(again.mesh_face, m.mesh_face) and np.array_equal(again.mesh_facenum, m.mesh_facenum)
+    with pytest.raises(ValueError, match="mesh cell must be positive"):
+        simplify_visual_meshes(again, 0.0)
 
 
 def test_reset_is_reproducible_and_uses_the_official_state(env_factory):

@@ -7,7 +7,7 @@ sim:
   width: 64
   max_steps: 95   # cream cheese: one episode succeeds (91 steps), one does not; the probes need both
   settle_steps: 2
-  render_quality: fast   # the default config's quality (no reflections, no MSAA): half a frame's cost
+  render_quality: lowpoly   # the default config's quality (no reflections, no MSAA, visual meshes simplified)
 rollouts:
   seed: 3
   blocks: 1

@@ -31,9 +31,9 @@ properties:
         description: MuJoCo rendering backend (MUJOCO_GL); egl renders headless with Mesa.
       render_quality:
         type: string
-        enum: [libero, fast]
+        enum: [libero, fast, lowpoly]
         default: libero
-        description: "libero: LIBERO's own rendering (what VLA checkpoints were trained on); fast: no reflections, no MSAA (about half the cost of a frame on a software GL; the images differ slightly)."
+        description: "libero: LIBERO's own rendering (what VLA checkpoints were trained on); fast: no reflections, no MSAA (about half the cost of a frame on a software GL; the images differ slightly); lowpoly: fast with the purely visual meshes simplified to 8 mm cells (about a third of fast's cost; physics unchanged)."
       observation_timing:
         type: string
         enum: [fresh, stale]

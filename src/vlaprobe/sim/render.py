@@ -3,19 +3,27 @@ render qualities (how much of MuJoCo's renderer a frame pays for)."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import subprocess
 import sys
+from typing import Any
+
+import numpy as np
 
 BACKENDS = ("egl", "osmesa", "glfw")
 
 # Render qualities: ``libero`` is LIBERO's own rendering (what the VLA checkpoints were trained on); ``fast``
 # drops the floor and table reflections (which render the scene a second time) and 4x MSAA, about half the
 # cost of a frame on a software GL (benchmarks/render_quality.py), for encoders that only need the scene.
-RENDER_QUALITIES: dict[str, dict[str, bool]] = {
-    "libero": {"reflection": True, "msaa": True},
-    "fast": {"reflection": False, "msaa": False},
+# ``lowpoly`` is ``fast`` with the purely visual meshes simplified (``simplify_visual_meshes``, cells of at
+# most ``mesh_cell`` metres): a LIBERO-Goal scene draws about 250k triangles, and a software GL's cost per
+# frame follows its triangle count, so it renders about 3x faster than ``fast``; physics is untouched.
+RENDER_QUALITIES: dict[str, dict[str, Any]] = {
+    "libero": {"reflection": True, "msaa": True, "mesh_cell": None},
+    "fast": {"reflection": False, "msaa": False, "mesh_cell": None},
+    "lowpoly": {"reflection": False, "msaa": False, "mesh_cell": 0.008},
 }
 
 
@@ -26,26 +34,96 @@ def check_render_quality(quality: str) -> None:
 
 def apply_render_quality(env, quality: str) -> None:
     """Give a robosuite env (LIBERO's, under ``ControlEnv.env``) the renderer settings of ``quality``; call it
-    after every reset. The scene flags go on the current offscreen context. MSAA is fixed when a context is
-    made, and a LIBERO reset rebuilds the simulator and its context, so ``msaa: False`` hooks the env's
-    simulator build to set ``offsamples`` before the next context exists (freeing and remaking a live
-    context instead breaks the other envs' contexts in the process)."""
+    after every reset. The scene flags go on the current offscreen context. MSAA and the meshes a context
+    draws are fixed when the context is made, and a LIBERO reset rebuilds the simulator and its context, so
+    those settings hook the env's simulator build and apply before the next context exists (freeing and
+    remaking a live context instead breaks the other envs' contexts in the process)."""
     import mujoco
 
     check_render_quality(quality)
     q = RENDER_QUALITIES[quality]
-    if not q["msaa"] and not getattr(env, "_vlaprobe_no_msaa", False):
+    if (not q["msaa"] or q["mesh_cell"]) and not getattr(env, "_vlaprobe_build_hook", False):
         build = env._initialize_sim
 
         def _initialize_sim(*args, **kwargs):
             build(*args, **kwargs)
-            env.sim.model._model.vis.quality.offsamples = 0
+            model = env.sim.model._model
+            if not q["msaa"]:
+                model.vis.quality.offsamples = 0
+            if q["mesh_cell"]:
+                simplify_visual_meshes(model, q["mesh_cell"])
 
         env._initialize_sim = _initialize_sim
-        env._vlaprobe_no_msaa = True
+        env._vlaprobe_build_hook = True
     ctx = getattr(env.sim, "_render_context_offscreen", None)
     if ctx is not None:
         ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(q["reflection"])
+
+
+# Simplified faces per (mesh vertices, faces, cell): a LIBERO reset rebuilds the same meshes every episode.
+_SIMPLIFIED: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def simplify_visual_meshes(model, cell: float) -> int:
+    """Vertex-cluster, in place, the meshes of ``model`` that only non-colliding geoms use; returns the
+    triangles left in those meshes.
+
+    Each mesh's vertices are binned on a grid of ``min(cell, smallest extent / 4)`` (so thin meshes such as
+    a plate keep their two sides); every vertex moves to its cell's first vertex, triangles that collapse or
+    turn over are dropped, as are repeats of one triangle with the same orientation. Kept triangles keep their own
+    normals and texture coordinates, and no vertex moves in the model itself: only ``mesh_face``,
+    ``mesh_facenormal``, ``mesh_facetexcoord`` and ``mesh_facenum`` change, which nothing but the renderer
+    reads for a geom that never collides (its mass and inertia were compiled from the full mesh). Call it
+    before a render context is made from the model: the context uploads the meshes once.
+    """
+    import mujoco
+
+    if not cell > 0:
+        raise ValueError(f"mesh cell must be positive, got {cell}")
+    physical = set(model.pair_geom1.tolist()) | set(model.pair_geom2.tolist())
+    users: dict[int, list[int]] = {}
+    for g in np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH):
+        users.setdefault(int(model.geom_dataid[g]), []).append(int(g))
+    left = 0
+    for mid, geoms in users.items():
+        if any(model.geom_contype[g] or model.geom_conaffinity[g] or g in physical for g in geoms):
+            continue
+        va, vn = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+        fa, fn = model.mesh_faceadr[mid], model.mesh_facenum[mid]
+        verts, faces = model.mesh_vert[va:va + vn], model.mesh_face[fa:fa + fn]
+        key = hashlib.blake2b(verts.tobytes() + faces.tobytes() + np.float64(cell).tobytes()).digest()
+        if key not in _SIMPLIFIED:
+            _SIMPLIFIED[key] = _cluster(verts, faces, cell)
+        keep, new = _SIMPLIFIED[key]
+        k = len(keep)
+        model.mesh_facenormal[fa:fa + k] = model.mesh_facenormal[fa + keep]  # gathers copy before writing
+        model.mesh_facetexcoord[fa:fa + k] = model.mesh_facetexcoord[fa + keep]
+        model.mesh_face[fa:fa + k] = new
+        model.mesh_facenum[mid] = k
+        left += k
+    return left
+
+
+def _cluster(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """(indices of the kept faces, their vertex indices after clustering); see ``simplify_visual_meshes``."""
+    lo = verts.min(axis=0)
+    ext = verts.max(axis=0) - lo
+    size = min(cell, float(ext.min()) / 4) if ext.min() > 0 else cell
+    q = np.floor((verts - lo) / size).astype(np.int64)
+    dims = q.max(axis=0) + 1
+    _, first, inverse = np.unique((q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2], return_index=True,
+                                  return_inverse=True)
+    f = first[inverse.reshape(-1)][faces]
+    v = verts.astype(np.float64)
+    before = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    after = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    live = np.flatnonzero(np.einsum("ij,ij->i", before, after) > 0)  # neither collapsed nor turned over
+    f = f[live]
+    roll = np.argmin(f, axis=1)  # the same triangle and orientation starts at its smallest vertex
+    canon = np.take_along_axis(f, (roll[:, None] + np.arange(3)) % 3, axis=1)
+    _, once = np.unique(canon, axis=0, return_index=True)
+    once.sort()
+    return live[once], f[once].astype(faces.dtype)
 
 
 class RenderBackendError(RuntimeError):
