@@ -86,7 +86,7 @@ def test_fast_render_quality_drops_reflections_and_msaa_after_every_reset(env_fa
     libero = env_factory("put_the_bowl_on_the_stove")
     before = libero.reset(3, 5)["images"]["agentview"]
     fast = env_factory("put_the_bowl_on_the_stove", render_quality="fast")
-    for index in (3, 4):  # each reset rebuilds the MjSim and its render context
+    for index in (3, 4):  # the first reset rebuilds the MjSim and its render context, the next one is in place
         a, b = libero.reset(index, 5), fast.reset(index, 5)
         assert np.array_equal(libero.sim_state(), fast.sim_state())
         if index == 3:  # a fast env in the same process leaves the other env's renderer alone
@@ -110,7 +110,7 @@ def test_lowpoly_render_quality_simplifies_only_meshes_that_never_collide(env_fa
     fast = env_factory("put_the_bowl_on_the_stove", render_quality="fast")
     low = env_factory("put_the_bowl_on_the_stove", render_quality="lowpoly")
     rng = np.random.default_rng(0)
-    for index in (3, 4):  # the second reset rebuilds the simulator again (and meets the cached clusters)
+    for index in (3, 4):  # a rebuild (clustered at the build), then a reset in place (the clusters stay)
         fast.reset(index, 5), low.reset(index, 5)
         mf, ml = fast.sim.model._model, low.sim.model._model
         assert ml.mesh_facenum.sum() < 0.4 * mf.mesh_facenum.sum()
@@ -182,6 +182,37 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
     assert np.array_equal(again.mesh_face, m.mesh_face) and np.array_equal(again.mesh_facenum, m.mesh_facenum)
     with pytest.raises(ValueError, match="mesh cell must be positive"):
         simplify_visual_meshes(again, 0.0)
+
+
+@pytest.mark.parametrize("timing", ["fresh", "stale"])
+def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
+    """One env reset in place (the default) runs consecutive expert episodes exactly as an env that rebuilds
+    its simulator at every reset (LIBERO's own): frames, images, physics, colours. Turning the stove on
+    changes a flag and the burner's colour, and the closed gripper leaves an accumulated action, both of
+    which a reset in place must put back."""
+    from vlaprobe.policies import ScriptedExpert
+    from vlaprobe.rollouts import run_episode
+
+    task = "turn_on_the_stove"
+    soft, hard = (make_env("libero_goal", task, height=32, width=32, render_quality="lowpoly",
+                           observation_timing=timing, soft_reset=flag) for flag in (True, False))
+    expert = ScriptedExpert(task)
+    for i in (0, 1, 0):  # episode 2 repeats episode 0's start after a different episode in between
+        a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=3, episode_index=i,
+                            replan_every=5, mode="sample") for env in (soft, hard))
+        assert (a.success, a.T) == (b.success, b.T)
+        for key in a.frames:
+            if key not in ("step_s", "render_s"):
+                assert np.array_equal(np.asarray(a.frames[key]), np.asarray(b.frames[key])), (i, key)
+        assert np.array_equal(soft.sim_state(), hard.sim_state())
+        ms, mh = soft.sim.model._model, hard.sim.model._model
+        assert np.array_equal(ms.site_rgba, mh.site_rgba) and np.array_equal(ms.geom_rgba, mh.geom_rgba)
+        assert np.array_equal(soft.render()["agentview"], hard.render()["agentview"])
+        assert np.any(soft.raw.robots[0].gripper.current_action != 0)  # what the next reset must clear
+    assert soft.raw.hard_reset is False and hard.raw.hard_reset is True
+    assert a.success  # the stove was turned on, so its flag and colour were live
+    for env in (soft, hard):
+        env.close()
 
 
 def test_reset_is_reproducible_and_uses_the_official_state(env_factory):

@@ -143,8 +143,8 @@ class ArmSubstep:
 
 
 def arm_substeps(raw: Any) -> list[ArmSubstep]:
-    """One :class:`ArmSubstep` per robot of ``raw``; build them again after every reset (it rebuilds the
-    simulator and may rebuild the robots)."""
+    """One :class:`ArmSubstep` per robot of ``raw``; build them again after every reset (a hard one
+    rebuilds the simulator and may rebuild the robots)."""
     return [ArmSubstep(robot) for robot in raw.robots]
 
 

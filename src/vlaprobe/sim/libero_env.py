@@ -4,6 +4,10 @@ Built once per task and reused across episodes. Episodes start the way openpi an
 ``env.seed(seed)``, ``env.reset()`` THEN ``env.set_init_state(official_state)`` (the reverse order loses the
 initial state), then ``settle_steps`` no-op steps with the gripper open; step ``t = 0`` is the first
 observation after settling, and an episode may take at most ``max_steps`` steps (LIBERO-Goal: 300).
+LIBERO's reset rebuilds the simulator from its XML every episode (about 2 s); with ``soft_reset`` (the
+default) only the first reset does, and each later one resets the same simulator in place after putting
+back the Python-side state and model colours that first reset left, which a rebuild would have made anew
+(the gripper's accumulated action among them): the episodes are bit-identical to rebuilt ones (tested).
 
 Images follow the convention of openpi and LeRobot's LIBERO integration: MuJoCo renders bottom-up
 (OpenGL), and the policy sees that buffer rotated by 180 degrees (``raw[::-1, ::-1]``), i.e. upright and
@@ -104,6 +108,7 @@ class LiberoEnv:
         settle_steps: int = 10,
         render_quality: str = "libero",
         observation_timing: str = "fresh",
+        soft_reset: bool = True,
     ):
         from libero.libero.envs.env_wrapper import ControlEnv, OffScreenRenderEnv
 
@@ -120,6 +125,8 @@ class LiberoEnv:
             raise ValueError(f"observation_timing must be one of {', '.join(OBSERVATION_TIMINGS)}, got "
                              f"{observation_timing!r}")
         self.observation_timing = observation_timing
+        self.soft_reset = bool(soft_reset)
+        self._pristine: tuple[list, np.ndarray, np.ndarray, dict] | None = None  # the rebuild's _side_state
         kwargs = dict(
             bddl_file_name=spec.bddl_file,
             camera_heights=self.height,
@@ -156,7 +163,8 @@ class LiberoEnv:
 
     @property
     def sim(self):
-        """The live MjSim; ``reset`` rebuilds it, so never keep it across episodes."""
+        """The live MjSim; a reset may rebuild it (the first one, or every one without ``soft_reset``), so
+        never keep it across episodes."""
         return self._env.env.sim
 
     @property
@@ -191,12 +199,17 @@ class LiberoEnv:
                 f"initial states (0..{len(self._init_states) - 1})"
             )
         self._env.seed(int(seed) % (2**32))
-        self._make_current()  # the reset frees this env's render context: free it in its own GL context
+        self._make_current()  # a hard reset frees this env's render context: free it in its own GL context
         # stale timing samples with robosuite's eef observable: enabled before the reset, whose forced update
         # starts its timer as in robosuite's own envs (all observables on, as LeRobot's env has them)
         self._eef_observable().set_enabled(self.observation_timing == "stale")
+        if self._pristine is not None:  # a soft reset: start from what the rebuild's reset left
+            self._put_side_state(*self._pristine)
         self._env.reset()
-        apply_render_quality(self.raw, self.render_quality)  # the reset rebuilt the simulator and its context
+        apply_render_quality(self.raw, self.render_quality)  # a hard reset rebuilt the simulator and context
+        if self.soft_reset and self._pristine is None:
+            self.raw.hard_reset = False  # robosuite resets the same MjSim in place from now on
+            self._pristine = self._side_state()  # before the initial state: nothing of an episode in it
         self._hook_sampling()  # ... and robosuite's observables
         self._arms = arm_substeps(self.raw) if supports(self.raw) else None  # ... and perhaps the robots
         self._env.set_init_state(self._init_states[init_index])
@@ -461,6 +474,26 @@ class LiberoEnv:
         self.restore(snap, render=False)
         return images
 
+    def _side_state(self) -> tuple[list, np.ndarray, np.ndarray, dict]:
+        """An episode's state beside the MjData: the plain attributes of the Python objects of
+        ``_python_objects``, the model colours and the objects' and fixtures' flags (``object_properties``)."""
+        m = self.sim.model._model
+        props = {name: copy.deepcopy(obj.object_properties)
+                 for name, obj in {**self.raw.objects_dict, **self.raw.fixtures_dict}.items()
+                 if hasattr(obj, "object_properties")}
+        return ([(o, capture_attrs(o)) for o in self._python_objects()], m.site_rgba.copy(), m.geom_rgba.copy(),
+                props)
+
+    def _put_side_state(self, objects: list, site_rgba: np.ndarray, geom_rgba: np.ndarray, props: dict) -> None:
+        m = self.sim.model._model
+        for obj, state in objects:
+            restore_attrs(obj, state)
+        m.site_rgba[:] = site_rgba
+        m.geom_rgba[:] = geom_rgba
+        everything = {**self.raw.objects_dict, **self.raw.fixtures_dict}
+        for name, p in props.items():
+            everything[name].object_properties = copy.deepcopy(p)
+
     def _python_objects(self) -> list[Any]:
         from robosuite.utils.buffers import Buffer
 
@@ -476,20 +509,14 @@ class LiberoEnv:
         """Capture the complete episode state (physics, model colours, clocks, controller, object flags)."""
         if self._t < 0:
             raise EpisodeOverError("snapshot() before reset()")
-        m, d = self.sim.model._model, self.sim.data._data
-        data = copy.copy(d)  # MjData.__copy__ is mj_copyData: every array, derived quantities included
-        objects = [(o, capture_attrs(o)) for o in self._python_objects()]
-        props = {
-            name: copy.deepcopy(obj.object_properties)
-            for name, obj in {**self.raw.objects_dict, **self.raw.fixtures_dict}.items()
-            if hasattr(obj, "object_properties")
-        }
+        data = copy.copy(self.sim.data._data)  # MjData.__copy__ is mj_copyData: every array, derived included
+        objects, site_rgba, geom_rgba, props = self._side_state()
         return Snapshot(
             episode_token=self._token,
             t=self._t,
             data=data,
-            site_rgba=m.site_rgba.copy(),
-            geom_rgba=m.geom_rgba.copy(),
+            site_rgba=site_rgba,
+            geom_rgba=geom_rgba,
             python_state=objects,
             wrapper_state={"success": self._success, "last_action": self._last_action, "history": self._history,
                            "object_properties": props,
@@ -499,19 +526,13 @@ class LiberoEnv:
     def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
         """Return the episode to ``snap`` exactly; returns the observation there."""
         if snap.episode_token != self._token:
-            raise ValueError("snapshot belongs to another episode (reset() rebuilds the simulator)")
-        m = self.sim.model._model
+            raise ValueError("snapshot belongs to another episode (each reset() starts a new one)")
         # The Python bindings expose no in-place mj_copyData, so the live MjData is replaced by a fresh copy.
         # robosuite reaches it only through the ``sim.data`` wrapper (render contexts and controllers too),
         # so swapping the wrapper's ``_data`` is seen everywhere.
         self.sim.data._data = copy.copy(snap.data)
-        m.site_rgba[:] = snap.site_rgba
-        m.geom_rgba[:] = snap.geom_rgba
-        for obj, state in snap.python_state:
-            restore_attrs(obj, state)
-        everything = {**self.raw.objects_dict, **self.raw.fixtures_dict}
-        for name, props in snap.wrapper_state["object_properties"].items():
-            everything[name].object_properties = copy.deepcopy(props)
+        self._put_side_state(snap.python_state, snap.site_rgba, snap.geom_rgba,
+                             snap.wrapper_state["object_properties"])
         self._t = snap.t
         self._success = snap.wrapper_state["success"]
         self._last_action = snap.wrapper_state["last_action"]
@@ -535,7 +556,8 @@ def make_env(
     settle_steps: int = 10,
     render_quality: str = "libero",
     observation_timing: str = "fresh",
+    soft_reset: bool = True,
 ) -> LiberoEnv:
     """Build the env of ``task`` in ``suite`` (names as LIBERO spells them, e.g. ``libero_goal``)."""
     return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps, render_quality,
-                     observation_timing)
+                     observation_timing, soft_reset)

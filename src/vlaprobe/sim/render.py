@@ -35,9 +35,10 @@ def check_render_quality(quality: str) -> None:
 def apply_render_quality(env, quality: str) -> None:
     """Give a robosuite env (LIBERO's, under ``ControlEnv.env``) the renderer settings of ``quality``; call it
     after every reset. The scene flags go on the current offscreen context. MSAA and the meshes a context
-    draws are fixed when the context is made, and a LIBERO reset rebuilds the simulator and its context, so
-    those settings hook the env's simulator build and apply before the next context exists (freeing and
-    remaking a live context instead breaks the other envs' contexts in the process)."""
+    draws are fixed when the context is made, and a LIBERO hard reset rebuilds the simulator and its context
+    (``LiberoEnv``'s first reset, or every one without ``soft_reset``), so those settings hook the env's
+    simulator build and apply before the next context exists (freeing and remaking a live context instead
+    breaks the other envs' contexts in the process)."""
     import mujoco
 
     check_render_quality(quality)
@@ -60,7 +61,7 @@ def apply_render_quality(env, quality: str) -> None:
         ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(q["reflection"])
 
 
-# Simplified faces per (mesh vertices, faces, cell): a LIBERO reset rebuilds the same meshes every episode.
+# Simplified faces per (mesh vertices, faces, cell): every LIBERO hard reset rebuilds the same meshes.
 _SIMPLIFIED: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
 
