@@ -9,7 +9,7 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from scipy.stats import spearmanr
+from scipy.stats import rankdata, spearmanr
 from sklearn.linear_model import Ridge
 from sklearn.metrics import r2_score
 from sklearn.model_selection import GridSearchCV, GroupKFold
@@ -20,6 +20,7 @@ from vlaprobe.features import feature_table
 from vlaprobe.contracts import ROLLOUT_COLUMNS, ContractError
 from vlaprobe.probes import (DEFAULT_ALPHAS, ProbeInputError, RidgeProbe, group_folds, load_probe,
                              load_probe_data, probe_metrics, run_probe, split_groups, held_out_mask)
+from vlaprobe.probes.metrics import average_ranks
 
 
 def synthetic(seed, n=1500, d=40, n_groups=23, dtype=np.float64):
@@ -156,6 +157,10 @@ def test_metrics_match_sklearn_and_scipy():
     assert np.isclose(m["r2"], r2_score(y, pred)) and np.isclose(m["spearman"], spearmanr(y, pred).statistic)
     assert np.isclose(m["rmse"], np.sqrt(np.mean((y - pred) ** 2)))
     assert np.isclose(m["per_task_r2"]["b"], r2_score(y[tasks == "b"], pred[tasks == "b"]))
+    # ties, as value targets have them (every frame of a failed episode is 0): average ranks, as scipy's
+    ty, tp = np.round(y * 4) / 4, np.round(pred * 10) / 10
+    assert np.array_equal(average_ranks(ty), rankdata(ty)) and np.array_equal(average_ranks(tp), rankdata(tp))
+    assert np.isclose(probe_metrics(ty, tp, tasks)["spearman"], spearmanr(ty, tp).statistic, rtol=1e-12)
 
 
 def write_shards(tmp_path, frames: pl.DataFrame, X: np.ndarray, tag="f"):

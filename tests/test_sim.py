@@ -103,7 +103,7 @@ def test_fast_render_quality_drops_reflections_and_msaa_after_every_reset(env_fa
 
 
 def test_lowpoly_render_quality_simplifies_only_meshes_that_never_collide(env_factory):
-    """``lowpoly`` draws fast's scene from clustered visual meshes at every reset's rebuild; every colliding
+    """``lowpoly`` draws fast's scene from clustered visual meshes, made at the rebuild; every colliding
     mesh, every compiled mass and the physics stay LIBERO's bit for bit."""
     import mujoco
 
@@ -189,7 +189,7 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     """One env reset in place (the default) runs consecutive expert episodes exactly as an env that rebuilds
     its simulator at every reset (LIBERO's own): frames, images, physics, colours. Turning the stove on
     changes a flag and the burner's colour, and the closed gripper leaves an accumulated action, both of
-    which a reset in place must put back."""
+    which a reset in place must put back; each episode's seed places the fixtures anew."""
     from vlaprobe.policies import ScriptedExpert
     from vlaprobe.rollouts import run_episode
 
@@ -207,6 +207,8 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
         assert np.array_equal(soft.sim_state(), hard.sim_state())
         ms, mh = soft.sim.model._model, hard.sim.model._model
         assert np.array_equal(ms.site_rgba, mh.site_rgba) and np.array_equal(ms.geom_rgba, mh.geom_rgba)
+        # the reset's seed places the fixtures in the model: the same seeded draws in both
+        assert np.array_equal(ms.body_pos, mh.body_pos) and np.array_equal(ms.body_quat, mh.body_quat)
         assert np.array_equal(soft.render()["agentview"], hard.render()["agentview"])
         assert np.any(soft.raw.robots[0].gripper.current_action != 0)  # what the next reset must clear
     assert soft.raw.hard_reset is False and hard.raw.hard_reset is True
