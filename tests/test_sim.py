@@ -133,7 +133,7 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
     triangle's outward orientation; the colliding copy and a second build's result are unchanged/identical."""
     import mujoco
 
-    from vlaprobe.sim.render import simplify_visual_meshes
+    from vlaprobe.sim.render import _SIMPLIFIED, simplify_visual_meshes
 
     # an icosphere of radius 5 cm, subdivided to 5120 triangles
     t = (1 + 5 ** 0.5) / 2
@@ -178,6 +178,7 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
     assert len({tuple(sorted(f)) for f in kept.tolist()}) == left  # no triangle twice
     assert np.array_equal(m.body_mass, mass)
     again = mujoco.MjModel.from_xml_string(xml)
+    _SIMPLIFIED.clear()  # cluster again, not from the cache: the result is a function of the mesh
     simplify_visual_meshes(again, 0.008)
     assert np.array_equal(again.mesh_face, m.mesh_face) and np.array_equal(again.mesh_facenum, m.mesh_facenum)
     with pytest.raises(ValueError, match="mesh cell must be positive"):
@@ -215,6 +216,19 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     assert a.success  # the stove was turned on, so its flag and colour were live
     for env in (soft, hard):
         env.close()
+
+
+def test_tasks_with_initial_state_samplers_keep_the_rebuild():
+    """A task whose initial state opens a drawer draws from LIBERO's property samplers, a list each rebuild
+    appends to: its env keeps LIBERO's rebuild at every reset (see the module docstring)."""
+    from vlaprobe.sim import list_tasks
+
+    task = next(t for t in list_tasks("libero_spatial") if "top_drawer" in t)
+    env = make_env("libero_spatial", task, cameras=(), max_steps=5)
+    for i in (0, 1):
+        env.reset(i, 3)
+        assert env.raw.object_property_initializers and env.raw.hard_reset is True
+    env.close()
 
 
 def test_reset_is_reproducible_and_uses_the_official_state(env_factory):

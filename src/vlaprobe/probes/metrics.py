@@ -27,12 +27,13 @@ def average_ranks(x: np.ndarray) -> np.ndarray:
 
 
 def spearman(y: np.ndarray, pred: np.ndarray) -> float:
-    """Spearman's rho (``scipy.stats.spearmanr``): the Pearson correlation of average ranks. Here, not
-    imported, because ``scipy.stats`` takes most of a probe job's start-up (0.7 s of its imports)."""
+    """Spearman's rho (``scipy.stats.spearmanr``): the Pearson correlation of average ranks, clipped to
+    [-1, 1] as scipy's is; NaN (with a warning) when either input is constant. Here, not imported, because
+    ``scipy.stats`` takes most of a probe job's start-up (0.7 s of its imports)."""
     ry, rp = average_ranks(y), average_ranks(pred)
     ry -= ry.mean()
     rp -= rp.mean()
-    return float(ry @ rp / np.sqrt((ry @ ry) * (rp @ rp)))
+    return float(np.clip(ry @ rp / np.sqrt((ry @ ry) * (rp @ rp)), -1.0, 1.0))
 
 
 def probe_metrics(y: np.ndarray, pred: np.ndarray, tasks: np.ndarray) -> dict:

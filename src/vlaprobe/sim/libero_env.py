@@ -8,6 +8,10 @@ LIBERO's reset rebuilds the simulator from its XML every episode (about 2 s); wi
 default) only the first reset does, and each later one resets the same simulator in place after putting
 back the Python-side state and model colours that first reset left, which a rebuild would have made anew
 (the gripper's accumulated action among them): the episodes are bit-identical to rebuilt ones (tested).
+A task whose initial state opens, closes or switches something (LIBERO's object property samplers: none in
+LIBERO-Goal, some in LIBERO-Spatial, -10 and -90) keeps LIBERO's rebuild: each rebuild appends its samplers
+to a list that every reset then draws from, so there the draws before the fixtures are placed, and so the
+scene, depend on how many resets the env has had, which no reset in place can reproduce.
 
 Images follow the convention of openpi and LeRobot's LIBERO integration: MuJoCo renders bottom-up
 (OpenGL), and the policy sees that buffer rotated by 180 degrees (``raw[::-1, ::-1]``), i.e. upright and
@@ -207,7 +211,7 @@ class LiberoEnv:
             self._put_side_state(*self._pristine)
         self._env.reset()
         apply_render_quality(self.raw, self.render_quality)  # a hard reset rebuilt the simulator and context
-        if self.soft_reset and self._pristine is None:
+        if self.soft_reset and self._pristine is None and not self.raw.object_property_initializers:
             self.raw.hard_reset = False  # robosuite resets the same MjSim in place from now on
             self._pristine = self._side_state()  # before the initial state: nothing of an episode in it
         self._hook_sampling()  # ... and robosuite's observables

@@ -73,9 +73,11 @@ def simplify_visual_meshes(model, cell: float) -> int:
     a plate keep their two sides); every vertex moves to its cell's first vertex, triangles that collapse or
     turn over are dropped, as are repeats of one triangle with the same orientation. Kept triangles keep their own
     normals and texture coordinates, and no vertex moves in the model itself: only ``mesh_face``,
-    ``mesh_facenormal``, ``mesh_facetexcoord`` and ``mesh_facenum`` change, which nothing but the renderer
-    reads for a geom that never collides (its mass and inertia were compiled from the full mesh). Call it
-    before a render context is made from the model: the context uploads the meshes once.
+    ``mesh_facenormal``, ``mesh_facetexcoord`` and ``mesh_facenum`` change, which the physics never reads
+    for a geom that never collides (its mass and inertia were compiled from the full mesh). Ray casts
+    (``mj_ray``, rangefinders, ``mjv_select``) would: their bounding-volume trees keep the old face indices,
+    so they are wrong on these geoms (nothing in LIBERO or robosuite casts rays). Call it before a render
+    context is made from the model: the context uploads the meshes once.
     """
     import mujoco
 
@@ -109,7 +111,9 @@ def _cluster(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndar
     """(indices of the kept faces, their vertex indices after clustering); see ``simplify_visual_meshes``."""
     lo = verts.min(axis=0)
     ext = verts.max(axis=0) - lo
-    size = min(cell, float(ext.min()) / 4) if ext.min() > 0 else cell
+    thick = ext[ext > 0]  # a flat mesh's thinnest side is its smaller in-plane extent
+    # at least cell / 1000, so that the cell index below fits in int64 for any mesh under a kilometre
+    size = max(min(cell, float(thick.min()) / 4) if thick.size else cell, cell / 1000)
     q = np.floor((verts - lo) / size).astype(np.int64)
     dims = q.max(axis=0) + 1
     _, first, inverse = np.unique((q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2], return_index=True,
