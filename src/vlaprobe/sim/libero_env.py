@@ -482,8 +482,7 @@ class LiberoEnv:
         """An episode's state beside the MjData: the plain attributes of the Python objects of
         ``_python_objects``, the model colours and the objects' and fixtures' flags (``object_properties``)."""
         m = self.sim.model._model
-        props = {name: copy.deepcopy(obj.object_properties)
-                 for name, obj in {**self.raw.objects_dict, **self.raw.fixtures_dict}.items()
+        props = {name: copy.deepcopy(obj.object_properties) for name, obj in self._scene_objects().items()
                  if hasattr(obj, "object_properties")}
         return ([(o, capture_attrs(o)) for o in self._python_objects()], m.site_rgba.copy(), m.geom_rgba.copy(),
                 props)
@@ -494,9 +493,13 @@ class LiberoEnv:
             restore_attrs(obj, state)
         m.site_rgba[:] = site_rgba
         m.geom_rgba[:] = geom_rgba
-        everything = {**self.raw.objects_dict, **self.raw.fixtures_dict}
+        everything = self._scene_objects()
         for name, p in props.items():
             everything[name].object_properties = copy.deepcopy(p)
+
+    def _scene_objects(self) -> dict[str, Any]:
+        """LIBERO's movable objects and fixtures by name (the holders of ``object_properties``)."""
+        return {**self.raw.objects_dict, **self.raw.fixtures_dict}
 
     def _python_objects(self) -> list[Any]:
         from robosuite.utils.buffers import Buffer
