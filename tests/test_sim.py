@@ -336,6 +336,25 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, t
         theirs.reset(0, 0)  # back on control_step, should another test take this twin
 
 
+def test_control_step_refuses_arms_it_does_not_compute(env_factory, monkeypatch):
+    """``ArmSubstep`` slices the arm's dofs and formats a Panda gripper's action itself: an arm whose dofs are
+    not one run, or another gripper class, goes through robosuite's step instead."""
+    from robosuite.models.grippers.panda_gripper import PandaGripper
+
+    from vlaprobe.sim.control_step import supports
+
+    env = env_factory("put_the_bowl_on_the_stove", cameras=())
+    robot = env.raw.robots[0]
+    assert supports(env.raw)
+    with monkeypatch.context() as patch:
+        patch.setattr(robot.controller, "qvel_index", [0, 1, 2, 3, 4, 5, 7])
+        assert not supports(env.raw)
+    with monkeypatch.context() as patch:
+        patch.setattr(robot.gripper, "__class__", type("OtherGripper", (PandaGripper,), {}))
+        assert not supports(env.raw)
+    assert supports(env.raw)
+
+
 def _finger_touches(env, name: str) -> bool:
     """Whether a gripper finger is in contact with a body whose name contains ``name``."""
     import mujoco

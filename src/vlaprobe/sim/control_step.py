@@ -55,20 +55,23 @@ def _no_forward() -> None:
 def supports(raw: Any) -> bool:
     """Whether ``raw`` (a robosuite env) is one this step reproduces exactly: LIBERO's step, pre-action and
     observable update (not a subclass's own), no viewer, no MuJoCo control callback, an integrator that
-    ``mj_step2`` runs as ``mj_step`` does (not RK4), and single-arm robots (not a subclass) with a gripper
-    under OSC_POSE with position and orientation uncoupled and no interpolators (what ``ArmSubstep``
-    computes; the gains are read at every substep, so any impedance mode)."""
+    ``mj_step2`` runs as ``mj_step`` does (not RK4), and single-arm robots (not a subclass) with one run of
+    arm dofs and a Panda gripper (LIBERO's robots) under OSC_POSE with position and orientation uncoupled and
+    no interpolators (what ``ArmSubstep`` computes; the gains are read at every substep, so any impedance
+    mode)."""
     import mujoco
     from libero.libero.envs.bddl_base_domain import BDDLBaseDomain
     from robosuite.controllers.osc import OperationalSpaceController
     from robosuite.environments.base import MujocoEnv
+    from robosuite.models.grippers.panda_gripper import PandaGripper
     from robosuite.robots.single_arm import SingleArm
 
     def arm_ok(robot: Any) -> bool:
         c = getattr(robot, "controller", None)
-        return (type(robot) is SingleArm and robot.has_gripper and type(c) is OperationalSpaceController
-                and c.name in SUPPORTED_CONTROLLERS and c.uncoupling and c.interpolator_pos is None
-                and c.interpolator_ori is None)
+        return (type(robot) is SingleArm and robot.has_gripper and type(robot.gripper) is PandaGripper
+                and type(c) is OperationalSpaceController and c.name in SUPPORTED_CONTROLLERS and c.uncoupling
+                and c.interpolator_pos is None and c.interpolator_ori is None
+                and _contiguous(c.qvel_index))
 
     kind = type(raw)
     return (isinstance(raw, BDDLBaseDomain) and kind.step is BDDLBaseDomain.step
@@ -77,6 +80,12 @@ def supports(raw: Any) -> bool:
             and getattr(raw, "viewer", None) is None and mujoco.get_mjcb_control() is None
             and raw.sim.model._model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
             and all(arm_ok(r) for r in raw.robots))
+
+
+def _contiguous(index: Any) -> bool:
+    """Whether ``index`` (a list of dof indices) is one increasing run, as a single arm's are."""
+    q = np.asarray(index)
+    return q.ndim == 1 and len(q) > 0 and bool(np.array_equal(q, np.arange(q[0], q[0] + len(q))))
 
 
 class ArmSubstep:
@@ -105,41 +114,58 @@ class ArmSubstep:
         ctrl_range = model.actuator_ctrlrange[self.grip_actuators]
         self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
         self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
+        # the arm's dofs, contiguous (``supports``), as a slice: a sliced copy is the array robosuite's
+        # fancy-indexed one is, at a fraction of the cost
+        self.arm = slice(int(self.qvel_index[0]), int(self.qvel_index[0]) + len(self.qvel_index))
+        self.jacp, self.jacr = np.zeros((3, self.nv)), np.zeros((3, self.nv))  # mj_jacSite fills them whole
+        self.mass = np.zeros((self.nv, self.nv))  # as mj_fullM does the whole matrix
+        self.grip_speed, self.grip_step = None, None
 
     def __call__(self, m: Any, d: Any, action: np.ndarray) -> None:
         mujoco, kernels = self._mujoco, self._kernels
-        c, robot, nv, qpos_i, qvel_i = self.controller, self.robot, self.nv, self.qpos_index, self.qvel_index
+        c, robot, arm = self.controller, self.robot, self.arm
         # Controller.update (its forward pass is mj_step1's); one Jacobian call serves the velocities too
         c.ee_pos = np.array(d.site_xpos[self.site])
         c.ee_ori_mat = np.array(d.site_xmat[self.site].reshape([3, 3]))
-        jacp, jacr = np.zeros((3, nv)), np.zeros((3, nv))
+        jacp, jacr = self.jacp, self.jacr
         mujoco.mj_jacSite(m, d, jacp, jacr, self.site)
         qvel = d.qvel
         c.ee_pos_vel = np.dot(jacp, qvel)
         c.ee_ori_vel = np.dot(jacr, qvel)
-        c.joint_pos = d.qpos[qpos_i]
-        c.joint_vel = qvel[qvel_i]
-        c.J_pos = jacp[:, qvel_i]
-        c.J_ori = jacr[:, qvel_i]
+        c.joint_pos = d.qpos[self.qpos_index]
+        c.joint_vel = qvel[self.qvel_index]
+        # robosuite's column gathers come out in Fortran order, and the BLAS products downstream sum in another
+        # order for another layout: the same values, copied to the same layout
+        c.J_pos, c.J_ori = np.array(jacp[:, arm], order="F"), np.array(jacr[:, arm], order="F")
         c.J_full = np.concatenate([c.J_pos, c.J_ori])
-        mass = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
-        mujoco.mj_fullM(m, mass, d.qM)
-        c.mass_matrix = mass[qvel_i, :][:, qvel_i]
+        mujoco.mj_fullM(m, self.mass, d.qM)
+        c.mass_matrix = np.array(self.mass[arm, arm], order="F")
         # OperationalSpaceController.run_controller, uncoupled, no interpolators
         ori_error = kernels.orientation_error(np.array(c.goal_ori), c.ee_ori_mat)
         desired_force = np.multiply(c.goal_pos - c.ee_pos, c.kp[0:3]) + np.multiply(-c.ee_pos_vel, c.kd[0:3])
         desired_torque = np.multiply(ori_error, c.kp[3:6]) + np.multiply(-c.ee_ori_vel, c.kd[3:6])
         _, lambda_pos, lambda_ori, nullspace = kernels.opspace_matrices(c.mass_matrix, c.J_full, c.J_pos, c.J_ori)
         wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
-        c.torques = np.dot(c.J_full.T, wrench) + d.qfrc_bias[qvel_i]
+        c.torques = np.dot(c.J_full.T, wrench) + d.qfrc_bias[self.qvel_index]
         c.torques += kernels.nullspace_torques(c.mass_matrix, nullspace, c.initial_joint, c.joint_pos, c.joint_vel)
         c.new_update = True
-        # SingleArm.control: clip, the gripper (its own stateful action format), the actuators
-        robot.torques = np.clip(c.torques, self.low, self.high)
-        grip = robot.gripper.format_action(action[c.control_dim:])
+        # SingleArm.control: clip (np.clip is this ufunc pair, NaN included, behind two Python layers), the
+        # gripper (its own stateful action format), the actuators
+        robot.torques = np.minimum(np.maximum(c.torques, self.low), self.high)
+        grip = self._grip(robot.gripper, action[c.control_dim:])
         ctrl = d.ctrl
         ctrl[self.grip_actuators] = self.grip_bias + self.grip_weight * grip
         ctrl[self.arm_actuators] = robot.torques
+
+    def _grip(self, gripper: Any, action: np.ndarray) -> np.ndarray:
+        """``PandaGripper.format_action(action)`` (every LIBERO robot's gripper), its operations in its order:
+        ``clip(current + [-1, 1] * speed * sign(action), -1, 1)``, without np.clip's Python layers."""
+        assert len(action) == gripper.dof
+        if gripper.speed != self.grip_speed:
+            self.grip_speed, self.grip_step = gripper.speed, np.array([-1.0, 1.0]) * gripper.speed
+        gripper.current_action = np.minimum(np.maximum(gripper.current_action + self.grip_step * np.sign(action),
+                                                       -1.0), 1.0)
+        return gripper.current_action
 
 
 def arm_substeps(raw: Any) -> list[ArmSubstep]:
