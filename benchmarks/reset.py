@@ -2,7 +2,8 @@
 (``soft_reset=False``), against the reset in place that ``LiberoEnv`` does by default, side by side in one run.
 
 Two envs of one task at the default config's camera, size and render quality; the rounds interleave them
-so that machine load falls on both alike. Each round starts one episode per env (the same initial state
+so that machine load falls on both alike; the in-place env resets its constructor's simulator, so its
+first reset is as cheap as the others (reported apart, with each env's build). Each round starts one episode per env (the same initial state
 and seed: reset, initial state, settle steps, first render) and steps a few seeded random actions, so that
 the next reset has an episode to undo. Reports the median seconds per reset of each, the speed-up, and
 whether the two envs ended every round in the same state (``sim_state`` and image).
@@ -30,17 +31,25 @@ def main() -> None:
     ap.add_argument("--quality", default="lowpoly")
     args = ap.parse_args()
     select_backend("egl")
-    envs = {name: make_env("libero_goal", args.task, ("agentview",), 128, 128, render_quality=args.quality,
-                           soft_reset=soft) for name, soft in (("rebuild", False), ("in_place", True))}
+    envs, built = {}, {}
+    for name, soft in (("rebuild", False), ("in_place", True)):
+        t0 = time.perf_counter()
+        envs[name] = make_env("libero_goal", args.task, ("agentview",), 128, 128, render_quality=args.quality,
+                              soft_reset=soft)
+        built[name] = time.perf_counter() - t0
     secs: dict[str, list[float]] = {name: [] for name in envs}
+    first: dict[str, float] = {}
     same = True
-    for r in range(args.rounds + 1):  # round 0 warms both (the first reset rebuilds in both envs)
+    for r in range(args.rounds + 1):  # round 0 is each env's first reset (reported apart: a build comes first)
         ends = {}
         for name, env in envs.items():
             t0 = time.perf_counter()
             env.reset(r % 5, 100 + r)
+            dt = time.perf_counter() - t0
             if r:
-                secs[name].append(time.perf_counter() - t0)
+                secs[name].append(dt)
+            else:
+                first[name] = dt
             rng = np.random.default_rng(r)
             for _ in range(args.steps):
                 env.step(np.r_[rng.uniform(-1, 1, 6), rng.choice([-1.0, 1.0])], render=False)
@@ -48,6 +57,8 @@ def main() -> None:
         same &= all(np.array_equal(x, y) for x, y in zip(ends["rebuild"], ends["in_place"]))
     med = {name: statistics.median(v) for name, v in secs.items()}
     print(json.dumps({"task": args.task, "quality": args.quality, "rounds": args.rounds,
+                      "s_build": {k: round(v, 3) for k, v in built.items()},
+                      "s_first_reset": {k: round(v, 3) for k, v in first.items()},
                       "s_per_reset": {k: round(v, 3) for k, v in med.items()},
                       "s_per_reset_rounds": {k: [round(x, 3) for x in v] for k, v in secs.items()},
                       "speedup": round(med["rebuild"] / med["in_place"], 1), "identical_states": bool(same)},

@@ -187,8 +187,9 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
 
 @pytest.mark.parametrize("timing", ["fresh", "stale"])
 def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
-    """One env reset in place (the default) runs consecutive expert episodes exactly as an env that rebuilds
-    its simulator at every reset (LIBERO's own): frames, images, physics, colours. Turning the stove on
+    """One env reset in place (the default; its constructor's simulator, never rebuilt) runs consecutive
+    expert episodes exactly as an env that rebuilds its simulator at every reset (LIBERO's own): frames,
+    images, physics, colours. Turning the stove on
     changes a flag and the burner's colour, and the closed gripper leaves an accumulated action, both of
     which a reset in place must put back; each episode's seed places the fixtures anew."""
     from vlaprobe.policies import ScriptedExpert
@@ -198,6 +199,7 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     soft, hard = (make_env("libero_goal", task, height=32, width=32, render_quality="lowpoly",
                            observation_timing=timing, soft_reset=flag) for flag in (True, False))
     expert = ScriptedExpert(task)
+    built = soft.sim  # the constructor's simulator: no reset, the first included, rebuilds it
     for i in (0, 1, 0):  # episode 2 repeats episode 0's start after a different episode in between
         a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=3, episode_index=i,
                             replan_every=5, mode="sample") for env in (soft, hard))
@@ -212,7 +214,7 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
         assert np.array_equal(ms.body_pos, mh.body_pos) and np.array_equal(ms.body_quat, mh.body_quat)
         assert np.array_equal(soft.render()["agentview"], hard.render()["agentview"])
         assert np.any(soft.raw.robots[0].gripper.current_action != 0)  # what the next reset must clear
-    assert soft.raw.hard_reset is False and hard.raw.hard_reset is True
+    assert soft.raw.hard_reset is False and hard.raw.hard_reset is True and soft.sim is built
     assert a.success  # the stove was turned on, so its flag and colour were live
     for env in (soft, hard):
         env.close()

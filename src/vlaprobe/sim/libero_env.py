@@ -5,9 +5,9 @@ Built once per task and reused across episodes. Episodes start the way openpi an
 initial state), then ``settle_steps`` no-op steps with the gripper open; step ``t = 0`` is the first
 observation after settling, and an episode may take at most ``max_steps`` steps (LIBERO-Goal: 300).
 LIBERO's reset rebuilds the simulator from its XML every episode (about 2 s); with ``soft_reset`` (the
-default) only the first reset does, and each later one resets the same simulator in place after putting
-back the Python-side state and model colours that first reset left, which a rebuild would have made anew
-(the gripper's accumulated action among them): the episodes are bit-identical to rebuilt ones (tested).
+default) none does: each resets the simulator the constructor built, in place, after putting back the
+Python-side state and model colours the construction left, which a rebuild would have made anew (the
+gripper's accumulated action among them): the episodes are bit-identical to rebuilt ones (tested).
 A task whose initial state opens, closes or switches something (LIBERO's object property samplers: none in
 LIBERO-Goal, some in LIBERO-Spatial, -10 and -90) keeps LIBERO's rebuild: each rebuild appends its samplers
 to a list that every reset then draws from, so there the draws before the fixtures are placed, and so the
@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import seeds
 from .control_step import arm_substeps, control_step, supports
-from .render import apply_render_quality, check_render_quality
+from .render import apply_render_quality, check_render_quality, render_quality_at_build
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -130,7 +130,7 @@ class LiberoEnv:
                              f"{observation_timing!r}")
         self.observation_timing = observation_timing
         self.soft_reset = bool(soft_reset)
-        self._pristine: tuple[list, np.ndarray, np.ndarray, dict] | None = None  # the rebuild's _side_state
+        self._pristine: tuple[list, np.ndarray, np.ndarray, dict] | None = None  # the built env's _side_state
         kwargs = dict(
             bddl_file_name=spec.bddl_file,
             camera_heights=self.height,
@@ -138,10 +138,11 @@ class LiberoEnv:
             use_camera_obs=False,  # we render the configured cameras ourselves, only when asked
             ignore_done=True,  # the episode cap is ours; a successful branch never ends the episode
         )
-        if self.cameras:
-            self._env = OffScreenRenderEnv(camera_names=list(self.cameras), **kwargs)
-        else:
-            self._env = ControlEnv(has_offscreen_renderer=False, **kwargs)
+        with render_quality_at_build(self.render_quality):  # the constructor's own build renders at quality
+            if self.cameras:
+                self._env = OffScreenRenderEnv(camera_names=list(self.cameras), **kwargs)
+            else:
+                self._env = ControlEnv(has_offscreen_renderer=False, **kwargs)
         self._init_states = init_states(spec.suite, spec.name)
         for observable in self.raw._observables.values():
             observable.set_enabled(False)
@@ -158,6 +159,11 @@ class LiberoEnv:
         self._validate_cameras()
         self._index_scene()
         apply_render_quality(self.raw, self.render_quality)
+        if self.soft_reset and not self.raw.object_property_initializers:
+            # robosuite resets the constructor's MjSim in place from the first reset on, each from the state
+            # the construction left (nothing of an episode in it): no reset rebuilds the simulator
+            self.raw.hard_reset = False
+            self._pristine = self._side_state()
 
     # ------------------------------------------------------------------ handles
     @property
@@ -167,8 +173,8 @@ class LiberoEnv:
 
     @property
     def sim(self):
-        """The live MjSim; a reset may rebuild it (the first one, or every one without ``soft_reset``), so
-        never keep it across episodes."""
+        """The live MjSim; a reset may rebuild it (every one without ``soft_reset``, or of a task with
+        property samplers), so never keep it across episodes."""
         return self._env.env.sim
 
     @property
@@ -207,13 +213,10 @@ class LiberoEnv:
         # stale timing samples with robosuite's eef observable: enabled before the reset, whose forced update
         # starts its timer as in robosuite's own envs (all observables on, as LeRobot's env has them)
         self._eef_observable().set_enabled(self.observation_timing == "stale")
-        if self._pristine is not None:  # a soft reset: start from what the rebuild's reset left
+        if self._pristine is not None:  # a soft reset: start from what the construction left
             self._put_side_state(*self._pristine)
         self._env.reset()
         apply_render_quality(self.raw, self.render_quality)  # a hard reset rebuilt the simulator and context
-        if self.soft_reset and self._pristine is None and not self.raw.object_property_initializers:
-            self.raw.hard_reset = False  # robosuite resets the same MjSim in place from now on
-            self._pristine = self._side_state()  # before the initial state: nothing of an episode in it
         self._hook_sampling()  # ... and robosuite's observables
         self._arms = arm_substeps(self.raw) if supports(self.raw) else None  # ... and perhaps the robots
         self._env.set_init_state(self._init_states[init_index])

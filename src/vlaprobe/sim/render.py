@@ -8,6 +8,8 @@ import os
 import re
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -34,31 +36,66 @@ def check_render_quality(quality: str) -> None:
 
 def apply_render_quality(env, quality: str) -> None:
     """Give a robosuite env (LIBERO's, under ``ControlEnv.env``) the renderer settings of ``quality``; call it
-    after every reset. The scene flags go on the current offscreen context. MSAA and the meshes a context
-    draws are fixed when the context is made, and a LIBERO hard reset rebuilds the simulator and its context
-    (``LiberoEnv``'s first reset, or every one without ``soft_reset``), so those settings hook the env's
-    simulator build and apply before the next context exists (freeing and remaking a live context instead
-    breaks the other envs' contexts in the process)."""
+    after its construction (under ``render_quality_at_build``) and after every reset. The scene flags go on
+    the current offscreen context. MSAA and the meshes a context draws are fixed when the context is made,
+    and a LIBERO hard reset rebuilds the simulator and its context (every reset of a ``LiberoEnv`` without
+    ``soft_reset``), so those settings hook the env's simulator build and apply before the next context
+    exists (freeing and remaking a live context instead breaks the other envs' contexts in the process)."""
     import mujoco
 
     check_render_quality(quality)
     q = RENDER_QUALITIES[quality]
-    if (not q["msaa"] or q["mesh_cell"]) and not getattr(env, "_vlaprobe_build_hook", False):
+    if _builds_differ(q) and not getattr(env, "_vlaprobe_build_hook", False):
         build = env._initialize_sim
 
         def _initialize_sim(*args, **kwargs):
             build(*args, **kwargs)
-            model = env.sim.model._model
-            if not q["msaa"]:
-                model.vis.quality.offsamples = 0
-            if q["mesh_cell"]:
-                simplify_visual_meshes(model, q["mesh_cell"])
+            _at_build(env.sim.model._model, q)
 
         env._initialize_sim = _initialize_sim
         env._vlaprobe_build_hook = True
     ctx = getattr(env.sim, "_render_context_offscreen", None)
     if ctx is not None:
         ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(q["reflection"])
+
+
+@contextmanager
+def render_quality_at_build(quality: str) -> Iterator[None]:
+    """Every robosuite simulator built inside the block (an env's constructor builds one, and its reset makes
+    the render context) gets ``quality``'s build-time settings, MSAA and meshes, as the hook of
+    ``apply_render_quality`` gives a rebuild: so an env's first reset need not rebuild to get them. Patches
+    robosuite's ``MujocoEnv._initialize_sim`` for the block only (single-threaded construction)."""
+    from robosuite.environments.base import MujocoEnv
+
+    check_render_quality(quality)
+    q = RENDER_QUALITIES[quality]
+    if not _builds_differ(q):
+        yield
+        return
+    build = MujocoEnv.__dict__["_initialize_sim"]
+
+    def _initialize_sim(self, *args, **kwargs):
+        build(self, *args, **kwargs)
+        _at_build(self.sim.model._model, q)
+
+    MujocoEnv._initialize_sim = _initialize_sim
+    try:
+        yield
+    finally:
+        MujocoEnv._initialize_sim = build
+
+
+def _builds_differ(q: dict[str, Any]) -> bool:
+    """Whether a quality changes the model before its render context is made (MSAA off, meshes simplified)."""
+    return not q["msaa"] or bool(q["mesh_cell"])
+
+
+def _at_build(model, q: dict[str, Any]) -> None:
+    """A quality's build-time settings on a freshly compiled MjModel (before any render context of it)."""
+    if not q["msaa"]:
+        model.vis.quality.offsamples = 0
+    if q["mesh_cell"]:
+        simplify_visual_meshes(model, q["mesh_cell"])
 
 
 # Simplified faces per (mesh vertices, faces, cell): every LIBERO hard reset rebuilds the same meshes.
