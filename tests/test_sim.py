@@ -220,6 +220,27 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
         env.close()
 
 
+def test_a_dropped_env_leaves_another_envs_frames_alone(env_factory):
+    """robosuite frees a render context's GL objects in whatever GL context is current when its Python object
+    dies (``guard_render_context_finalizer``): an env dropped without ``close()`` must neither change a live
+    env's frames (unguarded, they changed by 90-115/255 on average) nor leave the live env's context not
+    current (a collection can come in the middle of its render)."""
+    import gc
+
+    live = env_factory("turn_on_the_stove")
+    live.reset(0, 0)
+    before = live.render()["agentview"]
+    dropped = make_env("libero_goal", "put_the_bowl_on_the_plate", ("agentview",), 64, 64)
+    dropped.reset(0, 0)
+    dropped.render()
+    live._make_current()
+    del dropped
+    gc.collect()
+    raw = live.sim.render(camera_name="agentview", width=64, height=64)[::-1, ::-1]  # no make_current here
+    assert np.array_equal(raw, before)
+    assert np.array_equal(live.render()["agentview"], before)
+
+
 def test_tasks_with_initial_state_samplers_keep_the_rebuild():
     """A task whose initial state opens a drawer draws from LIBERO's property samplers, a list each rebuild
     appends to: its env keeps LIBERO's rebuild at every reset (see the module docstring)."""

@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import seeds
 from .control_step import arm_substeps, control_step, supports
-from .render import apply_render_quality, check_render_quality, render_quality_at_build
+from .render import apply_render_quality, check_render_quality, guard_render_context_finalizer, render_quality_at_build
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -124,6 +124,7 @@ class LiberoEnv:
         self.max_steps = int(max_steps if max_steps is not None else spec.max_steps)
         self.settle_steps = int(settle_steps)
         check_render_quality(render_quality)  # before the (slow) build
+        guard_render_context_finalizer()  # a dropped env must not free this one's GL objects
         self.render_quality = render_quality
         if observation_timing not in OBSERVATION_TIMINGS:
             raise ValueError(f"observation_timing must be one of {', '.join(OBSERVATION_TIMINGS)}, got "

@@ -172,6 +172,56 @@ class RenderBackendError(RuntimeError):
     """The configured MuJoCo rendering backend cannot create an offscreen context on this machine."""
 
 
+def guard_render_context_finalizer() -> None:
+    """Make robosuite's render contexts free their GL objects in their own GL context, once per process.
+
+    ``MjRenderContext.__del__`` frees its ``MjrContext`` (textures, meshes, framebuffers) in whatever GL
+    context is current when the Python object dies: an env dropped without ``close()`` then deletes the
+    objects of the same ids in the live env's context, and that env's next frames come out wrong (measured:
+    a mean pixel change of 90-115/255). The finalizer here makes the dying context current first and, under
+    EGL, puts back the context that was current (a collection can run in the middle of another env's
+    render); under the other backends the next render makes its own context current anyway (``LiberoEnv``
+    always does)."""
+    from robosuite.utils.binding_utils import MjRenderContext
+
+    if getattr(MjRenderContext.__del__, "_vlaprobe_guard", False):
+        return
+    original = MjRenderContext.__del__
+
+    def __del__(self) -> None:
+        gl = getattr(self, "gl_ctx", None)
+        prev = _current_egl_context()
+        own = getattr(getattr(gl, "_context", None), "address", None)
+        if gl is not None:
+            gl.make_current()
+        try:
+            original(self)
+        finally:
+            if prev is not None and prev.address != own:  # the dying context itself stays not current
+                _make_egl_current(prev)
+
+    __del__._vlaprobe_guard = True
+    MjRenderContext.__del__ = __del__
+
+
+def _current_egl_context() -> Any:
+    """The current EGL context (None if none, or another backend)."""
+    if os.environ.get("MUJOCO_GL") != "egl":
+        return None
+    from mujoco.egl import egl_ext as EGL
+
+    ctx = EGL.eglGetCurrentContext()
+    return ctx if ctx else None
+
+
+def _make_egl_current(ctx: Any) -> None:
+    """Make ``ctx`` (another env's live context) current again."""
+    from mujoco.egl import egl_ext as EGL
+    from robosuite.renderers.context.egl_context import EGL_DISPLAY
+
+    EGL.eglMakeCurrent(EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, ctx)
+
+
 def select_backend(backend: str) -> None:
     """Set ``MUJOCO_GL`` for this process; must happen before MuJoCo is imported to take effect."""
     if backend not in BACKENDS:
