@@ -113,6 +113,39 @@ def test_minilm_embeds_the_instruction_like_sentence_transformers(rollout, tmp_p
     assert np.allclose(emb, ref[0], atol=1e-5)
 
 
+def test_minilm_shards_from_the_stored_instruction_embeddings_are_its_own_bit_for_bit(rollout, tmp_path,
+                                                                                      monkeypatch):
+    """The DAG embeds the suite's instructions once per sentence backbone (``run_instruction_embeddings``);
+    its feature and goal-swap jobs read them instead of loading the model, and write the shards they write
+    when they embed the instructions themselves, bit for bit. Embeddings of other settings are refused."""
+    from vlaprobe.contracts import ContractError
+    from vlaprobe.encoders import SentenceEncoder
+    from vlaprobe.features import run_instruction_embeddings
+
+    entry = {"name": "lm", "kind": "minilm"}
+    instructions = suite_instructions({"suite": "libero_goal"})
+    table = tmp_path / "instructions.parquet"
+    run_instruction_embeddings(entry, instructions, str(table))
+    stored = pq.read_table(table)
+    assert sorted(stored.column("instruction").to_pylist()) == sorted(instructions.values())
+    paths = {how: {kind: tmp_path / f"{how}_{kind}.parquet" for kind in ("features", "swap")}
+             for how in ("own", "stored")}
+    for how in ("own", "stored"):
+        given = {"embeddings": str(table)} if how == "stored" else {}
+        if how == "stored":  # nothing may load the model now
+            monkeypatch.setattr(SentenceEncoder, "_load", lambda self: pytest.fail("the model was loaded"))
+        run_feature_shard(entry, str(rollout), {"embedding": str(paths[how]["features"])}, batch_size=7, **given)
+        run_goal_swap_shard(entry, str(rollout), {"embedding": str(paths[how]["swap"])}, instructions, frames=3,
+                            batch_size=7, **given)
+    for kind in ("features", "swap"):
+        assert pq.read_table(paths["own"][kind]).equals(pq.read_table(paths["stored"][kind]))
+    with pytest.raises(ContractError, match="threads"):
+        run_feature_shard(entry, str(rollout), {"embedding": str(tmp_path / "x.parquet")}, threads=2,
+                          embeddings=str(table))
+    with pytest.raises(ValueError, match="does not embed the instruction alone"):
+        run_instruction_embeddings({"name": "p", "kind": "proprio"}, instructions, str(tmp_path / "y.parquet"))
+
+
 def test_goal_conditioned_features_fuse_image_and_instruction(rollout, tmp_path):
     entry = {"name": "gc", "kind": "goal_conditioned", "image": {"kind": "random_projection", "dim": 16}}
     out = tmp_path / "gc.parquet"

@@ -85,12 +85,17 @@ class SentenceEncoder:
     def __init__(self, model: str | None, who: str, device: str = "cpu"):
         self.model_ref = model or default_text_model()
         self.who, self.device = who, device
+        self.threads: int | None = None  # torch's intra-op threads, set when the model loads
         self._tok = self._net = None
         self._cache: dict[str, np.ndarray] = {}
 
     def _load(self):
         if self._net is None:
+            import torch
             from transformers import AutoTokenizer
+
+            if self.threads:
+                torch.set_num_threads(self.threads)
 
             from .hub import load_pretrained
 
@@ -99,10 +104,12 @@ class SentenceEncoder:
         return self._tok, self._net
 
     def encode(self, texts: list[str]) -> np.ndarray:
-        import torch
-
+        """Embeddings of ``texts`` (float32, one row each); the strings not yet cached are embedded together,
+        in one padded batch (one string alone: a batch of one)."""
         new = sorted(set(texts) - set(self._cache))
         if new:
+            import torch
+
             tok, net = self._load()
             with torch.inference_mode():
                 enc = tok(new, padding=True, truncation=True, return_tensors="pt").to(self.device)
@@ -113,3 +120,14 @@ class SentenceEncoder:
             for text, row in zip(new, pooled.float().cpu().numpy()):
                 self._cache[text] = row.astype(np.float32)
         return np.stack([self._cache[t] for t in texts]) if texts else np.zeros((0, 0), np.float32)
+
+    def embed_alone(self, texts: list[str]) -> np.ndarray:
+        """Each of ``texts`` embedded by itself, a batch of one: what a shard's job computes for the one
+        instruction of its frames, and for each swapped one (they come one at a time)."""
+        return np.concatenate([self.encode([t]) for t in texts]) if texts else np.zeros((0, 0), np.float32)
+
+    def preload(self, embeddings: dict[str, np.ndarray]) -> None:
+        """Take stored embeddings (``embed_alone``'s, from the DAG's instruction-embedding job) into the cache,
+        so that encoding those strings loads no model."""
+        for text, row in embeddings.items():
+            self._cache[text] = np.asarray(row, np.float32)

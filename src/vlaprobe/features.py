@@ -146,16 +146,67 @@ def named_parts(inputs: Mapping[str, str], layers: list[str]) -> dict[str, Any] 
     return {"image": {la: inputs[f"part_image_{i}"] for i, la in enumerate(layers)}, "text": inputs["part_text"]}
 
 
+def run_instruction_embeddings(backbone: dict[str, Any], instructions: Mapping[str, str], out: str,
+                               threads: int = 1) -> dict[str, Any]:
+    """Every instruction of ``instructions`` (task -> instruction) embedded alone by a sentence backbone
+    (``minilm``), at ``out``: ``instruction``, ``embedding``. Once per text backbone and suite, so that its
+    feature and goal-swap jobs read them (``embeddings=``) instead of each loading the model (seconds, 40
+    jobs in the default run); they are the embeddings those jobs compute, bit for bit (each meets its
+    strings one at a time), at the same ``threads``."""
+    bb = make_backbone(backbone)
+    text = _sentence_encoder(bb)
+    bb.set_threads(threads)
+    t0 = time.perf_counter()
+    texts = sorted(set(instructions.values()))
+    emb = text.embed_alone(texts)
+    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, "vlaprobe.kind": bb.spec.kind,
+            "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True), "vlaprobe.threads": str(threads)}
+    table = pa.table({"instruction": pa.array(texts, pa.string()), "embedding": feature_column(emb)})
+    with atomic_outputs({"out": out}) as tmp:
+        parquet.write_table(table.replace_schema_metadata(meta), tmp["out"])
+    log.info("%s: %d instructions embedded in %.1f s", bb.spec.name, len(texts), time.perf_counter() - t0)
+    return {"instructions": len(texts), "wall_s": time.perf_counter() - t0}
+
+
+def _sentence_encoder(bb):
+    """The sentence encoder of a backbone that embeds the instruction alone (``minilm``)."""
+    text = getattr(bb, "text", None)
+    if text is None or hasattr(bb, "fuse") or tuple(bb.columns) != ("instruction",):
+        raise ValueError(f"backbone {bb.spec.name!r} ({bb.spec.kind}) does not embed the instruction alone: "
+                         f"it takes no instruction embeddings")
+    return text
+
+
+def _preload(bb, path: str, threads: int) -> None:
+    """Give ``bb``'s sentence encoder the embeddings ``run_instruction_embeddings`` stored at ``path``,
+    refused unless the same backbone settings and thread count computed them."""
+    text = _sentence_encoder(bb)
+    table = parquet.read_table(path)
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    want = {"vlaprobe.kind": bb.spec.kind, "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
+            "vlaprobe.threads": str(threads)}
+    differ = sorted(k for k, v in want.items() if meta.get(k) != v)
+    if differ:
+        raise ContractError(f"{path}: instruction embeddings of other settings ({', '.join(differ)}) than "
+                            f"backbone {bb.spec.name!r} at {threads} thread(s); rebuild it")
+    text.preload(dict(zip(table.column("instruction").to_pylist(), _matrix(table, "embedding"))))
+
+
 def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
-                      batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None) -> dict[str, Any]:
+                      batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None,
+                      embeddings: str | None = None) -> dict[str, Any]:
     """Extract ``backbone`` features of every frame of ``rollout`` into ``outputs`` (layer -> path).
 
     ``threads`` (the rule's ``threads``) bounds the intra-op threads of backbones that run a model.
     ``parts`` (a backbone built from others, e.g. ``goal_conditioned``): the shards of this rollout that its
     parts' own backbones wrote, ``{"image": {layer: path}, "text": path}``, which it fuses instead of running
     both encoders again (bit-identical where the parts' settings equal its own: ``config.composite_parts``).
+    ``embeddings`` (a ``minilm`` backbone): ``run_instruction_embeddings``' table, read instead of loading
+    the model (an instruction missing from it is embedded here, alone, as the table's were).
     """
     bb, src, n_rows = _open(backbone, rollout, outputs, threads)
+    if embeddings:
+        _preload(bb, embeddings, threads)
     if parts:
         return _fuse_feature_shard(bb, src, rollout, n_rows, outputs, parts, batch_size)
     writers: dict[str, pq.ParquetWriter] = {}
@@ -239,15 +290,18 @@ def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[
 
 def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
                         instructions: dict[str, str], frames: int = 8, seed: int = 0,
-                        batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None) -> dict[str, Any]:
+                        batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None,
+                        embeddings: str | None = None) -> dict[str, Any]:
     """Features of a seeded subset of ``rollout``'s frames under every other task's instruction.
 
     ``instructions`` maps each task of the suite to its instruction. Each output row is one (frame,
     swap task): ``episode_id``, ``t``, ``task``, ``swap_task``, ``swap_instruction``, ``feature`` (under
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
-    ``parts``: as for ``run_feature_shard``, the parts' goal-swap shards of this rollout.
+    ``parts``: as for ``run_feature_shard``, the parts' goal-swap shards of this rollout; ``embeddings`` too.
     """
     bb, src, n_rows = _open(backbone, rollout, outputs, threads)
+    if embeddings:
+        _preload(bb, embeddings, threads)
     head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()  # _open refused 0 rows
     task, block = head[0]["task"], int(head[0]["block"])
     if task not in instructions:

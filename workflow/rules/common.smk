@@ -40,6 +40,7 @@ from vlaprobe.config import (
     rollout_params,
     suite_instructions,
     tasks_of,
+    text_backbones,
     trains_policy,
     validate_config,
 )
@@ -75,6 +76,7 @@ PARTS = {
     for b in config["backbones"]
     for stage in ("features", "goal_swap")
 }
+TEXT_BACKBONES = text_backbones(config)
 DEMO_LAYERS = list(config["learned"]["model"]["image_layers"])
 DEMO_BLOCKS = list(range(config["learned"]["demos"]["blocks"]))
 
@@ -107,6 +109,14 @@ def backbone_checkpoint_input(name):
     """The DAG's learned-policy checkpoint where backbone ``name`` reads it."""
     entry = backbone_entry(config, name)
     return [learned_checkpoint()] if reads_dag_checkpoint(entry) else []
+
+
+def embedding_inputs(name):
+    """The suite's instruction embeddings where backbone ``name`` embeds the instruction alone: an input of
+    its feature and goal-swap jobs, which then load no model."""
+    if name not in TEXT_BACKBONES:
+        return {}
+    return {"embeddings": result("instruction_embeddings", backbone=name)}
 
 
 def part_inputs(name, stage):

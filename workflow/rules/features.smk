@@ -1,6 +1,35 @@
 # Stage 2: per-backbone feature shards of every rollout shard, one file per layer (rows 1:1 with frames).
 # One rule per configured backbone, so that one job writes all layers of its backbone. A composite backbone
-# whose parts are configured backbones too fuses their shards (part_inputs) instead of rerunning them.
+# whose parts are configured backbones too fuses their shards (part_inputs) instead of rerunning them, and a
+# sentence backbone's shards read the suite's instruction embeddings (embedding_inputs), computed once.
+
+
+for _name in TEXT_BACKBONES:
+
+    rule:
+        name:
+            f"instruction_embeddings_{_name}"
+        input:
+            backbone_checkpoint_input(_name),
+        output:
+            result("instruction_embeddings", backbone=_name),
+        log:
+            f"results/logs/instructions/{_name}/{{suite}}.log",
+        benchmark:
+            f"results/benchmarks/instructions/{_name}/{{suite}}.tsv"
+        conda:
+            BACKBONE_ENVS[_name]
+        threads: THREADS[_name]
+        resources:
+            mem_mb=RESOURCES[_name]["mem_mb"],
+            runtime=RESOURCES[_name]["runtime"],
+            gpu=GPUS[_name],
+        params:
+            backbone=backbone_entry(config, _name),
+            instructions=suite_instructions(config),
+        script:
+            "../scripts/instruction_embeddings.py"
+
 
 for _name, _layers in LAYERS.items():
 
@@ -11,6 +40,7 @@ for _name, _layers in LAYERS.items():
             result("rollout_shard"),
             backbone_checkpoint_input(_name),
             **part_inputs(_name, "features"),
+            **embedding_inputs(_name),
         output:
             [
                 result("feature_shard", stage="features", backbone=_name, layer=la)
@@ -49,6 +79,7 @@ for _name in goal_swap_backbones(config):
             result("rollout_shard"),
             backbone_checkpoint_input(_name),
             **part_inputs(_name, "goal_swap"),
+            **embedding_inputs(_name),
         output:
             [
                 result("feature_shard", stage="goal_swap", backbone=_name, layer=la)

@@ -11,4 +11,5 @@ run_feature_shard(
     batch_size=snakemake.params.batch_size,
     threads=snakemake.threads,
     parts=named_parts(dict(snakemake.input.items()), snakemake.params.layers),
+    embeddings=dict(snakemake.input.items()).get("embeddings"),
 )

@@ -31,6 +31,11 @@ class InstructionEmbedding(TorchEncoder):
         self.spec = spec
         self.text = SentenceEncoder(spec.options.get("text_model"), f"backbone {spec.name!r}", self.device)
 
+    def set_threads(self, n: int) -> None:
+        """Torch's threads, set when the model loads: a job whose instructions are all preloaded
+        (``SentenceEncoder.preload``) imports no torch."""
+        self.text.threads = max(1, int(n))
+
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
         return {"embedding": self.text.encode(frames.column("instruction").to_pylist())}
 

@@ -14,6 +14,7 @@ RESULTS = "results"
 PATTERNS: dict[str, str] = {
     "rollout_shard": "rollouts/{suite}/{task}/block{block}.parquet",
     "feature_shard": "{stage}/{backbone}/{layer}/{suite}/{task}/block{block}.parquet",  # stage: features, goal_swap
+    "instruction_embeddings": "instructions/{backbone}/{suite}.parquet",  # a sentence backbone's, once per suite
     "probe_output": "probes/{backbone}/{layer}/{target}/{split}/seed{seed}/{kind}.{ext}",
     "goal_swap_scores": "controls/goal_swap/{backbone}/{layer}.parquet",
     "online_episodes": "online/{family}/{server}/{task}/{strategy}.parquet",

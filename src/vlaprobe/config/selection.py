@@ -158,6 +158,12 @@ def goal_swap_backbones(cfg: dict) -> list[str]:
     return [b["name"] for b in cfg["backbones"]] if swap == "all" else list(swap)
 
 
+def text_backbones(cfg: dict) -> list[str]:
+    """Names of the backbones that embed the instruction alone (``minilm``): one instruction-embedding job
+    each, which their feature and goal-swap jobs read instead of loading the model."""
+    return [b["name"] for b in cfg["backbones"] if b["kind"] == "minilm"]
+
+
 def suite_instructions(cfg: dict) -> dict[str, str]:
     """Every task of the configured suite and its instruction (the goals a goal swap draws from)."""
     from ..sim import get_task, list_tasks
