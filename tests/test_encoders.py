@@ -117,12 +117,15 @@ def test_minilm_shards_from_the_stored_instruction_embeddings_are_its_own_bit_fo
                                                                                       monkeypatch):
     """The DAG embeds the suite's instructions once per sentence backbone (``run_instruction_embeddings``);
     its feature and goal-swap jobs read them instead of loading the model, and write the shards they write
-    when they embed the instructions themselves, bit for bit. Embeddings of other settings are refused."""
+    when they embed the instructions themselves, bit for bit. A job at another thread count embeds its own;
+    embeddings of other backbone options are refused."""
     from vlaprobe.contracts import ContractError
     from vlaprobe.encoders import SentenceEncoder
     from vlaprobe.features import run_instruction_embeddings
 
-    entry = {"name": "lm", "kind": "minilm"}
+    from vlaprobe.encoders import default_text_model
+
+    entry, gt_model = {"name": "lm", "kind": "minilm"}, default_text_model()
     instructions = suite_instructions({"suite": "libero_goal"})
     table = tmp_path / "instructions.parquet"
     run_instruction_embeddings(entry, instructions, str(table))
@@ -139,8 +142,16 @@ def test_minilm_shards_from_the_stored_instruction_embeddings_are_its_own_bit_fo
                             batch_size=7, **given)
     for kind in ("features", "swap"):
         assert pq.read_table(paths["own"][kind]).equals(pq.read_table(paths["stored"][kind]))
-    with pytest.raises(ContractError, match="threads"):
-        run_feature_shard(entry, str(rollout), {"embedding": str(tmp_path / "x.parquet")}, threads=2,
+    monkeypatch.undo()  # another thread count embeds itself (torch may round otherwise); other options refuse
+    two, threads = tmp_path / "two.parquet", torch.get_num_threads()
+    try:
+        run_feature_shard(entry, str(rollout), {"embedding": str(two)}, threads=2, batch_size=7,
+                          embeddings=str(table))
+    finally:
+        torch.set_num_threads(threads)  # the process's other tests keep theirs
+    assert pq.read_table(two).num_rows == pq.read_table(paths["own"]["features"]).num_rows
+    with pytest.raises(ContractError, match="vlaprobe.options"):
+        run_feature_shard({**entry, "text_model": gt_model}, str(rollout), {"embedding": str(tmp_path / "x.parquet")},
                           embeddings=str(table))
     with pytest.raises(ValueError, match="does not embed the instruction alone"):
         run_instruction_embeddings({"name": "p", "kind": "proprio"}, instructions, str(tmp_path / "y.parquet"))

@@ -159,8 +159,7 @@ def run_instruction_embeddings(backbone: dict[str, Any], instructions: Mapping[s
     t0 = time.perf_counter()
     texts = sorted(set(instructions.values()))
     emb = text.embed_alone(texts)
-    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, "vlaprobe.kind": bb.spec.kind,
-            "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True), "vlaprobe.threads": str(threads)}
+    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, **_embedding_settings(bb, threads)}
     table = pa.table({"instruction": pa.array(texts, pa.string()), "embedding": feature_column(emb)})
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_table(table.replace_schema_metadata(meta), tmp["out"])
@@ -177,18 +176,28 @@ def _sentence_encoder(bb):
     return text
 
 
+def _embedding_settings(bb, threads: int) -> dict[str, str]:
+    """What a stored embedding table must share with the job that reads it (its metadata)."""
+    return {"vlaprobe.kind": bb.spec.kind, "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
+            "vlaprobe.threads": str(threads)}
+
+
 def _preload(bb, path: str, threads: int) -> None:
-    """Give ``bb``'s sentence encoder the embeddings ``run_instruction_embeddings`` stored at ``path``,
-    refused unless the same backbone settings and thread count computed them."""
+    """Give ``bb``'s sentence encoder the embeddings ``run_instruction_embeddings`` stored at ``path``:
+    refused where another backbone's settings computed them; left unread (the job embeds its instructions
+    itself, alone, as before) where another thread count did, which torch's kernels may round differently
+    (Snakemake can run a rule at fewer threads than it asks for, and threads do not rerun the table)."""
     text = _sentence_encoder(bb)
     table = parquet.read_table(path)
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
-    want = {"vlaprobe.kind": bb.spec.kind, "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
-            "vlaprobe.threads": str(threads)}
-    differ = sorted(k for k, v in want.items() if meta.get(k) != v)
+    differ = sorted(k for k, v in _embedding_settings(bb, threads).items() if meta.get(k) != v)
+    if differ == ["vlaprobe.threads"]:
+        log.warning("%s: embedded at %s thread(s), this job runs %d: embedding its instructions itself", path,
+                    meta.get("vlaprobe.threads"), threads)
+        return
     if differ:
         raise ContractError(f"{path}: instruction embeddings of other settings ({', '.join(differ)}) than "
-                            f"backbone {bb.spec.name!r} at {threads} thread(s); rebuild it")
+                            f"backbone {bb.spec.name!r}; rebuild it")
     text.preload(dict(zip(table.column("instruction").to_pylist(), _matrix(table, "embedding"))))
 
 

@@ -17,6 +17,8 @@ for _name in TEXT_BACKBONES:
             f"results/logs/instructions/{_name}/{{suite}}.log",
         benchmark:
             f"results/benchmarks/instructions/{_name}/{{suite}}.tsv"
+        wildcard_constraints:
+            suite=SUITE,
         conda:
             BACKBONE_ENVS[_name]
         threads: THREADS[_name]
@@ -27,6 +29,7 @@ for _name in TEXT_BACKBONES:
         params:
             backbone=backbone_entry(config, _name),
             instructions=suite_instructions(config),
+            threads=THREADS[_name],  # its floats depend on it: a new count reruns the table
         script:
             "../scripts/instruction_embeddings.py"
 

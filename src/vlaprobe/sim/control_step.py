@@ -56,8 +56,9 @@ def supports(raw: Any) -> bool:
     """Whether ``raw`` (a robosuite env) is one this step reproduces exactly: LIBERO's step, pre-action and
     observable update (not a subclass's own), no viewer, no MuJoCo control callback, an integrator that
     ``mj_step2`` runs as ``mj_step`` does (not RK4), and single-arm robots (not a subclass) with one run of
-    arm dofs and a Panda gripper (LIBERO's robots) under OSC_POSE with position and orientation uncoupled and
-    no interpolators (what ``ArmSubstep`` computes; the gains are read at every substep, so any impedance
+    arm dofs, a Panda gripper and no zero torque limit (LIBERO's robots: np.clip and the minimum of the
+    maximum differ only at signed zeros) under OSC_POSE with position and orientation uncoupled and no
+    interpolators (what ``ArmSubstep`` computes; the gains are read at every substep, so any impedance
     mode)."""
     import mujoco
     from libero.libero.envs.bddl_base_domain import BDDLBaseDomain
@@ -71,7 +72,7 @@ def supports(raw: Any) -> bool:
         return (type(robot) is SingleArm and robot.has_gripper and type(robot.gripper) is PandaGripper
                 and type(c) is OperationalSpaceController and c.name in SUPPORTED_CONTROLLERS and c.uncoupling
                 and c.interpolator_pos is None and c.interpolator_ori is None
-                and _contiguous(c.qvel_index))
+                and _contiguous(c.qvel_index) and bool(np.all(np.asarray(robot.torque_limits) != 0)))
 
     kind = type(raw)
     return (isinstance(raw, BDDLBaseDomain) and kind.step is BDDLBaseDomain.step
@@ -149,7 +150,7 @@ class ArmSubstep:
         c.torques = np.dot(c.J_full.T, wrench) + d.qfrc_bias[self.qvel_index]
         c.torques += kernels.nullspace_torques(c.mass_matrix, nullspace, c.initial_joint, c.joint_pos, c.joint_vel)
         c.new_update = True
-        # SingleArm.control: clip (np.clip is this ufunc pair, NaN included, behind two Python layers), the
+        # SingleArm.control: clip (as np.clip, NaN included, for bounds that are not zero: ``supports``), the
         # gripper (its own stateful action format), the actuators
         robot.torques = np.minimum(np.maximum(c.torques, self.low), self.high)
         grip = self._grip(robot.gripper, action[c.control_dim:])
@@ -159,7 +160,8 @@ class ArmSubstep:
 
     def _grip(self, gripper: Any, action: np.ndarray) -> np.ndarray:
         """``PandaGripper.format_action(action)`` (every LIBERO robot's gripper), its operations in its order:
-        ``clip(current + [-1, 1] * speed * sign(action), -1, 1)``, without np.clip's Python layers."""
+        ``clip(current + [-1, 1] * speed * sign(action), -1, 1)``, without np.clip's Python layers (the
+        minimum of the maximum is np.clip's result where no bound is a signed zero)."""
         assert len(action) == gripper.dof
         if gripper.speed != self.grip_speed:
             self.grip_speed, self.grip_step = gripper.speed, np.array([-1.0, 1.0]) * gripper.speed

@@ -33,7 +33,8 @@ import numpy as np
 
 from .. import seeds
 from .control_step import arm_substeps, control_step, supports
-from .render import apply_render_quality, check_render_quality, guard_render_context_finalizer, render_quality_at_build
+from .render import (apply_render_quality, check_render_quality, guard_render_context_finalizer, make_current,
+                     render_quality_at_build)
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -391,7 +392,7 @@ class LiberoEnv:
         env's GL objects (same ids) or render into another env's buffers."""
         ctx = getattr(self.sim, "_render_context_offscreen", None)
         if ctx is not None:
-            ctx.gl_ctx.make_current()
+            make_current(ctx.gl_ctx)
 
     def render(self) -> dict[str, np.ndarray]:
         """Render the configured cameras of the current observation, in the policy's image convention (see

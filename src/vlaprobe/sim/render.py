@@ -178,48 +178,51 @@ def guard_render_context_finalizer() -> None:
     ``MjRenderContext.__del__`` frees its ``MjrContext`` (textures, meshes, framebuffers) in whatever GL
     context is current when the Python object dies: an env dropped without ``close()`` then deletes the
     objects of the same ids in the live env's context, and that env's next frames come out wrong (measured:
-    a mean pixel change of 90-115/255). The finalizer here makes the dying context current first and, under
-    EGL, puts back the context that was current (a collection can run in the middle of another env's
-    render); under the other backends the next render makes its own context current anyway (``LiberoEnv``
-    always does)."""
+    a mean pixel change of 90-115/255). The finalizer here makes the dying context current first, frees
+    there, and makes current again the context ``make_current`` made current last (a collection can run in
+    the middle of another env's render), under every backend. Where the dying context cannot be made
+    current (at interpreter exit), its ``MjrContext`` is left alone rather than freed in another context."""
     from robosuite.utils.binding_utils import MjRenderContext
 
     if getattr(MjRenderContext.__del__, "_vlaprobe_guard", False):
         return
-    original = MjRenderContext.__del__
 
-    def __del__(self) -> None:
+    def __del__(self) -> None:  # robosuite's own __del__, in the dying context, then the live one back
         gl = getattr(self, "gl_ctx", None)
-        prev = _current_egl_context()
-        own = getattr(getattr(gl, "_context", None), "address", None)
-        if gl is not None:
-            gl.make_current()
         try:
-            original(self)
+            gl.make_current()
+            own = True
+        except Exception:
+            own = False
+        try:
+            if own:
+                self.con.free()
+            if gl is not None:
+                gl.free()
+        except Exception:
+            pass
         finally:
-            if prev is not None and prev.address != own:  # the dying context itself stays not current
-                _make_egl_current(prev)
+            live = _LIVE() if _LIVE is not None else None
+            if live is not None and live is not gl:
+                try:
+                    live.make_current()
+                except Exception:
+                    pass
 
     __del__._vlaprobe_guard = True
     MjRenderContext.__del__ = __del__
 
 
-def _current_egl_context() -> Any:
-    """The current EGL context (None if none, or another backend)."""
-    if os.environ.get("MUJOCO_GL") != "egl":
-        return None
-    from mujoco.egl import egl_ext as EGL
-
-    ctx = EGL.eglGetCurrentContext()
-    return ctx if ctx else None
+_LIVE: Any = None  # weak reference to the GL context ``make_current`` made current last
 
 
-def _make_egl_current(ctx: Any) -> None:
-    """Make ``ctx`` (another env's live context) current again."""
-    from mujoco.egl import egl_ext as EGL
-    from robosuite.renderers.context.egl_context import EGL_DISPLAY
+def make_current(gl_ctx: Any) -> None:
+    """Make a robosuite GL context current and remember it: the guarded finalizer puts it back."""
+    import weakref
 
-    EGL.eglMakeCurrent(EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, ctx)
+    global _LIVE
+    gl_ctx.make_current()
+    _LIVE = weakref.ref(gl_ctx)
 
 
 def select_backend(backend: str) -> None:
