@@ -89,6 +89,15 @@ class SentenceEncoder:
         self._tok = self._net = None
         self._cache: dict[str, np.ndarray] = {}
 
+    def set_threads(self, n: int) -> None:
+        """Torch's intra-op threads for this encoder: set now if the model is loaded, else when it loads (so
+        that a job whose strings are all preloaded imports no torch)."""
+        self.threads = max(1, int(n))
+        if self._net is not None:
+            import torch
+
+            torch.set_num_threads(self.threads)
+
     def _load(self):
         if self._net is None:
             import torch

@@ -40,11 +40,15 @@ def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
     return pa.table({"episode_id": ids, "t": t, "feature": feature_column(feats)})
 
 
-def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threads: int):
-    """The backbone (threads set; outputs checked against its layers), the rollout file and its row count."""
+def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threads: int,
+          embeddings: str | None = None):
+    """The backbone (threads set; stored instruction ``embeddings`` preloaded; outputs checked against its
+    layers), the rollout file and its row count."""
     bb = make_backbone(backbone)
     if hasattr(bb, "set_threads"):
         bb.set_threads(threads)
+    if embeddings:
+        _preload(bb, embeddings, threads)
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
@@ -213,9 +217,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
     ``embeddings`` (a ``minilm`` backbone): ``run_instruction_embeddings``' table, read instead of loading
     the model (an instruction missing from it is embedded here, alone, as the table's were).
     """
-    bb, src, n_rows = _open(backbone, rollout, outputs, threads)
-    if embeddings:
-        _preload(bb, embeddings, threads)
+    bb, src, n_rows = _open(backbone, rollout, outputs, threads, embeddings)
     if parts:
         return _fuse_feature_shard(bb, src, rollout, n_rows, outputs, parts, batch_size)
     writers: dict[str, pq.ParquetWriter] = {}
@@ -308,9 +310,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
     ``parts``: as for ``run_feature_shard``, the parts' goal-swap shards of this rollout; ``embeddings`` too.
     """
-    bb, src, n_rows = _open(backbone, rollout, outputs, threads)
-    if embeddings:
-        _preload(bb, embeddings, threads)
+    bb, src, n_rows = _open(backbone, rollout, outputs, threads, embeddings)
     head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()  # _open refused 0 rows
     task, block = head[0]["task"], int(head[0]["block"])
     if task not in instructions:

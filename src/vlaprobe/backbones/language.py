@@ -32,11 +32,9 @@ class InstructionEmbedding(TorchEncoder):
         self.text = SentenceEncoder(spec.options.get("text_model"), f"backbone {spec.name!r}", self.device)
 
     def set_threads(self, n: int) -> None:
-        """Torch's threads, set when the model loads (now, if it has): a job whose instructions are all
-        preloaded (``SentenceEncoder.preload``) imports no torch."""
-        self.text.threads = max(1, int(n))
-        if self.text._net is not None:
-            super().set_threads(n)
+        """The sentence encoder's (``SentenceEncoder.set_threads``: a job whose instructions are all preloaded
+        imports no torch)."""
+        self.text.set_threads(n)
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
         return {"embedding": self.text.encode(frames.column("instruction").to_pylist())}
