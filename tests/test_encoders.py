@@ -3,6 +3,10 @@ MiniLM sentence encoder, the goal-conditioned family and goal-swap shards, on a 
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
 import polars as pl
 import pyarrow as pa
@@ -150,11 +154,55 @@ def test_minilm_shards_from_the_stored_instruction_embeddings_are_its_own_bit_fo
     finally:
         torch.set_num_threads(threads)  # the process's other tests keep theirs
     assert pq.read_table(two).num_rows == pq.read_table(paths["own"]["features"]).num_rows
-    with pytest.raises(ContractError, match="vlaprobe.options"):
+    with pytest.raises(ContractError, match="vlaprobe.text_model"):
         run_feature_shard({**entry, "text_model": gt_model}, str(rollout), {"embedding": str(tmp_path / "x.parquet")},
                           embeddings=str(table))
     with pytest.raises(ValueError, match="does not embed the instruction alone"):
         run_instruction_embeddings({"name": "p", "kind": "proprio"}, instructions, str(tmp_path / "y.parquet"))
+
+
+def test_a_goal_conditioned_scorer_reads_the_stored_instruction_embeddings(rollout, tmp_path, monkeypatch,
+                                                                           tiny_config):
+    """The online scorer of a goal-conditioned probe (value episodes, the scorer diagnostic, filmstrips) reads
+    the suite's stored instruction embeddings instead of loading MiniLM, and scores candidates exactly as it
+    does when it embeds the instruction itself; the config names the table only where it holds those floats."""
+    from vlaprobe.config import embedding_source
+    from vlaprobe.encoders import SentenceEncoder
+    from vlaprobe.features import run_instruction_embeddings
+    from vlaprobe.online.scorer import ProbeScorer
+    from vlaprobe.probes import RidgeProbe
+
+    instructions = suite_instructions({"suite": "libero_goal"})
+    table = tmp_path / "instructions.parquet"
+    run_instruction_embeddings({"name": "lm", "kind": "minilm"}, instructions, str(table))
+    fused = {"name": "gc", "kind": "goal_conditioned", "image": {"kind": "efficientnet_lite0", "layers": ["head"]}}
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((120, 1280 + 384 + 1280))
+    probe = tmp_path / "probe.npz"
+    np.savez(probe, **RidgeProbe(cv=2).fit(X, X[:, 0] + 0.1 * rng.standard_normal(120), np.arange(120) % 4).state())
+    frames = pq.read_table(rollout, columns=["image", "instruction", "task"]).slice(0, 6)
+    task = frames.column("task")[0].as_py()
+    args = (fused, "head", str(probe), "libero_goal", task, frames.column("instruction")[0].as_py())
+    own, _ = ProbeScorer(*args).score_frames(frames)
+    monkeypatch.setattr(SentenceEncoder, "_load", lambda self: pytest.fail("the model was loaded"))
+    stored, _ = ProbeScorer(*args, embeddings=str(table)).score_frames(frames)
+    assert own.dtype == stored.dtype and np.array_equal(own, stored)
+    monkeypatch.undo()
+
+    def config(*backbones, threads=1):
+        cfg = yaml.safe_load(tiny_config.read_text())
+        cfg.update(backbones=list(backbones), goal_swap={"frames": 3, "backbones": ["gc"]})
+        cfg["probes"].update(backbones=["gc"], primary={"backbone": "gc", "layer": "head"})
+        cfg["online"]["threads"] = threads
+        return validate_config(cfg)
+
+    text = {"name": "lm", "kind": "minilm"}
+    assert embedding_source(config(fused, text), "gc", 1) == "lm"
+    assert embedding_source(config(fused, text), "lm", 1) == "lm"
+    assert embedding_source(config(fused, text), "gc", 2) is None  # the table's floats are one thread's
+    assert embedding_source(config(fused, {**text, "text_model": "elsewhere"}), "gc", 1) is None
+    assert embedding_source(config(fused, {**text, "device": "cuda"}), "gc", 1) is None
+    assert embedding_source(config(fused), "gc", 1) is None
 
 
 def test_goal_conditioned_features_fuse_image_and_instruction(rollout, tmp_path):
@@ -264,6 +312,15 @@ def test_goal_conditioned_fuses_its_parts_shards_bit_identically(rollout, tmp_pa
         if stage == "features":
             feature_parts = img, txt
     img, txt = feature_parts
+    # fusing stored parts runs no model: the job never imports torch (2 s of a 3 s job before)
+    code = ("import sys, json; from vlaprobe.features import run_feature_shard; "
+            "run_feature_shard(**json.loads(sys.argv[1])); assert 'torch' not in sys.modules, 'torch was imported'")
+    outs = {la: str(tmp_path / f"sub_{la}.parquet") for la in layers}
+    kwargs = dict(backbone=fused, rollout=str(rollout), outputs=outs, batch_size=5,
+                  parts={"image": img, "text": txt["embedding"]})
+    subprocess.run([sys.executable, "-c", code, json.dumps(kwargs)], check=True)
+    for la in layers:  # (its floats are the in-process ones' above where numpy's BLAS runs the same threads)
+        check_feature_shard(outs[la], rollout)
     short = tmp_path / "short.parquet"
     pq.write_table(pq.read_table(img["head"]).slice(1), short)
     with pytest.raises(Exception, match="not those of the shard"):

@@ -326,9 +326,9 @@ def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 
     import pyarrow as pa
 
     from .atomic import atomic_outputs
-    from .episodes import limit_torch_threads
     from .online.scorer import ONLINE_COLUMNS, observation_frames
     from .sim import get_task
+    from .threads import limit_torch_threads
 
     limit_torch_threads(threads)
     s, kept = dict(settings), []
@@ -375,11 +375,12 @@ def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
 
 
 def run_scorer_diagnostic(settings: dict, probe_path: str, branches: str, ends: str, out: str,
-                          threads: int = 1) -> pl.DataFrame:
+                          threads: int = 1, embeddings: str | None = None) -> pl.DataFrame:
     """One (family, task) scoring job: ``run_rescue_branches``' table (``branches``) with every branched
     replan's candidates scored by the probe (``settings``: the probe's backbone and layer, suite, task and
     camera) from their stored end observations (``ends``), as Parquet at ``out``: one row per (state,
-    replan) with each branch's outcome and probe score."""
+    replan) with each branch's outcome and probe score. ``embeddings``: the scorer's stored instruction
+    embeddings (``ProbeScorer``)."""
     from .atomic import atomic_outputs
     from .online.scorer import ProbeScorer
     from .sim import get_task
@@ -387,7 +388,8 @@ def run_scorer_diagnostic(settings: dict, probe_path: str, branches: str, ends: 
     s = dict(settings)
     probe = s["probe"]
     scorer = ProbeScorer(probe["backbone"], probe["layer"], probe_path, s["suite"], s["task"],
-                         get_task(s["suite"], s["task"]).instruction, camera=s["camera"], threads=threads)
+                         get_task(s["suite"], s["task"]).instruction, camera=s["camera"], threads=threads,
+                         embeddings=embeddings)
     table = score_rescue_table(parquet.read_frame(branches), parquet.read_table(ends), scorer)
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_frame(table, tmp["out"])

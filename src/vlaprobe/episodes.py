@@ -73,18 +73,6 @@ class EpisodeJob:
                         self.settle_steps, self.render_quality, self.observation_timing)
 
 
-def limit_torch_threads(n: int) -> None:
-    """Bound torch's intra-op threads to a job's share of the machine, for a policy that runs torch (the
-    learned policy, a VLA): before torch loads through ``OMP_NUM_THREADS``, after through torch itself.
-    Unbounded, two such jobs on two cores oversubscribe them and slow each other down many times over."""
-    import os
-    import sys
-
-    os.environ["OMP_NUM_THREADS"] = str(max(1, int(n)))
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(max(1, int(n)))
-
-
 def start_episode(env, policy: Policy, suite: str, task: str, base_seed: int,
                   episode_index: int) -> tuple[dict[str, Any], int, int]:
     """Reset ``env`` to episode ``episode_index`` of (``base_seed``, suite/task): official initial state

@@ -48,7 +48,7 @@ def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threa
     if hasattr(bb, "set_threads"):
         bb.set_threads(threads)
     if embeddings:
-        _preload(bb, embeddings, threads)
+        preload_instruction_embeddings(bb, embeddings, threads)
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
@@ -163,7 +163,8 @@ def run_instruction_embeddings(backbone: dict[str, Any], instructions: Mapping[s
     t0 = time.perf_counter()
     texts = sorted(set(instructions.values()))
     emb = text.embed_alone(texts)
-    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, **_embedding_settings(bb, threads)}
+    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, "vlaprobe.kind": bb.spec.kind,
+            "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True), **_embedding_settings(bb, threads)}
     table = pa.table({"instruction": pa.array(texts, pa.string()), "embedding": feature_column(emb)})
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_table(table.replace_schema_metadata(meta), tmp["out"])
@@ -181,23 +182,30 @@ def _sentence_encoder(bb):
 
 
 def _embedding_settings(bb, threads: int) -> dict[str, str]:
-    """What a stored embedding table must share with the job that reads it (its metadata)."""
-    return {"vlaprobe.kind": bb.spec.kind, "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
+    """What decides a backbone's instruction embeddings, as table metadata: its sentence encoder's model as
+    configured (None: the packaged default), device and torch threads. A ``minilm`` backbone and the text
+    part of a ``goal_conditioned`` one with equal settings compute the same floats."""
+    return {"vlaprobe.text_model": json.dumps(bb.spec.options.get("text_model")), "vlaprobe.device": bb.device,
             "vlaprobe.threads": str(threads)}
 
 
-def _preload(bb, path: str, threads: int) -> None:
-    """Give ``bb``'s sentence encoder the embeddings ``run_instruction_embeddings`` stored at ``path``:
-    refused where another backbone's settings computed them; left unread (the job embeds its instructions
-    itself, alone, as before) where another thread count did, which torch's kernels may round differently
-    (Snakemake can run a rule at fewer threads than it asks for, and threads do not rerun the table)."""
-    text = _sentence_encoder(bb)
+def preload_instruction_embeddings(bb, path: str, threads: int) -> None:
+    """Give ``bb``'s sentence encoder (a ``minilm`` backbone's, or a ``goal_conditioned`` one's text part)
+    the embeddings ``run_instruction_embeddings`` stored at ``path``: refused where another model or device
+    computed them; left unread (the job embeds its instructions itself, alone, as before) where another
+    thread count did, which torch's kernels may round differently (Snakemake can run a rule at fewer threads
+    than it asks for, and threads do not rerun the table), or a table older than these settings."""
+    text = getattr(bb, "text", None)
+    if text is None or not hasattr(text, "preload"):
+        raise ValueError(f"backbone {bb.spec.name!r} ({bb.spec.kind}) embeds no instruction: it takes no "
+                         f"instruction embeddings")
     table = parquet.read_table(path)
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     differ = sorted(k for k, v in _embedding_settings(bb, threads).items() if meta.get(k) != v)
-    if differ == ["vlaprobe.threads"]:
-        log.warning("%s: embedded at %s thread(s), this job runs %d: embedding its instructions itself", path,
-                    meta.get("vlaprobe.threads"), threads)
+    unread = [k for k in differ if k == "vlaprobe.threads" or k not in meta]
+    if differ and differ == unread:
+        log.warning("%s: embedded at other settings (%s) than this job's (%d thread(s)): embedding its "
+                    "instructions itself", path, ", ".join(f"{k}={meta.get(k)}" for k in differ), threads)
         return
     if differ:
         raise ContractError(f"{path}: instruction embeddings of other settings ({', '.join(differ)}) than "

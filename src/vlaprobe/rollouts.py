@@ -20,7 +20,8 @@ import pyarrow as pa
 
 from . import __version__, parquet, seeds, targets
 from .contracts import rollout_schema
-from .episodes import EpisodeJob, JobJournals, limit_torch_threads, start_episode
+from .episodes import EpisodeJob, JobJournals, start_episode
+from .threads import limit_torch_threads
 from .frames import IMAGE_CONVENTION, encode_png
 from .policies import Policy
 

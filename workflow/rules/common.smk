@@ -14,6 +14,7 @@ from vlaprobe.config import (
     demo_params,
     diagnostic_params,
     diagnostic_scoring_params,
+    embedding_source,
     family_entry,
     first_server,
     goal_swap_backbones,
@@ -77,6 +78,10 @@ PARTS = {
     for stage in ("features", "goal_swap")
 }
 TEXT_BACKBONES = text_backbones(config)
+# the sentence backbone whose instruction embeddings the scorer reads (config.embedding_source)
+SCORER_TEXT = (
+    embedding_source(config, SCORER, config["online"]["threads"]) if SCORER else None
+)
 DEMO_LAYERS = list(config["learned"]["model"]["image_layers"])
 DEMO_BLOCKS = list(range(config["learned"]["demos"]["blocks"]))
 
@@ -246,6 +251,14 @@ def online_probe_input(wildcards):
     if not needs_probe(wildcards.strategy):
         return []
     return [probe_path(online_probe(config), "probe")]
+
+
+def scorer_embedding_input(wildcards):
+    """The suite's instruction embeddings that the scorer's sentence encoder reads instead of loading
+    its model, for the jobs that score candidates; none where no embedding job computes its floats."""
+    if SCORER_TEXT is None or not needs_probe(getattr(wildcards, "strategy", "value")):
+        return []
+    return [result("instruction_embeddings", backbone=SCORER_TEXT, suite=SUITE)]
 
 
 # Scheduling: the chain to the online probe first (rollouts, that probe's backbone and its parts, its fit),

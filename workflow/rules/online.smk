@@ -6,6 +6,7 @@
 rule online_episodes:
     input:
         probe=online_probe_input,
+        embeddings=scorer_embedding_input,
         preflight=preflight_input,
         checkpoint=policy_checkpoint_input,
     output:
@@ -64,6 +65,7 @@ rule rescue_branches:
 rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
+        embeddings=scorer_embedding_input,
         branches=result("rescue_branches"),
         ends=result("rescue_ends"),
     output:

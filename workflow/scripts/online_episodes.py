@@ -7,6 +7,7 @@ from vlaprobe.online import OnlineJob, run_online_job
 setup_logging(snakemake.log[0])
 settings = dict(snakemake.params.job)
 if settings["probe"] is not None:
-    settings["probe"] = {**settings["probe"], "path": snakemake.input.probe[0]}
+    settings["probe"] = {**settings["probe"], "path": snakemake.input.probe[0],
+                         "embeddings": next(iter(snakemake.input.embeddings), None)}
 run_online_job(OnlineJob(**settings, **online_job_threads(snakemake.config, snakemake.threads)),
                snakemake.output.episodes, snakemake.output.replans)

@@ -5,4 +5,5 @@ from vlaprobe.logs import setup_logging
 
 setup_logging(snakemake.log[0])
 run_scorer_diagnostic(dict(snakemake.params.scoring), snakemake.input.probe[0], snakemake.input.branches,
-                      snakemake.input.ends, snakemake.output[0], threads=snakemake.threads)
+                      snakemake.input.ends, snakemake.output[0], threads=snakemake.threads,
+                      embeddings=next(iter(snakemake.input.embeddings), None))

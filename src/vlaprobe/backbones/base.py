@@ -109,10 +109,11 @@ class TorchEncoder:
     default_threads = 1
 
     def set_threads(self, n: int) -> None:
-        """Bound torch's intra-op threads to the job's share of the machine (the rule's ``threads``)."""
-        import torch
+        """Bound torch's intra-op threads to the job's share of the machine (the rule's ``threads``), now or
+        as torch loads (``limit_torch_threads``: a job that only fuses stored shards imports no torch)."""
+        from ..threads import limit_torch_threads
 
-        torch.set_num_threads(max(1, int(n)))
+        limit_torch_threads(n)
 
     @property
     def device(self) -> str:

@@ -164,6 +164,23 @@ def text_backbones(cfg: dict) -> list[str]:
     return [b["name"] for b in cfg["backbones"] if b["kind"] == "minilm"]
 
 
+def embedding_source(cfg: dict, name: str, threads: int) -> str | None:
+    """The sentence backbone whose stored instruction embeddings backbone ``name`` reads in a job at ``threads``
+    instead of loading its own encoder (the online scorer, whose jobs run both encoders themselves): ``name``
+    itself for a ``minilm``, else a ``minilm`` of the same ``text_model`` and device as a ``goal_conditioned``
+    one; whose embedding job runs at the same threads (the floats depend on them). None where none is."""
+    entry = backbone_entry(cfg, name)
+    if entry["kind"] not in ("minilm", "goal_conditioned"):
+        return None
+    counts = backbone_thread_counts(cfg)
+
+    def same(b: dict) -> bool:
+        return (b["kind"] == "minilm" and b.get("text_model") == entry.get("text_model")
+                and str(b.get("device", "cpu")) == str(entry.get("device", "cpu")) and counts[b["name"]] == threads)
+
+    return next((b["name"] for b in cfg["backbones"] if same(b)), None)
+
+
 def suite_instructions(cfg: dict) -> dict[str, str]:
     """Every task of the configured suite and its instruction (the goals a goal swap draws from)."""
     from ..sim import get_task, list_tasks

@@ -49,7 +49,7 @@ class OnlineJob(EpisodeJob):
     episodes: int
     K: int = 16
     h: int = 5
-    probe: dict[str, Any] | None = None  # {backbone: entry, layer, path} for strategies that score
+    probe: dict[str, Any] | None = None  # {backbone: entry, layer, path[, embeddings]} for strategies that score
     threads: int = 1
     branch_workers: int = 1  # processes for a replan's simulator branches (results do not depend on it)
 
@@ -73,7 +73,7 @@ def job_scorer(job: OnlineJob, env):
         return None
     p = job.probe
     return ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task, env.instruction,
-                       camera=job.cameras[0], threads=job.threads)
+                       camera=job.cameras[0], threads=job.threads, embeddings=p.get("embeddings"))
 
 
 def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None,

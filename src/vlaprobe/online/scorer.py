@@ -40,11 +40,13 @@ class ProbeScorer:
     """Scores observations with a fitted probe on the features of ``backbone`` (a config entry) at ``layer``.
 
     Candidate images go through the same PNG round trip as rollout frames (lossless), so an observation
-    scores exactly as the same frame would offline.
+    scores exactly as the same frame would offline. ``embeddings``: the suite's stored instruction
+    embeddings (``features.run_instruction_embeddings``) for a backbone that embeds the instruction, read
+    instead of loading its sentence encoder where they were computed at its settings.
     """
 
     def __init__(self, backbone: dict[str, Any], layer: str, probe_path: str, suite: str, task: str,
-                 instruction: str, camera: str = "agentview", threads: int = 1):
+                 instruction: str, camera: str = "agentview", threads: int = 1, embeddings: str | None = None):
         self.backbone = make_backbone(backbone)
         unknown = [c for c in self.backbone.columns if not online_column(c)]
         if unknown:
@@ -54,6 +56,10 @@ class ProbeScorer:
             raise ValueError(f"backbone {self.backbone.spec.name!r} has no layer {layer!r}: {self.backbone.layers}")
         if hasattr(self.backbone, "set_threads"):
             self.backbone.set_threads(threads)
+        if embeddings:
+            from ..features import preload_instruction_embeddings
+
+            preload_instruction_embeddings(self.backbone, embeddings, threads)
         self.layer, self.probe = layer, load_probe(probe_path)
         self.suite, self.task, self.instruction, self.camera = suite, task, instruction, camera
 
