@@ -104,6 +104,19 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
                    str(tmp_path / "c.replans.parquet"))
     assert pl.read_parquet(c).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING)) and pl.read_parquet(c).height == 2
     assert pl.read_parquet(tmp_path / "c.replans.parquet").equals(pl.read_parquet(tmp_path / "b.replans.parquet"))
+    # a filmstrip re-runs an episode to its last shown replan: replaying the job's choices at the others (no
+    # branches) stands in the state branching again does, so the shown replan's frames and numbers are equal
+    from vlaprobe.filmstrips import capture_episode, check_reproduced
+
+    table = pl.read_parquet(tmp_path / "b.replans.parquet")
+    chosen = dict(zip(ra["replan"], ra["chosen"]))
+    full_rows, full = capture_episode(job("value", probe_file, max_steps=15), 0, {2})
+    rows, replayed = capture_episode(job("value", probe_file, max_steps=15), 0, {2}, chosen)
+    check_reproduced(full_rows, table, 0, "b", last_replan=2)
+    check_reproduced(rows, table, 0, "b", last_replan=2, shown={2})
+    assert [r["scores"] for r in rows] == [[], [], ra["scores"][2].to_list()]  # replan 2 alone branched again
+    assert replayed[2]["scores"] == full[2]["scores"] and replayed[2]["chosen"] == full[2]["chosen"]
+    assert all(np.array_equal(a, b) for a, b in zip(replayed[2]["images"], full[2]["images"], strict=True))
 
 
 def test_branch_pool_returns_the_serial_branches_images_included(env_factory):

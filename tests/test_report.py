@@ -109,6 +109,17 @@ def test_a_filmstrip_re_run_stopped_at_its_last_shown_replan_must_reproduce_the_
     changed = [dict(rows[0]), rows[1], {**rows[2], "chosen": 0}]
     with pytest.raises(ValueError, match="did not reproduce"):
         check_reproduced(changed, table, 0, "job", last_replan=2)
+    # replayed replans (the job's choice executed, not branched again) carry no scores; only shown ones do
+    bare = {"n_success": 0, "scores": [], "rewards": []}
+    replayed = [{**rows[0], **bare}, rows[1], {**rows[2], **bare}]
+    check_reproduced(replayed, table, 0, "job", last_replan=2, shown={1})
+    for bad in ([replayed[0], {**rows[1], "scores": [0.3, 0.2]}, replayed[2]],  # a shown replan scored otherwise
+                [{**replayed[0], "t": 1}, rows[1], replayed[2]],  # a replayed one at another step
+                [replayed[0], rows[1], {**replayed[2], "chosen": 0}]):  # ... or another choice
+        with pytest.raises(ValueError, match="did not reproduce"):
+            check_reproduced(bad, table, 0, "job", last_replan=2, shown={1})
+    with pytest.raises(ValueError, match="did not reproduce"):
+        check_reproduced(replayed, table, 0, "job", last_replan=2)  # without shown: every replan must branch
 
 
 def test_rollout_videos_draw_the_probe_file_on_the_rollout_frames(tiny_run):

@@ -2,8 +2,10 @@
 probe scores, rewards and outcomes, the chosen one framed, and the chosen score along the episode.
 
 The frames are not stored by the online jobs: the episode is re-run from its job settings (every draw is
-seeded, every branch starts from an exact snapshot) up to the last replan shown, and the re-run must
-reproduce the job's replans table that far, row for row, else the filmstrip is refused. Replans shown:
+seeded, every branch starts from an exact snapshot) up to the last replan shown, replaying the job's own
+choices at the replans not shown and branching again at those shown, which must reproduce the job's
+replans table (choices and steps throughout, the shown replans' scores, rewards and successes), else the
+filmstrip is refused. Replans shown:
 those where the choice mattered most (the candidates disagree on success, then the widest score range) and
 one seeded draw among the rest.
 """
@@ -45,15 +47,40 @@ def choose(replans: pl.DataFrame, n: int, seed: int) -> tuple[int, list[int]]:
     return episode, sorted(top)
 
 
-def capture_episode(job, episode_index: int, wanted: set[int]) -> tuple[list[dict], dict[int, dict]]:
+class _Replaying:
+    """A job's branching strategy at the replans a filmstrip shows; at the others, the choice the job's table
+    records among the same K sampled candidates (the policy sees the same calls), executed without running
+    or scoring the K branches: a committed branch's end state is the state its prefix reaches when executed
+    (snapshots are exact, physics is deterministic), which the branch pool's workers rely on as well."""
+
+    def __init__(self, strategy, chosen: dict[int, int], shown: set[int]):
+        self.strategy, self.chosen, self.shown = strategy, chosen, shown
+        self.name, self.needs_probe, self.branches = strategy.name, strategy.needs_probe, strategy.branches
+
+    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None):
+        from .online.strategies import Replan, sample_candidates
+
+        if r in self.shown or r not in self.chosen:
+            return self.strategy.replan(env, policy, obs, ep_seed, r, K, h, scorer, branches)
+        cands = sample_candidates(policy, obs, ep_seed, r, K, h)
+        return Replan(prefix=cands[self.chosen[r]], chosen=self.chosen[r])
+
+
+def capture_episode(job, episode_index: int, wanted: set[int], chosen: dict[int, int] | None = None,
+                    ) -> tuple[list[dict], dict[int, dict]]:
     """Re-run one episode of an online job up to the last ``wanted`` replan: (its replan rows, {replan: the
-    candidates' end frames, scores, rewards, outcomes, the choice and t}) for the ``wanted`` replans."""
+    candidates' end frames, scores, rewards, outcomes, the choice and t}) for the ``wanted`` replans.
+    ``chosen`` (replan -> the job's choice, from its replans table): the other replans replay that choice
+    instead of branching again (``_Replaying``: 3 shown replans of 60 cost 3 replans' branches, not 60);
+    their rows then carry no scores. Without it every replan branches and scores as the job did."""
     from .online.job import job_scorer, run_online_episode
     from .online.strategies import make_strategy
 
     strategy = make_strategy(job.strategy)
     if not strategy.branches:
         raise ValueError(f"filmstrip: strategy {job.strategy!r} runs no candidates' branches")
+    if chosen is not None:
+        strategy = _Replaying(strategy, chosen, set(wanted))
     policy = job.make_policy()
     job.prepare_backend()
     env = job.make_env()
@@ -74,15 +101,23 @@ def capture_episode(job, episode_index: int, wanted: set[int]) -> tuple[list[dic
 
 
 def check_reproduced(rows: list[dict], table: pl.DataFrame, episode_index: int, where: str,
-                     last_replan: int | None = None) -> None:
+                     last_replan: int | None = None, shown: set[int] | None = None) -> None:
     """The re-run's replans equal the job's (choice, successes, scores, rewards), up to ``last_replan`` where
-    the re-run stopped there, else refuse."""
+    the re-run stopped there, else refuse. ``shown``: only those replans branched again (``capture_episode``
+    with the job's choices); the others must agree on their step and choice, and any state they reached
+    otherwise would show in the later shown replans' scores."""
     ref = table.filter(pl.col("episode_index") == episode_index).sort("replan")
     if last_replan is not None:
         ref = ref.filter(pl.col("replan") <= last_replan)
     cols = ["replan", "t", "chosen", "n_success", "scores", "rewards"]
     mine = pl.DataFrame([{c: r[c] for c in cols} for r in rows], schema={c: ref.schema[c] for c in cols})
-    if not mine.equals(ref.select(cols)):
+    if shown is not None:
+        branched = pl.col("replan").is_in(sorted(shown))
+        same = (mine.select(cols[:3]).equals(ref.select(cols[:3]))
+                and mine.filter(branched).equals(ref.select(cols).filter(branched)))
+    else:
+        same = mine.equals(ref.select(cols))
+    if not same:
         raise ValueError(f"filmstrip: re-running episode {episode_index} of {where} did not reproduce its replans "
                          f"(other code or settings than the job's?); refusing to draw candidates it did not choose")
 
@@ -139,21 +174,23 @@ def episode_trace(table: pl.DataFrame, episode_index: int) -> pl.DataFrame:
 
 
 def write_filmstrip(job_params: dict[str, Any], probe_path: str | None, replans_path: str, out: str | Path,
-                    n: int = 3, seed: int = 0) -> Path:
-    """The filmstrip SVG of one value-guided online job (its replans table beside it), numbers embedded."""
+                    n: int = 3, seed: int = 0, embeddings: str | None = None) -> Path:
+    """The filmstrip SVG of one value-guided online job (its replans table beside it), numbers embedded;
+    ``embeddings``: the scorer's stored instruction embeddings (``ProbeScorer``)."""
     from .atomic import atomic_outputs
     from .online.job import OnlineJob
     from .plots import save_plot
 
     settings = dict(job_params)
     if settings.get("probe") is not None:
-        settings["probe"] = {**settings["probe"], "path": probe_path}
+        settings["probe"] = {**settings["probe"], "path": probe_path, "embeddings": embeddings}
     job = OnlineJob(**settings)
     table = parquet.read_frame(replans_path)
     episode, shown = choose(table, n, seed)
     log.info("filmstrip of %s: episode %d, replans %s", replans_path, episode, shown)
-    rows, frames = capture_episode(job, episode, set(shown))
-    check_reproduced(rows, table, episode, replans_path, last_replan=max(shown))
+    ep = table.filter(pl.col("episode_index") == episode)
+    rows, frames = capture_episode(job, episode, set(shown), dict(zip(ep["replan"], ep["chosen"])))
+    check_reproduced(rows, table, episode, replans_path, last_replan=max(shown), shown=set(shown))
     title = (f"{job.task.replace('_', ' ')}: {job.strategy}, K={job.K}, server {job.server}, episode {episode} "
              f"(blue: chosen; s: probe score, r: reward)")
     fig, data = filmstrip_figure(frames, episode_trace(table, episode), title)

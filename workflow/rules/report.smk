@@ -68,6 +68,7 @@ rule online_filmstrip:
             strategy="value",
         ),
         probe=lambda w: [probe_path(online_probe(config), "probe")],
+        embeddings=scorer_embedding_input,
         checkpoint=policy_checkpoint_input,
     output:
         report(

@@ -5,4 +5,5 @@ from vlaprobe.logs import setup_logging
 
 setup_logging(snakemake.log[0])
 probe = snakemake.input.probe[0] if snakemake.input.probe else None
-write_filmstrip(snakemake.params.job, probe, snakemake.input.replans, snakemake.output[0])
+write_filmstrip(snakemake.params.job, probe, snakemake.input.replans, snakemake.output[0],
+                embeddings=next(iter(snakemake.input.embeddings), None))
