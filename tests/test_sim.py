@@ -220,6 +220,60 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
         env.close()
 
 
+def test_a_scene_from_the_model_cache_is_the_compiled_scene(tmp_path, monkeypatch, caplog):
+    """A simulator job takes its scene's compiled model from the cache (``sim/model_cache.py``) instead of
+    compiling the XML again: the stored model saves to the bytes of a fresh compile, and an env built from
+    it runs and renders expert episodes exactly as one compiled from the XML. A damaged file is compiled
+    again and replaced; an XML naming a relative file is never cached; the oldest models beyond the cap go."""
+    import logging
+    import os
+
+    import mujoco
+
+    from vlaprobe.policies import ScriptedExpert
+    from vlaprobe.rollouts import run_episode
+    from vlaprobe.sim import model_cache
+
+    def saved(model) -> np.ndarray:
+        buf = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+        mujoco.mj_saveModel(model, None, buf)
+        return buf
+
+    task, size = "turn_on_the_stove", dict(height=32, width=32, render_quality="lowpoly")
+    monkeypatch.setenv(model_cache.CACHE_ENV, "off")
+    compiled = make_env("libero_goal", task, **size)
+    assert model_cache.cache_dir() is None
+    monkeypatch.setenv(model_cache.CACHE_ENV, str(tmp_path))
+    make_env("libero_goal", task, **size).close()  # compiles and stores
+    xml = compiled.raw.model.get_xml()
+    stored = tmp_path / f"{model_cache.model_key(xml)}.mjb"
+    assert [p.name for p in tmp_path.iterdir()] == [stored.name]
+    with caplog.at_level(logging.INFO, logger=model_cache.__name__):
+        loaded = make_env("libero_goal", task, **size)
+    assert any("loaded" in r.message for r in caplog.records)
+    assert np.array_equal(saved(mujoco.MjModel.from_binary_path(str(stored))), saved(mujoco.MjModel.from_xml_string(xml)))
+    expert = ScriptedExpert(task)
+    for i in (0, 1):
+        a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=5, episode_index=i,
+                            replan_every=5, mode="sample") for env in (compiled, loaded))
+        assert (a.success, a.T) == (b.success, b.T)
+        for key in a.frames:
+            if key not in ("step_s", "render_s"):
+                assert np.array_equal(np.asarray(a.frames[key]), np.asarray(b.frames[key])), (i, key)
+        assert np.array_equal(compiled.sim_state(), loaded.sim_state())
+    for env in (compiled, loaded):
+        env.close()
+    stored.write_bytes(b"not a model")
+    again = model_cache.load_or_compile(xml, tmp_path)
+    assert stored.stat().st_size == mujoco.mj_sizeModel(again)
+    assert model_cache.model_key('<mujoco><asset><mesh file="meshes/a.stl"/></asset></mujoco>') is None
+    for n in range(model_cache.MAX_MODELS + 1):
+        (tmp_path / f"old{n}.mjb").write_bytes(b"")
+        os.utime(tmp_path / f"old{n}.mjb", (n, n))
+    model_cache._prune(tmp_path)
+    assert sorted(p.name for p in tmp_path.glob("old*")) == [f"old{n}" + ".mjb" for n in range(2, 9)]
+
+
 def test_a_dropped_env_leaves_another_envs_frames_alone(env_factory):
     """robosuite frees a render context's GL objects in whatever GL context is current when its Python object
     dies (``guard_render_context_finalizer``): an env dropped without ``close()`` must neither change a live

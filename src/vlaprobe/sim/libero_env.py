@@ -35,6 +35,7 @@ from .. import seeds
 from .control_step import arm_substeps, control_step, supports
 from .render import (apply_render_quality, check_render_quality, guard_render_context_finalizer, make_current,
                      render_quality_at_build)
+from .model_cache import cached_models
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -140,7 +141,8 @@ class LiberoEnv:
             use_camera_obs=False,  # we render the configured cameras ourselves, only when asked
             ignore_done=True,  # the episode cap is ours; a successful branch never ends the episode
         )
-        with render_quality_at_build(self.render_quality):  # the constructor's own build renders at quality
+        # the constructor's own build renders at quality, and its model may come compiled from disk
+        with render_quality_at_build(self.render_quality), cached_models():
             if self.cameras:
                 self._env = OffScreenRenderEnv(camera_names=list(self.cameras), **kwargs)
             else:
@@ -217,7 +219,8 @@ class LiberoEnv:
         self._eef_observable().set_enabled(self.observation_timing == "stale")
         if self._pristine is not None:  # a soft reset: start from what the construction left
             self._put_side_state(*self._pristine)
-        self._env.reset()
+        with cached_models():  # a hard reset compiles the scene again
+            self._env.reset()
         apply_render_quality(self.raw, self.render_quality)  # a hard reset rebuilt the simulator and context
         self._hook_sampling()  # ... and robosuite's observables
         self._arms = arm_substeps(self.raw) if supports(self.raw) else None  # ... and perhaps the robots
