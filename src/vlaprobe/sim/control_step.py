@@ -176,10 +176,12 @@ def arm_substeps(raw: Any) -> list[ArmSubstep]:
     return [ArmSubstep(robot) for robot in raw.robots]
 
 
-def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep]) -> tuple[float, bool]:
+def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded: bool = False) -> tuple[float, bool]:
     """Apply one action as robosuite's ``MujocoEnv.step`` and LIBERO's override would, without building an
     observation (the env's observables are its caller's business); returns (reward, success). ``arms``:
-    ``arm_substeps(raw)`` of the current episode."""
+    ``arm_substeps(raw)`` of the current episode. ``forwarded``: the MjData already holds the forward pass of
+    its state (the env ran ``mj_forward`` after the last step and nothing changed it since), which the
+    policy substep's own forward pass would compute again, value for value; it is skipped."""
     import mujoco
 
     if raw.done:
@@ -197,7 +199,8 @@ def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep]) -> tuple[
         cut += arm.robot.action_dim
     for i in range(int(raw.control_timestep / raw.model_timestep)):
         if i == 0:  # the policy substep: robosuite's own, less the controller's repeated forward pass
-            mujoco.mj_forward(m, d)
+            if not forwarded:
+                mujoco.mj_forward(m, d)
             with _ForwardDone(sim):
                 raw._pre_action(action, True)
             mujoco.mj_step(m, d)
