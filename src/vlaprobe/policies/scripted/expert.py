@@ -22,7 +22,6 @@ Randomness sits where success is decided rather than in per-step jitter (which t
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -129,12 +128,17 @@ class ScriptedExpert:
         env snapshot, what a branch needs to continue from the same point (``load_state``)."""
         if self._runner is None:
             raise RuntimeError("reset() the expert before saving its state")
-        return self._runner.save(), copy.deepcopy((self._errors, self._seen_t, self._R0))
+        return self._runner.save(), self._copy_seen(self._errors, self._seen_t, self._R0)
 
     def load_state(self, state: Any) -> None:
-        runner, (errors, seen_t, R0) = state
+        runner, seen = state
         self._runner.load(runner)
-        self._errors, self._seen_t, self._R0 = copy.deepcopy(errors), seen_t, copy.deepcopy(R0)
+        self._errors, self._seen_t, self._R0 = self._copy_seen(*seen)
+
+    @staticmethod
+    def _copy_seen(errors: dict[str, np.ndarray], seen_t: int | None, R0: np.ndarray | None) -> tuple:
+        """The perception state copied (its arrays; what ``copy.deepcopy`` gives, without its cost)."""
+        return {k: v.copy() for k, v in errors.items()}, seen_t, None if R0 is None else R0.copy()
 
     @property
     def phase(self) -> str:

@@ -166,6 +166,17 @@ class PlanState:
     ready: bool = False  # a real observation confirmed the current phase is done; the next chunk moves on
     open: list[int] = field(default_factory=list)  # phases entered since the last gripper event
 
+    def copy(self) -> "PlanState":
+        """A copy that shares nothing mutable with this one: what ``copy.deepcopy`` gives (the arrays and
+        containers copied, anchors by value), at a fraction of its cost (a plan copies its state 11 times)."""
+        return PlanState(self.index, self.start_t, self.grip, _copied(self.R_target), _copied(self.hold),
+                         {k: _copied(v) for k, v in self.anchor.items()}, self.steps, self.ready, list(self.open))
+
+
+def _copied(v: Any) -> Any:
+    """An array copied; anything else as ``copy.deepcopy`` copies it (scalars, ``None``: themselves)."""
+    return v.copy() if isinstance(v, np.ndarray) else copy.deepcopy(v)
+
 
 @dataclass(frozen=True)
 class Gains:
@@ -209,10 +220,14 @@ class RecipeRunner:
 
     def save(self) -> tuple:
         """Committed progress and pending chunk plans, copied (``load`` puts them back)."""
-        return copy.deepcopy((self.state, self._predicted))
+        return self._copy(self.state, self._predicted)
 
     def load(self, saved: tuple) -> None:
-        self.state, self._predicted = copy.deepcopy(saved)
+        self.state, self._predicted = self._copy(*saved)
+
+    @staticmethod
+    def _copy(state: PlanState, predicted: dict) -> tuple[PlanState, dict]:
+        return state.copy(), {k: (a, b, st.copy()) for k, (a, b, st) in predicted.items()}
 
     @property
     def finished(self) -> bool:
@@ -310,7 +325,7 @@ class RecipeRunner:
         this runner did not plan commits nothing.
         """
         if history in self._predicted:
-            self.state = copy.deepcopy(self._predicted[history][2])
+            self.state = self._predicted[history][2].copy()
         self._predicted = {k: v for k, v in self._predicted.items() if v[0] > ctx.t}
         st = self.state
         ctx.anchor = st.anchor
@@ -336,7 +351,7 @@ class RecipeRunner:
         phases the chunk enters. Together: the chunk-level perturbation of ``sample_chunk``.
         """
         g = self.gains
-        st = copy.deepcopy(self.state)
+        st = self.state.copy()
         self._reperceive(st, Ctx(ctx.scene, ctx.eef, ctx.R, ctx.t, ctx.R0, st.anchor, ctx.vel), noise)
         states: list[PlanState] = []
         eef, R, t = ctx.eef.copy(), ctx.R.copy(), ctx.t
@@ -361,7 +376,7 @@ class RecipeRunner:
             eef = eef + lin.step(g.pos_gain * 0.05 * a_pos)
             R = Rotation.from_rotvec(ang.step(g.rot_gain * 0.5 * a_rot)).as_matrix() @ R
             t += 1
-            states.append(copy.deepcopy(st))
+            states.append(st.copy())
         chunk = np.clip(out, -1.0, 1.0).astype(np.float32)
         # The state after executing chunk[:k + 1], keyed by that history. Two chunks planned from one
         # observation can share a prefix exactly (a jitter-free hold); the world cannot tell them apart, and
