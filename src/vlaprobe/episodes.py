@@ -10,7 +10,7 @@ import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Iterable
+from typing import Any, ClassVar, Iterable, Sequence
 
 import pyarrow as pa
 
@@ -65,12 +65,13 @@ class EpisodeJob:
         select_backend(self.render_backend)
         check_backend(self.render_backend)
 
-    def make_env(self):
-        """The LIBERO env of this job (call ``prepare_backend`` first)."""
+    def make_env(self, cameras: Sequence[str] | None = None):
+        """The LIBERO env of this job (call ``prepare_backend`` first); ``cameras``: other than the job's
+        (none: physics only, no render context)."""
         from .sim import make_env
 
-        return make_env(self.suite, self.task, self.cameras, self.height, self.width, self.max_steps,
-                        self.settle_steps, self.render_quality, self.observation_timing)
+        return make_env(self.suite, self.task, self.cameras if cameras is None else cameras, self.height,
+                        self.width, self.max_steps, self.settle_steps, self.render_quality, self.observation_timing)
 
 
 def start_episode(env, policy: Policy, suite: str, task: str, base_seed: int,

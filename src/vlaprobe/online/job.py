@@ -83,6 +83,7 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
     ``capture(r, t, plan)`` sees every replan's ``Replan`` (its candidates' end observations included).
     ``last_replan`` stops after that replan: its rows are the episode's first ones, its record is no episode's."""
     t0 = time.perf_counter()
+    reads_images = getattr(policy, "reads_images", True)  # else no observation between replans is rendered
     obs, ep_seed, init_index = start_episode(env, policy, job.suite, job.task, job.server_seed, episode_index)
     times = dict.fromkeys(TIME_KEYS, 0.0)
     replans: list[dict[str, Any]] = []
@@ -103,7 +104,7 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
         else:
             obs, _, success, _ = env.run_prefix(plan.prefix)
             times["sim_s"] += time.perf_counter() - t1
-            if not success and env.t < env.max_steps:
+            if not success and env.t < env.max_steps and reads_images:
                 t2 = time.perf_counter()
                 obs["images"] = env.render()
                 times["render_s"] += time.perf_counter() - t2
@@ -136,7 +137,10 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
         todo = journals.todo(range(job.episodes))
         workers = min(job.branch_workers, job.K) if strategy.branches and todo else 1  # no idle workers
         branches = stack.enter_context(BranchPool(job, workers))
-        env = job.make_env()
+        # physics only where nothing looks: no branch end to score and a policy that reads no images (the
+        # scripted expert's greedy and random jobs), so no render context and no frame rendered
+        sees = strategy.branches or getattr(policy, "reads_images", True)
+        env = job.make_env() if sees else job.make_env(cameras=())
         scorer = job_scorer(job, env)
         wins = 0
         for n, i in enumerate(todo, 1):
