@@ -185,6 +185,21 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
         simplify_visual_meshes(again, 0.0)
 
 
+def same_expert_episode(one, other, expert, task: str, seed: int, index: int):
+    """Episode ``index`` of the expert in two envs of ``task``: the same outcome, every frame (images, states;
+    timings aside) and the same final state; returns the first env's episode."""
+    from vlaprobe.rollouts import run_episode
+
+    a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=seed, episode_index=index,
+                        replan_every=5, mode="sample") for env in (one, other))
+    assert (a.success, a.T) == (b.success, b.T)
+    for key in a.frames:
+        if key not in ("step_s", "render_s"):
+            assert np.array_equal(np.asarray(a.frames[key]), np.asarray(b.frames[key])), (index, key)
+    assert np.array_equal(one.sim_state(), other.sim_state())
+    return a
+
+
 @pytest.mark.parametrize("timing", ["fresh", "stale"])
 def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     """One env reset in place (the default; its constructor's simulator, never rebuilt) runs consecutive
@@ -193,7 +208,6 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     changes a flag and the burner's colour, and the closed gripper leaves an accumulated action, both of
     which a reset in place must put back; each episode's seed places the fixtures anew."""
     from vlaprobe.policies import ScriptedExpert
-    from vlaprobe.rollouts import run_episode
 
     task = "turn_on_the_stove"
     soft, hard = (make_env("libero_goal", task, height=32, width=32, render_quality="lowpoly",
@@ -201,13 +215,7 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     expert = ScriptedExpert(task)
     built = soft.sim  # the constructor's simulator: no reset, the first included, rebuilds it
     for i in (0, 1, 0):  # episode 2 repeats episode 0's start after a different episode in between
-        a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=3, episode_index=i,
-                            replan_every=5, mode="sample") for env in (soft, hard))
-        assert (a.success, a.T) == (b.success, b.T)
-        for key in a.frames:
-            if key not in ("step_s", "render_s"):
-                assert np.array_equal(np.asarray(a.frames[key]), np.asarray(b.frames[key])), (i, key)
-        assert np.array_equal(soft.sim_state(), hard.sim_state())
+        a = same_expert_episode(soft, hard, expert, task, seed=3, index=i)
         ms, mh = soft.sim.model._model, hard.sim.model._model
         assert np.array_equal(ms.site_rgba, mh.site_rgba) and np.array_equal(ms.geom_rgba, mh.geom_rgba)
         # the reset's seed places the fixtures in the model: the same seeded draws in both
@@ -231,7 +239,6 @@ def test_a_scene_from_the_model_cache_is_the_compiled_scene(tmp_path, monkeypatc
     import mujoco
 
     from vlaprobe.policies import ScriptedExpert
-    from vlaprobe.rollouts import run_episode
     from vlaprobe.sim import model_cache
 
     def saved(model) -> np.ndarray:
@@ -254,13 +261,7 @@ def test_a_scene_from_the_model_cache_is_the_compiled_scene(tmp_path, monkeypatc
     assert np.array_equal(saved(mujoco.MjModel.from_binary_path(str(stored))), saved(mujoco.MjModel.from_xml_string(xml)))
     expert = ScriptedExpert(task)
     for i in (0, 1):
-        a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=5, episode_index=i,
-                            replan_every=5, mode="sample") for env in (compiled, loaded))
-        assert (a.success, a.T) == (b.success, b.T)
-        for key in a.frames:
-            if key not in ("step_s", "render_s"):
-                assert np.array_equal(np.asarray(a.frames[key]), np.asarray(b.frames[key])), (i, key)
-        assert np.array_equal(compiled.sim_state(), loaded.sim_state())
+        same_expert_episode(compiled, loaded, expert, task, seed=5, index=i)
     for env in (compiled, loaded):
         env.close()
     stored.write_bytes(b"not a model")

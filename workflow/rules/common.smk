@@ -255,7 +255,8 @@ def online_probe_input(wildcards):
 
 def scorer_embedding_input(wildcards):
     """The suite's instruction embeddings that the scorer's sentence encoder reads instead of loading
-    its model, for the jobs that score candidates; none where no embedding job computes its floats."""
+    its model, for the jobs that score candidates; none where no embedding job computes its floats.
+    """
     if SCORER_TEXT is None or not needs_probe(getattr(wildcards, "strategy", "value")):
         return []
     return [result("instruction_embeddings", backbone=SCORER_TEXT, suite=SUITE)]
