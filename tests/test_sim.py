@@ -264,6 +264,7 @@ def test_a_scene_from_the_model_cache_is_the_compiled_scene(tmp_path, monkeypatc
         same_expert_episode(compiled, loaded, expert, task, seed=5, index=i)
     for env in (compiled, loaded):
         env.close()
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning about the damaged file to MUJOCO_LOG.TXT here
     stored.write_bytes(b"not a model")
     again = model_cache.load_or_compile(xml, tmp_path)
     assert stored.stat().st_size == mujoco.mj_sizeModel(again)
