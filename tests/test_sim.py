@@ -396,7 +396,9 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, t
     exactly: every MjData array and its integration state, the episode clock, and the controller's, gripper's
     and robot buffers' state (values and array layouts) agree after each of 120 steps of the expert
     grasping, lifting and carrying the bowl (the fingers on it, the gripper closing), against a twin env that runs
-    robosuite's step from its reset on (the fallback for envs ``supports`` refuses)."""
+    robosuite's step from its reset on (the fallback for envs ``supports`` refuses). Midway a joint velocity is
+    written from outside, which the next step's forward pass must see (a step skips it only where the env's
+    own pass after the last step computed it for the same integration state)."""
     from vlaprobe.sim import libero_env
     from vlaprobe.sim.control_step import supports
 
@@ -460,6 +462,9 @@ def _compare_with_robosuite(ours, theirs, task):
         if t % 5 == 0:
             chunk = expert.greedy_chunk(obs)
         a = np.clip(np.asarray(chunk[t % 5], dtype=np.float64), -1.0, 1.0)
+        if t == 60:  # a write from outside between two steps: the next step must run its own forward pass
+            for env in (ours, theirs):
+                env.sim.data.qvel[0] += 1e-3
         obs, reward, ok, _ = ours.step(a, render=False)
         _, their_reward, their_ok, _ = theirs.step(a, render=False)
         assert (reward, ok) == (their_reward, their_ok), t

@@ -160,7 +160,7 @@ class LiberoEnv:
         self._sampler: Any = None  # stale timing: robosuite's observable whose sampling we follow
         self._sampled_data: Any = None  # ... and the MjData copied when it sampled
         self._arms: list | None = None  # control_step's per-robot substeps, built at each reset
-        self._forwarded = False  # the MjData is the forward pass of its state (``_forward``), nothing since
+        self._forwarded: np.ndarray | None = None  # the integration state ``_forward`` last computed, if any
         self._validate_cameras()
         self._index_scene()
         apply_render_quality(self.raw, self.render_quality)
@@ -214,7 +214,7 @@ class LiberoEnv:
                 f"initial states (0..{len(self._init_states) - 1})"
             )
         self._env.seed(int(seed) % (2**32))
-        self._forwarded = False
+        self._forwarded = None
         self._make_current()  # a hard reset frees this env's render context: free it in its own GL context
         # stale timing samples with robosuite's eef observable: enabled before the reset, whose forced update
         # starts its timer as in robosuite's own envs (all observables on, as LeRobot's env has them)
@@ -264,7 +264,8 @@ class LiberoEnv:
         """One control step of the raw env: ``control_step`` (robosuite's physics and controller bit for bit,
         without their repeated forward passes and lookups) where it supports the robot, robosuite's step
         otherwise."""
-        forwarded, self._forwarded = self._forwarded, False
+        forwarded = self._forwarded is not None and np.array_equal(self._forwarded, self._integration_state())
+        self._forwarded = None
         if self._arms is not None:
             return control_step(self.raw, action, self._arms, forwarded=forwarded)
         _, reward, done, _ = self._env.step(action)
@@ -298,17 +299,28 @@ class LiberoEnv:
         ``sim_state()``; ``stale`` timing reads the data robosuite's observables sampled (``_hook_sampling``).
         The future is the same either way: the policy substep of every control step starts with a forward
         pass of its own anyway (``control_step``; robosuite's step runs one before every substep), and
-        ``forward`` does not touch the warm-start. So the next step skips its own where this one ran and
-        nothing has touched the MjData since (``_forwarded``; a reset and a restore clear it): a forward pass
-        of the same state computes the same values again (its inputs are the state, the controls and the
-        warm-start, none of which it writes), about 0.14 ms of a 7 ms step.
+        ``forward`` does not touch the warm-start. So the next step skips its own where this one ran and the
+        integration state is still the one it computed from (``_forwarded``, compared in full: a write to the
+        MjData from outside, a restore or a reset makes the next step run its own): a forward pass of the same
+        state, controls and warm-start computes the same values again, and writes none of them.
         """
         if self.observation_timing == "stale":
             return
         import mujoco
 
         mujoco.mj_forward(self.sim.model._model, self.sim.data._data)
-        self._forwarded = True
+        self._forwarded = self._integration_state()
+
+    def _integration_state(self) -> np.ndarray:
+        """Everything a forward pass reads (``mjSTATE_INTEGRATION``: time, positions, velocities, actuator
+        states, warm-start, controls, applied forces, mocap, equality flags, user data)."""
+        import mujoco
+
+        m, d = self.sim.model._model, self.sim.data._data
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        out = np.empty(mujoco.mj_stateSize(m, spec), dtype=np.float64)
+        mujoco.mj_getState(m, d, out, spec)
+        return out
 
     def _hook_sampling(self) -> None:
         """``stale`` timing: keep a copy of the simulator data at the moment robosuite samples its observables.
@@ -553,7 +565,7 @@ class LiberoEnv:
         # robosuite reaches it only through the ``sim.data`` wrapper (render contexts and controllers too),
         # so swapping the wrapper's ``_data`` is seen everywhere.
         self.sim.data._data = copy.copy(snap.data)
-        self._forwarded = False  # (its own forward pass perhaps, but of another state than the last)
+        self._forwarded = None  # (its own forward pass perhaps, but of another state than the last)
         self._put_side_state(snap.python_state, snap.site_rgba, snap.geom_rgba,
                              snap.wrapper_state["object_properties"])
         self._t = snap.t
