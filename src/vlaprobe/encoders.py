@@ -85,26 +85,12 @@ class SentenceEncoder:
     def __init__(self, model: str | None, who: str, device: str = "cpu"):
         self.model_ref = model or default_text_model()
         self.who, self.device = who, device
-        self.threads: int | None = None  # torch's intra-op threads, set when the model loads
         self._tok = self._net = None
         self._cache: dict[str, np.ndarray] = {}
 
-    def set_threads(self, n: int) -> None:
-        """Torch's intra-op threads for this encoder: set now if the model is loaded, else when it loads (so
-        that a job whose strings are all preloaded imports no torch)."""
-        self.threads = max(1, int(n))
-        if self._net is not None:
-            import torch
-
-            torch.set_num_threads(self.threads)
-
     def _load(self):
         if self._net is None:
-            import torch
             from transformers import AutoTokenizer
-
-            if self.threads:
-                torch.set_num_threads(self.threads)
 
             from .hub import load_pretrained
 

@@ -202,14 +202,14 @@ def preload_instruction_embeddings(bb, path: str, threads: int) -> None:
     table = parquet.read_table(path)
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     differ = sorted(k for k, v in _embedding_settings(bb, threads).items() if meta.get(k) != v)
-    unread = [k for k in differ if k == "vlaprobe.threads" or k not in meta]
-    if differ and differ == unread:
+    refused = [k for k in differ if k in meta and k != "vlaprobe.threads"]
+    if refused:
+        raise ContractError(f"{path}: instruction embeddings of other settings ({', '.join(refused)}) than "
+                            f"backbone {bb.spec.name!r}; rebuild it")
+    if differ:
         log.warning("%s: embedded at other settings (%s) than this job's (%d thread(s)): embedding its "
                     "instructions itself", path, ", ".join(f"{k}={meta.get(k)}" for k in differ), threads)
         return
-    if differ:
-        raise ContractError(f"{path}: instruction embeddings of other settings ({', '.join(differ)}) than "
-                            f"backbone {bb.spec.name!r}; rebuild it")
     text.preload(dict(zip(table.column("instruction").to_pylist(), _matrix(table, "embedding"))))
 
 

@@ -82,6 +82,12 @@ TEXT_BACKBONES = text_backbones(config)
 SCORER_TEXT = (
     embedding_source(config, SCORER, config["online"]["threads"]) if SCORER else None
 )
+# ... and its table: an input of every job that scores candidates (none where no embedding job computes them)
+SCORER_EMBEDDINGS = (
+    [result("instruction_embeddings", backbone=SCORER_TEXT, suite=SUITE)]
+    if SCORER_TEXT
+    else []
+)
 DEMO_LAYERS = list(config["learned"]["model"]["image_layers"])
 DEMO_BLOCKS = list(range(config["learned"]["demos"]["blocks"]))
 
@@ -254,12 +260,8 @@ def online_probe_input(wildcards):
 
 
 def scorer_embedding_input(wildcards):
-    """The suite's instruction embeddings that the scorer's sentence encoder reads instead of loading
-    its model, for the jobs that score candidates; none where no embedding job computes its floats.
-    """
-    if SCORER_TEXT is None or not needs_probe(getattr(wildcards, "strategy", "value")):
-        return []
-    return [result("instruction_embeddings", backbone=SCORER_TEXT, suite=SUITE)]
+    """The scorer's instruction embeddings (``SCORER_EMBEDDINGS``), for the online strategies that score."""
+    return SCORER_EMBEDDINGS if needs_probe(wildcards.strategy) else []
 
 
 # Scheduling: the chain to the online probe first (rollouts, that probe's backbone and its parts, its fit),

@@ -65,7 +65,7 @@ rule rescue_branches:
 rule scorer_diagnostic:
     input:
         probe=lambda w: [probe_path(online_probe(config), "probe")],
-        embeddings=scorer_embedding_input,
+        embeddings=SCORER_EMBEDDINGS,
         branches=result("rescue_branches"),
         ends=result("rescue_ends"),
     output:

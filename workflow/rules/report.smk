@@ -68,7 +68,7 @@ rule online_filmstrip:
             strategy="value",
         ),
         probe=lambda w: [probe_path(online_probe(config), "probe")],
-        embeddings=scorer_embedding_input,
+        embeddings=SCORER_EMBEDDINGS,
         checkpoint=policy_checkpoint_input,
     output:
         report(

@@ -31,11 +31,6 @@ class InstructionEmbedding(TorchEncoder):
         self.spec = spec
         self.text = SentenceEncoder(spec.options.get("text_model"), f"backbone {spec.name!r}", self.device)
 
-    def set_threads(self, n: int) -> None:
-        """The sentence encoder's (``SentenceEncoder.set_threads``: a job whose instructions are all preloaded
-        imports no torch)."""
-        self.text.set_threads(n)
-
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
         return {"embedding": self.text.encode(frames.column("instruction").to_pylist())}
 
