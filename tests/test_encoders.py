@@ -314,7 +314,8 @@ def test_goal_conditioned_fuses_its_parts_shards_bit_identically(rollout, tmp_pa
     img, txt = feature_parts
     # fusing stored parts runs no model: the job never imports torch (2 s of a 3 s job before)
     code = ("import sys, json; from vlaprobe.features import run_feature_shard; "
-            "run_feature_shard(**json.loads(sys.argv[1])); assert 'torch' not in sys.modules, 'torch was imported'")
+            "run_feature_shard(**json.loads(sys.argv[1])); assert 'torch' not in sys.modules, 'torch was imported'; "
+            "assert 'pandas' not in sys.modules, 'pandas was imported'")
     outs = {la: str(tmp_path / f"sub_{la}.parquet") for la in layers}
     kwargs = dict(backbone=fused, rollout=str(rollout), outputs=outs, batch_size=5,
                   parts={"image": img, "text": txt["embedding"]})

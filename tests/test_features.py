@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import polars as pl
@@ -73,6 +75,25 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     onehot = features(extract(tmp_path, rollout, {"name": "h", "kind": "task_onehot"}))
     assert onehot.shape[1] == 10 and np.all(onehot.sum(1) == 1)
     assert np.all(onehot[:, list_tasks("libero_goal").index("open_the_middle_drawer_of_the_cabinet")] == 1)
+
+
+def test_a_baseline_shard_job_imports_no_pandas_and_writes_the_same_shard(rollout, tmp_path):
+    # pyarrow's converters import pandas (0.3-0.4 s of a job that takes under a second); the shard's own
+    # conversions go through vlaprobe.arrow, and the shard is the in-process one's, byte for byte
+    code = ("import sys, json; from vlaprobe.features import run_feature_shard; "
+            "from vlaprobe.contracts import check_feature_shard; kw = json.loads(sys.argv[1]); "
+            "run_feature_shard(**kw); [check_feature_shard(o, kw['rollout']) for o in kw['outputs'].values()]; "
+            "assert 'pandas' not in sys.modules, 'pandas was imported'")
+    for entry, layers in (({"name": "p", "kind": "proprio"}, ["features"]),
+                          ({"name": "h", "kind": "task_onehot"}, ["features"]),
+                          ({"name": "o", "kind": "object_state"}, ["goal", "relative", "raw"])):
+        outs = {la: str(tmp_path / f"sub_{entry['name']}_{la}.parquet") for la in layers}
+        kwargs = dict(backbone=entry, rollout=str(rollout), outputs=outs, batch_size=5)
+        subprocess.run([sys.executable, "-c", code, json.dumps(kwargs)], check=True)
+        here = {la: str(tmp_path / f"here_{entry['name']}_{la}.parquet") for la in layers}
+        run_feature_shard(entry, str(rollout), here, batch_size=5)
+        for la in layers:
+            assert open(outs[la], "rb").read() == open(here[la], "rb").read(), (entry["kind"], la)
 
 
 def test_random_projection_is_a_seeded_gaussian_projection_of_pixels(rollout, tmp_path):

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import polars as pl
@@ -197,6 +200,16 @@ def test_probe_job_writes_the_contract_and_its_probe_reproduces_the_scores(tmp_p
     test = pred.filter(pl.col("role") == "test")
     assert np.isclose(saved["r2"], r2_score(test["label"], test["score"]))
     assert saved["n_test"] == test.height and saved["n_train"] == pred.height - test.height
+    # the same job in a fresh process: the same predictions, byte for byte, and no pandas imported (pyarrow's
+    # converters would import it: 0.3-0.4 s of a one-second probe job)
+    again = {k: v.replace("/out/", "/sub/") for k, v in outs.items()}
+    code = ("import sys, json; from vlaprobe.probes import run_probe; feats, rolls, outs = json.loads(sys.argv[1]); "
+            "run_probe(feats, rolls, outs, target='value_mc', split='demo', seed=1, cv=3, test_fraction=0.4, "
+            "info={'backbone': 'synthetic', 'layer': 'features'}); "
+            "assert 'pandas' not in sys.modules, 'pandas was imported'")
+    subprocess.run([sys.executable, "-c", code, json.dumps([feats, rolls, again])], check=True,
+                   env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+    assert open(again["predictions"], "rb").read() == open(outs["predictions"], "rb").read()
 
 
 def test_probe_job_refuses_misaligned_shards_and_nan(tmp_path):

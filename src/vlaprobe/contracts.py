@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from . import parquet
+from . import arrow, parquet
 
 # The rollout frame table: one row per frame t = 0..T-1 of an episode of length T.
 ROLLOUT_COLUMNS: dict[str, pa.DataType] = {
@@ -85,12 +85,12 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
     if gamma is None:
         meta = table.schema.metadata or {}
         gamma = float(meta.get(b"vlaprobe.gamma", b"0.99"))
-    ids = table.column("episode_id").to_numpy(zero_copy_only=False)
-    t = table.column("t").to_numpy()
-    T = table.column("T").to_numpy()
+    ids = arrow.to_numpy(table.column("episode_id"))
+    t = arrow.to_numpy(table.column("t"))
+    T = arrow.to_numpy(table.column("T"))
     has = set(expected)
-    success = table.column("success").to_numpy(zero_copy_only=False) if "success" in has else None
-    value = table.column("value_mc").to_numpy() if "value_mc" in has and success is not None else None
+    success = arrow.to_numpy(table.column("success")) if "success" in has else None
+    value = arrow.to_numpy(table.column("value_mc")) if "value_mc" in has and success is not None else None
     for eid in np.unique(ids):
         rows = np.flatnonzero(ids == eid)
         n = len(rows)
@@ -115,7 +115,7 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
                                     f"failure; gamma={gamma}, success={bool(success[rows][0])})")
     for name, expect in (("progress", t / np.maximum(T, 1)), ("time_to_go", (T - t) / np.maximum(T, 1))):
         if name in has:
-            bad = np.flatnonzero(~np.isclose(table.column(name).to_numpy(), expect, rtol=1e-12, atol=0))
+            bad = np.flatnonzero(~np.isclose(arrow.to_numpy(table.column(name)), expect, rtol=1e-12, atol=0))
             if len(bad):
                 raise ContractError(f"{where}: column {name!r}, row {int(bad[0])}: does not follow its definition")
     return table
@@ -136,7 +136,7 @@ def check_feature_shard(feature: str | Path, rollout: str | Path) -> pa.Table:
     ref = parquet.read_table(rollout, columns=["episode_id", "t"])
     if not (table.column("episode_id").equals(ref.column("episode_id")) and table.column("t").equals(ref.column("t"))):
         raise ContractError(f"{feature}: rows are not the rollout shard's (episode_id, t) rows in order")
-    values = table.column("feature").combine_chunks().flatten().to_numpy()
+    values = arrow.to_numpy(table.column("feature").combine_chunks().flatten())
     if not np.all(np.isfinite(values)):
         raise ContractError(f"{feature}: features contain NaN or inf")
     return table

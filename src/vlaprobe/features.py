@@ -21,7 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__, parquet, seeds
+from . import __version__, arrow, parquet, seeds
 from .backbones import make_backbone, takes_instruction
 from .atomic import atomic_outputs
 from .contracts import LABEL_COLUMNS, ContractError, check_rollout_table
@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 def feature_column(feats: np.ndarray) -> pa.FixedSizeListArray:
     """An (n, d) float32 matrix as a fixed-size-list<float32>[d] column."""
     feats = np.ascontiguousarray(feats, dtype=np.float32)
-    return pa.FixedSizeListArray.from_arrays(pa.array(feats.reshape(-1), type=pa.float32()), feats.shape[1])
+    return pa.FixedSizeListArray.from_arrays(arrow.array(feats.reshape(-1), pa.float32()), feats.shape[1])
 
 
 def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
@@ -103,7 +103,7 @@ def _part_table(path: str, columns: list[str], what: str, kind: str, keys: pa.Ta
 
 def _matrix(table: pa.Table, column: str) -> np.ndarray:
     col = table.column(column).combine_chunks()
-    return col.values.to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
+    return arrow.to_numpy(col.values).reshape(len(col), col.type.list_size)
 
 
 def _fuses(bb) -> None:
@@ -165,7 +165,7 @@ def run_instruction_embeddings(backbone: dict[str, Any], instructions: Mapping[s
     emb = text.embed_alone(texts)
     meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, "vlaprobe.kind": bb.spec.kind,
             "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True), **_embedding_settings(bb, threads)}
-    table = pa.table({"instruction": pa.array(texts, pa.string()), "embedding": feature_column(emb)})
+    table = pa.table({"instruction": arrow.array(texts, pa.string()), "embedding": feature_column(emb)})
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_table(table.replace_schema_metadata(meta), tmp["out"])
     log.info("%s: %d instructions embedded in %.1f s", bb.spec.name, len(texts), time.perf_counter() - t0)
@@ -325,7 +325,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
         raise ValueError(f"{rollout}: task {task!r} not among the suite's instructions {sorted(instructions)}")
     rows = goal_swap_rows(n_rows, frames, seed, task, block)
     if parts:
-        picked = parquet.read_table(rollout, columns=["episode_id", "t"]).take(pa.array(rows))
+        picked = parquet.read_table(rollout, columns=["episode_id", "t"]).take(arrow.array(rows))
         return _fuse_goal_swap_shard(bb, n_rows, outputs, parts, set(zip(*picked.to_pydict().values())),
                                      set(instructions) - {task}, seed, batch_size)
     cols = list(dict.fromkeys(["episode_id", "t", "task", "instruction", *bb.columns]))
@@ -333,7 +333,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     for batch in parquet.iter_batches(src, rollout, batch_size=256, columns=cols):
         local = rows[(rows >= start) & (rows < start + batch.num_rows)] - start
         if len(local):
-            picked.append(pa.Table.from_batches([batch]).take(pa.array(local)))
+            picked.append(pa.Table.from_batches([batch]).take(arrow.array(local)))
         start += batch.num_rows
     subset = (pa.concat_tables(picked) if picked else pa.Table.from_batches([], schema=src.schema_arrow)) \
         .replace_schema_metadata(src.schema_arrow.metadata)
@@ -347,13 +347,13 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
         own = _extract(bb, part, rollout)
         for swap_task, swap_text in swaps:
             swapped = part.set_column(part.schema.get_field_index("instruction"), "instruction",
-                                      pa.array([swap_text] * n, pa.string()))
+                                      arrow.array([swap_text] * n, pa.string()))
             feats = _extract(bb, swapped, rollout)  # same frames, same batch shape: only the goal differs
             for layer, x in feats.items():
                 _check_finite(bb, layer, x, n)
                 per_layer[layer].append(pa.table({
-                    **keys, "swap_task": pa.array([swap_task] * n, pa.string()),
-                    "swap_instruction": pa.array([swap_text] * n, pa.string()),
+                    **keys, "swap_task": arrow.array([swap_task] * n, pa.string()),
+                    "swap_instruction": arrow.array([swap_text] * n, pa.string()),
                     "feature": feature_column(x), "feature_orig": feature_column(own[layer])}))
         log.info("%s goal swap: %d/%d frames x %d swaps", bb.spec.name, lo + n, subset.num_rows, len(swaps))
     with atomic_outputs(outputs) as tmps:

@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pyarrow as pa
 
-from .. import seeds
+from .. import arrow, seeds
 from ..sim.libero_env import GOAL_ENTRIES, GOAL_PREFIX
 from ..frames import decode_images
 from .base import BackboneSpec, check_options
@@ -21,7 +21,7 @@ from .base import BackboneSpec, check_options
 def _list_column(frames: pa.Table, name: str) -> np.ndarray:
     col = frames.column(name).combine_chunks()
     width = len(col[0]) if len(col) else 0
-    return np.asarray(col.flatten().to_numpy(zero_copy_only=False), dtype=np.float32).reshape(len(col), width)
+    return np.asarray(arrow.to_numpy(col.flatten()), dtype=np.float32).reshape(len(col), width)
 
 
 class _Baseline:
@@ -132,7 +132,7 @@ class Progress(_Baseline):
     columns = ("progress",)
 
     def _features(self, frames):
-        return frames.column("progress").to_numpy().astype(np.float32)[:, None]
+        return arrow.to_numpy(frames.column("progress")).astype(np.float32)[:, None]
 
 
 class TimeToGo(_Baseline):
@@ -141,7 +141,7 @@ class TimeToGo(_Baseline):
     columns = ("time_to_go",)
 
     def _features(self, frames):
-        return frames.column("time_to_go").to_numpy().astype(np.float32)[:, None]
+        return arrow.to_numpy(frames.column("time_to_go")).astype(np.float32)[:, None]
 
 
 class TaskOneHot(_Baseline):

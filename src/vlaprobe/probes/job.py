@@ -13,7 +13,7 @@ import numpy as np
 import polars as pl
 import pyarrow as pa
 
-from .. import __version__, parquet
+from .. import __version__, arrow, parquet
 from ..atomic import atomic_outputs
 from ..contracts import check_rollout_table
 from ..targets import target_values
@@ -49,7 +49,7 @@ def load_probe_data(features: list[str], rollouts: list[str]) -> tuple[np.ndarra
                 or table.column("episode_id").to_pylist() != meta["episode_id"].to_list()
                 or table.column("t").to_pylist() != meta["t"].to_list()):
             raise ProbeInputError(f"{feat}: rows do not match its rollout shard {roll} (episode_id, t)")
-        flat = table.column("feature").combine_chunks().flatten().to_numpy(zero_copy_only=False)
+        flat = arrow.to_numpy(table.column("feature").combine_chunks().flatten())
         if not np.all(np.isfinite(flat)):
             raise ProbeInputError(f"{feat}: features contain NaN or inf")
         X[at:at + n] = flat.reshape(n, d)
@@ -98,7 +98,7 @@ def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str],
     pred = pa.table({
         "episode_id": frames["episode_id"].to_arrow(), "t": frames["t"].to_arrow(),
         "task": frames["task"].to_arrow(),
-        "role": pa.array(np.where(test, "test", "train")), "label": pa.array(y), "score": pa.array(score),
+        "role": arrow.array(np.where(test, "test", "train")), "label": arrow.array(y), "score": arrow.array(score),
     })
     _write_atomically(outputs, probe, metrics, pred)
     log.info("%s: alpha %.3g, held-out R2 %.4f, Spearman %.4f (%.1f s)", where, probe.alpha_, held["r2"],
