@@ -30,18 +30,15 @@ def to_numpy(col: pa.Array | pa.ChunkedArray) -> np.ndarray:
     n, typ = len(arr), arr.type
     if arr.null_count or typ not in _NUMERIC and typ != pa.bool_() and typ not in _TEXT:
         return col.to_numpy(zero_copy_only=False)
-    if typ in _NUMERIC:
-        dtype = np.dtype(_NUMERIC[typ])
+    if typ in _NUMERIC or typ == pa.bool_():
+        dtype = np.dtype(_NUMERIC.get(typ, bool))
         buf = arr.buffers()[1]
         if buf is None or n == 0:
             return np.empty(0, dtype)
+        if typ == pa.bool_():  # one bit a value, least significant first
+            bits = np.unpackbits(np.frombuffer(buf, np.uint8), bitorder="little")
+            return bits[arr.offset:arr.offset + n].astype(bool)
         return np.frombuffer(buf, dtype=dtype, count=n, offset=arr.offset * dtype.itemsize)
-    if typ == pa.bool_():
-        buf = arr.buffers()[1]
-        if buf is None or n == 0:
-            return np.empty(0, bool)
-        bits = np.unpackbits(np.frombuffer(buf, np.uint8), bitorder="little")
-        return bits[arr.offset:arr.offset + n].astype(bool)
     out = np.empty(n, dtype=object)
     out[:] = arr.to_pylist()
     return out
@@ -51,7 +48,8 @@ def array(values: Any, type: pa.DataType | None = None) -> pa.Array:
     """``pa.array(values, type)``, for a 1-D NumPy array of numbers or booleans, or a sequence (or NumPy
     array) of ``str`` / ``bytes`` for a string or binary ``type``: built from buffers, the same array.
     Anything else goes to ``pa.array``."""
-    if isinstance(values, np.ndarray) and values.ndim == 1 and values.dtype in _BY_DTYPE:
+    vector = isinstance(values, np.ndarray) and values.ndim == 1
+    if vector and values.dtype in _BY_DTYPE:
         target = type if type is not None else _BY_DTYPE[values.dtype]
         want = np.dtype(_NUMERIC[target]) if target in _NUMERIC else None
         # the same dtype, or a float narrowed or widened (the C cast pa.array does too); integer casts,
@@ -59,15 +57,14 @@ def array(values: Any, type: pa.DataType | None = None) -> pa.Array:
         if want is not None and (want == values.dtype or want.kind == values.dtype.kind == "f"):
             data = np.ascontiguousarray(values, dtype=want)
             return pa.Array.from_buffers(target, len(data), [None, pa.py_buffer(data)])
-    if isinstance(values, np.ndarray) and values.ndim == 1 and values.dtype == bool and type in (None, pa.bool_()):
+    if vector and values.dtype == bool and type in (None, pa.bool_()):
         bits = np.packbits(values, bitorder="little")
         return pa.Array.from_buffers(pa.bool_(), len(values), [None, pa.py_buffer(bits)])
-    if isinstance(values, np.ndarray) and values.ndim == 1 and values.dtype.kind == "U" and type in (None, pa.string()):
-        return _text(values.tolist(), pa.string())
-    if type in _TEXT and not isinstance(values, np.ndarray) or type in _TEXT and values.dtype == object:
-        items = list(values)
-        if all(isinstance(v, _TEXT[type]) for v in items):
-            return _text(items, type)
+    text = pa.string() if vector and values.dtype.kind == "U" and type is None else type
+    if text in _TEXT and (not isinstance(values, np.ndarray) or values.dtype.kind in "OU"):
+        items = values.tolist() if isinstance(values, np.ndarray) else list(values)
+        if all(isinstance(v, _TEXT[text]) for v in items):
+            return _text(items, text)
     return pa.array(values, type=type)
 
 

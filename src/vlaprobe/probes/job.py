@@ -98,7 +98,8 @@ def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str],
     pred = pa.table({
         "episode_id": frames["episode_id"].to_arrow(), "t": frames["t"].to_arrow(),
         "task": frames["task"].to_arrow(),
-        "role": arrow.array(np.where(test, "test", "train")), "label": arrow.array(y), "score": arrow.array(score),
+        "role": arrow.array(np.where(test, "test", "train")), "label": arrow.array(y),
+        "score": arrow.array(score),
     })
     _write_atomically(outputs, probe, metrics, pred)
     log.info("%s: alpha %.3g, held-out R2 %.4f, Spearman %.4f (%.1f s)", where, probe.alpha_, held["r2"],
