@@ -49,8 +49,9 @@ def for_inference(model: Any) -> Any:
     """An eval-mode EfficientNet-Lite ``model`` made ready for frozen inference, in place: every batch norm
     folded into the convolution before it (``fuse_conv_bn_eval``: the conv's weights scaled, a bias added,
     the norm replaced by an identity) and the weights in channels-last layout, which oneDNN's CPU kernels
-    run without reordering. The same function at float rounding (features within 4e-6 of the packaged
-    model's largest value) at 1.8x the speed on one CPU thread (``benchmarks/feature_throughput.py``)."""
+    run without reordering. The same function at float rounding (features within 5e-6 of the packaged
+    model's largest value), 1.2x as fast at the feature jobs' batch of 16 on one CPU thread and about 2x at
+    32 or more, where the packaged model slows down (``benchmarks/efficientnet_inference.py``)."""
     import torch
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
