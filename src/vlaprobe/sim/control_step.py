@@ -8,8 +8,9 @@ computes actuation, accelerations and constraints and integrates, the arithmetic
 policy substep (the first of a step) keeps robosuite's full forward and its own ``robot.control``: the goal
 is set there, and the robot records its force-torque sensor, an acceleration-stage reading. The other 24
 substeps run the OSC law through :class:`ArmSubstep`, which does robosuite's arithmetic (its own compiled
-kernels, the same numpy calls on the same array layouts) without the name lookups, property chains and
-copies around it, which were three quarters of a substep once the repeated forward passes were gone.
+kernels, the same products on the same array layouts) without the name lookups, property chains and
+copies around it, which were three quarters of a substep once the repeated forward passes were gone; the
+law itself is one numba function (``sim/osc_law.py``), not forty-odd numpy calls.
 
 The result is the same simulator, bit for bit (``tests/test_sim.py`` compares every ``MjData`` array and
 the controller's, gripper's and robot's state with robosuite's own step, under both observation timings).
@@ -59,9 +60,10 @@ def supports(raw: Any) -> bool:
     arm dofs, a Panda gripper and no zero torque limit (LIBERO's robots: np.clip and the minimum of the
     maximum differ only at signed zeros) under OSC_POSE with position and orientation uncoupled and no
     interpolators (what ``ArmSubstep`` computes; the gains are read at every substep, so any impedance
-    mode)."""
+    mode), with robosuite's numba kernels enabled (``macros.ENABLE_NUMBA``: ``osc_law`` calls them)."""
     import mujoco
     from libero.libero.envs.bddl_base_domain import BDDLBaseDomain
+    from robosuite import macros
     from robosuite.controllers.osc import OperationalSpaceController
     from robosuite.environments.base import MujocoEnv
     from robosuite.models.grippers.panda_gripper import PandaGripper
@@ -75,7 +77,7 @@ def supports(raw: Any) -> bool:
                 and _contiguous(c.qvel_index) and bool(np.all(np.asarray(robot.torque_limits) != 0)))
 
     kind = type(raw)
-    return (isinstance(raw, BDDLBaseDomain) and kind.step is BDDLBaseDomain.step
+    return (macros.ENABLE_NUMBA and isinstance(raw, BDDLBaseDomain) and kind.step is BDDLBaseDomain.step
             and kind._pre_action is BDDLBaseDomain._pre_action
             and kind._update_observables is MujocoEnv._update_observables
             and getattr(raw, "viewer", None) is None and mujoco.get_mjcb_control() is None
@@ -97,9 +99,8 @@ class ArmSubstep:
 
     def __init__(self, robot: Any):
         import mujoco
-        from robosuite.utils import control_utils
 
-        self._mujoco, self._kernels = mujoco, control_utils  # resolved once, not at every substep
+        self._mujoco = mujoco  # resolved once, not at every substep
         c, model = robot.controller, robot.sim.model
         self.robot, self.controller = robot, c
         self.site = model.site_name2id(c.eef_name)
@@ -121,39 +122,26 @@ class ArmSubstep:
         self.jacp, self.jacr = np.zeros((3, self.nv)), np.zeros((3, self.nv))  # mj_jacSite fills them whole
         self.mass = np.zeros((self.nv, self.nv))  # as mj_fullM does the whole matrix
         self.grip_speed, self.grip_step = None, None
+        self.control_dim = c.control_dim  # fixed by the controller's impedance mode
+        from .osc_law import osc_law
+
+        self._law = osc_law  # compiled on first use, then loaded from numba's cache
 
     def __call__(self, m: Any, d: Any, action: np.ndarray) -> None:
-        mujoco, kernels = self._mujoco, self._kernels
-        c, robot, arm = self.controller, self.robot, self.arm
+        mujoco, c, robot = self._mujoco, self.controller, self.robot
         # Controller.update (its forward pass is mj_step1's); one Jacobian call serves the velocities too
-        c.ee_pos = np.array(d.site_xpos[self.site])
-        c.ee_ori_mat = np.array(d.site_xmat[self.site].reshape([3, 3]))
-        jacp, jacr = self.jacp, self.jacr
-        mujoco.mj_jacSite(m, d, jacp, jacr, self.site)
-        qvel = d.qvel
-        c.ee_pos_vel = np.dot(jacp, qvel)
-        c.ee_ori_vel = np.dot(jacr, qvel)
-        c.joint_pos = d.qpos[self.qpos_index]
-        c.joint_vel = qvel[self.qvel_index]
-        # robosuite's column gathers come out in Fortran order, and the BLAS products downstream sum in another
-        # order for another layout: the same values, copied to the same layout
-        c.J_pos, c.J_ori = np.array(jacp[:, arm], order="F"), np.array(jacr[:, arm], order="F")
-        c.J_full = np.concatenate([c.J_pos, c.J_ori])
+        mujoco.mj_jacSite(m, d, self.jacp, self.jacr, self.site)
         mujoco.mj_fullM(m, self.mass, d.qM)
-        c.mass_matrix = np.array(self.mass[arm, arm], order="F")
-        # OperationalSpaceController.run_controller, uncoupled, no interpolators
-        ori_error = kernels.orientation_error(np.array(c.goal_ori), c.ee_ori_mat)
-        desired_force = np.multiply(c.goal_pos - c.ee_pos, c.kp[0:3]) + np.multiply(-c.ee_pos_vel, c.kd[0:3])
-        desired_torque = np.multiply(ori_error, c.kp[3:6]) + np.multiply(-c.ee_ori_vel, c.kd[3:6])
-        _, lambda_pos, lambda_ori, nullspace = kernels.opspace_matrices(c.mass_matrix, c.J_full, c.J_pos, c.J_ori)
-        wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
-        c.torques = np.dot(c.J_full.T, wrench) + d.qfrc_bias[self.qvel_index]
-        c.torques += kernels.nullspace_torques(c.mass_matrix, nullspace, c.initial_joint, c.joint_pos, c.joint_vel)
+        (c.ee_pos, c.ee_ori_mat, c.ee_pos_vel, c.ee_ori_vel, c.joint_pos, c.joint_vel, c.J_pos, c.J_ori, c.J_full,
+         c.mass_matrix, c.torques) = self._law(d.site_xpos[self.site], d.site_xmat[self.site], self.jacp, self.jacr,
+                                               d.qpos, d.qvel, self.qpos_index, self.qvel_index, self.arm.start,
+                                               self.arm.stop, self.mass, c.goal_pos, c.goal_ori, c.kp, c.kd,
+                                               d.qfrc_bias, c.initial_joint)
         c.new_update = True
         # SingleArm.control: clip (as np.clip, NaN included, for bounds that are not zero: ``supports``), the
         # gripper (its own stateful action format), the actuators
         robot.torques = np.minimum(np.maximum(c.torques, self.low), self.high)
-        grip = self._grip(robot.gripper, action[c.control_dim:])
+        grip = self._grip(robot.gripper, action[self.control_dim:])
         ctrl = d.ctrl
         ctrl[self.grip_actuators] = self.grip_bias + self.grip_weight * grip
         ctrl[self.arm_actuators] = robot.torques
