@@ -419,7 +419,9 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, t
 
 def test_control_step_refuses_arms_it_does_not_compute(env_factory, monkeypatch):
     """``ArmSubstep`` slices the arm's dofs and formats a Panda gripper's action itself: an arm whose dofs are
-    not one run, or another gripper class, goes through robosuite's step instead."""
+    not one run, another gripper class, or robosuite with its numba kernels off goes through robosuite's step
+    instead."""
+    from robosuite import macros
     from robosuite.models.grippers.panda_gripper import PandaGripper
 
     from vlaprobe.sim.control_step import supports
@@ -432,6 +434,9 @@ def test_control_step_refuses_arms_it_does_not_compute(env_factory, monkeypatch)
         assert not supports(env.raw)
     with monkeypatch.context() as patch:
         patch.setattr(robot.gripper, "__class__", type("OtherGripper", (PandaGripper,), {}))
+        assert not supports(env.raw)
+    with monkeypatch.context() as patch:  # osc_law calls robosuite's numba kernels: plain Python ones it cannot
+        patch.setattr(macros, "ENABLE_NUMBA", False)
         assert not supports(env.raw)
     assert supports(env.raw)
 
