@@ -100,7 +100,9 @@ class ArmSubstep:
     def __init__(self, robot: Any):
         import mujoco
 
-        self._mujoco = mujoco  # resolved once, not at every substep
+        from .osc_law import osc_law  # imports robosuite's kernels; compiled once, then from numba's cache
+
+        self._mujoco, self._law = mujoco, osc_law  # resolved once, not at every substep
         c, model = robot.controller, robot.sim.model
         self.robot, self.controller = robot, c
         self.site = model.site_name2id(c.eef_name)
@@ -123,9 +125,6 @@ class ArmSubstep:
         self.mass = np.zeros((self.nv, self.nv))  # as mj_fullM does the whole matrix
         self.grip_speed, self.grip_step = None, None
         self.control_dim = c.control_dim  # fixed by the controller's impedance mode
-        from .osc_law import osc_law
-
-        self._law = osc_law  # compiled on first use, then loaded from numba's cache
 
     def __call__(self, m: Any, d: Any, action: np.ndarray) -> None:
         mujoco, c, robot = self._mujoco, self.controller, self.robot
