@@ -256,11 +256,11 @@ def regime_table(suite: str, task_options: dict[str, dict], *, units: int = 50, 
     if jobs > 1:
         import multiprocessing as mp
 
-        from .logs import setup_logging
+        from .process import start_job
 
         handlers = logging.getLogger("vlaprobe").handlers
         log_file = next((h.baseFilename for h in handlers if isinstance(h, logging.FileHandler)), None)
-        with mp.get_context("spawn").Pool(jobs, initializer=setup_logging, initargs=(log_file,)) as pool:
+        with mp.get_context("spawn").Pool(jobs, initializer=start_job, initargs=(log_file,)) as pool:
             out = pool.map(_regime_part, parts, chunksize=1)  # workers log each unit like this process
     else:
         out = [_regime_part(p) for p in parts]

@@ -7,7 +7,7 @@ import json
 import sys
 
 from .config import ConfigError, load_config, rollout_params, tasks_of
-from .logs import setup_logging
+from .process import start_job
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -37,7 +37,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     suite = args.suite or cfg["suite"]
-    setup_logging(args.log)
+    start_job(args.log)
     job = RolloutJob(**rollout_params(cfg, suite, args.task, args.block))
     summary = run_rollout_shard(job, args.out)
     print(json.dumps(summary))
@@ -54,7 +54,7 @@ def _cmd_features(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     entry = backbone_entry(cfg, args.backbone)
     bb = make_backbone(entry)
-    setup_logging(args.log)
+    start_job(args.log)
     outs = {layer: str(Path(args.out_dir) / f"{layer}.parquet") for layer in bb.layers}
     summary = run_feature_shard(entry, args.rollout, outs, batch_size=backbone_batch_size(cfg, args.backbone),
                                 threads=args.threads or backbone_threads(bb))
@@ -69,7 +69,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     from .probes import run_probe
 
     cfg = load_config(args.config)
-    setup_logging(args.log)
+    start_job(args.log)
     out = Path(args.out_dir)
     outputs = {kind: str(out / f"{kind}.{ext}") for kind, ext in PROBE_OUTPUTS.items()}
     features = shard_paths(cfg, "feature_shard", args.results, stage="features", backbone=args.backbone,
@@ -91,7 +91,7 @@ def _cmd_online(args: argparse.Namespace) -> int:
     from .online import OnlineJob, run_online_job
 
     cfg = load_config(args.config)
-    setup_logging(args.log)
+    start_job(args.log)
     settings = online_params(cfg, args.family, args.server, args.task, args.strategy)
     if settings["probe"] is not None:
         if not args.probe:
@@ -116,7 +116,7 @@ def _cmd_export_lerobot(args: argparse.Namespace) -> int:
     from .lerobot_dataset import export_lerobot
 
     shards = args.shards or shard_paths(load_config(args.config), "rollout_shard", args.results)
-    setup_logging(args.log)
+    start_job(args.log)
     print(json.dumps(export_lerobot(shards, args.out, repo_id=args.repo_id, overwrite=args.force)))
     return 0
 
@@ -125,7 +125,7 @@ def _cmd_import_lerobot(args: argparse.Namespace) -> int:
     from .config import result
     from .lerobot_dataset import import_lerobot
 
-    setup_logging(args.log)
+    start_job(args.log)
     written = import_lerobot(args.dataset, result("rollout_shard", args.results), suite=args.suite,
                              success_key=args.success_key, gamma=args.gamma, policy=args.policy, overwrite=args.force)
     for path in written:
@@ -155,7 +155,7 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
     from .config import policy_options
 
     cfg = load_config(args.config)
-    setup_logging(args.log)
+    start_job(args.log)
     opts = policy_options(cfg, args.task)
     for key in ("temperature", "perception_temperature"):
         if getattr(args, key) is not None:
@@ -173,7 +173,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .config import policy_options
 
     cfg = load_config(args.config)
-    setup_logging(args.log)
+    start_job(args.log)
     tasks = args.task or tasks_of(cfg)
     frames = [calibrate(cfg["suite"], [t], args.temperatures, n_init=args.n_init, seed=args.seed,
                         max_steps=cfg["sim"]["max_steps"], policy=cfg["policy"]["name"],
@@ -190,7 +190,7 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     from .config import family_entry, family_task_policy
 
     cfg = load_config(args.config)
-    setup_logging(args.log)
+    start_job(args.log)
     fam = family_entry(cfg, args.family)
     tasks = args.task or fam["tasks"]
     outside = [t for t in tasks if t not in fam["tasks"]]

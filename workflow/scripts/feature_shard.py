@@ -1,9 +1,9 @@
 """Snakemake glue: one backbone over one rollout shard, one output per layer (logic: vlaprobe.features)."""
 
 from vlaprobe.features import named_parts, run_feature_shard
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 run_feature_shard(
     snakemake.params.backbone,
     snakemake.input[0],

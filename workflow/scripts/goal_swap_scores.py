@@ -1,9 +1,9 @@
 """Snakemake glue: every probe of one layer on its goal-swap shards (logic: vlaprobe.controls)."""
 
 from vlaprobe.controls import score_goal_swap_shards
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 score_goal_swap_shards(
     {tuple(k): p for k, p in zip(snakemake.params.probe_keys, snakemake.input.probes)},
     list(snakemake.input.shards),

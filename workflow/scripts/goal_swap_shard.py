@@ -1,9 +1,9 @@
 """Snakemake glue: goal-swap features of one rollout shard, one output per layer (logic: vlaprobe.features)."""
 
 from vlaprobe.features import named_parts, run_goal_swap_shard
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 run_goal_swap_shard(
     snakemake.params.backbone,
     snakemake.input[0],

@@ -1,9 +1,9 @@
 """Snakemake glue: a sentence backbone's embeddings of the suite's instructions (logic: vlaprobe.features)."""
 
 from vlaprobe.features import run_instruction_embeddings
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 run_instruction_embeddings(
     snakemake.params.backbone,
     snakemake.params.instructions,

@@ -2,10 +2,10 @@
 
 from pathlib import Path
 
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.tables import write_matched_pair_tables
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 write_matched_pair_tables(
     snakemake.input.primary,
     dict(zip(snakemake.params.names, snakemake.input.runs)),

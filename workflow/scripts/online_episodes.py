@@ -1,10 +1,10 @@
 """Snakemake glue: one online job's episodes (logic: vlaprobe.online.run_online_job)."""
 
 from vlaprobe.config import online_job_threads
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.online import OnlineJob, run_online_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 settings = dict(snakemake.params.job)
 if settings["probe"] is not None:
     settings["probe"] = {**settings["probe"], "path": snakemake.input.probe[0],

@@ -1,9 +1,9 @@
 """Snakemake glue: merge every online job into the paired tables (logic: vlaprobe.tables)."""
 
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.tables import write_online_tables
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 write_online_tables(
     list(snakemake.input),
     {name: snakemake.params.stems[stem] for name, stem in (("table3", "online"), ("compute", "online_compute"),

@@ -1,9 +1,9 @@
 """Snakemake glue: one seeded ridge probe of one backbone layer (logic: vlaprobe.probes.run_probe)."""
 
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.probes import run_probe
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 run_probe(
     list(snakemake.input.features),
     list(snakemake.input.rollouts),

@@ -2,10 +2,10 @@
 
 from pathlib import Path
 
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.report import write_summary
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 tables_dir = Path(snakemake.input.tables[0]).parent if snakemake.input.tables else Path("results/tables")
 write_summary([tuple(f) for f in snakemake.params.facts], tables_dir, list(snakemake.input.plots),
               snakemake.output.md, snakemake.output.html, videos=list(snakemake.input.videos),

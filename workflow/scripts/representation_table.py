@@ -2,9 +2,9 @@
 
 from pathlib import Path
 
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.tables import write_representation_table
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 write_representation_table(list(snakemake.input), str(Path(snakemake.output[0]).with_suffix("")),
                            target=snakemake.params.target)

@@ -1,8 +1,8 @@
 """Snakemake glue: one rescue-branch job of the scorer diagnostic (logic: vlaprobe.calibration.run_rescue_branches)."""
 
 from vlaprobe.calibration import run_rescue_branches
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 run_rescue_branches(dict(snakemake.params.job), snakemake.output.table, snakemake.output.ends,
                     threads=snakemake.threads)

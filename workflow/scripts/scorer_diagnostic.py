@@ -1,9 +1,9 @@
 """Snakemake glue: one scoring job of the scorer diagnostic (logic: vlaprobe.calibration.run_scorer_diagnostic)."""
 
 from vlaprobe.calibration import run_scorer_diagnostic
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 run_scorer_diagnostic(dict(snakemake.params.scoring), snakemake.input.probe[0], snakemake.input.branches,
                       snakemake.input.ends, snakemake.output[0], threads=snakemake.threads,
                       embeddings=next(iter(snakemake.input.embeddings), None))

@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
-from vlaprobe.logs import setup_logging
+from vlaprobe.process import start_job
 from vlaprobe.tables import write_diagnostic_table
 
-setup_logging(snakemake.log[0])
+start_job(snakemake.log[0])
 write_diagnostic_table(list(snakemake.input), snakemake.params.units, str(Path(snakemake.output[0]).with_suffix("")))
