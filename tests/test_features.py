@@ -197,6 +197,36 @@ def test_for_inference_refuses_a_training_model_and_a_folded_one():
         for_inference(model.train())
 
 
+def test_for_inference_pads_inside_its_convolutions_and_relus_in_place_bit_for_bit(rollout):
+    """The symmetric "same" paddings done by the convolutions and the in-place ReLU6 give the features of
+    the same folded model with its explicit zero-padded copies and out-of-place ReLU6 put back, bit for bit;
+    the stride-2 convolutions (one side padded more) keep theirs."""
+    import copy
+
+    import torch
+
+    from vlaprobe.encoders import efficientnet_features, load_efficientnet
+
+    fast = load_efficientnet()
+    ref = copy.deepcopy(fast)
+    inside = [m for m in ref.modules() if isinstance(m, torch.nn.Conv2d) and tuple(m.padding) != (0, 0)]
+    kept = [m for m in ref.modules() if isinstance(getattr(m, "static_padding", None), torch.nn.ZeroPad2d)]
+    assert len(inside) >= 10 and kept  # every stride-1 depthwise conv; the stem and the stride-2 ones
+    assert all(m.static_padding.padding[0] != m.static_padding.padding[1] for m in kept)
+    for m in inside:
+        p = (m.padding[1], m.padding[1], m.padding[0], m.padding[0])
+        m.padding, m.static_padding = (0, 0), torch.nn.ZeroPad2d(p)
+    relus = [m for m in ref.modules() if isinstance(m, torch.nn.ReLU6)]
+    assert relus and all(m.inplace for m in relus)
+    for m in relus:
+        m.inplace = False
+    bb = make_backbone({"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.0", "blocks.7", "head"]})
+    x = bb.image_batch(pq.read_table(rollout).slice(0, 6), IMAGENET_MEAN, IMAGENET_STD)
+    got, want = (efficientnet_features(m, x, bb.layers) for m in (fast, ref))
+    for layer in bb.layers:
+        assert np.array_equal(got[layer], want[layer]), layer
+
+
 def test_efficientnet_bad_layers_fail_clearly():
     with pytest.raises(ValueError, match="'head' or 'blocks.N'"):
         make_backbone({"name": "e", "kind": "efficientnet_lite0", "layers": ["stem"]})

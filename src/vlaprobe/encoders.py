@@ -54,10 +54,13 @@ def packaged_efficientnet():
 def for_inference(model: Any) -> Any:
     """An eval-mode EfficientNet-Lite ``model`` made ready for frozen inference, in place: every batch norm
     folded into the convolution before it (``fuse_conv_bn_eval``: the conv's weights scaled, a bias added,
-    the norm replaced by an identity) and the weights in channels-last layout, which oneDNN's CPU kernels
-    run without reordering. The same function at float rounding (features within 5e-6 of the packaged
-    model's largest value), 1.2x as fast at the feature jobs' batch of 16 on one CPU thread and about 2x at
-    32 or more, where the packaged model slows down (``benchmarks/efficientnet_inference.py``)."""
+    the norm replaced by an identity), every symmetric "same" padding done by the convolution itself
+    instead of a zero-padded copy of its input (the stride-1 ones; the stride-2 ones pad one side more and
+    keep theirs), every ReLU6 in place (each one's input is a convolution's fresh output), and the weights in
+    channels-last layout, which oneDNN's CPU kernels run without reordering. The same function at float
+    rounding (the norms' fold: features within 5e-6 of the packaged model's largest value; the padding and
+    the in-place ReLU6 change no bit), 1.2x as fast at the feature jobs' batch of 16 on one CPU thread and
+    about 2x at 32 or more, where the packaged model slows down (``benchmarks/efficientnet_inference.py``)."""
     import torch
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
@@ -73,6 +76,15 @@ def for_inference(model: Any) -> Any:
             raise TypeError(f"for_inference: {type(owner).__name__}.{norm} is not a batch norm (folded already?)")
         setattr(owner, conv, fuse_conv_bn_eval(getattr(owner, conv), getattr(owner, norm)))
         setattr(owner, norm, torch.nn.Identity())
+    for module in model.modules():
+        pad = getattr(module, "static_padding", None)  # the package's Conv2dStaticSamePadding
+        if (isinstance(module, torch.nn.Conv2d) and isinstance(pad, torch.nn.ZeroPad2d)
+                and tuple(module.padding) == (0, 0) and module.padding_mode == "zeros"):
+            left, right, top, bottom = pad.padding
+            if left == right and top == bottom:
+                module.padding, module.static_padding = (top, left), torch.nn.Identity()
+        if isinstance(module, torch.nn.ReLU6):
+            module.inplace = True
     return model.to(memory_format=torch.channels_last)
 
 
