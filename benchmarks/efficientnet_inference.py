@@ -1,5 +1,6 @@
 """EfficientNet-Lite0 features per frame: the packaged model as shipped (the reference) against
-``encoders.for_inference``'s copy (batch norms folded into the convolutions, channels-last), side by side.
+``encoders.for_inference``'s copy (batch norms folded into the convolutions, stride-1 paddings inside them,
+ReLU6 in place, channels-last), side by side.
 
 Both read the same decoded frames of one rollout shard in the feature stage's batches, at the job's one
 torch thread; the rounds interleave the two so that machine load falls on both alike. Reports the median
