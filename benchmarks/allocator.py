@@ -22,7 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-TIMING = {"wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"}
+from vlaprobe.online.job import TIME_KEYS
+
+TIMING = {"wall_s", *TIME_KEYS}  # an episode row's timing columns
 
 
 def child(workload: str, retain: bool, workdir: str, config: str, task: str, out: str) -> None:
@@ -74,8 +76,8 @@ def measure(args: argparse.Namespace, workload: str, retain: bool, out: str) -> 
 def tables(out: str) -> dict[str, object]:
     import polars as pl
 
-    return {p.name: pl.read_parquet(p).drop([c for c in pl.read_parquet_schema(p) if c in TIMING])
-            for p in sorted(Path(out).glob("*.parquet"))}
+    frames = {p.name: pl.read_parquet(p) for p in sorted(Path(out).glob("*.parquet"))}
+    return {name: df.drop([c for c in df.columns if c in TIMING]) for name, df in frames.items()}
 
 
 def main() -> None:

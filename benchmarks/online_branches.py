@@ -20,8 +20,9 @@ import polars as pl
 
 from vlaprobe.config import load_config, online_params, online_probe, result
 from vlaprobe.online import OnlineJob, run_online_job
+from vlaprobe.online.job import TIME_KEYS
 
-TIMING = ["wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"]
+TIMING = ["wall_s", *TIME_KEYS]
 
 
 def main() -> None:
