@@ -1,10 +1,12 @@
 """Milliseconds per physics-only control step: robosuite's own ``env.step`` against vlaprobe's
 ``control_step`` (``sim/control_step.py``), side by side in one run, with the states compared at the end.
 
-Two envs of one task, reset to the same initial state, execute the same actions (the scripted expert's
-greedy plan, recorded once, so the arm moves, grasps and carries); the rounds interleave the two so that
-machine load falls on both alike. Reports the median ms/step of each, the speed-up, and whether the final
-``MjData`` (every physics-state array) and the controller state are identical.
+Three envs of one task, reset to the same initial state, execute the same actions (the scripted expert's
+greedy plan, recorded once, so the arm moves, grasps and carries): robosuite's step, ``control_step`` with
+its 24 goal-free substeps in one compiled loop (``osc_law.osc_substeps``), and ``control_step`` calling
+them one at a time from Python (``substep_calls``, the loop's reference). The rounds interleave them so
+that machine load falls on all alike. Reports the median ms/step of each, the speed-ups, and whether the
+final ``MjData`` (every physics-state array) and the controller state are identical.
 
     python benchmarks/control_step.py [--task put_the_bowl_on_the_stove] [--steps 150] [--rounds 5]
 """
@@ -20,7 +22,7 @@ import numpy as np
 
 from vlaprobe import seeds
 from vlaprobe.policies import EpisodeContext, ScriptedExpert
-from vlaprobe.sim import make_env
+from vlaprobe.sim import control_step, make_env
 
 
 def expert_actions(env, task: str, steps: int) -> np.ndarray:
@@ -44,6 +46,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     ours = make_env("libero_goal", args.task, cameras=())
+    calls = make_env("libero_goal", args.task, cameras=())
     theirs = make_env("libero_goal", args.task, cameras=())
     actions = expert_actions(ours, args.task, args.steps)
 
@@ -51,26 +54,41 @@ def main() -> None:
         theirs._env.step(a)
         theirs._forward()
 
-    ms: dict[str, list[float]] = {"robosuite": [], "control_step": []}
+    compiled_loop = control_step.mujoco_c_functions
+
+    def substep_calls(a):  # control_step without its compiled loop: one Python call per substep
+        control_step.mujoco_c_functions = lambda: None
+        try:
+            calls.step(a, render=False)
+        finally:
+            control_step.mujoco_c_functions = compiled_loop
+
+    ms: dict[str, list[float]] = {"robosuite": [], "substep_calls": [], "control_step": []}
     for _ in range(args.rounds):
-        for name, env, step in (("robosuite", theirs, robosuite_step),
+        for name, env, step in (("robosuite", theirs, robosuite_step), ("substep_calls", calls, substep_calls),
                                 ("control_step", ours, lambda a: ours.step(a, render=False))):
             env.reset(0, seeds.env_seed(0))
             t0 = time.perf_counter()
             for a in actions:
                 step(a)
             ms[name].append((time.perf_counter() - t0) / len(actions) * 1e3)
-    identical = bool(np.array_equal(ours.sim_state(), theirs.sim_state())
-                     and np.array_equal(ours.sim.data.qacc_warmstart, theirs.sim.data.qacc_warmstart)
-                     and np.array_equal(ours.sim.data.ctrl, theirs.sim.data.ctrl)
-                     and np.array_equal(ours.raw.robots[0].controller.torques, theirs.raw.robots[0].controller.torques))
-    ref, new = statistics.median(ms["robosuite"]), statistics.median(ms["control_step"])
+
+    def same(env) -> bool:
+        return bool(np.array_equal(env.sim_state(), theirs.sim_state())
+                    and np.array_equal(env.sim.data.qacc_warmstart, theirs.sim.data.qacc_warmstart)
+                    and np.array_equal(env.sim.data.ctrl, theirs.sim.data.ctrl)
+                    and np.array_equal(env.raw.robots[0].controller.torques, theirs.raw.robots[0].controller.torques))
+
+    med = {k: statistics.median(v) for k, v in ms.items()}
     print(json.dumps({"task": args.task, "steps": args.steps, "rounds": args.rounds,
-                      "ms_per_step": {k: round(statistics.median(v), 2) for k, v in ms.items()},
+                      "compiled_loop": compiled_loop() is not None,
+                      "ms_per_step": {k: round(v, 2) for k, v in med.items()},
                       "ms_per_step_rounds": {k: [round(x, 2) for x in v] for k, v in ms.items()},
-                      "speedup": round(ref / new, 2), "final_state_identical": identical}, indent=1))
-    ours.close()
-    theirs.close()
+                      "speedup": round(med["robosuite"] / med["control_step"], 2),
+                      "speedup_over_substep_calls": round(med["substep_calls"] / med["control_step"], 2),
+                      "final_state_identical": same(ours) and same(calls)}, indent=1))
+    for env in (ours, calls, theirs):
+        env.close()
 
 
 if __name__ == "__main__":

@@ -398,20 +398,37 @@ def test_control_step_is_robosuites_step_bit_for_bit(env_factory, monkeypatch, t
     grasping, lifting and carrying the bowl (the fingers on it, the gripper closing), against a twin env that runs
     robosuite's step from its reset on (the fallback for envs ``supports`` refuses). Midway a joint velocity is
     written from outside, which the next step's forward pass must see (a step skips it only where the env's
-    own pass after the last step computed it for the same integration state)."""
+    own pass after the last step computed it for the same integration state). Fresh timing runs the 24
+    goal-free substeps of a step as one compiled loop (``ArmSubstep.run``); stale timing samples an
+    observable between substeps, so it calls them one at a time (``ArmSubstep.__call__``): both are checked."""
     from vlaprobe.sim import libero_env
-    from vlaprobe.sim.control_step import supports
+    from vlaprobe.sim.control_step import ArmSubstep, mujoco_c_functions, supports
 
     task = "put_the_bowl_on_the_stove"
     ours, theirs = env_factory(task, cameras=()), env_factory(task, cameras=(), max_steps=299)  # a twin
-    assert supports(ours.raw)
+    assert supports(ours.raw) and mujoco_c_functions() is not None
     ours.observation_timing = theirs.observation_timing = timing
+    calls = {"run": 0, "call": 0}
+    run, call = ArmSubstep.run, ArmSubstep.__call__
+
+    def counted_run(self, *args):
+        calls["run"] += 1
+        return run(self, *args)
+
+    def counted_call(self, *args):
+        calls["call"] += 1
+        return call(self, *args)
+
     try:
         with monkeypatch.context() as patch:  # the twin resets (and so steps) through robosuite's own step
             patch.setattr(libero_env, "supports", lambda raw: False)
             theirs.reset(2, seeds.env_seed(9))
         assert theirs._arms is None
+        monkeypatch.setattr(ArmSubstep, "run", counted_run)
+        monkeypatch.setattr(ArmSubstep, "__call__", counted_call)
         _compare_with_robosuite(ours, theirs, task)
+        steps = ours.settle_steps + 120  # the reset's settling steps, then the episode's
+        assert calls == ({"run": steps, "call": 0} if timing == "fresh" else {"run": 0, "call": steps * 24})
     finally:
         ours.observation_timing = theirs.observation_timing = "fresh"
         theirs.reset(0, 0)  # back on control_step, should another test take this twin

@@ -21,6 +21,7 @@ controller runs where robosuite resets it inside ``mj_step`` after (MuJoCo warns
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -145,6 +146,28 @@ class ArmSubstep:
         ctrl[self.grip_actuators] = self.grip_bias + self.grip_weight * grip
         ctrl[self.arm_actuators] = robot.torques
 
+    def run(self, m: Any, d: Any, action: np.ndarray, n: int, c_functions: tuple) -> None:
+        """``n`` substeps that set no goal, each ``mj_step1``, this call's arithmetic and ``mj_step2``, as one
+        compiled loop (``osc_law.osc_substeps``; ``c_functions``: ``mujoco_c_functions()``): robosuite's
+        arithmetic as ``__call__`` does it, with the Python of 24 substeps gone. The controller, robot and
+        gripper keep the last substep's state, as after ``n`` calls (nothing reads them in between)."""
+        from .osc_law import osc_substeps
+
+        c, robot, gripper = self.controller, self.robot, self.robot.gripper
+        grip_action = action[self.control_dim:]
+        assert len(grip_action) == gripper.dof
+        if gripper.speed != self.grip_speed:
+            self.grip_speed, self.grip_step = gripper.speed, np.array([-1.0, 1.0]) * gripper.speed
+        law, robot.torques, gripper.current_action = osc_substeps(
+            n, *c_functions, m._address, d._address, self.site, d.site_xpos, d.site_xmat, self.jacp, self.jacr,
+            self.mass, d.qM, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, self.qpos_index, self.qvel_index, self.arm.start,
+            self.arm.stop, c.goal_pos, c.goal_ori, c.kp, c.kd, c.initial_joint, self.low, self.high,
+            self.arm_actuators, self.grip_actuators, self.grip_bias, self.grip_weight,
+            self.grip_step * np.sign(grip_action), np.asarray(gripper.current_action, dtype=np.float64))
+        (c.ee_pos, c.ee_ori_mat, c.ee_pos_vel, c.ee_ori_vel, c.joint_pos, c.joint_vel, c.J_pos, c.J_ori, c.J_full,
+         c.mass_matrix, c.torques) = law
+        c.new_update = True
+
     def _grip(self, gripper: Any, action: np.ndarray) -> np.ndarray:
         """``PandaGripper.format_action(action)`` (every LIBERO robot's gripper), its operations in its order:
         ``clip(current + [-1, 1] * speed * sign(action), -1, 1)``, without np.clip's Python layers (the
@@ -155,6 +178,35 @@ class ArmSubstep:
         gripper.current_action = np.minimum(np.maximum(gripper.current_action + self.grip_step * np.sign(action),
                                                        -1.0), 1.0)
         return gripper.current_action
+
+
+@functools.cache
+def mujoco_c_functions() -> tuple | None:
+    """MuJoCo's ``mj_step1``, ``mj_step2``, ``mj_jacSite`` and ``mj_fullM`` as C function pointers of the
+    library the Python bindings loaded (the shared object beside them), pointer arguments as integers, for
+    ``osc_law.osc_substeps``; None where that library is not found or is another version, and the substeps
+    then run one Python call at a time. A MuJoCo error (not a warning) inside the compiled loop ends the
+    process with MuJoCo's message instead of raising: the bindings' error interception is theirs."""
+    import ctypes
+    import glob
+    import os
+
+    import mujoco
+
+    paths = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")))
+    if not paths:
+        return None
+    lib = ctypes.CDLL(paths[0])  # already loaded by the bindings: the same handle, the same global state
+    lib.mj_versionString.restype = ctypes.c_char_p
+    if lib.mj_versionString().decode() != mujoco.mj_versionString():
+        return None
+    ptr, i32 = ctypes.c_uint64, ctypes.c_int
+
+    def fn(name: str, *args: Any) -> Any:
+        return ctypes.CFUNCTYPE(None, *args)(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
+
+    return (fn("mj_step1", ptr, ptr), fn("mj_step2", ptr, ptr), fn("mj_jacSite", ptr, ptr, ptr, ptr, i32),
+            fn("mj_fullM", ptr, ptr, ptr))
 
 
 def arm_substeps(raw: Any) -> list[ArmSubstep]:
@@ -184,13 +236,18 @@ def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded
     for arm in arms:
         parts.append(action[cut:cut + arm.robot.action_dim])
         cut += arm.robot.action_dim
-    for i in range(int(raw.control_timestep / raw.model_timestep)):
+    substeps = int(raw.control_timestep / raw.model_timestep)
+    c_functions = mujoco_c_functions() if len(arms) == 1 and not live else None
+    for i in range(substeps):
         if i == 0:  # the policy substep: robosuite's own, less the controller's repeated forward pass
             if not forwarded:
                 mujoco.mj_forward(m, d)
             with _ForwardDone(sim):
                 raw._pre_action(action, True)
             mujoco.mj_step(m, d)
+        elif c_functions is not None:  # the other substeps in one compiled loop: no observable samples between
+            arms[0].run(m, d, parts[0], substeps - 1, c_functions)
+            break
         else:
             mujoco.mj_step1(m, d)
             for arm, part in zip(arms, parts):
