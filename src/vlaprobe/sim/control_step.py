@@ -10,7 +10,9 @@ is set there, and the robot records its force-torque sensor, an acceleration-sta
 substeps run the OSC law through :class:`ArmSubstep`, which does robosuite's arithmetic (its own compiled
 kernels, the same products on the same array layouts) without the name lookups, property chains and
 copies around it, which were three quarters of a substep once the repeated forward passes were gone; the
-law itself is one numba function (``sim/osc_law.py``), not forty-odd numpy calls.
+law itself is one numba function (``sim/osc_law.py``), not forty-odd numpy calls. Where no observable
+samples between substeps (fresh timing), the 24 run as one compiled loop (``ArmSubstep.run``) that calls
+MuJoCo's C functions itself: the Python of a substep was a third of its cost.
 
 The result is the same simulator, bit for bit (``tests/test_sim.py`` compares every ``MjData`` array and
 the controller's, gripper's and robot's state with robosuite's own step, under both observation timings).
@@ -188,15 +190,14 @@ def mujoco_c_functions() -> tuple | None:
     then run one Python call at a time. A MuJoCo error (not a warning) inside the compiled loop ends the
     process with MuJoCo's message instead of raising: the bindings' error interception is theirs."""
     import ctypes
-    import glob
     import os
 
     import mujoco
 
-    paths = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")))
-    if not paths:
+    path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")  # Linux wheels
+    if not os.path.exists(path):
         return None
-    lib = ctypes.CDLL(paths[0])  # already loaded by the bindings: the same handle, the same global state
+    lib = ctypes.CDLL(path)  # already loaded by the bindings: the same handle, the same global state
     lib.mj_versionString.restype = ctypes.c_char_p
     if lib.mj_versionString().decode() != mujoco.mj_versionString():
         return None
