@@ -103,9 +103,9 @@ class ArmSubstep:
     def __init__(self, robot: Any):
         import mujoco
 
-        from .osc_law import osc_law  # imports robosuite's kernels; compiled once, then from numba's cache
+        from .osc_law import osc_law, osc_substeps  # imports robosuite's kernels; compiled once, then cached
 
-        self._mujoco, self._law = mujoco, osc_law  # resolved once, not at every substep
+        self._mujoco, self._law, self._substeps = mujoco, osc_law, osc_substeps  # resolved once, not every step
         c, model = robot.controller, robot.sim.model
         self.robot, self.controller = robot, c
         self.site = model.site_name2id(c.eef_name)
@@ -153,19 +153,15 @@ class ArmSubstep:
         compiled loop (``osc_law.osc_substeps``; ``c_functions``: ``mujoco_c_functions()``): robosuite's
         arithmetic as ``__call__`` does it, with the Python of 24 substeps gone. The controller, robot and
         gripper keep the last substep's state, as after ``n`` calls (nothing reads them in between)."""
-        from .osc_law import osc_substeps
-
         c, robot, gripper = self.controller, self.robot, self.robot.gripper
         grip_action = action[self.control_dim:]
-        assert len(grip_action) == gripper.dof
-        if gripper.speed != self.grip_speed:
-            self.grip_speed, self.grip_step = gripper.speed, np.array([-1.0, 1.0]) * gripper.speed
-        law, robot.torques, gripper.current_action = osc_substeps(
+        law, robot.torques, gripper.current_action = self._substeps(
             n, *c_functions, m._address, d._address, self.site, d.site_xpos, d.site_xmat, self.jacp, self.jacr,
             self.mass, d.qM, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, self.qpos_index, self.qvel_index, self.arm.start,
             self.arm.stop, c.goal_pos, c.goal_ori, c.kp, c.kd, c.initial_joint, self.low, self.high,
             self.arm_actuators, self.grip_actuators, self.grip_bias, self.grip_weight,
-            self.grip_step * np.sign(grip_action), np.asarray(gripper.current_action, dtype=np.float64))
+            self._grip_step(gripper, grip_action) * np.sign(grip_action),
+            np.asarray(gripper.current_action, dtype=np.float64))
         (c.ee_pos, c.ee_ori_mat, c.ee_pos_vel, c.ee_ori_vel, c.joint_pos, c.joint_vel, c.J_pos, c.J_ori, c.J_full,
          c.mass_matrix, c.torques) = law
         c.new_update = True
@@ -174,12 +170,17 @@ class ArmSubstep:
         """``PandaGripper.format_action(action)`` (every LIBERO robot's gripper), its operations in its order:
         ``clip(current + [-1, 1] * speed * sign(action), -1, 1)``, without np.clip's Python layers (the
         minimum of the maximum is np.clip's result where no bound is a signed zero)."""
+        step = self._grip_step(gripper, action)
+        gripper.current_action = np.minimum(np.maximum(gripper.current_action + step * np.sign(action), -1.0), 1.0)
+        return gripper.current_action
+
+    def _grip_step(self, gripper: Any, action: np.ndarray) -> np.ndarray:
+        """``[-1, 1] * speed``, the gripper action's change per unit of command sign (kept until the speed
+        changes), after checking the command's size."""
         assert len(action) == gripper.dof
         if gripper.speed != self.grip_speed:
             self.grip_speed, self.grip_step = gripper.speed, np.array([-1.0, 1.0]) * gripper.speed
-        gripper.current_action = np.minimum(np.maximum(gripper.current_action + self.grip_step * np.sign(action),
-                                                       -1.0), 1.0)
-        return gripper.current_action
+        return self.grip_step
 
 
 @functools.cache
