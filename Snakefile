@@ -4,7 +4,8 @@ from snakemake.utils import min_version
 min_version("9.0")
 
 
-configfile: "config/config.yaml"
+# No `configfile:` directive: Snakemake would merge config/config.yaml under every --configfile. The config is
+# the --configfile given, or config/config.yaml where none is (workflow/rules/common.smk, config.workflow_config).
 
 
 report: "workflow/report/workflow.rst"

@@ -28,11 +28,14 @@ SECTIONS = {
 }
 
 
-def config_facts(cfg: dict) -> list[tuple[str, str]]:
-    """The settings a reader needs to place the numbers: suite, sizes, backbones, seeds, online families."""
+def config_facts(cfg: dict, source: str | None = None) -> list[tuple[str, str]]:
+    """The settings a reader needs to place the numbers: the config's files and hash (``source``, from
+    ``config.describe_source``), suite, sizes, backbones, seeds, online families."""
     ro, pr = cfg["rollouts"], cfg.get("probes", {})
-    facts = [("suite", cfg["suite"]),
-             ("tasks", ", ".join(cfg.get("tasks") or ["all of the suite"])),
+    tasks = cfg.get("tasks")
+    facts = [("config", source)] if source else []
+    facts += [("suite", cfg["suite"]),
+             ("tasks", "all of the suite that the policy runs" if tasks in (None, "all") else ", ".join(tasks)),
              ("policy", str(cfg.get("policy", {}).get("name", ""))),
              ("rollouts", f"seed {ro['seed']}, {ro['blocks']} block(s) x {ro['episodes_per_block']} episodes per task"),
              ("backbones", ", ".join(b["name"] for b in cfg.get("backbones", []))),

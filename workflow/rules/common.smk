@@ -12,6 +12,7 @@ from vlaprobe.config import (
     composite_parts,
     conda_env,
     demo_params,
+    describe_source,
     diagnostic_params,
     diagnostic_scoring_params,
     embedding_source,
@@ -44,17 +45,26 @@ from vlaprobe.config import (
     text_backbones,
     trains_policy,
     validate_config,
+    workflow_config,
 )
+from pathlib import Path
+from snakemake.logging import logger
 from vlaprobe.online.strategies import needs_probe
 from vlaprobe.report import config_facts
 
 try:
-    # Snakemake's own YAML reading keeps the last of duplicated keys: refuse them.
-    for _configfile in workflow.configfiles:
-        load_yaml(_configfile)
-    config.update(validate_config(config))
+    # Exactly the --configfile(s) given (else the workflow's config/config.yaml) and --config values, the
+    # schema's defaults, checked; duplicated YAML keys refused (Snakemake's own reading keeps the last one).
+    _effective, CONFIG_SOURCE = workflow_config(
+        workflow.config_settings.configfiles,
+        dict(workflow.config_settings.config),
+        Path(workflow.basedir) / "config" / "config.yaml",
+    )
+    config.clear()
+    config.update(_effective)
 except ConfigError as exc:
     raise WorkflowError(str(exc))
+logger.info(f"vlaprobe: config {describe_source(CONFIG_SOURCE)}")
 
 SUITE = config["suite"]
 TASKS = tasks_of(config)

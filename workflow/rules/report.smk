@@ -122,6 +122,6 @@ rule report_summary:
         mem_mb=1000,
         runtime=5,
     params:
-        facts=config_facts(config),
+        facts=config_facts(config, describe_source(CONFIG_SOURCE)),
     script:
         "../scripts/report_summary.py"
