@@ -262,3 +262,92 @@ def test_preflight_task_is_checked_before_any_job(tiny_config):
         validate_config(cfg)
     cfg["preflight"]["task"] = "turn_on_the_stove"
     assert validate_config(cfg)["preflight"]["episodes"] == 10
+
+
+# Issue classes of bad input refused before any job, each with one line naming the key.
+def _fam(c: dict) -> dict:
+    return c["online"]["families"][0]
+
+
+@pytest.mark.parametrize("mutate, message", [
+    # a list entry that names runs, given twice, would be counted twice
+    (lambda c: c["probes"].update(seeds=[0, 0, 1]), "probes.seeds: [0, 0, 1] has non-unique elements"),
+    (lambda c: c["probes"].update(targets=["value_mc", "value_mc"]), "probes.targets: "),
+    (lambda c: c["probes"].update(splits=["demo", "demo"]), "probes.splits: "),
+    (lambda c: c["probes"].update(backbones=["proprio", "proprio"]), "probes.backbones: "),
+    (lambda c: c["goal_swap"].update(backbones=["minilm", "minilm"]), "goal_swap.backbones: "),
+    (lambda c: _fam(c).update(strategies=["greedy", "random", "greedy"]), "online.families[0].strategies: "),
+    (lambda c: _fam(c).update(tasks=["turn_on_the_stove", "turn_on_the_stove"]), "online.families[0].tasks: "),
+    (lambda c: c["online"]["diagnostic"].update(families=["tiny", "tiny"]), "online.diagnostic.families: "),
+    (lambda c: c["backbones"][0].update(layers=["head", "blocks.10", "head"]),
+     "backbones[efficientnet_lite0].layers: head listed twice"),
+    # settings a policy cannot honour
+    (lambda c: _fam(c).update(h=25), "online.families[tiny].h: 25 actions per replan, but the policy's chunks "
+                                     "have 10 (policy.chunk_size)"),
+    (lambda c: c["rollouts"].update(replan_every=11), "rollouts.replan_every: 11 actions per replan"),
+    # numbers that are not finite, floats where integers are meant
+    (lambda c: c.update(policy={"temperature": float("nan")}), "policy.temperature: nan is not a finite number"),
+    (lambda c: c["rollouts"].update(gamma=float("nan")), "rollouts.gamma: nan is not a finite number"),
+    (lambda c: _fam(c).update(task_overrides={"turn_on_the_stove": {"temperature": float("inf")}}),
+     "online.families[0].task_overrides.turn_on_the_stove.temperature: inf is not a finite number"),
+    (lambda c: c["rollouts"].update(blocks=2.0), "rollouts.blocks: 2.0 is not of type 'integer'"),
+    (lambda c: _fam(c).update(K=2.0), "online.families[0].K: 2.0 is not of type 'integer'"),
+    # seeds outside the scheme's range (int64 columns, SeedSequence's non-negative entropy)
+    (lambda c: _fam(c).update(servers={"s1": 2**63}), "online.families[0].servers.s1: 9223372036854775808 is "
+                                                      "greater than the maximum"),
+    (lambda c: c["online"]["diagnostic"].update(seed=-1), "online.diagnostic.seed: -1 is less than the minimum"),
+    # cross-validation folds the config's groups cannot fill
+    (lambda c: c["probes"].update(cv=3), "probes.cv: 3 folds, but the task split leaves 2 training task(s) of 3"),
+    (lambda c: c["rollouts"].update(episodes_per_block=1),
+     "probes.splits: demo split: initial states of put_the_bowl_on_the_stove: 1 group(s)"),
+    # names that are path components
+    (lambda c: _fam(c).update(servers={"s1\n": 1111}), "server name 's1\\n' is not path-safe"),
+    (lambda c: _fam(c).update(servers={"s1": 1111, "S1": 2222}), "server names 's1' and 'S1' differ only in case"),
+    (lambda c: _fam(c).update(name="tiny\n"), "family name 'tiny\\n' is not path-safe"),
+    (lambda c: c["backbones"][1].update(name="proprio\n"), "backbone name 'proprio\\n' is not path-safe"),
+    (lambda c: c.update(controls={"min_gap": 1.5}), "controls.min_gap: 1.5 is greater than the maximum of 1"),
+])
+def test_hostile_values_are_refused_in_one_line_naming_the_key(cfg, mutate, message):
+    bad = copy.deepcopy(cfg)
+    mutate(bad)
+    with pytest.raises(ConfigError) as err:
+        validate_config(bad)
+    assert message in str(err.value) and "\n" not in str(err.value).strip(), str(err.value)
+
+
+def test_a_learned_policy_bounds_its_replans_by_its_chunk(root):
+    cfg = yaml.safe_load((root / "config" / "learned.yaml").read_text())
+    cfg["online"]["families"][0]["h"] = cfg["learned"]["model"]["chunk_size"] + 1
+    with pytest.raises(ConfigError, match=r"h: \d+ actions per replan, but the policy's chunks have \d+ "
+                                          r"\(learned.model.chunk_size\)"):
+        validate_config(cfg)
+
+
+def test_a_chunk_shorter_than_a_replan_fails_where_it_is_cut():
+    """Past the config (a checkpoint not on this machine at validation time), the cut itself refuses."""
+    import numpy as np
+
+    from vlaprobe.policies import chunk_prefix
+
+    assert chunk_prefix(np.ones((10, 7)), 5).shape == (5, 7)
+    with pytest.raises(ValueError, match="a chunk of 10 action"):
+        chunk_prefix(np.ones((10, 7)), 25)
+
+
+def test_the_effective_config_is_the_given_file_alone(root, tmp_path):
+    """``workflow_config`` (what the Snakefile calls): a given file is not layered over config/config.yaml; the
+    default file only where none is given; --config values over either; the hash is of the result."""
+    from vlaprobe.config import policy_options, workflow_config
+
+    default = root / "config" / "config.yaml"
+    paper, source = workflow_config([root / "config" / "paper.yaml"], {}, default)
+    assert policy_options(paper, "turn_on_the_stove")["temperature"] == 1.0
+    assert paper == load_config(root / "config" / "paper.yaml") and source["files"][-1].endswith("paper.yaml")
+    plain, src = workflow_config([], {}, default)
+    assert plain == load_config(default) and policy_options(plain, "turn_on_the_stove")["temperature"] == 3.0
+    over, osrc = workflow_config([], {"rollouts": {"blocks": 1}}, default)
+    assert over["rollouts"]["blocks"] == 1 and over["rollouts"]["episodes_per_block"] == 5
+    assert len({source["sha"], src["sha"], osrc["sha"]}) == 3
+    (tmp_path / "suite.yaml").write_text("suite: libero_goal\n")
+    with pytest.raises(ConfigError, match="'tasks' is a required property"):
+        workflow_config([tmp_path / "suite.yaml"], {}, default)

@@ -243,7 +243,7 @@ def test_cli_features_matches_the_library(rollout, tmp_path, root):
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text(yaml.safe_dump({"suite": "libero_goal", "tasks": ["open_the_middle_drawer_of_the_cabinet"],
                                    "backbones": [{"name": "rp", "kind": "random_projection", "dim": 8}],
-                                   "features": {"batch_size": 4}}))
+                                   "features": {"batch_size": 4}, "probes": {"splits": ["demo"]}}))
     res = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "features", "--config", str(cfg), "--backbone", "rp",
                           "--rollout", str(rollout), "--out-dir", str(tmp_path / "cli")],
                          capture_output=True, text=True, cwd=root)

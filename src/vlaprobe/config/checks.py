@@ -3,6 +3,8 @@ families must exist and fit together; each failure names the key and what is val
 
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 from .jobs import learned_checkpoint, reads_dag_checkpoint, trains_policy
@@ -44,6 +46,7 @@ def check_config(cfg: dict) -> None:
             raise ConfigError(
                 f"tasks: no scripted expert for {task!r} yet; tasks with experts: {', '.join(expert_tasks())}"
             )
+    check_names(cfg)
     check_cameras(cfg)
     check_preflight(cfg)
     from ..backbones import make_backbone
@@ -70,6 +73,8 @@ def check_config(cfg: dict) -> None:
         primary_probe(cfg)
     check_policy(cfg)
     check_online(cfg)
+    check_chunks(cfg)
+    check_probe_groups(cfg)
     swap = cfg["goal_swap"]["backbones"]
     if swap != "all":
         unknown = [n for n in swap if n not in names]
@@ -96,17 +101,15 @@ def _check_vla_images(where: str, kind: str, model: str, revision: str | None, c
     naming the model."""
     import json
 
-    from ..hub import ModelNotFoundError, local_checkpoint
     from ..vla.model import camera_map
 
     if sim["render_quality"] != "libero":
         raise ConfigError(f"{where}: a {kind} checkpoint was trained on LIBERO's own rendering; sim.render_quality "
                           f"{sim['render_quality']!r} changes the images it sees (set sim.render_quality: libero)")
-    try:
-        path = Path(local_checkpoint(model, where, revision))
-    except ModelNotFoundError:
+    checkpoint = _checkpoint_config(model, where, revision)
+    if checkpoint is None:
         return
-    feats = json.loads((path / "config.json").read_text()).get("input_features", {})
+    feats = checkpoint.get("input_features", {})
     images = {k: f.get("shape") for k, f in feats.items() if f.get("type") == "VISUAL"}
     try:
         camera_map(kind, list(images), cameras)
@@ -117,6 +120,127 @@ def _check_vla_images(where: str, kind: str, model: str, revision: str | None, c
             raise ConfigError(f"{where}: checkpoint {model!r} was trained on {shape[-2]}x{shape[-1]} images (image "
                               f"feature {key!r}); sim renders {sim['height']}x{sim['width']} (set sim.height and "
                               f"sim.width to {shape[-2]} and {shape[-1]})")
+
+
+def _checkpoint_config(model: str, where: str, revision: str | None) -> dict | None:
+    """A local VLA checkpoint's ``config.json`` (no weights load); None where the checkpoint is not on this
+    machine (it then fails at loading, naming the model)."""
+    import json
+
+    from ..hub import ModelNotFoundError, local_checkpoint
+
+    try:
+        path = Path(local_checkpoint(model, where, revision))
+    except ModelNotFoundError:
+        return None
+    try:
+        return json.loads((path / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{where}: checkpoint {model!r} has no readable config.json ({exc})") from None
+
+
+def policy_chunk_size(cfg: dict) -> tuple[int, str] | None:
+    """The actions per chunk of the configured policy and where that number comes from, None where it is not
+    known before the policy loads (a VLA checkpoint or learned-policy file not on this machine)."""
+    from ..policies import VLA_KINDS
+
+    pol = cfg["policy"]
+    if pol["name"] == "scripted_expert":
+        return int(pol["chunk_size"]), "policy.chunk_size"
+    if reads_dag_checkpoint(pol):
+        return int(cfg["learned"]["model"]["chunk_size"]), "learned.model.chunk_size"
+    if pol["name"] in VLA_KINDS:
+        checkpoint = _checkpoint_config(pol.get("model") or "", "policy", pol.get("revision"))
+        if checkpoint and isinstance(checkpoint.get("chunk_size"), int):
+            return int(checkpoint["chunk_size"]), f"the chunk_size of checkpoint {pol.get('model')!r}"
+    return None
+
+
+def check_chunks(cfg: dict) -> None:
+    """Every replan executes at most a chunk: ``rollouts.replan_every`` and each family's ``h`` are within the
+    policy's chunk (a longer cut would execute the chunk alone while every record said more), and the scripted
+    experts that demonstrate the learned policy plan their default chunk."""
+    from ..policies.scripted.expert import ScriptedExpertConfig
+
+    cadences = [("rollouts.replan_every", cfg["rollouts"]["replan_every"])]
+    cadences += [(f"online.families[{f['name']}].h", f["h"]) for f in cfg["online"]["families"]]
+    chunk = policy_chunk_size(cfg)
+    if chunk is not None:
+        size, source = chunk
+        for where, h in cadences:
+            if h > size:
+                raise ConfigError(f"{where}: {h} actions per replan, but the policy's chunks have {size} ({source})")
+    demo_chunk = ScriptedExpertConfig().chunk_size
+    if trains_policy(cfg) and cfg["rollouts"]["replan_every"] > demo_chunk:
+        raise ConfigError(f"rollouts.replan_every: {cfg['rollouts']['replan_every']} actions per replan, but the "
+                          f"scripted experts that record the learned policy's demonstrations plan {demo_chunk}")
+
+
+# Names that become path components and Snakemake wildcards (the schema's patterns, matched whole: a YAML
+# string's trailing newline passes a JSON Schema pattern ending in $).
+NAME_PATTERNS = {"backbone": re.compile(r"[a-z0-9_]+"), "family": re.compile(r"[a-z0-9_]+"),
+                 "server": re.compile(r"[A-Za-z0-9_]+")}
+
+
+def _check_names(what: str, where: str, names: list[str]) -> None:
+    """Names that are path-safe whole and stay distinct on a case-insensitive file system."""
+    seen: dict[str, str] = {}
+    for name in names:
+        if not NAME_PATTERNS[what].fullmatch(name):
+            raise ConfigError(f"{where}: {what} name {name!r} is not path-safe (only {NAME_PATTERNS[what].pattern}, "
+                              f"nothing around it)")
+        folded = name.casefold()
+        if folded in seen and seen[folded] != name:
+            raise ConfigError(f"{where}: {what} names {seen[folded]!r} and {name!r} differ only in case: one path on a "
+                              f"case-insensitive file system")
+        seen[folded] = name
+
+
+def check_names(cfg: dict) -> None:
+    """Backbone, family and server names (path components of every artifact) and layer lists."""
+    _check_names("backbone", "backbones", [b["name"] for b in cfg["backbones"]])
+    _check_names("family", "online.families", [f["name"] for f in cfg["online"]["families"]])
+    for fam in cfg["online"]["families"]:
+        _check_names("server", f"online.families[{fam['name']}].servers", list(fam["servers"]))
+    for b in cfg["backbones"]:
+        layers = b.get("layers")
+        if isinstance(layers, list):
+            again = sorted({str(la) for la in layers if layers.count(la) > 1})
+            if again:
+                raise ConfigError(f"backbones[{b['name']}].layers: {', '.join(again)} listed twice (one shard per layer)")
+
+
+def check_probe_groups(cfg: dict) -> None:
+    """Each split the config probes can hold groups out and cross-validate the rest: a task's demo groups are its
+    official initial states the rollouts visit (episode i starts from state i mod the task's count), the task
+    split's groups are the tasks; ``probes.cv`` folds need as many training groups."""
+    from ..probes import n_held_out
+    from ..sim import get_task
+
+    if not probe_backbones(cfg):
+        return
+    p, r = cfg["probes"], cfg["rollouts"]
+    episodes = r["blocks"] * r["episodes_per_block"]
+    tasks = tasks_of(cfg)
+    for split in p["splits"]:
+        try:
+            if split == "task":
+                train = len(tasks) - n_held_out(len(tasks), p["test_fraction"], "task split: tasks")
+                what = f"{train} training task(s) of {len(tasks)}"
+            else:
+                train = 0
+                for task in tasks:
+                    n = min(episodes, get_task(cfg["suite"], task).n_init_states)
+                    train += n - n_held_out(n, p["test_fraction"], f"demo split: initial states of {task}")
+                what = f"{train} training initial-state group(s) over {len(tasks)} task(s)"
+        except ValueError as exc:
+            fix = "add tasks or drop 'task' from probes.splits" if split == "task" else \
+                "raise rollouts.blocks x rollouts.episodes_per_block or drop 'demo' from probes.splits"
+            raise ConfigError(f"probes.splits: {exc} ({episodes} episodes per task, {len(tasks)} task(s)): {fix}") \
+                from None
+        if p["cv"] > train:
+            raise ConfigError(f"probes.cv: {p['cv']} folds, but the {split} split leaves {what}: lower probes.cv or "
+                              f"add episodes or tasks")
 
 
 def check_preflight(cfg: dict) -> None:
@@ -276,13 +400,6 @@ def check_learned(cfg: dict) -> None:
                        "layers": list(model.image_layers)})
     except ValueError as exc:
         raise ConfigError(f"learned.model: {exc}") from exc
-    if reads_dag_checkpoint(cfg["policy"]):
-        cadences = [("rollouts.replan_every", cfg["rollouts"]["replan_every"])]
-        cadences += [(f"online.families[{f['name']}].h", f["h"]) for f in cfg["online"]["families"]]
-        for where, h in cadences:
-            if h > model.chunk_size:
-                raise ConfigError(f"{where}: {h} actions per replan, but the learned policy's chunks have "
-                                  f"learned.model.chunk_size = {model.chunk_size}")
 
 
 def validate_config(config: dict, schema: dict | None = None) -> dict:
@@ -295,4 +412,43 @@ def validate_config(config: dict, schema: dict | None = None) -> dict:
 
 
 def load_config(path: str | Path) -> dict:
+    """The effective config of a file: exactly its keys, the schema's defaults for the rest, checked."""
     return validate_config(load_yaml(path))
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """``over``'s keys over ``base``'s, nested mappings merged key by key (Snakemake's own layering rule)."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def workflow_config(configfiles: list[str | Path], command_line: dict | None = None,
+                    default: str | Path = "config/config.yaml") -> tuple[dict, dict]:
+    """The effective config of a Snakemake run and where it came from: the ``--configfile`` files as given
+    (several are layered in their order: asked for), else the workflow's default ``config/config.yaml``, with
+    ``--config KEY=VALUE`` values over them; then the schema's defaults, checked. The default is never merged
+    under a given file: a key a file leaves out takes the schema's default, not the CPU default's.
+
+    Returns (config, provenance): provenance holds the files, the command-line values and ``sha``, the hash
+    of the effective config, which the run's summary prints."""
+    from ..identity import config_sha
+
+    files = [Path(f) for f in configfiles] or [Path(default)]
+    raw: dict = {}
+    for f in files:
+        raw = _merge(raw, load_yaml(f))
+    overrides = {k: v for k, v in dict(command_line or {}).items()}
+    cfg = validate_config(_merge(raw, overrides))
+    def shown(f: Path) -> str:  # relative to the working directory where the file lies under it
+        rel = os.path.relpath(f.absolute())
+        return f.as_posix() if rel.startswith("..") else Path(rel).as_posix()
+
+    return cfg, {"files": [shown(f) for f in files], "overrides": overrides, "sha": config_sha(cfg)}
+
+
+def describe_source(source: dict) -> str:
+    """One line naming a run's config: its files, any ``--config`` values and the effective config's hash."""
+    over = ", ".join(f"{k}={v!r}" for k, v in source.get("overrides", {}).items())
+    return f"{' + '.join(source['files'])}{f' with --config {over}' if over else ''} (effective config sha {source['sha']})"

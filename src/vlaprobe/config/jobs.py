@@ -86,6 +86,10 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
     """Plain-dict settings of one online job (Snakemake params and ``OnlineJob`` kwargs, minus the probe
     file, which is the rule's input)."""
     f, s = family_entry(cfg, family), cfg["sim"]
+    if server not in f["servers"]:
+        raise ConfigError(f"no server {server!r} in online family {family!r}; its servers: {', '.join(f['servers'])}")
+    if task not in f["tasks"]:
+        raise ConfigError(f"task {task!r} is not one of online family {family!r}'s tasks: {', '.join(f['tasks'])}")
     opts = family_task_policy(cfg, f, task)
     probe = None
     from ..online.strategies import needs_probe

@@ -4,6 +4,7 @@ error type. ``validate_config`` then runs the semantic checks (``checks``): the 
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 import jsonschema
@@ -16,6 +17,12 @@ class ConfigError(ValueError):
     """A configuration that fails the schema or names something that does not exist."""
 
 
+def _is_integer(checker, instance) -> bool:
+    """An integer is an int, never a float: JSON Schema's own rule (2.0 is an integer) would coerce a config's
+    ``2.0`` silently where an integer count or seed is meant."""
+    return isinstance(instance, int) and not isinstance(instance, bool)
+
+
 def _with_defaults(validator_class):
     validate_props = validator_class.VALIDATORS["properties"]
 
@@ -26,7 +33,26 @@ def _with_defaults(validator_class):
                     instance[key] = copy.deepcopy(sub["default"])
         yield from validate_props(validator, properties, instance, schema)
 
-    return jsonschema.validators.extend(validator_class, {"properties": set_defaults})
+    checker = validator_class.TYPE_CHECKER.redefine("integer", _is_integer)
+    return jsonschema.validators.extend(validator_class, {"properties": set_defaults}, type_checker=checker)
+
+
+def _key(path: list) -> str:
+    return ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in path).replace(".[", "[") or "(top level)"
+
+
+def check_finite(config, path: list | None = None) -> None:
+    """Every number of a config is finite: NaN and infinity pass JSON Schema's bounds (every comparison with
+    NaN is false) and would fail a job later, or silently change a result."""
+    path = path or []
+    if isinstance(config, float) and not math.isfinite(config):
+        raise ConfigError(f"{_key(path)}: {config} is not a finite number")
+    if isinstance(config, dict):
+        for k, v in config.items():
+            check_finite(v, [*path, k])
+    elif isinstance(config, list):
+        for i, v in enumerate(config):
+            check_finite(v, [*path, i])
 
 
 class _StrictLoader(yaml.SafeLoader):
@@ -75,14 +101,11 @@ def apply_schema(config: dict, schema: dict | None = None) -> dict:
     if not isinstance(config, dict):
         raise ConfigError(f"a config must be a mapping, got {type(config).__name__}")
     cfg = copy.deepcopy(config)
+    check_finite(cfg)
     schema = schema or load_schema()
     validator = _with_defaults(jsonschema.Draft202012Validator)(schema)
-    errors = sorted(validator.iter_errors(cfg), key=lambda e: list(e.absolute_path))
+    errors = sorted(validator.iter_errors(cfg), key=lambda e: list(map(str, e.absolute_path)))
     if errors:
-        lines = []
-        for e in errors:
-            where = ".".join(str(p) for p in e.absolute_path) or "(top level)"
-            lines.append(f"  {where}: {e.message}")
-        raise ConfigError("config does not match the schema (vlaprobe/config/schema.yaml; keys in config/README.md):\n"
-                          + "\n".join(lines))
+        problems = "; ".join(f"{_key(list(e.absolute_path))}: {e.message}" for e in errors)
+        raise ConfigError(f"{problems} (the schema: vlaprobe/config/schema.yaml; keys in config/README.md)")
     return cfg

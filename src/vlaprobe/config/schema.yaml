@@ -96,7 +96,7 @@ properties:
       task: {type: string, default: put_the_bowl_on_the_stove, description: "The task (the paper's Pi0.5: >= 98% greedy on bowl on the stove)."}
       episodes: {type: integer, minimum: 1, default: 10, description: Greedy episodes.}
       min_success: {type: number, minimum: 0, maximum: 1, default: 0.5, description: Success rate below which the DAG stops.}
-      seed: {type: integer, minimum: 0, default: 0, description: "Base seed of its episodes, derived as rollouts derive theirs from rollouts.seed (equal seeds: preflight episode i is rollout episode i of that task)."}
+      seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: "Base seed of its episodes, derived as rollouts derive theirs from rollouts.seed (equal seeds: preflight episode i is rollout episode i of that task)."}
   learned:
     type: object
     additionalProperties: false
@@ -114,7 +114,7 @@ properties:
           blocks: {type: integer, minimum: 1, default: 2, description: Demonstration shards (jobs) per task.}
           episodes_per_block: {type: integer, minimum: 1, default: 10, description: "Expert episodes per shard; only successful ones are learned from."}
           temperature: {type: number, minimum: 0, default: 0.3, description: "The scripted experts' temperature (all their noise) while demonstrating."}
-          seed: {type: integer, minimum: 0, default: 7, description: "Base seed of the demonstration episodes (derived as rollout seeds are)."}
+          seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 7, description: "Base seed of the demonstration episodes (derived as rollout seeds are)."}
       model:
         type: object
         additionalProperties: false
@@ -122,7 +122,7 @@ properties:
         description: "LearnedPolicyConfig fields: chunk_size, image_layers, width, depth, head_width, head_depth, time_dim, ode_steps, epochs, batch_size, lr, weight_decay, seed (vlaprobe.learned.model)."
         properties:
           chunk_size: {type: integer, minimum: 1, default: 10}
-          image_layers: {type: array, minItems: 1, items: {type: string}, default: [head], description: "EfficientNet-Lite0 layers of the agent view it reads (head, blocks.N)."}
+          image_layers: {type: array, minItems: 1, uniqueItems: true, items: {type: string}, default: [head], description: "EfficientNet-Lite0 layers of the agent view it reads (head, blocks.N)."}
           width: {type: integer, minimum: 1, default: 256}
           depth: {type: integer, minimum: 1, default: 3, description: "Trunk layers (the backbone's trunk.0 .. trunk.{depth-1})."}
           head_width: {type: integer, minimum: 1, default: 256}
@@ -133,14 +133,14 @@ properties:
           batch_size: {type: integer, minimum: 1, default: 256}
           lr: {type: number, exclusiveMinimum: 0, default: 0.001}
           weight_decay: {type: number, minimum: 0, default: 0.0001}
-          seed: {type: integer, minimum: 0, default: 0}
+          seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0}
       threads: {type: integer, minimum: 1, default: 2, description: Torch threads of the training job (its result depends on them).}
   rollouts:
     type: object
     additionalProperties: false
     default: {}
     properties:
-      seed: {type: integer, minimum: 0, default: 0, description: "Base seed of the rollout episodes (episode seed from it, suite/task and episode index)."}
+      seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: "Base seed of the rollout episodes (episode seed from it, suite/task and episode index)."}
       blocks: {type: integer, minimum: 1, default: 2, description: Seed blocks (jobs) per task.}
       episodes_per_block: {type: integer, minimum: 1, default: 5, description: "Episodes per rollout shard (one job per suite, task and block)."}
       replan_every: {type: integer, minimum: 1, default: 5, description: Actions executed from each chunk.}
@@ -182,13 +182,13 @@ properties:
       instruction of the suite (vision-only backbones must not move: the negative control).
     properties:
       frames: {type: integer, minimum: 1, default: 8, description: Frames per rollout shard.}
-      seed: {type: integer, minimum: 0, default: 0, description: "Seed of the frames picked per rollout shard."}
+      seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: "Seed of the frames picked per rollout shard."}
       backbones:
         description: Backbone names that get goal-swap shards, or "all".
         default: all
         oneOf:
           - {type: string, enum: [all]}
-          - {type: array, items: {type: string}}
+          - {type: array, items: {type: string}, uniqueItems: true}
   probes:
     type: object
     additionalProperties: false
@@ -200,16 +200,18 @@ properties:
         default: all
         oneOf:
           - {type: string, enum: [all]}
-          - {type: array, items: {type: string}}
+          - {type: array, items: {type: string}, uniqueItems: true}
       targets:
         type: array
         items: {type: string, enum: [value_mc, success, progress, time_to_go]}
+        uniqueItems: true
         default: [value_mc]
       splits:
         type: array
         items: {type: string, enum: [demo, task]}
+        uniqueItems: true
         default: [demo, task]
-      seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, default: [0, 1, 2, 3, 4], description: "Probe seeds: each draws its own held-out demo groups."}
+      seeds: {type: array, items: {type: integer, minimum: 0, maximum: 9223372036854775807}, minItems: 1, uniqueItems: true, default: [0, 1, 2, 3, 4], description: "Probe seeds: each draws its own held-out demo groups."}
       test_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.2, description: "Share of each tasks demo groups held out (demo split)."}
       cv: {type: integer, minimum: 2, default: 5, description: Grouped CV folds for the ridge penalty.}
       alphas:
@@ -237,8 +239,8 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      min_gap: {type: number, exclusiveMinimum: 0, default: 0.2, description: Label gap of a matched pair.}
-      shuffle_seed: {type: integer, minimum: 0, default: 0, description: "Seed of the label-shuffle controls coin flips."}
+      min_gap: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.2, description: "Label gap of a matched pair (labels lie in [0, 1])."}
+      shuffle_seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: "Seed of the label-shuffle controls coin flips."}
       rows:
         type: string
         enum: [test, all]
@@ -266,14 +268,15 @@ properties:
           candidates of chosen replans continued by the policy's greedy decode to the end, each branch's end
           observation scored by the online probe (AUC of score vs branch success, top pick vs mean).
         properties:
-          families: {type: array, items: {type: string}, default: [], description: Families to diagnose (none by default).}
+          families: {type: array, items: {type: string}, uniqueItems: true, default: [], description: Families to diagnose (none by default).}
           states: {type: integer, minimum: 1, default: 4, description: "Official initial states (greedy episodes) per task."}
           points:
             type: array
+            uniqueItems: true
             default: [phases, 0.25, 0.5, 0.75]
             items: {anyOf: [{const: phases}, {type: number, minimum: 0, maximum: 1}]}
             description: "Replans to branch at: 'phases' (each replan entering a recipe phase) and fractions of the failed episode."
-          seed: {type: integer, default: 0, description: Episode seeds of the diagnostic (kept apart from the server seeds).}
+          seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: Episode seeds of the diagnostic (kept apart from the server seeds).}
       probe:
         type: object
         additionalProperties: false
@@ -294,10 +297,11 @@ properties:
           required: [name, tasks, servers]
           properties:
             name: {type: string, pattern: "^[a-z0-9_]+$"}
-            tasks: {type: array, items: {type: string}, minItems: 1}
+            tasks: {type: array, items: {type: string}, minItems: 1, uniqueItems: true}
             strategies:
               type: array
               items: {type: string, enum: [greedy, random, value, probe_only, reward_only]}
+              uniqueItems: true
               default: [greedy, random, value]
             episodes_per_server: {type: integer, minimum: 1, default: 1}
             servers:
@@ -305,10 +309,11 @@ properties:
               description: "Server name (letters, digits, _) -> server seed (the paper: 1111/2222/3333); seeds distinct within the family and from other families' unless shared on purpose (shares_servers_with)."
               minProperties: 1
               propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
-              additionalProperties: {type: integer, minimum: 0}
+              additionalProperties: {type: integer, minimum: 0, maximum: 9223372036854775807}
             shares_servers_with:
               type: array
               items: {type: string}
+              uniqueItems: true
               default: []
               description: "Families whose server seeds this family reuses on purpose (a K or temperature sweep run on the same units)."
             K: {type: integer, minimum: 1, default: 16}

@@ -231,7 +231,7 @@ def probe_settings(cfg: dict, target: str, split: str, seed: int | str) -> dict[
     """Keyword arguments of :func:`vlaprobe.probes.run_probe` for one probe job."""
     p = cfg["probes"]
     return {"target": target, "split": split, "seed": int(seed), "test_fraction": p["test_fraction"],
-            "cv": p["cv"], "alphas": list(p["alphas"])}
+            "cv": p["cv"], "alphas": list(p["alphas"]), "gamma": cfg["rollouts"]["gamma"]}
 
 
 def online_probe(cfg: dict) -> dict[str, Any]:

@@ -26,7 +26,8 @@ def split_groups(frames: pl.DataFrame, split: str) -> np.ndarray:
     return frames.select(expr.alias("g"))["g"].to_numpy()
 
 
-def _n_test(n: int, fraction: float, what: str) -> int:
+def n_held_out(n: int, fraction: float, what: str) -> int:
+    """Groups a split holds out of ``n``: ``fraction`` of them rounded, at least one and one fewer than all."""
     if n < 2:
         raise ValueError(f"{what}: {n} group(s); a split needs at least 2 to hold one out")
     return int(min(n - 1, max(1, round(fraction * n))))
@@ -41,12 +42,12 @@ def held_out_mask(frames: pl.DataFrame, split: str, test_fraction: float, seed: 
     if split == "task":
         names = np.unique(groups)
         rng = seeds.generator(seed, seeds.name_key("task_split"))
-        held = list(rng.choice(names, _n_test(len(names), test_fraction, "task split: tasks"), replace=False))
+        held = list(rng.choice(names, n_held_out(len(names), test_fraction, "task split: tasks"), replace=False))
     else:
         tasks = frames.select(pl.format("{}/{}", "suite", "task").alias("k"))["k"].to_numpy()
         for task in np.unique(tasks):
             names = np.unique(groups[tasks == task])
             rng = seeds.generator(seed, seeds.name_key("demo_split"), seeds.name_key(str(task)))
-            k = _n_test(len(names), test_fraction, f"demo split: initial states of {task}")
+            k = n_held_out(len(names), test_fraction, f"demo split: initial states of {task}")
             held += list(rng.choice(names, k, replace=False))
     return np.isin(groups, np.asarray(held, dtype=groups.dtype))
