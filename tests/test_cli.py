@@ -84,3 +84,46 @@ def test_results_are_not_replaced_without_force(config, tmp_path, capsys):
     assert "regime_summary.csv exists" in one_error(
         capsys, ["regime", "--config", config, "--family", "tiny", "--units", "1", "--out", str(regime_out)])
     assert (probe_dir / "metrics.json").read_text() == "{}" and not regime_out.exists()
+
+
+def test_arguments_outside_their_range_are_one_line_before_any_work(config, tmp_path, capsys):
+    out = tmp_path / "out"
+    cases = [
+        (["rescue", "--config", config, "--task", "turn_on_the_stove", "--K", "0", "--out", str(out / "r.csv")],
+         "argument --K: 0 is below 1"),
+        (["rescue", "--config", config, "--task", "turn_on_the_stove", "--points", "1.5", "--out", str(out / "r.csv")],
+         "argument --points: 1.5 is neither 'phases' nor a fraction in [0, 1]"),
+        (["calibrate", "--config", config, "--n-init", "0", "--out", str(out / "c.csv")], "argument --n-init: 0 is below 1"),
+        (["calibrate", "--config", config, "--temperatures", "nan", "--out", str(out / "c.csv")],
+         "argument --temperatures: nan is not a finite number"),
+        (["regime", "--config", config, "--family", "tiny", "--units", "0", "--out", str(out / "g.csv")],
+         "argument --units: 0 is below 1"),
+        (["regime", "--config", config, "--family", "tiny", "--strategies", "value", "--out", str(out / "g.csv")],
+         "among the strategies that need no probe"),
+        (["online", "--config", config, "--family", "tiny", "--server", "nope", "--task", "turn_on_the_stove",
+          "--strategy", "greedy", "--out", str(out / "o.parquet")], "no server 'nope' in online family 'tiny'"),
+        (["online", "--config", config, "--family", "tiny", "--server", "s1", "--task", "put_the_bowl_on_the_stove",
+          "--strategy", "greedy", "--out", str(out / "o.parquet")],
+         "task 'put_the_bowl_on_the_stove' is not one of online family 'tiny''s tasks"),
+        (["online", "--config", config, "--family", "tiny", "--server", "s1", "--task", "turn_on_the_stove",
+          "--strategy", "reward_only", "--out", str(out / "o.parquet")], "is not one of online family 'tiny''s strategies"),
+    ]
+    for argv, culprit in cases:
+        assert culprit in one_error(capsys, argv), argv
+    assert not out.exists()
+
+
+def test_an_online_probe_that_is_no_probe_names_its_file(config, tmp_path, capsys):
+    junk = tmp_path / "probe.npz"
+    junk.write_text("not a probe")
+    msg = one_error(capsys, ["online", "--config", config, "--family", "tiny", "--server", "s1", "--task",
+                             "turn_on_the_stove", "--strategy", "value", "--probe", str(junk),
+                             "--out", str(tmp_path / "o.parquet")])
+    assert f"{junk}: not a probe file" in msg and not (tmp_path / "o.parquet").exists()
+
+
+def test_the_replans_table_lies_beside_the_episodes_whatever_the_directory_is_called():
+    from vlaprobe.cli import _replans_path
+
+    assert _replans_path("/runs/x.parquet.d/value.parquet") == "/runs/x.parquet.d/value.replans.parquet"
+    assert _replans_path("value") == "value.replans.parquet"

@@ -87,12 +87,16 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 
 
 def _cmd_online(args: argparse.Namespace) -> int:
-    from .config import online_params
+    from .config import family_entry, online_params
     from .online import OnlineJob, run_online_job
 
     cfg = load_config(args.config)
     start_job(args.log)
     settings = online_params(cfg, args.family, args.server, args.task, args.strategy)
+    strategies = family_entry(cfg, args.family)["strategies"]
+    if args.strategy not in strategies:
+        raise ConfigError(f"--strategy {args.strategy!r} is not one of online family {args.family!r}'s strategies: "
+                          f"{', '.join(strategies)}")
     if settings["probe"] is not None:
         if not args.probe:
             raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")
@@ -103,11 +107,14 @@ def _cmd_online(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_rollouts(args: argparse.Namespace) -> int:
-    from .contracts import check_rollout_table
+    from .contracts import check_rollout_table, check_unique_episodes, rollout_identity
 
+    identities = {}
     for path in args.paths:
-        table = check_rollout_table(path)
+        table = check_rollout_table(path)  # its columns, invariants and the identity its path names
+        identities[path] = rollout_identity(table, path)
         print(f"{path}: OK ({table.num_rows} frames)")
+    check_unique_episodes(identities)
     return 0
 
 
@@ -160,7 +167,7 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
     for key in ("temperature", "perception_temperature"):
         if getattr(args, key) is not None:
             opts[key] = getattr(args, key)
-    points = [p if p == "phases" else float(p) for p in args.points]
+    points = list(args.points)
     table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=points,
                          seed=args.seed, max_steps=cfg["online"]["max_steps"], policy=cfg["policy"]["name"], **opts)
     _write_and_print(table, args.out)
@@ -191,7 +198,14 @@ def _cmd_regime(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     start_job(args.log)
+    from .online.strategies import STRATEGIES, needs_probe
+
     fam = family_entry(cfg, args.family)
+    free = [name for name in STRATEGIES if not needs_probe(name)]
+    bad = [name for name in args.strategies if name not in free]
+    if bad or len(set(args.strategies)) != len(args.strategies):
+        raise ConfigError(f"--strategies {' '.join(args.strategies)}: each once, among the strategies that need no "
+                          f"probe: {', '.join(free)}")
     tasks = args.task or fam["tasks"]
     outside = [t for t in tasks if t not in fam["tasks"]]
     if outside:
@@ -224,8 +238,56 @@ def _cmd_config_docs(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the CLI's one-line errors (``vlaprobe: error: ...``, exit status 2) for bad arguments too."""
+
+    def error(self, message: str):
+        self.exit(2, f"vlaprobe: error: {self.prog}: {message} (--help for the arguments)\n")
+
+
+def _bounded_int(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        return value
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def _finite(low: float = float("-inf")):
+    def parse(text: str) -> float:
+        import math
+
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or value < low:
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number >= {low:g}")
+        return value
+    parse.__name__ = "number"
+    return parse
+
+
+def _branch_point(text: str) -> str | float:
+    """A rescue branch point: 'phases' or a fraction of the failed episode in [0, 1]."""
+    if text == "phases":
+        return text
+    value = _finite()(text)
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"{text} is neither 'phases' nor a fraction in [0, 1]")
+    return value
+
+
+COUNT, SEED, NONNEG = _bounded_int(1), _bounded_int(0), _finite(0.0)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vlaprobe", description=__doc__)
+    p = _Parser(prog="vlaprobe", description=__doc__)
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -245,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--suite", default=None, help="default: the config's suite")
     s.add_argument("--task", required=True)
-    s.add_argument("--block", type=int, required=True)
+    s.add_argument("--block", type=SEED, required=True)
     s.add_argument("--out", required=True)
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_rollout)
@@ -255,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backbone", required=True, help="a name under the config's backbones")
     s.add_argument("--rollout", required=True, help="rollout shard (Parquet)")
     s.add_argument("--out-dir", required=True, help="writes <out-dir>/<layer>.parquet")
-    s.add_argument("--threads", type=int, default=None, help="default: the backbone's job threads")
+    s.add_argument("--threads", type=COUNT, default=None, help="default: the backbone's job threads")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_features)
 
@@ -266,8 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--layer", required=True)
     s.add_argument("--target", default="value_mc")
     s.add_argument("--split", default="demo", choices=["demo", "task"])
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--threads", type=int, default=1)
+    s.add_argument("--seed", type=SEED, default=0)
+    s.add_argument("--threads", type=COUNT, default=1)
     s.add_argument("--out-dir", required=True, help="writes probe.npz, metrics.json, predictions.parquet")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_probe)
@@ -279,8 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--task", required=True)
     s.add_argument("--strategy", required=True)
     s.add_argument("--probe", default=None, help="probe.npz for value/probe_only")
-    s.add_argument("--threads", type=int, default=1)
-    s.add_argument("--branch-workers", type=int, default=1,
+    s.add_argument("--threads", type=COUNT, default=1)
+    s.add_argument("--branch-workers", type=COUNT, default=1,
                    help="processes for a value replan's K simulator branches (results identical for any number)")
     s.add_argument("--out", required=True, help="episodes Parquet (replans beside it)")
     s.add_argument("--log", default=None)
@@ -289,9 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("calibrate", help="success rate against temperature per task (greedy and sampled)")
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--task", action="append", help="repeatable; default: the config's tasks")
-    s.add_argument("--temperatures", type=float, nargs="+", default=[0.0, 0.5, 1.0, 1.5, 2.0])
-    s.add_argument("--n-init", type=int, default=10, help="initial states (episodes) per point")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--temperatures", type=NONNEG, nargs="+", default=[0.0, 0.5, 1.0, 1.5, 2.0])
+    s.add_argument("--n-init", type=COUNT, default=10, help="initial states (episodes) per point")
+    s.add_argument("--seed", type=SEED, default=0)
     s.add_argument("--out", required=True, help="CSV table")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_calibrate)
@@ -299,16 +361,16 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("rescue", help="where greedy fails, how many of K sampled prefixes lead to success")
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--task", required=True)
-    s.add_argument("--temperature", type=float, default=None, help="chunk temperature (default: the config's)")
-    s.add_argument("--perception-temperature", type=float, default=None,
+    s.add_argument("--temperature", type=NONNEG, default=None, help="chunk temperature (default: the config's)")
+    s.add_argument("--perception-temperature", type=NONNEG, default=None,
                    help="perception-error scale (default: the config's, else the temperature)")
-    s.add_argument("--K", type=int, default=16)
-    s.add_argument("--h", type=int, default=5)
-    s.add_argument("--points", nargs="+", default=["phases", "0.25", "0.5", "0.75"],
+    s.add_argument("--K", type=COUNT, default=16)
+    s.add_argument("--h", type=COUNT, default=5)
+    s.add_argument("--points", nargs="+", type=_branch_point, default=["phases", 0.25, 0.5, 0.75],
                    help="where to branch: 'phases' (every replan entering a recipe phase) and/or fractions of "
                         "the failed greedy episode")
-    s.add_argument("--n-init", type=int, default=10)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--n-init", type=COUNT, default=10)
+    s.add_argument("--seed", type=SEED, default=0)
     s.add_argument("--out", required=True, help="CSV table")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_rescue)
@@ -318,11 +380,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--family", required=True)
     s.add_argument("--task", action="append", help="repeatable; default: the family's tasks")
-    s.add_argument("--units", type=int, default=50, help="paired units (episodes per strategy) per task")
-    s.add_argument("--strategies", nargs="+", default=["greedy", "random"])
-    s.add_argument("--temperature", type=float, default=None, help="override the family's temperature")
-    s.add_argument("--seed", type=int, default=0, help="screening seed (keep it apart from the server seeds)")
-    s.add_argument("--jobs", type=int, default=1, help="worker processes")
+    s.add_argument("--units", type=COUNT, default=50, help="paired units (episodes per strategy) per task")
+    s.add_argument("--strategies", nargs="+", default=["greedy", "random"], help="strategies that need no probe")
+    s.add_argument("--temperature", type=NONNEG, default=None, help="override the family's temperature")
+    s.add_argument("--seed", type=SEED, default=0, help="screening seed (keep it apart from the server seeds)")
+    s.add_argument("--jobs", type=COUNT, default=1, help="worker processes")
     s.add_argument("--out", required=True, help="per-unit CSV; the summary goes to <out>_summary.csv")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_regime)
@@ -346,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", default="results")
     s.add_argument("--suite", default=None, help="its LIBERO suite (needed unless vlaprobe exported it)")
     s.add_argument("--success-key", default="success", help="the per-frame outcome feature (e.g. next.success)")
-    s.add_argument("--gamma", type=float, default=None, help="discount of value_mc (default 0.99; an exported "
+    s.add_argument("--gamma", type=_finite(0.0), default=None, help="discount of value_mc (default 0.99; an exported "
                                                               "dataset keeps its shards' own)")
     s.add_argument("--policy", default=None, help="the policy column (default: lerobot:<dataset folder name>)")
     s.add_argument("--force", action="store_true", help="replace rollout shards that already exist")
@@ -362,8 +424,13 @@ WRITES_RESULTS = ("rollout", "features", "probe", "online", "calibrate", "rescue
 
 
 def _replans_path(out: str) -> str:
-    """The per-replan table beside an online command's episode table."""
-    return out.replace(".parquet", "") + ".replans.parquet"
+    """The per-replan table beside an online command's episode table: ``x.parquet`` -> ``x.replans.parquet`` in
+    the same directory (only the file name's suffix is replaced)."""
+    from pathlib import Path
+
+    path = Path(out)
+    stem = path.name[: -len(".parquet")] if path.name.endswith(".parquet") else path.name
+    return str(path.with_name(f"{stem}.replans.parquet"))
 
 
 def _summary_path(out: str) -> str:
@@ -395,7 +462,10 @@ def _existing_outputs(args: argparse.Namespace) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; an error is one line on stderr and exit status 2 (``--debug``: the traceback)."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # a bad argument (its one line is printed) or --help
+        return int(exc.code or 0)
     try:
         existing = _existing_outputs(args)
         if existing:
