@@ -87,7 +87,8 @@ def test_profiles_leave_machine_settings_to_the_run(root):
 
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.
 LAYERS = [
-    {"vlaprobe", "seeds", "targets", "contracts", "frames", "hub", "atomic", "arrow", "parquet", "journal", "logs", "process",
+    {"vlaprobe", "seeds", "targets", "contracts", "identity", "layout", "frames", "hub", "atomic", "arrow", "parquet",
+     "journal", "logs", "process",
      "stats", "encoders"},
     {"sim"}, {"vla"}, {"learned"}, {"policies"}, {"episodes"}, {"rollouts"}, {"lerobot_dataset"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
     {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos", "filmstrips"}, {"report"}, {"config"},

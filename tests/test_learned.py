@@ -160,7 +160,7 @@ def test_rescue_branches_of_the_learned_policy_render_what_it_reads(checkpoint, 
     from vlaprobe.calibration import rescue_table
 
     env = env_factory(TASK, max_steps=15)
-    table = rescue_table("libero_goal", TASK, n_init=1, K=2, points=(0.0,), policy="learned",
+    table = rescue_table("libero_goal", TASK, n_init=1, K=2, h=4, points=(0.0,), policy="learned",
                          checkpoint=str(checkpoint), env=env)
     row = table.row(0, named=True)
     assert table.height == 1 and not row["greedy_success"] and row["greedy_steps"] == 15

@@ -36,9 +36,38 @@ def test_tiny_config_runs_the_whole_dag(root, tiny_config, tiny_run):
     logs = list((tmp_path / "results" / "logs" / "rollouts").rglob("block0.log"))
     assert len(logs) == 3 and all("successes so far" in p.read_text() for p in logs)
     check_tables(tmp_path / "results", cfg)
+    check_identities(tmp_path / "results", tiny_config)
     # Every job left its benchmark file.
     bench = {p.name for p in (tmp_path / "results" / "benchmarks").rglob("*.tsv")}
     assert {"summary.tsv", "report_summary.tsv", "online_tables.tsv", "representation_table.tsv"} <= bench
+
+
+def check_identities(results: Path, tiny_config: Path) -> None:
+    """Every artifact of the run records what it is and the hash of the config section its job used."""
+    import pyarrow.parquet as pq
+
+    from vlaprobe.config import load_config, rollout_params
+    from vlaprobe.identity import config_sha, identity_of
+    from vlaprobe.probes import load_probe
+    from vlaprobe.rollouts import RolloutJob
+
+    cfg = load_config(tiny_config)
+    shard = results / "rollouts" / "libero_goal" / "turn_on_the_stove" / "block0.parquet"
+    job = RolloutJob(**rollout_params(cfg, "libero_goal", "turn_on_the_stove", 0))
+    assert identity_of(pq.read_schema(shard).metadata)["config_sha"] == job.config_sha()
+    feat = identity_of(pq.read_schema(results / "features" / "proprio" / "features" / "libero_goal" /
+                                      "turn_on_the_stove" / "block0.parquet").metadata)
+    assert (feat["backbone"], feat["layer"], feat["stage"], feat["rollout"]["config_sha"]) == (
+        "proprio", "features", "features", job.config_sha())
+    probe = load_probe(str(results / "probes" / "goal_rp" / "features" / "value_mc" / "demo" / "seed0" / "probe.npz"))
+    assert {k: probe.identity[k] for k in ("backbone", "layer", "target", "split", "seed", "gamma")} == {
+        "backbone": "goal_rp", "layer": "features", "target": "value_mc", "split": "demo", "seed": 0, "gamma": 0.99}
+    episodes = pl.read_parquet(results / "online" / "tiny" / "s1" / "turn_on_the_stove" / "value.parquet")
+    greedy = pl.read_parquet(results / "online" / "tiny" / "s1" / "turn_on_the_stove" / "greedy.parquet")
+    assert episodes["probe_sha"].to_list() == [config_sha(probe.identity)] * episodes.height
+    assert greedy["probe_sha"].null_count() == greedy.height and greedy["config_sha"].n_unique() == 1
+    summary = (results / "report" / "summary.md").read_text()
+    assert "tiny.yaml (effective config sha " in summary and "tasks | put_the_bowl_on_the_stove" in summary
 
 
 def test_noop_rerun_and_one_seed_change(root, tiny_config, tiny_run, tmp_path):
@@ -112,6 +141,35 @@ def test_bad_config_fails_at_parse_time(root, tiny_config, tmp_path):
     dup.write_text(tiny_config.read_text() + "\ntasks: [turn_on_the_stove]\n")
     res = smk(root, tmp_path, "-n", "--cores", "1", "--configfile", str(dup), check=False)
     assert res.returncode != 0 and "key 'tasks' given twice" in res.stdout + res.stderr
+
+
+def test_a_configfile_is_the_whole_config_at_the_repository_root(root, tmp_path):
+    """Run where users run it, at the repository root beside config/config.yaml (no --directory): a
+    --configfile is the whole config, never layered over the default one."""
+    from smk import SNAKEMAKE
+
+    from vlaprobe.cli import main
+    from vlaprobe.config import policy_options, workflow_config
+
+    def dry(*args):
+        res = subprocess.run([*SNAKEMAKE, "-n", "--nolock", "--cores", "1", *args], capture_output=True, text=True,
+                             cwd=root)
+        return res.returncode, res.stdout + res.stderr
+
+    rc, out = dry("--configfile", "tests/data/tiny.yaml")
+    assert rc == 0, out
+    assert planned_jobs(out)["online_episodes"] == 6 and "online/hard3" not in out  # the tiny family alone
+    suite_only = tmp_path / "suite.yaml"
+    suite_only.write_text("suite: libero_goal\n")
+    rc, out = dry("--configfile", str(suite_only))
+    assert main(["check-config", "--config", str(suite_only)]) == 2
+    assert rc != 0 and "(top level): 'tasks' is a required property" in out
+    rc, out = dry("--configfile", "config/paper.yaml")
+    paper, source = workflow_config([root / "config" / "paper.yaml"])
+    assert rc == 0 and f"config/paper.yaml (effective config sha {source['sha']})" in out, out[-2000:]
+    assert policy_options(paper, "turn_on_the_stove")["temperature"] == 1.0
+    rc, out = dry()  # no --configfile: the workflow's own default, alone
+    assert rc == 0 and f"(effective config sha {workflow_config([root / 'config' / 'config.yaml'])[1]['sha']})" in out
 
 
 def test_lint_is_clean(root, tmp_path):

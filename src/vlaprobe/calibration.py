@@ -20,7 +20,8 @@ import polars as pl
 
 from . import parquet
 from .episodes import start_episode
-from .policies import make_policy
+from .identity import config_sha, identity_metadata, identity_of
+from .policies import chunk_prefix, make_policy
 from .rollouts import run_episode
 
 log = logging.getLogger(__name__)
@@ -65,7 +66,7 @@ def _seen(env, pol, obs: dict) -> dict:
 
 def _greedy_step(env, pol, obs, h: int):
     """Execute the first ``h`` actions of the greedy chunk; returns (obs, ended, success)."""
-    obs, _, ok, done = env.run_prefix(np.asarray(pol.greedy_chunk(_seen(env, pol, obs)), np.float32)[:h])
+    obs, _, ok, done = env.run_prefix(chunk_prefix(pol.greedy_chunk(_seen(env, pol, obs)), h))
     return obs, done, ok
 
 
@@ -342,9 +343,11 @@ def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 
     frames = observation_frames(sorted(ONLINE_COLUMNS), kept, s["camera"], constants)
     keys = {k: pa.array([e[k] for e in kept], pa.int64()) for k in END_KEYS}
     ends = pa.table({**keys, **{c: frames.column(c) for c in frames.column_names}})
+    meta = identity_metadata({"artifact": "rescue_branches", "suite": s["suite"], "task": s["task"],
+                              "config_sha": config_sha(s)})
     with atomic_outputs({"out": out, "ends": ends_out}) as tmp:
-        parquet.write_frame(table, tmp["out"])
-        parquet.write_table(ends, tmp["ends"])
+        parquet.write_table(table.to_arrow().replace_schema_metadata(meta), tmp["out"])
+        parquet.write_table(ends.replace_schema_metadata(meta), tmp["ends"])
     return table
 
 
@@ -391,8 +394,12 @@ def run_scorer_diagnostic(settings: dict, probe_path: str, branches: str, ends: 
                          get_task(s["suite"], s["task"]).instruction, camera=s["camera"], threads=threads,
                          embeddings=embeddings)
     table = score_rescue_table(parquet.read_frame(branches), parquet.read_table(ends), scorer)
+    branched = identity_of(parquet.schema(branches).metadata) or {}
+    meta = identity_metadata({"artifact": "scorer_diagnostic", "suite": s["suite"], "task": s["task"],
+                              "config_sha": config_sha(s), "branches_sha": branched.get("config_sha"),
+                              "probe": scorer.identity})
     with atomic_outputs({"out": out}) as tmp:
-        parquet.write_frame(table, tmp["out"])
+        parquet.write_table(table.to_arrow().replace_schema_metadata(meta), tmp["out"])
     return table
 
 

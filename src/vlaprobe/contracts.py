@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
 from . import arrow, parquet
+from .identity import IdentityError, check_identity, config_sha, identity_of
+from .layout import parse_result
 
 # The rollout frame table: one row per frame t = 0..T-1 of an episode of length T.
 ROLLOUT_COLUMNS: dict[str, pa.DataType] = {
@@ -52,39 +55,120 @@ def rollout_schema(extra_cameras: tuple[str, ...] = ()) -> pa.Schema:
 
 
 LABEL_COLUMNS = ("episode_id", "t", "T", "success", "value_mc", "progress", "time_to_go")  # what the labels need
+# Numeric columns whose every value must be finite (a NaN there fails a later stage without naming its row).
+FINITE_COLUMNS = ("action", "reward", "proprio", "object_state", "sim_state")
+
+
+def _same_kind(got: pa.DataType, want: pa.DataType) -> bool:
+    """Whether ``got`` holds ``want``'s values in a layout Arrow converts losslessly: string, large_string
+    and string_view; binary and its large and view forms; list, large_list and list_view of such values.
+    (A table read and written back by polars comes with the large and view forms.)"""
+    if got.equals(want):
+        return True
+    t = pa.types
+    if t.is_string(want):
+        return t.is_string(got) or t.is_large_string(got) or t.is_string_view(got)
+    if t.is_binary(want):
+        return t.is_binary(got) or t.is_large_binary(got) or t.is_binary_view(got)
+    if t.is_list(want):
+        lists = t.is_list(got) or t.is_large_list(got) or t.is_list_view(got) or t.is_large_list_view(got)
+        return lists and _same_kind(got.value_type, want.value_type)
+    return False
+
+
+def canonical_types(table: pa.Table | pa.RecordBatch, contract: dict[str, pa.DataType] | None = None):
+    """``table`` with every contract column of an equivalent type (``_same_kind``) cast to the contract's own
+    type, so that every reader sees one layout; the table itself where nothing differs."""
+    contract = contract or ROLLOUT_COLUMNS
+    fields = [(i, f.name, contract[f.name]) for i, f in enumerate(table.schema)
+              if f.name in contract and not f.type.equals(contract[f.name])]
+    for i, name, typ in fields:
+        table = table.set_column(i, name, table.column(i).cast(typ))
+    return table
+
+
+def _check_finite(where: str, table: pa.Table) -> None:
+    """Every value of the numeric frame columns is finite; the error names the column and first bad row."""
+    for name in FINITE_COLUMNS:
+        if name not in table.column_names:
+            continue
+        col = table.column(name).combine_chunks()
+        values = arrow.to_numpy(col.flatten() if pa.types.is_list(col.type) else col)
+        bad = np.flatnonzero(~np.isfinite(values.astype(np.float64, copy=False)))
+        if len(bad):
+            offsets = arrow.to_numpy(col.offsets) - int(col.offsets[0].as_py()) if pa.types.is_list(col.type) else None
+            row = int(bad[0]) if offsets is None else int(np.searchsorted(offsets, bad[0], side="right") - 1)
+            raise ContractError(f"{where}: column {name!r}, row {row}: {float(values[bad[0]])} (frame values must be "
+                                f"finite)")
+
+
+def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str, Any]:
+    """What a rollout table is: its identity record (suite, task, block, episode ids, gamma, config_sha) where
+    its metadata has one, checked against its columns; else derived from the columns it has (a table
+    rewritten by another tool keeps its rows, not its metadata)."""
+    record = dict(identity_of(table.schema.metadata) or {})
+    derived: dict[str, Any] = {}
+    for name in ("suite", "task", "block"):
+        if name in table.column_names and table.num_rows:
+            values = table.column(name).unique().to_pylist()
+            if len(values) != 1:
+                raise IdentityError(f"{where}: column {name!r} holds {sorted(map(str, values))}: a rollout shard is "
+                                    f"one {name}")
+            derived[name] = values[0]
+    if "episode_id" in table.column_names:
+        derived["episode_ids"] = table.column("episode_id").unique().to_pylist()
+    check_identity(where, record, derived, "in its columns (its metadata disagrees with its rows)")
+    return {**derived, **record}
 
 
 def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None,
-                        columns: tuple[str, ...] | None = None) -> pa.Table:
-    """Check columns, types and per-episode invariants of a rollout table; returns the table.
+                        columns: tuple[str, ...] | None = None, expect: dict[str, Any] | None = None) -> pa.Table:
+    """Check columns, types and per-episode invariants of a rollout table; returns the table, equivalent types
+    (string and large_string, ...) cast to the contract's.
 
     Invariants: (episode_id, t) unique, t runs 0..T-1 within each episode, T and success are constant per
-    episode, and value_mc, progress and time_to_go follow their definitions (gamma from the file metadata
-    if not given). ``columns`` limits the check (and a file's read) to those columns, e.g.
-    ``LABEL_COLUMNS`` for a stage that reads the labels only. Errors name the file, column and first bad row.
+    episode, value_mc, progress and time_to_go follow their definitions, and action, reward, proprio,
+    object_state and sim_state are finite. ``gamma``: the discount the reader works under (the shard's own, from
+    its metadata, where not given; a shard written under another gamma is refused). Identity: what the file's
+    path names in the DAG's layout (suite, task, block) and ``expect``, against the file's identity record and
+    columns. ``columns`` limits the check (and a file's read) to those columns, e.g. ``LABEL_COLUMNS`` for a
+    stage that reads the labels only. Errors name the file, column or field, and first bad row.
     """
     where = "rollout table"
+    claimed: dict[str, Any] = {}
     if not isinstance(table, pa.Table):
         path = Path(table)
         if not path.exists():
             raise ContractError(f"no rollout table at {path}")
         where = str(path)
+        claimed = parse_result("rollout_shard", path) or parse_result("demo_shard", path) or {}
         present = set(parquet.schema(path).names)  # a missing column is a contract problem, reported below
-        table = parquet.read_table(path, columns=None if columns is None else [c for c in columns if c in present])
+        wanted = None if columns is None else [c for c in dict.fromkeys([*columns, "suite", "task", "block"])
+                                                if c in present]
+        table = parquet.read_table(path, columns=wanted)
     expected = {k: v for k, v in ROLLOUT_COLUMNS.items() if columns is None or k in columns}
     problems = []
     for name, typ in expected.items():
         if name not in table.column_names:
             problems.append(f"missing column {name!r}")
-        elif not table.schema.field(name).type.equals(typ):
+        elif not _same_kind(table.schema.field(name).type, typ):
             problems.append(f"column {name!r} has type {table.schema.field(name).type}, expected {typ}")
     if problems:
         raise ContractError(f"{where} breaks the rollout contract: " + "; ".join(problems))
+    table = canonical_types(table)
+    identity = rollout_identity(table, where)
+    check_identity(where, identity, claimed, "is what its path names (a shard of another artifact copied here?)")
+    check_identity(where, identity, expect or {})
+    meta_gamma = identity.get("gamma")
+    if meta_gamma is None and b"vlaprobe.gamma" in (table.schema.metadata or {}):
+        meta_gamma = float(table.schema.metadata[b"vlaprobe.gamma"])
+    if gamma is not None and meta_gamma is not None and float(meta_gamma) != float(gamma):
+        raise IdentityError(f"{where}: written at gamma {meta_gamma} (its value_mc), but gamma {gamma} was asked "
+                            f"for (rollouts.gamma): rerun the rollouts under this config")
+    gamma = float(gamma if gamma is not None else meta_gamma if meta_gamma is not None else 0.99)
+    _check_finite(where, table)
     if not {"episode_id", "t", "T"} <= set(expected):
         return table
-    if gamma is None:
-        meta = table.schema.metadata or {}
-        gamma = float(meta.get(b"vlaprobe.gamma", b"0.99"))
     ids = arrow.to_numpy(table.column("episode_id"))
     t = arrow.to_numpy(table.column("t"))
     T = arrow.to_numpy(table.column("T"))
@@ -121,10 +205,53 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
     return table
 
 
-def check_feature_shard(feature: str | Path, rollout: str | Path) -> pa.Table:
+def check_unique_episodes(identities: dict[str, dict[str, Any]]) -> None:
+    """Episode ids are unique across the rollout shards one job reads (path -> ``rollout_identity``): a shard
+    read twice, or copied to a second path, would count its episodes twice."""
+    seen: dict[str, str] = {}
+    for path, ident in identities.items():
+        for eid in ident.get("episode_ids", []):
+            if eid in seen:
+                raise IdentityError(f"{path}: episode {eid!r} is also in {seen[eid]} (episode ids must be unique "
+                                    f"across the shards a job reads: a shard given twice or copied?)")
+            seen[eid] = path
+
+
+def rollout_ref(identity: dict[str, Any]) -> dict[str, Any]:
+    """The part of a rollout shard's identity that the shards computed from it record (``rollout`` in theirs):
+    suite, task, block, a hash of its episode ids and, where it has one, the hash of its settings."""
+    ref = {k: identity[k] for k in ("suite", "task", "block", "config_sha") if k in identity}
+    if "episode_ids" in identity:
+        ref["episodes_sha"] = config_sha(list(identity["episode_ids"]))
+    return ref
+
+
+def feature_identity(path: str | Path, table: pa.Table | None = None, expect: dict[str, Any] | None = None,
+                     rollout: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A feature or goal-swap shard's identity record, checked against what its path names in the DAG's layout
+    (stage, backbone, layer, suite, task, block), against ``expect`` and, given the identity of the rollout
+    shard it is read beside, against that shard (a feature shard of an older or another rollout shard is
+    refused). Shards without a record (older or rewritten files) are checked by their other metadata."""
+    meta = (table.schema if table is not None else parquet.schema(path)).metadata or {}
+    record = dict(identity_of(meta) or {})
+    if not record and b"vlaprobe.backbone" in meta:
+        record = {"backbone": meta[b"vlaprobe.backbone"].decode(), "layer": meta[b"vlaprobe.layer"].decode()}
+    check_identity(path, record, parse_result("feature_shard", path) or {},
+                   "is what its path names (a shard of another artifact copied here?)")
+    check_identity(path, record, expect or {})
+    if rollout is not None and "rollout" in record:
+        check_identity(path, record["rollout"], rollout_ref(rollout),
+                       "in the rollout shard it is read beside (computed from another rollout shard: rebuild it)")
+    return record
+
+
+def check_feature_shard(feature: str | Path, rollout: str | Path, expect: dict[str, Any] | None = None) -> pa.Table:
     """A feature shard has the rollout's (episode_id, t) rows in order, finite float32 features of the
-    dimension its metadata states, and backbone/layer/dim metadata; returns the feature table."""
+    dimension its metadata states, backbone/layer/dim metadata and the identity ``expect`` asks for (and its
+    path names, and its rollout shard's); returns the feature table."""
     table = parquet.read_table(feature)
+    ref = check_rollout_table(rollout, columns=("episode_id", "t"))
+    feature_identity(feature, table, expect, rollout_identity(ref, str(rollout)))
     meta = table.schema.metadata or {}
     for key in (b"vlaprobe.backbone", b"vlaprobe.layer", b"vlaprobe.dim"):
         if key not in meta:
@@ -133,7 +260,6 @@ def check_feature_shard(feature: str | Path, rollout: str | Path) -> pa.Table:
     dim = int(meta[b"vlaprobe.dim"])
     if not (isinstance(typ, pa.FixedSizeListType) and typ.list_size == dim and typ.value_type == pa.float32()):
         raise ContractError(f"{feature}: 'feature' must be fixed_size_list<float32>[{dim}], got {typ}")
-    ref = parquet.read_table(rollout, columns=["episode_id", "t"])
     if not (table.column("episode_id").equals(ref.column("episode_id")) and table.column("t").equals(ref.column("t"))):
         raise ContractError(f"{feature}: rows are not the rollout shard's (episode_id, t) rows in order")
     values = arrow.to_numpy(table.column("feature").combine_chunks().flatten())

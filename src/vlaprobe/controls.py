@@ -90,19 +90,30 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
     import pyarrow.parquet as pq
 
     from .atomic import atomic_outputs
+    from .contracts import feature_identity
+    from .identity import check_identity, config_sha, hash_of_identities, identity_metadata
     from .probes import load_probe
 
+    records = {shard: feature_identity(shard, None, {"stage": "goal_swap"}) for shard in shards}
+    loaded = {}  # probe keys -> probe, each checked against the layer its shards are of
     parts = []
     for shard in shards:
         table = parquet.read_frame(shard)
         meta = pq.read_schema(shard).metadata
         backbone, layer = meta[b"vlaprobe.backbone"].decode(), meta[b"vlaprobe.layer"].decode()
         for (target, split, seed), path in sorted(probes.items()):
-            scores = goal_swap_scores(table, load_probe(path))
+            asked = {"backbone": backbone, "layer": layer, "target": target, "split": split, "seed": int(seed)}
+            if (target, split, seed) not in loaded:
+                loaded[(target, split, seed)] = load_probe(path, asked)
+            probe = loaded[(target, split, seed)]
+            check_identity(path, probe.identity, asked)
+            scores = goal_swap_scores(table, probe)
             parts.append(scores.with_columns(
                 pl.lit(backbone).alias("backbone"), pl.lit(layer).alias("layer"), pl.lit(target).alias("target"),
                 pl.lit(split).alias("split"), pl.lit(int(seed)).alias("seed"), pl.lit(str(shard)).alias("shard")))
     result = pl.concat(parts)
+    meta = identity_metadata({"artifact": "goal_swap_scores", "shards_sha": hash_of_identities(list(records.values())),
+                              "probes": {"/".join(map(str, k)): config_sha(p.identity) for k, p in sorted(loaded.items())}})
     with atomic_outputs({"out": out}) as tmp:
-        parquet.write_frame(result, tmp["out"])
+        parquet.write_table(result.to_arrow().replace_schema_metadata(meta), tmp["out"])
     return result

@@ -15,6 +15,7 @@ from typing import Any, ClassVar, Iterable, Sequence
 import pyarrow as pa
 
 from . import __version__, seeds
+from .identity import config_sha
 from .journal import EpisodeJournal
 from .policies import EpisodeContext, Policy, make_policy
 
@@ -44,11 +45,19 @@ class EpisodeJob:
     def __post_init__(self) -> None:
         object.__setattr__(self, "cameras", tuple(self.cameras))
 
+    def settings(self) -> dict[str, Any]:
+        """Every non-volatile field: the effective config section this job's results depend on."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in self.volatile}
+
+    def config_sha(self) -> str:
+        """The hash of ``settings`` recorded in every artifact the job writes (``identity.config_sha``)."""
+        return config_sha(self.settings())
+
     def fingerprint(self) -> str:
         """A hash of the package version, every non-volatile field and the bytes of a policy checkpoint file
         (a retrained learned policy at the same path is another policy): journals of other settings are not
         resumed."""
-        d = {k: v for k, v in dataclasses.asdict(self).items() if k not in self.volatile}
+        d = self.settings()
         ckpt = Path(str(self.policy_options.get("checkpoint", ""))).expanduser()
         if ckpt.is_file():
             d["checkpoint_sha256"] = hashlib.sha256(ckpt.read_bytes()).hexdigest()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -24,7 +25,9 @@ import pyarrow.parquet as pq
 from . import __version__, arrow, parquet, seeds
 from .backbones import make_backbone, takes_instruction
 from .atomic import atomic_outputs
-from .contracts import LABEL_COLUMNS, ContractError, check_rollout_table
+from .contracts import (LABEL_COLUMNS, ContractError, canonical_types, check_rollout_table, feature_identity,
+                        rollout_identity, rollout_ref)
+from .identity import config_sha, identity_metadata
 from .frames import FrameImageError
 
 log = logging.getLogger(__name__)
@@ -40,10 +43,22 @@ def feature_table(ids: pa.Array, t: pa.Array, feats: np.ndarray) -> pa.Table:
     return pa.table({"episode_id": ids, "t": t, "feature": feature_column(feats)})
 
 
+@dataclass(frozen=True)
+class _Source:
+    """The rollout shard a feature job reads: its file, row count and identity, and the identity fields every
+    shard the job writes shares (stage, suite, task, block, backbone, its ``rollout_ref``, the settings hash)."""
+
+    file: pq.ParquetFile
+    n_rows: int
+    identity: dict[str, Any]
+    base: dict[str, Any]
+
+
 def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threads: int,
-          embeddings: str | None = None):
+          embeddings: str | None = None, stage: str = "features", settings: dict[str, Any] | None = None,
+          expect: dict[str, Any] | None = None):
     """The backbone (threads set; stored instruction ``embeddings`` preloaded; outputs checked against its
-    layers), the rollout file and its row count."""
+    layers) and the rollout shard (``_Source``; its identity checked against its path and ``expect``)."""
     bb = make_backbone(backbone)
     if hasattr(bb, "set_threads"):
         bb.set_threads(threads)
@@ -52,19 +67,25 @@ def _open(backbone: dict[str, Any], rollout: str, outputs: dict[str, str], threa
     missing = set(bb.layers) ^ set(outputs)
     if missing:
         raise ValueError(f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}")
-    check_rollout_table(rollout, columns=LABEL_COLUMNS)  # the frames' keys and labels, before any work
+    # the frames' keys and labels, before any work
+    identity = rollout_identity(check_rollout_table(rollout, columns=LABEL_COLUMNS, expect=expect), rollout)
     src = parquet.open_file(rollout)
     if src.metadata.num_rows == 0:
         raise ContractError(f"{rollout}: empty rollout shard (0 frames)")
-    return bb, src, src.metadata.num_rows
+    ref = rollout_ref(identity)
+    base = {"artifact": f"{stage}_shard", "stage": stage, **{k: ref[k] for k in ("suite", "task", "block") if k in ref},
+            "backbone": bb.spec.name, "rollout": ref,
+            "config_sha": config_sha({"backbone": backbone, "layers": list(bb.layers), **(settings or {})})}
+    return bb, _Source(src, src.metadata.num_rows, identity, base)
 
 
-def _metadata(bb, layer: str, dim: int, n_rows: int, **extra: str) -> dict[str, str]:
-    return {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name,
+def _metadata(bb, layer: str, dim: int, source: _Source, **extra: str) -> dict[str, str]:
+    return {**identity_metadata({**source.base, "layer": layer, "dim": int(dim)}),
+            "vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name,
             "vlaprobe.kind": bb.spec.kind, "vlaprobe.layer": layer,
             "vlaprobe.dim": str(dim), "vlaprobe.oracle": json.dumps(bb.oracle),
             "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True),
-            "vlaprobe.rollout_rows": str(n_rows), **extra}
+            "vlaprobe.rollout_rows": str(source.n_rows), **extra}
 
 
 def _layout(bb, layer: str, src: pq.ParquetFile) -> dict[str, str]:
@@ -88,10 +109,13 @@ def _check_finite(bb, layer: str, x: np.ndarray, n: int) -> None:
         raise ValueError(f"{bb.spec.name}/{layer}: features must be finite, one row per frame")
 
 
-def _part_table(path: str, columns: list[str], what: str, kind: str, keys: pa.Table | None = None) -> pa.Table:
+def _part_table(path: str, columns: list[str], what: str, kind: str, source: _Source,
+                keys: pa.Table | None = None) -> pa.Table:
     """A part backbone's stored shard (``columns``, and ``keys``' columns), refused unless a backbone of
-    ``kind`` wrote it and, given ``keys``, its rows are ``keys``' rows in order."""
+    ``kind`` wrote it from the rollout shard this job reads and, given ``keys``, its rows are ``keys``' rows in
+    order."""
     table = parquet.read_table(path, columns=[*(keys.column_names if keys is not None else []), *columns])
+    feature_identity(path, table, {"stage": source.base["stage"]}, source.identity)
     wrote = (table.schema.metadata or {}).get(b"vlaprobe.kind", b"").decode()
     if wrote != kind:
         raise ContractError(f"{path}: a {wrote or 'foreign'} shard, not the {kind} {what} it is fused as")
@@ -111,13 +135,14 @@ def _fuses(bb) -> None:
         raise ValueError(f"backbone {bb.spec.name!r} ({bb.spec.kind}) is not built from parts; it takes no parts")
 
 
-def _fuse_feature_shard(bb, src: pq.ParquetFile, rollout: str, n_rows: int, outputs: dict[str, str],
-                        parts: dict[str, Any], batch_size: int) -> dict[str, Any]:
+def _fuse_feature_shard(bb, source: _Source, rollout: str, outputs: dict[str, str], parts: dict[str, Any],
+                        batch_size: int) -> dict[str, Any]:
     """``run_feature_shard`` from the parts' stored shards: the same batches as extraction, each fused."""
     _fuses(bb)
     t0 = time.perf_counter()
     keys = parquet.read_table(rollout, columns=["episode_id", "t"])
-    text = _matrix(_part_table(parts["text"], ["feature"], "text part", "minilm", keys), "feature")
+    src, n_rows = source.file, source.n_rows
+    text = _matrix(_part_table(parts["text"], ["feature"], "text part", "minilm", source, keys), "feature")
     bounds, lo = [], 0
     for batch in parquet.iter_batches(src, rollout, batch_size=batch_size, columns=["t"]):
         bounds.append((lo, batch.num_rows))  # extraction's own batches: the matmuls see the same shapes
@@ -125,7 +150,7 @@ def _fuse_feature_shard(bb, src: pq.ParquetFile, rollout: str, n_rows: int, outp
     with atomic_outputs(outputs) as tmps:
         for layer in bb.layers:
             img = _matrix(_part_table(parts["image"][layer], ["feature"], f"image part {layer}",
-                                      bb.image.spec.kind, keys), "feature")
+                                      bb.image.spec.kind, source, keys), "feature")
             writer = None
             for lo, n in bounds:
                 x = bb.fuse(img[lo:lo + n], text[lo:lo + n])
@@ -133,7 +158,7 @@ def _fuse_feature_shard(bb, src: pq.ParquetFile, rollout: str, n_rows: int, outp
                 table = feature_table(keys.column("episode_id").slice(lo, n).combine_chunks(),
                                       keys.column("t").slice(lo, n).combine_chunks(), x)
                 if writer is None:
-                    meta = _metadata(bb, layer, x.shape[1], n_rows, **_layout(bb, layer, src))
+                    meta = _metadata(bb, layer, x.shape[1], source, **_layout(bb, layer, src))
                     writer = parquet.writer(tmps[layer], table.schema.with_metadata(meta))
                 writer.write_table(table)
             writer.close()
@@ -163,7 +188,9 @@ def run_instruction_embeddings(backbone: dict[str, Any], instructions: Mapping[s
     t0 = time.perf_counter()
     texts = sorted(set(instructions.values()))
     emb = text.embed_alone(texts)
-    meta = {"vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, "vlaprobe.kind": bb.spec.kind,
+    meta = {**identity_metadata({"artifact": "instruction_embeddings", "backbone": bb.spec.name,
+                                 "config_sha": config_sha({"backbone": backbone, "instructions": dict(instructions)})}),
+            "vlaprobe.version": __version__, "vlaprobe.backbone": bb.spec.name, "vlaprobe.kind": bb.spec.kind,
             "vlaprobe.options": json.dumps(bb.spec.options, sort_keys=True), **_embedding_settings(bb, threads)}
     table = pa.table({"instruction": arrow.array(texts, pa.string()), "embedding": feature_column(emb)})
     with atomic_outputs({"out": out}) as tmp:
@@ -215,7 +242,7 @@ def preload_instruction_embeddings(bb, path: str, threads: int) -> None:
 
 def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
                       batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None,
-                      embeddings: str | None = None) -> dict[str, Any]:
+                      embeddings: str | None = None, expect: dict[str, Any] | None = None) -> dict[str, Any]:
     """Extract ``backbone`` features of every frame of ``rollout`` into ``outputs`` (layer -> path).
 
     ``threads`` (the rule's ``threads``) bounds the intra-op threads of backbones that run a model.
@@ -223,17 +250,20 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
     parts' own backbones wrote, ``{"image": {layer: path}, "text": path}``, which it fuses instead of running
     both encoders again (bit-identical where the parts' settings equal its own: ``config.composite_parts``).
     ``embeddings`` (a ``minilm`` backbone): ``run_instruction_embeddings``' table, read instead of loading
-    the model (an instruction missing from it is embedded here, alone, as the table's were).
+    the model (an instruction missing from it is embedded here, alone, as the table's were). ``expect``: the
+    rollout shard's identity fields the caller asks for (a rule's suite, task and block wildcards).
     """
-    bb, src, n_rows = _open(backbone, rollout, outputs, threads, embeddings)
+    bb, source = _open(backbone, rollout, outputs, threads, embeddings, "features", {"batch_size": batch_size},
+                       expect)
+    src, n_rows = source.file, source.n_rows
     if parts:
-        return _fuse_feature_shard(bb, src, rollout, n_rows, outputs, parts, batch_size)
+        return _fuse_feature_shard(bb, source, rollout, outputs, parts, batch_size)
     writers: dict[str, pq.ParquetWriter] = {}
     done, t_model, t0 = 0, 0.0, time.perf_counter()
     with atomic_outputs(outputs) as tmps:
         for batch in parquet.iter_batches(src, rollout, batch_size=batch_size,
                                           columns=["episode_id", "t", *bb.columns]):
-            frames = pa.Table.from_batches([batch]).replace_schema_metadata(src.schema_arrow.metadata)
+            frames = canonical_types(pa.Table.from_batches([batch]).replace_schema_metadata(src.schema_arrow.metadata))
             t1 = time.perf_counter()
             feats = _extract(bb, frames, rollout)
             t_model += time.perf_counter() - t1
@@ -242,7 +272,7 @@ def run_feature_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str,
                 table = feature_table(frames.column("episode_id").combine_chunks(),
                                       frames.column("t").combine_chunks(), x)
                 if layer not in writers:
-                    meta = _metadata(bb, layer, x.shape[1], n_rows, **_layout(bb, layer, src))
+                    meta = _metadata(bb, layer, x.shape[1], source, **_layout(bb, layer, src))
                     writers[layer] = parquet.writer(tmps[layer], table.schema.with_metadata(meta))
                 writers[layer].write_table(table)
             done += frames.num_rows
@@ -265,20 +295,20 @@ def goal_swap_rows(n_rows: int, frames: int, seed: int, task: str, block: int) -
 GOAL_SWAP_KEYS = ["episode_id", "t", "task", "swap_task", "swap_instruction"]
 
 
-def _goal_swap_metadata(bb, layer: str, table: pa.Table, n_rows: int, frames: int, seed: int) -> dict[str, str]:
-    return _metadata(bb, layer, table.schema.field("feature").type.list_size, n_rows, **{
+def _goal_swap_metadata(bb, layer: str, table: pa.Table, source: _Source, frames: int, seed: int) -> dict[str, str]:
+    return _metadata(bb, layer, table.schema.field("feature").type.list_size, source, **{
         "vlaprobe.goal_swap.frames": str(frames), "vlaprobe.goal_swap.seed": str(seed),
         "vlaprobe.goal_swap.takes_instruction": json.dumps(takes_instruction(bb))})
 
 
-def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[str, Any], frames: set,
+def _fuse_goal_swap_shard(bb, source: _Source, outputs: dict[str, str], parts: dict[str, Any], frames: set,
                           swaps: set, seed: int, batch_size: int) -> dict[str, Any]:
     """``run_goal_swap_shard`` from the parts' goal-swap shards: the image part's features of each frame (its
     own instruction's, which a vision-only part keeps under every swap) fused with the text part's swapped
     and own instruction embeddings, in the blocks extraction uses (one swap of one batch of frames)."""
     _fuses(bb)
     t0 = time.perf_counter()
-    text = _part_table(parts["text"], [*GOAL_SWAP_KEYS, "feature", "feature_orig"], "text part", "minilm")
+    text = _part_table(parts["text"], [*GOAL_SWAP_KEYS, "feature", "feature_orig"], "text part", "minilm", source)
     keys = text.select(GOAL_SWAP_KEYS)
     if set(zip(keys.column("episode_id").to_pylist(), keys.column("t").to_pylist())) != frames \
             or set(keys.column("swap_task").to_pylist()) != swaps:
@@ -293,14 +323,14 @@ def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[
     with atomic_outputs(outputs) as tmps:
         for layer in bb.layers:
             img = _matrix(_part_table(parts["image"][layer], ["feature_orig"], f"image part {layer}",
-                                      bb.image.spec.kind, keys), "feature_orig")
+                                      bb.image.spec.kind, source, keys), "feature_orig")
             fused = [(bb.fuse(img[lo:lo + n], swapped[lo:lo + n]), bb.fuse(img[lo:lo + n], own[lo:lo + n]))
                      for lo, n in blocks]
             for (lo, n), (x, x0) in zip(blocks, fused, strict=True):
                 _check_finite(bb, layer, x, n)
             table = keys.append_column("feature", feature_column(np.concatenate([x for x, _ in fused]))) \
                 .append_column("feature_orig", feature_column(np.concatenate([x0 for _, x0 in fused])))
-            meta = _goal_swap_metadata(bb, layer, table, n_rows, len(frames), seed)
+            meta = _goal_swap_metadata(bb, layer, table, source, len(frames), seed)
             parquet.write_table(table.replace_schema_metadata(meta), tmps[layer])
     wall = time.perf_counter() - t0
     log.info("%s goal swap: fused %d rows from its parts' shards in %.1f s", bb.spec.name, keys.num_rows, wall)
@@ -310,7 +340,7 @@ def _fuse_goal_swap_shard(bb, n_rows: int, outputs: dict[str, str], parts: dict[
 def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[str, str],
                         instructions: dict[str, str], frames: int = 8, seed: int = 0,
                         batch_size: int = 64, threads: int = 1, parts: dict[str, Any] | None = None,
-                        embeddings: str | None = None) -> dict[str, Any]:
+                        embeddings: str | None = None, expect: dict[str, Any] | None = None) -> dict[str, Any]:
     """Features of a seeded subset of ``rollout``'s frames under every other task's instruction.
 
     ``instructions`` maps each task of the suite to its instruction. Each output row is one (frame,
@@ -318,7 +348,9 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     the swapped instruction) and ``feature_orig`` (the frame's own instruction, in a batch of the same frames).
     ``parts``: as for ``run_feature_shard``, the parts' goal-swap shards of this rollout; ``embeddings`` too.
     """
-    bb, src, n_rows = _open(backbone, rollout, outputs, threads, embeddings)
+    settings = {"batch_size": batch_size, "instructions": dict(instructions), "frames": frames, "seed": seed}
+    bb, source = _open(backbone, rollout, outputs, threads, embeddings, "goal_swap", settings, expect)
+    src, n_rows = source.file, source.n_rows
     head = parquet.read_table(rollout, columns=["task", "block"]).slice(0, 1).to_pylist()  # _open refused 0 rows
     task, block = head[0]["task"], int(head[0]["block"])
     if task not in instructions:
@@ -326,14 +358,14 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     rows = goal_swap_rows(n_rows, frames, seed, task, block)
     if parts:
         picked = parquet.read_table(rollout, columns=["episode_id", "t"]).take(arrow.array(rows))
-        return _fuse_goal_swap_shard(bb, n_rows, outputs, parts, set(zip(*picked.to_pydict().values())),
+        return _fuse_goal_swap_shard(bb, source, outputs, parts, set(zip(*picked.to_pydict().values())),
                                      set(instructions) - {task}, seed, batch_size)
     cols = list(dict.fromkeys(["episode_id", "t", "task", "instruction", *bb.columns]))
     picked, start = [], 0
     for batch in parquet.iter_batches(src, rollout, batch_size=256, columns=cols):
         local = rows[(rows >= start) & (rows < start + batch.num_rows)] - start
         if len(local):
-            picked.append(pa.Table.from_batches([batch]).take(arrow.array(local)))
+            picked.append(canonical_types(pa.Table.from_batches([batch])).take(arrow.array(local)))
         start += batch.num_rows
     subset = (pa.concat_tables(picked) if picked else pa.Table.from_batches([], schema=src.schema_arrow)) \
         .replace_schema_metadata(src.schema_arrow.metadata)
@@ -359,7 +391,7 @@ def run_goal_swap_shard(backbone: dict[str, Any], rollout: str, outputs: dict[st
     with atomic_outputs(outputs) as tmps:
         for layer in outputs:
             table = pa.concat_tables(per_layer[layer])
-            meta = _goal_swap_metadata(bb, layer, table, n_rows, len(rows), seed)
+            meta = _goal_swap_metadata(bb, layer, table, source, len(rows), seed)
             parquet.write_table(table.replace_schema_metadata(meta), tmps[layer])
     wall = time.perf_counter() - t0
     log.info("%s goal swap: %d frames x %d swaps in %.1f s", bb.spec.name, len(rows), len(swaps), wall)

@@ -93,7 +93,7 @@ def capture_episode(job, episode_index: int, wanted: set[int], chosen: dict[int,
                          "successes": list(plan.successes), "images": [o["images"][camera] for o in plan.ends]}
 
     try:
-        _, rows = run_online_episode(env, policy, strategy, job, episode_index, job_scorer(job, env), capture=keep,
+        _, rows = run_online_episode(env, policy, strategy, job, episode_index, job_scorer(job), capture=keep,
                                      last_replan=max(wanted))
     finally:
         env.close()

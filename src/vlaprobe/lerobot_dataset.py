@@ -24,7 +24,8 @@ import pyarrow as pa
 
 from . import parquet, targets
 from .atomic import atomic_outputs
-from .contracts import LABEL_COLUMNS, ContractError, check_rollout_table, rollout_schema
+from .contracts import (LABEL_COLUMNS, ContractError, canonical_types, check_rollout_table, check_unique_episodes,
+                        rollout_identity, rollout_schema)
 from .frames import IMAGE_CONVENTION, decode_images, decode_png, encode_png
 from .rollouts import episode_id
 
@@ -146,8 +147,12 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
         raise LeRobotFormatError("export_lerobot: no rollout shards given")
     t0 = time.perf_counter()
     keys: dict[tuple[str, str, int], str] = {}
+    identities: dict[str, dict[str, Any]] = {}
     for path in shards:  # the contract and the keys first, from the label columns: nothing is written yet
-        key = _shard_key(path, check_rollout_table(path, columns=LABEL_COLUMNS + SHARD_KEY))
+        checked = check_rollout_table(path, columns=LABEL_COLUMNS + SHARD_KEY)  # and the identity its path names
+        identities[str(path)] = rollout_identity(checked, str(path))
+        check_unique_episodes(identities)
+        key = _shard_key(path, checked)
         if key in keys:
             raise LeRobotFormatError(f"{path} and {keys[key]} are both {'/'.join(map(str, key))}: one dataset holds "
                                      "each (suite, task, block) once")
@@ -159,7 +164,7 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
     ds = feats = None
     try:
         for (suite, task, block), path in zip(keys, shards):  # one shard in memory at a time (checked above)
-            table = parquet.read_table(path)
+            table = canonical_types(parquet.read_table(path))
             cams = _image_columns(table)
             if feats is None:
                 feats = _features(table, cams)

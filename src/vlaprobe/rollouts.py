@@ -23,7 +23,8 @@ from .contracts import rollout_schema
 from .episodes import EpisodeJob, JobJournals, start_episode
 from .threads import limit_torch_threads
 from .frames import IMAGE_CONVENTION, encode_png
-from .policies import Policy
+from .identity import identity_metadata
+from .policies import Policy, chunk_prefix
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +94,7 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, base_seed: int, e
                 chunk = policy.greedy_chunk(obs)
             else:
                 chunk = policy.sample_chunk(obs, seeds.generator(ep_seed, seeds.STREAM_ROLLOUT_CHUNK, chunk_index))
-            queue = list(np.asarray(chunk, dtype=np.float32)[:replan_every])
+            queue = list(chunk_prefix(chunk, replan_every))
             chunk_index += 1
         action = queue.pop(0)
         if record:
@@ -143,8 +144,17 @@ def episode_table(ep: Episode, job: RolloutJob, instruction: str, schema: pa.Sch
     return pa.table({k: pa.array(cols[k], type=schema.field(k).type) for k in schema.names}, schema=schema)
 
 
+def shard_identity(job: RolloutJob) -> dict[str, Any]:
+    """What a rollout shard is (its ``vlaprobe.identity`` record): suite, task, block, its episode ids, the
+    discount of its value_mc and the hash of the settings that made it."""
+    return {"artifact": "rollout_shard", "suite": job.suite, "task": job.task, "block": job.block,
+            "episode_ids": [episode_id(job.suite, job.task, i) for i in job.episode_indices],
+            "gamma": job.gamma, "config_sha": job.config_sha()}
+
+
 def shard_metadata(job: RolloutJob, env) -> dict[str, str]:
     return {
+        **identity_metadata(shard_identity(job)),
         "vlaprobe.version": __version__,
         "vlaprobe.gamma": repr(job.gamma),
         "vlaprobe.job": json.dumps(dataclasses.asdict(job), sort_keys=True, default=list),
@@ -198,12 +208,14 @@ def summarize_shards(paths: list[str], output: str) -> "pl.DataFrame":
     """Per-task episodes, successes, success rate and mean length over rollout shards, written as CSV."""
     import polars as pl
 
-    from .contracts import check_rollout_table
+    from .contracts import check_rollout_table, check_unique_episodes, rollout_identity
 
-    frames = []
+    frames, identities = [], {}
     for p in paths:
-        check_rollout_table(p)
-        frames.append(parquet.read_frame(p, columns=["suite", "task", "episode_id", "success", "T"]))
+        table = check_rollout_table(p)
+        identities[p] = rollout_identity(table, p)
+        frames.append(pl.from_arrow(table.select(["suite", "task", "episode_id", "success", "T"])))
+    check_unique_episodes(identities)
     episodes = pl.concat(frames).unique(subset="episode_id", keep="first")
     table = (
         episodes.group_by("suite", "task")

@@ -54,9 +54,17 @@ def write_table(df: pl.DataFrame, stem: str | Path, caption: str, digits: int = 
 
 def read_metrics(paths: list[str]) -> pl.DataFrame:
     """One row per probe run from its metrics JSON: backbone, layer, target, split, seed and metrics."""
+    from .identity import check_identity
+    from .layout import parse_result
+
     recs = []
     for p in paths:
-        m = json.loads(Path(p).read_text())
+        try:
+            m = json.loads(Path(p).read_text())
+        except ValueError as exc:
+            raise ValueError(f"{p}: not a probe's metrics.json ({exc})") from None
+        claimed = {k: v for k, v in (parse_result("probe_output", p) or {}).items() if k not in ("kind", "ext")}
+        check_identity(p, m, claimed, "is what its path names (metrics of another probe copied here?)")
         recs.append({k: m.get(k) for k in ("backbone", "kind", "layer", "oracle", "target", "split", "seed",
                                            "alpha", "r2", "spearman", "rmse", "mae", "n_train", "n_test")}
                     | {"path": str(p)})

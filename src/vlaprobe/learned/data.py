@@ -80,11 +80,7 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
         df = table.to_pydict()
         feats = []
         for layer in layers:
-            ft = check_feature_shard(features[layer][i], path)
-            meta = ft.schema.metadata or {}
-            if meta.get(b"vlaprobe.layer", b"").decode() != layer:
-                raise ContractError(f"{features[layer][i]}: a feature shard of layer "
-                                    f"{meta.get(b'vlaprobe.layer', b'?').decode()!r}, expected {layer!r}")
+            ft = check_feature_shard(features[layer][i], path, {"layer": layer})
             feats.append(np.stack(ft.column("feature").to_numpy(zero_copy_only=False)).astype(np.float32))
         image = np.concatenate(feats, axis=1)
         ids = np.asarray(df["episode_id"])

@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 import pyarrow as pa
 
 from ..episodes import EpisodeJob, JobJournals, start_episode
+from ..identity import identity_metadata
 from .branches import BranchPool
 from .strategies import make_strategy
 
@@ -29,7 +30,7 @@ EPISODE_SCHEMA = pa.schema([
     ("init_index", pa.int32()), ("strategy", pa.string()), ("K", pa.int32()), ("h", pa.int32()),
     ("temperature", pa.float64()), ("success", pa.bool_()), ("steps", pa.int32()), ("replans", pa.int32()),
     ("wall_s", pa.float64()), *((k, pa.float64()) for k in TIME_KEYS), ("render_quality", pa.string()),
-    ("observation_timing", pa.string()),
+    ("observation_timing", pa.string()), ("config_sha", pa.string()), ("probe_sha", pa.string()),
 ])
 REPLAN_SCHEMA = pa.schema([
     ("family", pa.string()), ("server", pa.string()), ("task", pa.string()), ("episode_index", pa.int32()),
@@ -65,15 +66,27 @@ class OnlineJob(EpisodeJob):
             raise ValueError(f"strategy {self.strategy!r} needs a probe (online.probe / probes.primary)")
 
 
-def job_scorer(job: OnlineJob, env):
-    """The probe scorer of a job whose strategy scores candidates (None for the others)."""
+def job_scorer(job: OnlineJob, env=None):
+    """The probe scorer of a job whose strategy scores candidates (None for the others); built before any env,
+    so that a probe that is not the job's fails before any simulation."""
+    from ..sim import get_task
     from .scorer import ProbeScorer
 
     if not make_strategy(job.strategy).needs_probe:
         return None
     p = job.probe
-    return ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task, env.instruction,
-                       camera=job.cameras[0], threads=job.threads, embeddings=p.get("embeddings"))
+    return ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task,
+                       get_task(job.suite, job.task).instruction, camera=job.cameras[0], threads=job.threads,
+                       embeddings=p.get("embeddings"))
+
+
+def job_metadata(job: OnlineJob, scorer=None) -> dict[str, str]:
+    """An online episode table's identity record: the job's unit keys, the hash of its settings and, for a
+    strategy that scores, the identity of the probe that scored (``ProbeScorer.identity``)."""
+    record = {"artifact": "online_episodes", "family": job.family, "server": job.server, "task": job.task,
+              "strategy": job.strategy, "config_sha": job.config_sha(),
+              "probe": scorer.identity if scorer is not None else None}
+    return identity_metadata(record)
 
 
 def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None,
@@ -123,7 +136,8 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
               "strategy": job.strategy, "K": job.K, "h": job.h,
               "temperature": float(job.policy_options.get("temperature", float("nan"))), "success": success,
               "steps": env.t, "replans": r, "wall_s": time.perf_counter() - t0, **times,
-              "render_quality": job.render_quality, "observation_timing": job.observation_timing}
+              "render_quality": job.render_quality, "observation_timing": job.observation_timing,
+              "config_sha": job.config_sha(), "probe_sha": scorer.identity["sha"] if scorer is not None else None}
     return record, replans
 
 
@@ -131,7 +145,10 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
     """Run (or resume) a job's episodes; each finished episode is journaled before the next starts."""
     strategy = make_strategy(job.strategy)
     policy = job.make_policy()
+    scorer = job_scorer(job)
     job.prepare_backend()
+    meta = job_metadata(job, scorer)
+    schemas = {"replans": REPLAN_SCHEMA.with_metadata(meta), "episodes": EPISODE_SCHEMA.with_metadata(meta)}
     with JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals, \
             contextlib.ExitStack() as stack:
         todo = journals.todo(range(job.episodes))
@@ -141,16 +158,15 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
         # scripted expert's greedy and random jobs), so no render context and no frame rendered
         sees = strategy.branches or getattr(policy, "reads_images", True)
         env = job.make_env() if sees else job.make_env(cameras=())
-        scorer = job_scorer(job, env)
         wins = 0
         for n, i in enumerate(todo, 1):
             record, replans = run_online_episode(env, policy, strategy, job, i, scorer, branches)
-            journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=REPLAN_SCHEMA),
-                               "episodes": pa.Table.from_pylist([record], schema=EPISODE_SCHEMA)})
+            journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=schemas["replans"]),
+                               "episodes": pa.Table.from_pylist([record], schema=schemas["episodes"])})
             wins += record["success"]
             log.info("%s/%s/%s/%s episode %d (%d/%d): success=%s steps=%d in %.1f s; successes so far %d/%d",
                      job.family, job.server, job.task, job.strategy, i, n, len(todo), record["success"],
                      record["steps"], record["wall_s"], wins, n)
         env.close()
-        rows = journals.finalize({"replans": REPLAN_SCHEMA, "episodes": EPISODE_SCHEMA})
+        rows = journals.finalize(schemas)
     return {"episodes": rows["episodes"]}

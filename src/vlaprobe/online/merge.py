@@ -11,6 +11,7 @@ from __future__ import annotations
 import polars as pl
 
 from .. import parquet
+from ..layout import parse_result
 from ..stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
 
 UNIT = ["family", "server", "task", "episode_index"]
@@ -24,7 +25,17 @@ def load_episodes(paths: list[str]) -> pl.DataFrame:
     """All episode records, checked for clean pairing."""
     if not paths:
         raise MergeError("no online episode files to merge")
-    df = pl.concat([parquet.read_frame(p).with_columns(pl.lit(str(p)).alias("file")) for p in paths])
+    frames = []
+    for p in paths:
+        frame = parquet.read_frame(p)
+        claimed = parse_result("online_episodes", p) or {}
+        for key, want in claimed.items():  # every record is of the unit its path names
+            got = sorted(set(map(str, frame[key].to_list()))) if key in frame.columns else []
+            if got and got != [str(want)]:
+                raise MergeError(f"{p}: records of {key} {', '.join(got)}, but its path names {want!r} (a file of "
+                                 f"another job copied here?)")
+        frames.append(frame.with_columns(pl.lit(str(p)).alias("file")))
+    df = pl.concat(frames, how="diagonal_relaxed")
     check_pairing(df)
     return df.drop("file")
 

@@ -11,6 +11,7 @@ import pyarrow as pa
 from ..backbones import make_backbone
 from ..probes import load_probe
 from ..frames import encode_png
+from ..identity import config_sha
 
 # Observation fields a backbone can read online (plus ``image_<camera>`` for further cameras); progress and
 # time-to-go need the episode's length.
@@ -60,8 +61,17 @@ class ProbeScorer:
             from ..features import preload_instruction_embeddings
 
             preload_instruction_embeddings(self.backbone, embeddings, threads)
-        self.layer, self.probe = layer, load_probe(probe_path)
+        # a probe of another backbone or layer is refused whatever its width (its identity record)
+        self.layer, self.probe = layer, load_probe(probe_path, {"backbone": self.backbone.spec.name, "layer": layer})
+        self.probe_path = str(probe_path)
         self.suite, self.task, self.instruction, self.camera = suite, task, instruction, camera
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        """What scored: the probe's identity record (its file where it has none) and the backbone it reads."""
+        record = self.probe.identity or {"path": self.probe_path, "backbone": self.backbone.spec.name,
+                                         "layer": self.layer}
+        return {**record, "sha": config_sha(record)}
 
     def frames(self, observations: list[dict[str, Any]]) -> pa.Table:
         return observation_frames(self.backbone.columns, observations, self.camera,
@@ -75,6 +85,9 @@ class ProbeScorer:
         """``score`` of observations already in frame rows (stored branch ends, for one)."""
         t0 = time.perf_counter()
         feats = self.backbone.extract(frames)[self.layer]
+        if feats.shape[1] != self.probe.n_features_in_:
+            raise ValueError(f"{self.probe_path}: a probe of {self.probe.n_features_in_} features, but backbone "
+                             f"{self.backbone.spec.name!r} layer {self.layer!r} gives {feats.shape[1]}: not its probe")
         t1 = time.perf_counter()
         scores = self.probe.predict(feats)
         return scores, {"features_s": t1 - t0, "scoring_s": time.perf_counter() - t1}

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .. import seeds
+from ..policies import chunk_prefix
 from .branches import BranchPool
 
 def zscore(v: np.ndarray) -> np.ndarray:
@@ -55,7 +56,7 @@ class Greedy:
 
     def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None) -> Replan:
         t0 = time.perf_counter()
-        chunk = np.asarray(policy.greedy_chunk(obs), np.float32)[:h]
+        chunk = chunk_prefix(policy.greedy_chunk(obs), h)
         return Replan(prefix=chunk, times={"policy_s": time.perf_counter() - t0})
 
 
@@ -64,8 +65,8 @@ def sample_candidates(policy, obs, ep_seed: int, r: int, K: int, h: int) -> list
     batched call where the policy has ``sample_chunks`` (the VLAs), else K calls of ``sample_chunk``."""
     rngs = [seeds.generator(seeds.candidate_seed(ep_seed, r, k)) for k in range(K)]
     if hasattr(policy, "sample_chunks"):
-        return [np.asarray(c, np.float32)[:h] for c in policy.sample_chunks(obs, rngs)]
-    return [np.asarray(policy.sample_chunk(obs, rng), np.float32)[:h] for rng in rngs]
+        return [chunk_prefix(c, h) for c in policy.sample_chunks(obs, rngs)]
+    return [chunk_prefix(policy.sample_chunk(obs, rng), h) for rng in rngs]
 
 
 class RandomChoice:

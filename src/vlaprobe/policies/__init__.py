@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from .base import EpisodeContext, Policy
+from .base import EpisodeContext, Policy, chunk_prefix
 from ..vla import VLA_KINDS, VLAConfig
 from .vla import VLAPolicy
 from .learned import LearnedOptions, LearnedPolicy
@@ -37,6 +37,6 @@ def make_policy(name: str, task: str, **options: Any) -> Policy:
     raise KeyError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
 
 
-__all__ = ["POLICIES", "EpisodeContext", "LearnedOptions", "LearnedPolicy", "Policy", "ScriptedExpert",
+__all__ = ["POLICIES", "EpisodeContext", "chunk_prefix", "LearnedOptions", "LearnedPolicy", "Policy", "ScriptedExpert",
            "ScriptedExpertConfig", "VLAConfig",
            "VLAPolicy", "expert_tasks", "has_expert", "make_policy", "policy_option_names"]

@@ -52,3 +52,13 @@ class Policy(Protocol):
     def greedy_chunk(self, obs: dict[str, Any]) -> np.ndarray: ...
 
     def sample_chunk(self, obs: dict[str, Any], rng: np.random.Generator) -> np.ndarray: ...
+
+
+def chunk_prefix(chunk, n: int) -> np.ndarray:
+    """The first ``n`` actions of a chunk (float32), refused where the chunk is shorter: executing fewer actions
+    than ``h`` or ``replan_every`` says would make every record of the replan wrong."""
+    actions = np.asarray(chunk, np.float32)
+    if len(actions) < n:
+        raise ValueError(f"the policy returned a chunk of {len(actions)} action(s), but {n} are executed per replan "
+                         f"(online h / rollouts.replan_every): lower it to at most the policy's chunk")
+    return actions[:n]

@@ -15,7 +15,9 @@ import pyarrow as pa
 
 from .. import __version__, arrow, parquet
 from ..atomic import atomic_outputs
-from ..contracts import check_rollout_table
+from ..layout import parse_result
+from ..contracts import check_rollout_table, check_unique_episodes, feature_identity, rollout_identity
+from ..identity import check_identity, config_sha, hash_of_identities, identity_metadata, identity_of
 from ..targets import target_values
 from .metrics import probe_metrics
 from .ridge import ProbeInputError, RidgeProbe
@@ -27,23 +29,31 @@ FRAME_COLUMNS = ["episode_id", "t", "suite", "task", "init_index", "T", "success
                  "time_to_go"]
 
 
-def load_probe_data(features: list[str], rollouts: list[str]) -> tuple[np.ndarray, pl.DataFrame]:
+def load_probe_data(features: list[str], rollouts: list[str], gamma: float | None = None,
+                    expect: dict[str, Any] | None = None) -> tuple[np.ndarray, pl.DataFrame]:
     """Stack feature shards into one float32 matrix beside their frames' labels and groups.
 
-    ``features[i]`` must be the feature shard of ``rollouts[i]``: same (episode_id, t) rows in order.
-    The matrix is allocated once from the shards' metadata, so peak memory is about one copy of it.
+    ``features[i]`` must be the feature shard of ``rollouts[i]``: same (episode_id, t) rows in order, computed
+    from that very rollout shard, of the backbone and layer ``expect`` names; the rollout shards' value_mc is
+    at ``gamma`` (the config's) and their episode ids are unique across them. The matrix is allocated once
+    from the shards' metadata, so peak memory is about one copy of it.
     """
     if len(features) != len(rollouts) or not features:
         raise ProbeInputError(f"need one feature shard per rollout shard, got {len(features)} and {len(rollouts)}")
+    for f in features:
+        feature_identity(f, None, {"stage": "features", **(expect or {})})
     dims = {int(parquet.schema(f).metadata[b"vlaprobe.dim"]) for f in features}
     if len(dims) != 1:
         raise ProbeInputError(f"feature shards disagree on their dimension: {sorted(dims)}")
     d = dims.pop()
     rows = [parquet.open_file(f).metadata.num_rows for f in features]
     X = np.empty((sum(rows), d), dtype=np.float32)
-    frames, at = [], 0
+    frames, identities, at = [], {}, 0
     for feat, roll, n in zip(features, rollouts, rows):
-        meta = pl.from_arrow(check_rollout_table(roll, columns=tuple(FRAME_COLUMNS)))  # labels checked
+        table = check_rollout_table(roll, gamma=gamma, columns=tuple(FRAME_COLUMNS))  # labels checked
+        identities[roll] = rollout_identity(table, roll)
+        feature_identity(feat, None, None, identities[roll])
+        meta = pl.from_arrow(table.select(FRAME_COLUMNS))
         table = parquet.read_table(feat, columns=["episode_id", "t", "feature"])
         if (table.num_rows != meta.height
                 or table.column("episode_id").to_pylist() != meta["episode_id"].to_list()
@@ -55,25 +65,32 @@ def load_probe_data(features: list[str], rollouts: list[str]) -> tuple[np.ndarra
         X[at:at + n] = flat.reshape(n, d)
         frames.append(meta)
         at += n
+    check_unique_episodes(identities)
     return X, pl.concat(frames)
 
 
 def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str], *, target: str = "value_mc",
               split: str = "demo", seed: int = 0, test_fraction: float = 0.2, alphas=None, cv: int = 5,
-              threads: int = 1, info: dict[str, Any] | None = None) -> dict[str, Any]:
+              threads: int = 1, info: dict[str, Any] | None = None, gamma: float | None = None) -> dict[str, Any]:
     """Fit one seeded probe and write ``outputs`` = {"probe": .npz, "metrics": .json, "predictions": .parquet}.
 
     Training rows are those outside the seeded held-out groups; the CV folds group them the same way.
-    ``info`` (backbone, kind, layer, oracle, ...) is recorded in the metrics as is.
+    ``info`` (backbone, kind, layer, oracle, ...) is recorded in the metrics as is; the shards must be of its
+    backbone and layer, and their value_mc at ``gamma`` (rollouts.gamma; None: the shards' own). The probe and
+    its metrics carry its identity (``probe_identity``).
     """
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter()
-    X, frames = load_probe_data(features, rollouts)
+    info = dict(info or {})
+    asked = {k: info[k] for k in ("backbone", "layer") if k in info}
+    X, frames = load_probe_data(features, rollouts, gamma, asked)
     y = target_values(frames, target)
     test = held_out_mask(frames, split, test_fraction, seed)
     groups = split_groups(frames, split)
-    info = dict(info or {})
+    settings = {"target": target, "split": split, "seed": seed, "test_fraction": test_fraction, "cv": cv,
+                "alphas": None if alphas is None else list(alphas), "info": info}
+    identity = probe_identity(features, rollouts, settings, X.shape[1], gamma)
     name = "/".join(str(info[k]) for k in ("backbone", "layer") if k in info) or "?"
     where = f"probe {name} ({target}, {split} split, seed {seed})"
     log.info("%s: %d rows x %d features, %d held out", where, X.shape[0], X.shape[1], int(test.sum()))
@@ -90,6 +107,7 @@ def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str],
     train = probe_metrics(y[~test], score[~test], tasks[~test])
     metrics = {
         "vlaprobe_version": __version__, **info, "target": target, "split": split, "seed": seed,
+        "gamma": identity["gamma"], "config_sha": identity["config_sha"], "identity": identity,
         "test_fraction": test_fraction, "cv": cv, "alpha": probe.alpha_, "alphas": probe.alphas.tolist(),
         "cv_r2": probe.cv_scores_.tolist(), "n_train": int((~test).sum()), "n_test": int(test.sum()),
         "n_features": int(X.shape[1]), "test_groups": sorted(set(groups[test].tolist())),
@@ -101,7 +119,7 @@ def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str],
         "role": arrow.array(np.where(test, "test", "train")), "label": arrow.array(y),
         "score": arrow.array(score),
     })
-    _write_atomically(outputs, probe, metrics, pred)
+    _write_atomically(outputs, probe, metrics, pred, identity)
     log.info("%s: alpha %.3g, held-out R2 %.4f, Spearman %.4f (%.1f s)", where, probe.alpha_, held["r2"],
              held["spearman"], fit_s)
     return metrics
@@ -117,18 +135,55 @@ def _json_safe(obj):
     return obj
 
 
-def _write_atomically(outputs: dict[str, str], probe: RidgeProbe, metrics: dict, pred: pa.Table) -> None:
+def probe_identity(features: list[str], rollouts: list[str], settings: dict[str, Any], dim: int,
+                   gamma: float | None) -> dict[str, Any]:
+    """What a probe is: backbone, layer, target, split, seed, input width, the discount of its target, a hash
+    of the identity records of the shards it was fitted on and of its settings."""
+    info = settings["info"]
+    if gamma is None and rollouts:  # the shards' own, as recorded (check_rollout_table held their value_mc to it)
+        gamma = (identity_of(parquet.schema(rollouts[0]).metadata) or {}).get("gamma")
+    shards = [feature_identity(f, None) for f in features]
+    return {"artifact": "probe", **{k: info[k] for k in ("backbone", "layer") if k in info},
+            "target": settings["target"], "split": settings["split"], "seed": int(settings["seed"]), "dim": int(dim),
+            "gamma": gamma, "shards_sha": hash_of_identities(shards), "config_sha": config_sha(settings)}
+
+
+def _write_atomically(outputs: dict[str, str], probe: RidgeProbe, metrics: dict, pred: pa.Table,
+                      identity: dict[str, Any]) -> None:
     missing = {"probe", "metrics", "predictions"} - set(outputs)
     if missing:
         raise ValueError(f"outputs lack {sorted(missing)}")
     with atomic_outputs(outputs) as tmp:
-        with open(tmp["probe"], "wb") as fh:
-            np.savez(fh, **probe.state())
+        save_probe(probe, tmp["probe"], identity)
         tmp["metrics"].write_text(json.dumps(_json_safe(metrics), indent=1))
-        parquet.write_table(pred, tmp["predictions"])
+        parquet.write_table(pred.replace_schema_metadata(identity_metadata(identity)), tmp["predictions"])
 
 
-def load_probe(path: str) -> RidgeProbe:
-    """A fitted probe back from its ``.npz``."""
-    with np.load(path) as state:
-        return RidgeProbe.from_state(dict(state))
+def save_probe(probe: RidgeProbe, path, identity: dict[str, Any] | None = None) -> None:
+    """A fitted probe as ``.npz`` (what ``load_probe`` reads), with its identity record (``probe_identity``)."""
+    extra = {"identity": np.array(json.dumps(identity, sort_keys=True))} if identity is not None else {}
+    with open(path, "wb") as fh:
+        np.savez(fh, **probe.state(), **extra)
+
+
+def load_probe(path: str, expect: dict[str, Any] | None = None) -> RidgeProbe:
+    """A fitted probe back from its ``.npz`` (its identity record as ``.identity``, None for a probe written
+    before probes had one), refused unless it is the probe its path names in the DAG's layout and ``expect``
+    asks for (backbone, layer, ...), or where the file is no probe."""
+    from pathlib import Path
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no probe file at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as state:
+            arrays = dict(state)
+        probe = RidgeProbe.from_state(arrays)
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        raise ProbeInputError(f"{path}: not a probe file (the probe.npz a probe job writes): "
+                              f"{str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__}") from None
+    probe.identity = json.loads(str(arrays["identity"])) if "identity" in arrays else None
+    claimed = parse_result("probe_output", path) or {}
+    check_identity(path, probe.identity, {k: v for k, v in claimed.items() if k not in ("kind", "ext")},
+                   "is what its path names (a probe of another run copied here?)")
+    check_identity(path, probe.identity, expect or {})
+    return probe
