@@ -71,8 +71,11 @@ class EpisodeJournal:
         return fd
 
     def close(self) -> None:
-        """Release the lock (``finalize`` does; a job that fails calls this so a retry can take it)."""
+        """Release the lock (``finalize`` does; a job that fails calls this so a retry can take it). A journal
+        without a finished episode (a job that failed before its first) is removed: no debris."""
         if self._lock is not None:
+            if self.dir.is_dir() and not self.done():
+                shutil.rmtree(self.dir, ignore_errors=True)
             self._lock.close()  # closing the file drops the flock
             self._lock = None
 

@@ -102,7 +102,9 @@ def write_task_video(task: str, rollouts: list[str], predictions: str, out: str 
                     panels.append(_panel(images[name][t], [f"t {t}/{d['T']}  {outcome}",
                                                            f"value {d['score'][t]:.2f}  MC {d['label'][t]:.2f}"],
                                          GREEN if d["success"] else RED))
-                frame = Image.new("RGB", (sum(p.width for p in panels), panels[0].height), (255, 255, 255))
+                # H.264's 4:2:0 frames have even sides: an odd image size is padded white by one pixel
+                size = (sum(p.width for p in panels), panels[0].height)
+                frame = Image.new("RGB", tuple(v + v % 2 for v in size), (255, 255, 255))
                 x = 0
                 for p in panels:
                     frame.paste(p, (x, 0))
