@@ -33,18 +33,29 @@ def child(workload: str, retain: bool, workdir: str, config: str, task: str, out
 
     if retain and not retain_freed_memory():
         raise SystemExit("not glibc: nothing to compare")
-    from vlaprobe.config import (backbone_batch_size, backbone_entry, backbone_thread_counts, load_config,
-                                 online_job_threads, online_params, online_probe, result)
+    from vlaprobe.config import (
+        backbone_batch_size,
+        backbone_entry,
+        backbone_thread_counts,
+        load_config,
+        online_job_threads,
+        online_params,
+        online_probe,
+        result,
+    )
 
     cfg = load_config(config)
     if workload == "features":
         from vlaprobe.features import run_feature_shard
 
         rollout = Path(workdir) / result("rollout_shard", suite="libero_goal", task=task, block=0)
-        run_feature_shard(backbone_entry(cfg, "efficientnet_lite0"), str(rollout),
-                          {"blocks.10": f"{out}/blocks.10.parquet", "head": f"{out}/head.parquet"},
-                          batch_size=backbone_batch_size(cfg, "efficientnet_lite0"),
-                          threads=backbone_thread_counts(cfg)["efficientnet_lite0"])  # the rule's
+        run_feature_shard(
+            backbone_entry(cfg, "efficientnet_lite0"),
+            str(rollout),
+            {"blocks.10": f"{out}/blocks.10.parquet", "head": f"{out}/head.parquet"},
+            batch_size=backbone_batch_size(cfg, "efficientnet_lite0"),
+            threads=backbone_thread_counts(cfg)["efficientnet_lite0"],
+        )  # the rule's
     else:
         from vlaprobe.online import OnlineJob, run_online_job
 
@@ -59,8 +70,22 @@ def child(workload: str, retain: bool, workdir: str, config: str, task: str, out
 def measure(args: argparse.Namespace, workload: str, retain: bool, out: str) -> dict[str, float]:
     """Run one child and read its resource usage as the kernel counted it (this process's waited-for
     children, before and after: the children run one at a time)."""
-    cmd = [sys.executable, __file__, "--child", workload, "--retain", str(int(retain)), "--workdir",
-           args.workdir, "--config", args.config, "--task", args.task[workload], "--out", out]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        workload,
+        "--retain",
+        str(int(retain)),
+        "--workdir",
+        args.workdir,
+        "--config",
+        args.config,
+        "--task",
+        args.task[workload],
+        "--out",
+        out,
+    ]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -69,8 +94,13 @@ def measure(args: argparse.Namespace, workload: str, retain: bool, out: str) -> 
         raise SystemExit(f"{workload} child failed:\n{proc.stderr[-3000:]}")
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     user, sys_ = after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime
-    return {"wall_s": wall, "cpu_s": user + sys_, "user_s": user, "sys_s": sys_,
-            "minor_faults": after.ru_minflt - before.ru_minflt}
+    return {
+        "wall_s": wall,
+        "cpu_s": user + sys_,
+        "user_s": user,
+        "sys_s": sys_,
+        "minor_faults": after.ru_minflt - before.ru_minflt,
+    }
 
 
 def tables(out: str) -> dict[str, object]:
@@ -107,10 +137,13 @@ def main() -> None:
                     os.makedirs(out)
                     runs[mode].append(measure(args, workload, mode == "retained", out))
                     outs.setdefault(mode, tables(out))
-            med = {m: {k: round(statistics.median(x[k] for x in v), 2) for k in v[0]} for m, v in runs.items()}
+            med = {
+                m: {k: round(statistics.median(x[k] for x in v), 2) for k in v[0]} for m, v in runs.items()
+            }
             d, n = outs["default"], outs["retained"]
             report[workload] = {
-                "median": med, "rounds": runs,
+                "median": med,
+                "rounds": runs,
                 "cpu_ratio": round(med["default"]["cpu_s"] / med["retained"]["cpu_s"], 3),
                 "outputs_equal": d.keys() == n.keys() and all(d[k].equals(n[k]) for k in d),
             }

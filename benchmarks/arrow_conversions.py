@@ -60,21 +60,32 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.rounds):
             for mode in times:
-                res = subprocess.run([sys.executable, "-c", CHILD, mode, args.rollout, f"{tmp}/{mode}.parquet"],
-                                     check=True, capture_output=True, text=True)
+                res = subprocess.run(
+                    [sys.executable, "-c", CHILD, mode, args.rollout, f"{tmp}/{mode}.parquet"],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
                 r = json.loads(res.stdout.strip().splitlines()[-1])
                 times[mode].append(r["s"])
                 pandas[mode] = r["pandas"]
         same = Path(f"{tmp}/pyarrow.parquet").read_bytes() == Path(f"{tmp}/vlaprobe.parquet").read_bytes()
     med = {m: statistics.median(v) for m, v in times.items()}
-    print(json.dumps({
-        "rollout": args.rollout, "rounds": args.rounds,
-        "median_s": {m: round(v, 3) for m, v in med.items()},
-        "range_s": {m: [round(min(v), 3), round(max(v), 3)] for m, v in times.items()},
-        "saved_s_per_job": round(med["pyarrow"] - med["vlaprobe"], 3),
-        "speedup": round(med["pyarrow"] / med["vlaprobe"], 2),
-        "imports_pandas": pandas, "parquet_identical": same,
-    }, indent=1))
+    print(
+        json.dumps(
+            {
+                "rollout": args.rollout,
+                "rounds": args.rounds,
+                "median_s": {m: round(v, 3) for m, v in med.items()},
+                "range_s": {m: [round(min(v), 3), round(max(v), 3)] for m, v in times.items()},
+                "saved_s_per_job": round(med["pyarrow"] - med["vlaprobe"], 3),
+                "speedup": round(med["pyarrow"] / med["vlaprobe"], 2),
+                "imports_pandas": pandas,
+                "parquet_identical": same,
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

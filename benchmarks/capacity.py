@@ -74,7 +74,9 @@ def measure_features_and_probe() -> dict:
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
-    frames = pa.table({"image": [encode_png(rng.integers(0, 255, (128, 128, 3), dtype=np.uint8)) for _ in range(16)]})
+    frames = pa.table(
+        {"image": [encode_png(rng.integers(0, 255, (128, 128, 3), dtype=np.uint8)) for _ in range(16)]}
+    )
     bb = make_backbone({"name": "e", "kind": "efficientnet_lite0", "layers": ["head"]})
     bb.extract(frames)  # load and warm
     t0 = time.perf_counter()
@@ -107,12 +109,15 @@ def run_stages(run: Path) -> dict:
         except ValueError:  # "NA": the job ended before Snakemake's first sample
             cpu[stage] += float("nan")
         counts[stage] += 1
-    return {s: {"jobs": counts[s], "job_min": round(sums[s] / 60, 1), "cpu_min": round(cpu[s] / 60, 1)}
-            for s in sorted(sums)}
+    return {
+        s: {"jobs": counts[s], "job_min": round(sums[s] / 60, 1), "cpu_min": round(cpu[s] / 60, 1)}
+        for s in sorted(sums)
+    }
 
 
-def paper_online(cfg: dict, m: dict, gpu_sample_s: float, gpu_features_s: float, steps: float,
-                 workers: int) -> dict:
+def paper_online(
+    cfg: dict, m: dict, gpu_sample_s: float, gpu_features_s: float, steps: float, workers: int
+) -> dict:
     """GPU-hours of the paper config's online stage, one job per GPU at a time on a node of ``workers`` cores."""
     render = m["render_ms"]["libero/256px/2cam"] / 1e3
     step = m["step_ms"] / 1e3
@@ -125,14 +130,22 @@ def paper_online(cfg: dict, m: dict, gpu_sample_s: float, gpu_features_s: float,
         per_replan = {
             "greedy": gpu_sample_s + h * step + render,
             "random": gpu_sample_s + h * step + render,  # K candidates in one batched sample
-            "value": (gpu_sample_s + -(-K // workers) * (h * step + render) + gpu_features_s
-                      + 2 * m["snapshot_restore_ms"] / 1e3 + h * step),
+            "value": (
+                gpu_sample_s
+                + -(-K // workers) * (h * step + render)
+                + gpu_features_s
+                + 2 * m["snapshot_restore_ms"] / 1e3
+                + h * step
+            ),
         }
         for s in fam["strategies"]:
             hours[s] += n * replans * per_replan[s] / 3600
             episodes[s] += n
-    return {"episodes": dict(episodes), "gpu_hours": {s: round(v, 1) for s, v in hours.items()},
-            "gpu_hours_total": round(sum(hours.values()), 1)}
+    return {
+        "episodes": dict(episodes),
+        "gpu_hours": {s: round(v, 1) for s, v in hours.items()},
+        "gpu_hours_total": round(sum(hours.values()), 1),
+    }
 
 
 def main() -> None:
@@ -141,10 +154,18 @@ def main() -> None:
     ap.add_argument("--wall-min", type=float, help="that run's measured wall time, minutes")
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--paper-config", default="config/paper.yaml")
-    ap.add_argument("--gpu-sample-s", type=float, default=0.25,
-                    help="ASSUMED: one batched Pi0.5 sample of K chunks on the GPU, seconds")
-    ap.add_argument("--gpu-features-s", type=float, default=0.1,
-                    help="ASSUMED: Pi0.5 prefix features of K candidate observations on the GPU, seconds")
+    ap.add_argument(
+        "--gpu-sample-s",
+        type=float,
+        default=0.25,
+        help="ASSUMED: one batched Pi0.5 sample of K chunks on the GPU, seconds",
+    )
+    ap.add_argument(
+        "--gpu-features-s",
+        type=float,
+        default=0.1,
+        help="ASSUMED: Pi0.5 prefix features of K candidate observations on the GPU, seconds",
+    )
     ap.add_argument("--steps", type=float, default=250, help="ASSUMED: mean steps of an online episode")
     ap.add_argument("--node-cores", type=int, default=16)
     ap.add_argument("--nodes", type=int, nargs="+", default=[1, 4, 16])
@@ -157,17 +178,34 @@ def main() -> None:
         stages = run_stages(args.run)
         total = sum(s["job_min"] for s in stages.values())
         cpu = sum(s["cpu_min"] for s in stages.values())
-        out["default_run"] = {"stages": stages, "job_min_total": round(total, 1), "cpu_min_total": round(cpu, 1),
-                              "model_wall_min": round(total / args.cores, 1), "measured_wall_min": args.wall_min}
+        out["default_run"] = {
+            "stages": stages,
+            "job_min_total": round(total, 1),
+            "cpu_min_total": round(cpu, 1),
+            "model_wall_min": round(total / args.cores, 1),
+            "measured_wall_min": args.wall_min,
+        }
         if args.wall_min:
             out["default_run"]["cores_busy"] = round(cpu / (args.wall_min * args.cores), 2)
-    paper = paper_online(load_config(args.paper_config), measured, args.gpu_sample_s, args.gpu_features_s,
-                         args.steps, args.node_cores - 1)
-    paper["assumptions"] = {"gpu_sample_s": args.gpu_sample_s, "gpu_features_s": args.gpu_features_s,
-                            "mean_steps": args.steps, "branch_workers": args.node_cores - 1,
-                            "one_online_job_per_gpu": True}
+    paper = paper_online(
+        load_config(args.paper_config),
+        measured,
+        args.gpu_sample_s,
+        args.gpu_features_s,
+        args.steps,
+        args.node_cores - 1,
+    )
+    paper["assumptions"] = {
+        "gpu_sample_s": args.gpu_sample_s,
+        "gpu_features_s": args.gpu_features_s,
+        "mean_steps": args.steps,
+        "branch_workers": args.node_cores - 1,
+        "one_online_job_per_gpu": True,
+    }
     paper["wall_hours_by_nodes"] = {n: round(paper["gpu_hours_total"] / n, 1) for n in args.nodes}
-    paper["paper_reported_gpu_hours"] = 147.0  # appendix compute table: n x (greedy + random + value) mean wall
+    paper["paper_reported_gpu_hours"] = (
+        147.0  # appendix compute table: n x (greedy + random + value) mean wall
+    )
     out["paper_online_stage"] = paper
     print(json.dumps(out, indent=1))
 

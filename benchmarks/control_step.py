@@ -65,8 +65,11 @@ def main() -> None:
 
     ms: dict[str, list[float]] = {"robosuite": [], "substep_calls": [], "control_step": []}
     for _ in range(args.rounds):
-        for name, env, step in (("robosuite", theirs, robosuite_step), ("substep_calls", calls, substep_calls),
-                                ("control_step", ours, lambda a: ours.step(a, render=False))):
+        for name, env, step in (
+            ("robosuite", theirs, robosuite_step),
+            ("substep_calls", calls, substep_calls),
+            ("control_step", ours, lambda a: ours.step(a, render=False)),
+        ):
             env.reset(0, seeds.env_seed(0))
             t0 = time.perf_counter()
             for a in actions:
@@ -74,19 +77,30 @@ def main() -> None:
             ms[name].append((time.perf_counter() - t0) / len(actions) * 1e3)
 
     def same(env) -> bool:
-        return bool(np.array_equal(env.sim_state(), theirs.sim_state())
-                    and np.array_equal(env.sim.data.qacc_warmstart, theirs.sim.data.qacc_warmstart)
-                    and np.array_equal(env.sim.data.ctrl, theirs.sim.data.ctrl)
-                    and np.array_equal(env.raw.robots[0].controller.torques, theirs.raw.robots[0].controller.torques))
+        return bool(
+            np.array_equal(env.sim_state(), theirs.sim_state())
+            and np.array_equal(env.sim.data.qacc_warmstart, theirs.sim.data.qacc_warmstart)
+            and np.array_equal(env.sim.data.ctrl, theirs.sim.data.ctrl)
+            and np.array_equal(env.raw.robots[0].controller.torques, theirs.raw.robots[0].controller.torques)
+        )
 
     med = {k: statistics.median(v) for k, v in ms.items()}
-    print(json.dumps({"task": args.task, "steps": args.steps, "rounds": args.rounds,
-                      "compiled_loop": compiled_loop() is not None,
-                      "ms_per_step": {k: round(v, 2) for k, v in med.items()},
-                      "ms_per_step_rounds": {k: [round(x, 2) for x in v] for k, v in ms.items()},
-                      "speedup": round(med["robosuite"] / med["control_step"], 2),
-                      "speedup_over_substep_calls": round(med["substep_calls"] / med["control_step"], 2),
-                      "final_state_identical": same(ours) and same(calls)}, indent=1))
+    print(
+        json.dumps(
+            {
+                "task": args.task,
+                "steps": args.steps,
+                "rounds": args.rounds,
+                "compiled_loop": compiled_loop() is not None,
+                "ms_per_step": {k: round(v, 2) for k, v in med.items()},
+                "ms_per_step_rounds": {k: [round(x, 2) for x in v] for k, v in ms.items()},
+                "speedup": round(med["robosuite"] / med["control_step"], 2),
+                "speedup_over_substep_calls": round(med["substep_calls"] / med["control_step"], 2),
+                "final_state_identical": same(ours) and same(calls),
+            },
+            indent=1,
+        )
+    )
     for env in (ours, calls, theirs):
         env.close()
 

@@ -21,8 +21,14 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from vlaprobe.config import backbone_batch_size, load_config
-from vlaprobe.encoders import (IMAGENET_MEAN, IMAGENET_STD, efficientnet_features, for_inference, image_tensor,
-                               packaged_efficientnet)
+from vlaprobe.encoders import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    efficientnet_features,
+    for_inference,
+    image_tensor,
+    packaged_efficientnet,
+)
 from vlaprobe.frames import decode_images
 from vlaprobe.threads import limit_torch_threads
 
@@ -44,7 +50,7 @@ def main() -> None:
 
     def run(model) -> tuple[float, dict[str, np.ndarray]]:
         t0 = time.perf_counter()
-        parts = [efficientnet_features(model, x[i:i + batch], args.layers) for i in range(0, len(x), batch)]
+        parts = [efficientnet_features(model, x[i : i + batch], args.layers) for i in range(0, len(x), batch)]
         return time.perf_counter() - t0, {la: np.concatenate([p[la] for p in parts]) for la in args.layers}
 
     ms: dict[str, list[float]] = {name: [] for name in models}
@@ -55,13 +61,22 @@ def main() -> None:
             ms[name].append(1000 * s / len(x))
     med = {name: statistics.median(v) for name, v in ms.items()}
     ref = out["packaged"]
-    print(json.dumps({
-        "frames": len(x), "batch_size": batch, "rounds": args.rounds,
-        "ms_per_frame": {name: round(v, 2) for name, v in med.items()},
-        "speedup": round(med["packaged"] / med["for_inference"], 2),
-        "max_rel_diff": {la: float(np.abs(out["for_inference"][la] - ref[la]).max() / np.abs(ref[la]).max())
-                         for la in args.layers},
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "frames": len(x),
+                "batch_size": batch,
+                "rounds": args.rounds,
+                "ms_per_frame": {name: round(v, 2) for name, v in med.items()},
+                "speedup": round(med["packaged"] / med["for_inference"], 2),
+                "max_rel_diff": {
+                    la: float(np.abs(out["for_inference"][la] - ref[la]).max() / np.abs(ref[la]).max())
+                    for la in args.layers
+                },
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

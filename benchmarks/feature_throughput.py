@@ -25,8 +25,9 @@ from vlaprobe.features import run_feature_shard
 from vlaprobe.frames import decode_png
 
 
-def fused_from_parts(cfg: dict, entry: dict, parts: dict, rollout: str, tmp: Path, direct: dict,
-                     threads: int) -> dict:
+def fused_from_parts(
+    cfg: dict, entry: dict, parts: dict, rollout: str, tmp: Path, direct: dict, threads: int
+) -> dict:
     """The composite job both ways, each call timed whole: encoding itself, then from its parts' shards."""
     batch = backbone_batch_size(cfg, entry["name"])
     part_outs = {}
@@ -36,15 +37,31 @@ def fused_from_parts(cfg: dict, entry: dict, parts: dict, rollout: str, tmp: Pat
         run_feature_shard(part, rollout, part_outs[role], batch_size=batch, threads=threads)
     layers = list(direct)
     timed = {}
-    for way, kw in (("encode", {}), ("fuse", {"parts": {"image": {la: part_outs["image"][la] for la in layers},
-                                                         "text": next(iter(part_outs["text"].values()))}})):
+    for way, kw in (
+        ("encode", {}),
+        (
+            "fuse",
+            {
+                "parts": {
+                    "image": {la: part_outs["image"][la] for la in layers},
+                    "text": next(iter(part_outs["text"].values())),
+                }
+            },
+        ),
+    ):
         outs = {la: str(tmp / f"{way}_{entry['name']}_{la}.parquet") for la in layers}
         t0 = time.perf_counter()
         run_feature_shard(entry, rollout, outs, batch_size=batch, threads=threads, **kw)
         timed[way] = (time.perf_counter() - t0, outs)
-    same = all(pq.read_table(timed["encode"][1][la]).equals(pq.read_table(timed["fuse"][1][la])) for la in layers)
-    return {"encode_s": round(timed["encode"][0], 2), "fuse_s": round(timed["fuse"][0], 2),
-            "speedup": round(timed["encode"][0] / timed["fuse"][0], 1), "bit_identical": same}
+    same = all(
+        pq.read_table(timed["encode"][1][la]).equals(pq.read_table(timed["fuse"][1][la])) for la in layers
+    )
+    return {
+        "encode_s": round(timed["encode"][0], 2),
+        "fuse_s": round(timed["fuse"][0], 2),
+        "speedup": round(timed["encode"][0] / timed["fuse"][0], 1),
+        "bit_identical": same,
+    }
 
 
 def main() -> None:
@@ -64,15 +81,24 @@ def main() -> None:
             bb = make_backbone(entry)
             outs = {layer: str(Path(tmp) / f"{entry['name']}_{layer}.parquet") for layer in bb.layers}
             threads = backbone_threads(bb)
-            r = run_feature_shard(entry, args.rollout, outs, batch_size=backbone_batch_size(cfg, entry["name"]),
-                                  threads=threads)
-            row = {"backbone": entry["name"], "kind": entry["kind"], "frames": r["frames"], "threads": threads,
-                   "frames_per_s": r["frames"] / r["wall_s"], "batch_size": backbone_batch_size(cfg, entry["name"])}
+            r = run_feature_shard(
+                entry, args.rollout, outs, batch_size=backbone_batch_size(cfg, entry["name"]), threads=threads
+            )
+            row = {
+                "backbone": entry["name"],
+                "kind": entry["kind"],
+                "frames": r["frames"],
+                "threads": threads,
+                "frames_per_s": r["frames"] / r["wall_s"],
+                "batch_size": backbone_batch_size(cfg, entry["name"]),
+            }
             if "image" in bb.columns:
                 row["png_decode_share"] = decode_s / r["wall_s"]
             parts = composite_parts(cfg, entry["name"])
             if parts:
-                row["fused_from_parts"] = fused_from_parts(cfg, entry, parts, args.rollout, Path(tmp), outs, threads)
+                row["fused_from_parts"] = fused_from_parts(
+                    cfg, entry, parts, args.rollout, Path(tmp), outs, threads
+                )
             results.append(row)
     print(json.dumps({"png_decode_frames_per_s": len(images) / decode_s, "backbones": results}, indent=2))
 

@@ -60,10 +60,20 @@ def main() -> None:
                 secs[how].append(timed(JOB, args.rollout, out[how], table if how == "stored" else ""))
             same &= pq.read_table(out["model"]).equals(pq.read_table(out["stored"]))
     med = {k: statistics.median(v) for k, v in secs.items()}
-    print(json.dumps({"rollout": args.rollout, "rounds": args.rounds, "embedding_job_s": round(embed_s, 2),
-                      "s_per_job": {k: round(v, 2) for k, v in med.items()},
-                      "s_per_job_rounds": {k: [round(x, 2) for x in v] for k, v in secs.items()},
-                      "speedup": round(med["model"] / med["stored"], 1), "identical_shards": bool(same)}, indent=1))
+    print(
+        json.dumps(
+            {
+                "rollout": args.rollout,
+                "rounds": args.rounds,
+                "embedding_job_s": round(embed_s, 2),
+                "s_per_job": {k: round(v, 2) for k, v in med.items()},
+                "s_per_job_rounds": {k: [round(x, 2) for x in v] for k, v in secs.items()},
+                "speedup": round(med["model"] / med["stored"], 1),
+                "identical_shards": bool(same),
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -22,7 +22,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-SIM = dict(cameras=("agentview",), height=128, width=128, render_quality="fast", max_steps=300, settle_steps=10)
+SIM = dict(
+    cameras=("agentview",), height=128, width=128, render_quality="fast", max_steps=300, settle_steps=10
+)
 
 
 def _rollout(args: tuple) -> tuple[str, float]:
@@ -32,8 +34,17 @@ def _rollout(args: tuple) -> tuple[str, float]:
     task, block, episodes, seed, policy, options, mode, out = args
     t0 = time.perf_counter()
     if not Path(out).exists():
-        job = RolloutJob(suite="libero_goal", task=task, policy=policy, policy_options=options, block=block,
-                         episodes_per_block=episodes, seed=seed, mode=mode, **SIM)
+        job = RolloutJob(
+            suite="libero_goal",
+            task=task,
+            policy=policy,
+            policy_options=options,
+            block=block,
+            episodes_per_block=episodes,
+            seed=seed,
+            mode=mode,
+            **SIM,
+        )
         run_rollout_shard(job, out, threads=1)
     return out, time.perf_counter() - t0
 
@@ -44,8 +55,13 @@ def _features(args: tuple) -> tuple[str, float]:
     shard, out = args
     t0 = time.perf_counter()
     if not Path(out).exists():
-        run_feature_shard({"name": "efficientnet_lite0", "kind": "efficientnet_lite0", "layers": ["head"]}, shard,
-                          {"head": out}, batch_size=64, threads=1)
+        run_feature_shard(
+            {"name": "efficientnet_lite0", "kind": "efficientnet_lite0", "layers": ["head"]},
+            shard,
+            {"head": out},
+            batch_size=64,
+            threads=1,
+        )
     return out, time.perf_counter() - t0
 
 
@@ -61,17 +77,39 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
 
-    from vlaprobe.learned import LearnedPolicyConfig, ObservationEncoder, describe, load_demonstrations, train_policy
+    from vlaprobe.learned import (
+        LearnedPolicyConfig,
+        ObservationEncoder,
+        describe,
+        load_demonstrations,
+        train_policy,
+    )
     from vlaprobe.sim import list_tasks
 
     out = Path(args.out)
     for sub in ("demos", "features", "screen"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     tasks = args.tasks or list_tasks("libero_goal")
-    summary: dict = {"demo_temperature": args.demo_temperature, "demos_per_task": args.demos, "states": args.states}
+    summary: dict = {
+        "demo_temperature": args.demo_temperature,
+        "demos_per_task": args.demos,
+        "states": args.states,
+    }
     half = max(1, args.demos // 2)
-    jobs = [(t, b, half, 7, "scripted_expert", {"temperature": args.demo_temperature}, "sample",
-             str(out / "demos" / f"{t}.block{b}.parquet")) for t in tasks for b in (0, 1)]
+    jobs = [
+        (
+            t,
+            b,
+            half,
+            7,
+            "scripted_expert",
+            {"temperature": args.demo_temperature},
+            "sample",
+            str(out / "demos" / f"{t}.block{b}.parquet"),
+        )
+        for t in tasks
+        for b in (0, 1)
+    ]
     # spawned, never forked: a fork after this process ran torch (training) deadlocks in OpenMP
     spawn = multiprocessing.get_context("spawn")
     t0 = time.perf_counter()
@@ -80,7 +118,9 @@ def main() -> None:
     summary["demos_wall_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool:
-        feats = [p for p, _ in pool.map(_features, [(s, str(out / "features" / Path(s).name)) for s in shards])]
+        feats = [
+            p for p, _ in pool.map(_features, [(s, str(out / "features" / Path(s).name)) for s in shards])
+        ]
     summary["features_wall_s"] = time.perf_counter() - t0
 
     ckpt = out / "policy.pt"
@@ -88,14 +128,28 @@ def main() -> None:
         t0 = time.perf_counter()
         demos = load_demonstrations(shards, {"head": feats}, 10, ObservationEncoder(("head",)))
         summary["load_s"] = time.perf_counter() - t0
-        model = train_policy(demos, LearnedPolicyConfig(epochs=args.epochs), threads=args.workers, log_every=5)
+        model = train_policy(
+            demos, LearnedPolicyConfig(epochs=args.epochs), threads=args.workers, log_every=5
+        )
         model.save(ckpt)
         summary["train"] = {k: v for k, v in describe(model).items() if k != "data"} | {
-            "data": {k: v for k, v in model.metadata["data"].items() if k != "episode_ids"}}
+            "data": {k: v for k, v in model.metadata["data"].items() if k != "episode_ids"}
+        }
         summary["train_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
-    screen = [(t, 0, args.states, 12345, "learned", {"checkpoint": str(ckpt)}, "greedy",
-               str(out / "screen" / f"{t}.parquet")) for t in tasks]
+    screen = [
+        (
+            t,
+            0,
+            args.states,
+            12345,
+            "learned",
+            {"checkpoint": str(ckpt)},
+            "greedy",
+            str(out / "screen" / f"{t}.parquet"),
+        )
+        for t in tasks
+    ]
     with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool:
         done = list(pool.map(_rollout, screen))
     summary["screen_wall_s"] = time.perf_counter() - t0
@@ -108,8 +162,18 @@ def main() -> None:
         eps = pl.read_parquet(path, columns=["episode_id", "success", "T"]).unique("episode_id")
         k, n = int(eps["success"].sum()), eps.height
         lo, hi = proportion_confint(k, n, method="wilson")
-        rows.append({"task": task, "successes": k, "episodes": n, "rate": k / n, "wilson_lo": lo, "wilson_hi": hi,
-                     "mean_T": float(eps["T"].mean()), "wall_s": wall})
+        rows.append(
+            {
+                "task": task,
+                "successes": k,
+                "episodes": n,
+                "rate": k / n,
+                "wilson_lo": lo,
+                "wilson_hi": hi,
+                "mean_T": float(eps["T"].mean()),
+                "wall_s": wall,
+            }
+        )
     summary["screening"] = rows
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(summary, indent=1))

@@ -42,7 +42,9 @@ print(json.dumps({"build_s": t2 - t1, "sha256": hashlib.sha256(buf.tobytes()).he
 def run(task: str, cache: str) -> dict:
     env = {**os.environ, "VLAPROBE_MODEL_CACHE": cache}
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", JOB, task], env=env, check=True, capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-c", JOB, task], env=env, check=True, capture_output=True, text=True
+    )
     return {**json.loads(out.stdout.strip().splitlines()[-1]), "process_s": time.perf_counter() - t0}
 
 
@@ -58,13 +60,24 @@ def main() -> None:
             rows["compile"].append(run(args.task, "off"))
             rows["cached"].append(run(args.task, cache))
         size = sum(os.path.getsize(os.path.join(cache, f)) for f in os.listdir(cache))
-    med = {k: {m: statistics.median(r[m] for r in v) for m in ("build_s", "process_s")} for k, v in rows.items()}
+    med = {
+        k: {m: statistics.median(r[m] for r in v) for m in ("build_s", "process_s")} for k, v in rows.items()
+    }
     same = all(a["sha256"] == b["sha256"] for a, b in zip(rows["compile"], rows["cached"]))
-    print(json.dumps({"task": args.task, "rounds": args.rounds, "median": med,
-                      "build_speedup": med["compile"]["build_s"] / med["cached"]["build_s"],
-                      "cache_mb": round(size / 1e6, 1), "models_identical": same,
-                      "model_sha256": rows["cached"][0]["sha256"][:12]},
-                     indent=1))
+    print(
+        json.dumps(
+            {
+                "task": args.task,
+                "rounds": args.rounds,
+                "median": med,
+                "build_speedup": med["compile"]["build_s"] / med["cached"]["build_s"],
+                "cache_mb": round(size / 1e6, 1),
+                "models_identical": same,
+                "model_sha256": rows["cached"][0]["sha256"][:12],
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

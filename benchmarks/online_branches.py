@@ -50,14 +50,30 @@ def main() -> None:
             run_online_job(OnlineJob(**settings, branch_workers=w), str(ep), str(rp))
             wall = time.perf_counter() - t0
             tables[w] = (pl.read_parquet(ep).drop(TIMING), pl.read_parquet(rp))
-            out[w] = {"wall_s": round(wall, 1), "wall_s_per_episode": round(wall / args.episodes, 1),
-                      "steps": int(tables[w][0]["steps"].sum()), "replans": int(tables[w][0]["replans"].sum())}
+            out[w] = {
+                "wall_s": round(wall, 1),
+                "wall_s_per_episode": round(wall / args.episodes, 1),
+                "steps": int(tables[w][0]["steps"].sum()),
+                "replans": int(tables[w][0]["replans"].sum()),
+            }
     ref = args.workers[0]
     for w in args.workers:
-        out[w]["speedup_vs_%d" % ref] = round(out[ref]["wall_s"] / out[w]["wall_s"], 3)
-        out[w]["bit_identical_to_%d" % ref] = bool(tables[w][0].equals(tables[ref][0]) and tables[w][1].equals(tables[ref][1]))
-    print(json.dumps({"task": args.task, "K": settings["K"], "h": settings["h"], "episodes": args.episodes,
-                      "workers": out}, indent=1))
+        out[w][f"speedup_vs_{ref}"] = round(out[ref]["wall_s"] / out[w]["wall_s"], 3)
+        out[w][f"bit_identical_to_{ref}"] = bool(
+            tables[w][0].equals(tables[ref][0]) and tables[w][1].equals(tables[ref][1])
+        )
+    print(
+        json.dumps(
+            {
+                "task": args.task,
+                "K": settings["K"],
+                "h": settings["h"],
+                "episodes": args.episodes,
+                "workers": out,
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -26,9 +26,25 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(config: Path, workdir: Path, cores: int, targets: list[str]) -> float:
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "--directory", str(workdir),
-                    *targets, "--cores", str(cores), "--configfile", str(config)],  # targets first: --configfile takes a list
-                   check=True, capture_output=True, cwd=ROOT)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "snakemake",
+            "-s",
+            str(ROOT / "Snakefile"),
+            "--directory",
+            str(workdir),
+            *targets,
+            "--cores",
+            str(cores),
+            "--configfile",
+            str(config),
+        ],  # targets first: --configfile takes a list
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+    )
     return time.perf_counter() - t0
 
 
@@ -51,15 +67,27 @@ def main() -> None:
     fam.update(strategies=list(args.strategies), episodes_per_server=args.episodes, tasks=tasks)
     fam["task_overrides"] = {t: o for t, o in fam.get("task_overrides", {}).items() if t in tasks}
     cfg["online"]["families"] = [fam]
-    targets = [f"results/online/{fam['name']}/{server}/{task}/{strategy}.parquet"
-               for server in fam["servers"] for task in fam["tasks"] for strategy in fam["strategies"]]
+    targets = [
+        f"results/online/{fam['name']}/{server}/{task}/{strategy}.parquet"
+        for server in fam["servers"]
+        for task in fam["tasks"]
+        for strategy in fam["strategies"]
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         config = Path(tmp) / "config.yaml"
         config.write_text(yaml.safe_dump(cfg))
         walls = {cores: run(config, Path(tmp) / f"cores{cores}", cores, targets) for cores in (1, args.cores)}
-    print(json.dumps({"jobs": len(targets), "episodes_per_job": args.episodes,
-                      "wall_s": {str(k): round(v, 1) for k, v in walls.items()},
-                      "speedup": round(walls[1] / walls[args.cores], 2)}, indent=1))
+    print(
+        json.dumps(
+            {
+                "jobs": len(targets),
+                "episodes_per_job": args.episodes,
+                "wall_s": {str(k): round(v, 1) for k, v in walls.items()},
+                "speedup": round(walls[1] / walls[args.cores], 2),
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

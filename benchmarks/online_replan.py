@@ -40,25 +40,40 @@ def main() -> None:
     p = online_probe(cfg)
     entry = backbone_entry(cfg, p["backbone"])
     s = cfg["sim"]
-    env = make_env(cfg["suite"], args.task, tuple(s["cameras"]), s["height"], s["width"], 300, s["settle_steps"])
+    env = make_env(
+        cfg["suite"], args.task, tuple(s["cameras"]), s["height"], s["width"], 300, s["settle_steps"]
+    )
     # A probe of the right dimension (its weights do not change the timing): fitted on random features.
     bb = make_backbone(entry)
     obs = env.reset(0, 0)
     consts = {"instruction": env.instruction, "suite": cfg["suite"], "task": args.task}
     dim = bb.extract(observation_frames(bb.columns, [obs], s["cameras"][0], consts))[p["layer"]].shape[1]
     rng = np.random.default_rng(0)
-    probe = RidgeProbe(cv=2).fit(rng.standard_normal((200, dim)), rng.standard_normal(200), np.arange(200) % 4)
+    probe = RidgeProbe(cv=2).fit(
+        rng.standard_normal((200, dim)), rng.standard_normal(200), np.arange(200) % 4
+    )
     path = "/tmp/vlaprobe_bench_probe.npz"
     np.savez(path, **probe.state())
-    scorer = ProbeScorer(entry, p["layer"], path, cfg["suite"], args.task, env.instruction, s["cameras"][0],
-                         threads=args.threads)
+    scorer = ProbeScorer(
+        entry,
+        p["layer"],
+        path,
+        cfg["suite"],
+        args.task,
+        env.instruction,
+        s["cameras"][0],
+        threads=args.threads,
+    )
     policy = make_policy(cfg["policy"]["name"], args.task, **policy_options(cfg, args.task))
     seed = episode_seed(1111, cfg["suite"], args.task, 0)
     obs = env.reset(0, env_seed(seed))
     policy.reset(EpisodeContext(cfg["suite"], args.task, env.instruction, 0, seed, env))
     scorer.score([obs] * args.K)  # warm up the model
     strategies = {n: make_strategy(n) for n in ("greedy", "random", "value")}
-    t = {k: [] for k in ("value", "random", "greedy", "floor_policy", "floor_sim", "floor_render", "floor_features")}
+    t = {
+        k: []
+        for k in ("value", "random", "greedy", "floor_policy", "floor_sim", "floor_render", "floor_features")
+    }
     for r in range(args.replans):
         snap = env.snapshot()
         for name, strat in strategies.items():
@@ -94,11 +109,24 @@ def main() -> None:
     env.close()
     mean = {k: float(np.mean(v)) for k, v in t.items()}
     floor = mean["floor_policy"] + mean["floor_sim"] + mean["floor_render"] + mean["floor_features"]
-    print(json.dumps({"task": args.task, "K": args.K, "h": args.h, "replans": args.replans,
-                      "backbone": p["backbone"], "layer": p["layer"], **{f"{k}_s": v for k, v in mean.items()},
-                      "floor_s": floor, "value_over_floor": mean["value"] / floor,
-                      "value_over_random": mean["value"] / mean["random"],
-                      "value_over_greedy": mean["value"] / mean["greedy"]}, indent=1))
+    print(
+        json.dumps(
+            {
+                "task": args.task,
+                "K": args.K,
+                "h": args.h,
+                "replans": args.replans,
+                "backbone": p["backbone"],
+                "layer": p["layer"],
+                **{f"{k}_s": v for k, v in mean.items()},
+                "floor_s": floor,
+                "value_over_floor": mean["value"] / floor,
+                "value_over_random": mean["value"] / mean["random"],
+                "value_over_greedy": mean["value"] / mean["greedy"],
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

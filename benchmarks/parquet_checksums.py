@@ -37,22 +37,32 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         plain, checked = Path(tmp) / "plain.parquet", Path(tmp) / "checked.parquet"
         write_plain = best(lambda: pq.write_table(table, plain, compression="zstd"), args.repeats)
-        write_checked = best(lambda: pq.write_table(table, checked, compression="zstd", write_page_checksum=True),
-                             args.repeats)
+        write_checked = best(
+            lambda: pq.write_table(table, checked, compression="zstd", write_page_checksum=True), args.repeats
+        )
         read_plain = best(lambda: pq.read_table(checked, columns=cols), args.repeats)
-        read_checked = best(lambda: pq.read_table(checked, columns=cols, page_checksum_verification=True),
-                            args.repeats)
+        read_checked = best(
+            lambda: pq.read_table(checked, columns=cols, page_checksum_verification=True), args.repeats
+        )
         out = str(Path(tmp) / "eff.parquet")
         entry = {"name": "eff", "kind": "efficientnet_lite0", "layers": ["head"]}
-        run_feature_shard(entry, args.rollout, {"head": out}, batch_size=32, threads=2)  # warm: weights loaded
+        run_feature_shard(
+            entry, args.rollout, {"head": out}, batch_size=32, threads=2
+        )  # warm: weights loaded
         job = best(lambda: run_feature_shard(entry, args.rollout, {"head": out}, batch_size=32, threads=2), 2)
-    print(json.dumps({
-        "frames": table.num_rows, "feature_job_s": round(job, 3),
-        "read_s": {"plain": round(read_plain, 4), "verified": round(read_checked, 4)},
-        "write_s": {"plain": round(write_plain, 4), "checksummed": round(write_checked, 4)},
-        "verification_share_of_feature_job": round((read_checked - read_plain) / job, 5),
-        "checksum_write_share_of_feature_job": round((write_checked - write_plain) / job, 5),
-    }, indent=1))
+    print(
+        json.dumps(
+            {
+                "frames": table.num_rows,
+                "feature_job_s": round(job, 3),
+                "read_s": {"plain": round(read_plain, 4), "verified": round(read_checked, 4)},
+                "write_s": {"plain": round(write_plain, 4), "checksummed": round(write_checked, 4)},
+                "verification_share_of_feature_job": round((read_checked - read_plain) / job, 5),
+                "checksum_write_share_of_feature_job": round((write_checked - write_plain) / job, 5),
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -34,11 +34,11 @@ def make_data(rows: int, dim: int, seed: int = 0, chunk: int = 20000):
     X = np.empty((rows, dim), np.float32)
     for lo in range(0, rows, chunk):
         z = rng.standard_normal((min(chunk, rows - lo), dim), dtype=np.float32)
-        X[lo:lo + chunk] = (z + z[:, :64] @ mix) * scale + offset
-    y = np.concatenate([X[lo:lo + chunk].astype(np.float64) @ (w / scale) for lo in range(0, rows, chunk)])
+        X[lo : lo + chunk] = (z + z[:, :64] @ mix) * scale + offset
+    y = np.concatenate([X[lo : lo + chunk].astype(np.float64) @ (w / scale) for lo in range(0, rows, chunk)])
     y += rng.standard_normal(rows) * 0.5 * y.std()
     traj = np.sort(rng.integers(0, 1400, rows))  # contiguous trajectories
-    groups = traj % 500                            # 1,400 trajectories over 500 (task, initial state) groups
+    groups = traj % 500  # 1,400 trajectories over 500 (task, initial state) groups
     return X, y, groups
 
 
@@ -70,8 +70,9 @@ def worker(method: str, rows: int, dim: int, alphas: list[float], cv: int) -> di
         del X
         out["held_out_r2"] = held_out_r2(probe.predict, dim, seed=1)
     elif method == "sklearn":
-        search = GridSearchCV(make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas},
-                              cv=GroupKFold(cv), n_jobs=1).fit(X, y, groups=groups)
+        search = GridSearchCV(
+            make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas}, cv=GroupKFold(cv), n_jobs=1
+        ).fit(X, y, groups=groups)
         out["fit_s"] = time.perf_counter() - t0
         out["alpha"] = float(search.best_params_["ridge__alpha"])
         out["cv_r2"] = search.cv_results_["mean_test_score"].tolist()
@@ -100,28 +101,57 @@ def main() -> None:
         return
     results = {}
     for method in ["xtx", "vlaprobe"] + ([] if args.skip_sklearn else ["sklearn"]):
-        res = subprocess.run([sys.executable, __file__, "--worker", method, "--rows", str(args.rows),
-                              "--dim", str(args.dim), "--cv", str(args.cv)], capture_output=True, text=True)
+        res = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--worker",
+                method,
+                "--rows",
+                str(args.rows),
+                "--dim",
+                str(args.dim),
+                "--cv",
+                str(args.cv),
+            ],
+            capture_output=True,
+            text=True,
+        )
         if res.returncode != 0:
             raise SystemExit(f"{method} failed:\n{res.stderr[-3000:]}")
         results[method] = json.loads(res.stdout.strip().splitlines()[-1])
         r = results[method]
-        print(f"{method:9s} {r['fit_s']:8.2f} s  peak RSS {r['peak_rss_bytes'] / 2**30:.2f} GiB "
-              f"(X {r['x_bytes'] / 2**30:.2f} GiB)", file=sys.stderr)
+        print(
+            f"{method:9s} {r['fit_s']:8.2f} s  peak RSS {r['peak_rss_bytes'] / 2**30:.2f} GiB "
+            f"(X {r['x_bytes'] / 2**30:.2f} GiB)",
+            file=sys.stderr,
+        )
     v, x = results["vlaprobe"], results["xtx"]
-    summary = {"rows": args.rows, "dim": args.dim, "alphas": len(alphas), "folds": args.cv,
-               "xtx_s": x["fit_s"], "vlaprobe_s": v["fit_s"], "vlaprobe_over_xtx": v["fit_s"] / x["fit_s"],
-               "vlaprobe_peak_over_x": v["peak_rss_bytes"] / v["x_bytes"],
-               "vlaprobe_extra_over_x": (v["peak_rss_bytes"] - v["rss_with_data_bytes"]) / v["x_bytes"],
-               "vlaprobe_alpha": v["alpha"], "vlaprobe_held_out_r2": v["held_out_r2"]}
+    summary = {
+        "rows": args.rows,
+        "dim": args.dim,
+        "alphas": len(alphas),
+        "folds": args.cv,
+        "xtx_s": x["fit_s"],
+        "vlaprobe_s": v["fit_s"],
+        "vlaprobe_over_xtx": v["fit_s"] / x["fit_s"],
+        "vlaprobe_peak_over_x": v["peak_rss_bytes"] / v["x_bytes"],
+        "vlaprobe_extra_over_x": (v["peak_rss_bytes"] - v["rss_with_data_bytes"]) / v["x_bytes"],
+        "vlaprobe_alpha": v["alpha"],
+        "vlaprobe_held_out_r2": v["held_out_r2"],
+    }
     if "sklearn" in results:
         s = results["sklearn"]
-        summary |= {"sklearn_s": s["fit_s"], "speedup_vs_sklearn": s["fit_s"] / v["fit_s"],
-                    "sklearn_alpha": s["alpha"], "sklearn_held_out_r2": s["held_out_r2"],
-                    "same_alpha": s["alpha"] == v["alpha"],
-                    "held_out_r2_abs_diff": abs(s["held_out_r2"] - v["held_out_r2"]),
-                    "cv_r2_max_abs_diff": float(np.max(np.abs(np.subtract(s["cv_r2"], v["cv_r2"])))),
-                    "sklearn_peak_over_x": s["peak_rss_bytes"] / s["x_bytes"]}
+        summary |= {
+            "sklearn_s": s["fit_s"],
+            "speedup_vs_sklearn": s["fit_s"] / v["fit_s"],
+            "sklearn_alpha": s["alpha"],
+            "sklearn_held_out_r2": s["held_out_r2"],
+            "same_alpha": s["alpha"] == v["alpha"],
+            "held_out_r2_abs_diff": abs(s["held_out_r2"] - v["held_out_r2"]),
+            "cv_r2_max_abs_diff": float(np.max(np.abs(np.subtract(s["cv_r2"], v["cv_r2"])))),
+            "sklearn_peak_over_x": s["peak_rss_bytes"] / s["x_bytes"],
+        }
     print(json.dumps(summary, indent=1))
 
 

@@ -29,8 +29,10 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     select_backend("egl")
-    envs = {q: make_env("libero_goal", args.task, ("agentview",), args.size, args.size, render_quality=q)
-            for q in RENDER_QUALITIES}
+    envs = {
+        q: make_env("libero_goal", args.task, ("agentview",), args.size, args.size, render_quality=q)
+        for q in RENDER_QUALITIES
+    }
     images = {q: env.reset(0, 0)["images"]["agentview"] for q, env in envs.items()}
     ms: dict[str, list[float]] = {q: [] for q in envs}
     for _ in range(args.rounds):
@@ -41,12 +43,27 @@ def main() -> None:
                 env.render()
             ms[q].append((time.perf_counter() - t0) / args.frames * 1e3)
     ref = statistics.median(ms["libero"])
-    out = {q: {"ms_per_frame": round(statistics.median(v), 1), "ms_per_frame_rounds": [round(x, 1) for x in v],
-               "ratio_to_libero": round(statistics.median(v) / ref, 3),
-               "mean_abs_pixel_diff": round(float(np.abs(images[q].astype(int) - images["libero"]).mean()), 2)}
-           for q, v in ms.items()}
-    print(json.dumps({"task": args.task, "size": args.size, "frames": args.frames, "rounds": args.rounds,
-                      "qualities": out}, indent=1))
+    out = {
+        q: {
+            "ms_per_frame": round(statistics.median(v), 1),
+            "ms_per_frame_rounds": [round(x, 1) for x in v],
+            "ratio_to_libero": round(statistics.median(v) / ref, 3),
+            "mean_abs_pixel_diff": round(float(np.abs(images[q].astype(int) - images["libero"]).mean()), 2),
+        }
+        for q, v in ms.items()
+    }
+    print(
+        json.dumps(
+            {
+                "task": args.task,
+                "size": args.size,
+                "frames": args.frames,
+                "rounds": args.rounds,
+                "qualities": out,
+            },
+            indent=1,
+        )
+    )
     for env in envs.values():
         env.close()
 

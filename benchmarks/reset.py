@@ -34,13 +34,16 @@ def main() -> None:
     envs, built = {}, {}
     for name, soft in (("rebuild", False), ("in_place", True)):
         t0 = time.perf_counter()
-        envs[name] = make_env("libero_goal", args.task, ("agentview",), 128, 128, render_quality=args.quality,
-                              soft_reset=soft)
+        envs[name] = make_env(
+            "libero_goal", args.task, ("agentview",), 128, 128, render_quality=args.quality, soft_reset=soft
+        )
         built[name] = time.perf_counter() - t0
     secs: dict[str, list[float]] = {name: [] for name in envs}
     first: dict[str, float] = {}
     same = True
-    for r in range(args.rounds + 1):  # round 0 is each env's first reset (reported apart: a build comes first)
+    for r in range(
+        args.rounds + 1
+    ):  # round 0 is each env's first reset (reported apart: a build comes first)
         ends = {}
         for name, env in envs.items():
             t0 = time.perf_counter()
@@ -56,13 +59,22 @@ def main() -> None:
             ends[name] = (env.sim_state(), env.render()["agentview"])
         same &= all(np.array_equal(x, y) for x, y in zip(ends["rebuild"], ends["in_place"]))
     med = {name: statistics.median(v) for name, v in secs.items()}
-    print(json.dumps({"task": args.task, "quality": args.quality, "rounds": args.rounds,
-                      "s_build": {k: round(v, 3) for k, v in built.items()},
-                      "s_first_reset": {k: round(v, 3) for k, v in first.items()},
-                      "s_per_reset": {k: round(v, 3) for k, v in med.items()},
-                      "s_per_reset_rounds": {k: [round(x, 3) for x in v] for k, v in secs.items()},
-                      "speedup": round(med["rebuild"] / med["in_place"], 1), "identical_states": bool(same)},
-                     indent=1))
+    print(
+        json.dumps(
+            {
+                "task": args.task,
+                "quality": args.quality,
+                "rounds": args.rounds,
+                "s_build": {k: round(v, 3) for k, v in built.items()},
+                "s_first_reset": {k: round(v, 3) for k, v in first.items()},
+                "s_per_reset": {k: round(v, 3) for k, v in med.items()},
+                "s_per_reset_rounds": {k: [round(x, 3) for x in v] for k, v in secs.items()},
+                "speedup": round(med["rebuild"] / med["in_place"], 1),
+                "identical_states": bool(same),
+            },
+            indent=1,
+        )
+    )
     for env in envs.values():
         env.close()
 

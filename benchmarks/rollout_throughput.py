@@ -33,9 +33,14 @@ def floor_seconds(job: RolloutJob, episodes: pl.DataFrame, kind: str) -> tuple[f
     from libero.libero.envs.env_wrapper import OffScreenRenderEnv
 
     spec = get_task(job.suite, job.task)
-    env = OffScreenRenderEnv(bddl_file_name=spec.bddl_file, camera_names=list(job.cameras),
-                             camera_heights=job.height, camera_widths=job.width, ignore_done=True,
-                             use_camera_obs=kind == "robosuite_obs")
+    env = OffScreenRenderEnv(
+        bddl_file_name=spec.bddl_file,
+        camera_names=list(job.cameras),
+        camera_heights=job.height,
+        camera_widths=job.width,
+        ignore_done=True,
+        use_camera_obs=kind == "robosuite_obs",
+    )
     if kind == "step_render":
         for observable in env.env._observables.values():
             observable.set_enabled(False)
@@ -67,16 +72,27 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--out", default=None, help="write the result as JSON here")
     args = ap.parse_args()
-    job = RolloutJob(suite="libero_goal", task=args.task, block=0, episodes_per_block=args.episodes,
-                     height=args.size, width=args.size)
+    job = RolloutJob(
+        suite="libero_goal",
+        task=args.task,
+        block=0,
+        episodes_per_block=args.episodes,
+        height=args.size,
+        width=args.size,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "shard.parquet"
         summary = run_rollout_shard(job, str(out))
         episodes = pl.read_parquet(out, columns=["episode_id", "episode_seed", "init_index", "t", "action"])
     job_s = summary["wall_s"] - summary["build_s"]
     frames = summary["frames"]
-    result = {"task": args.task, "episodes": args.episodes, "size": args.size, "frames": frames,
-              "job_fps": frames / job_s}
+    result = {
+        "task": args.task,
+        "episodes": args.episodes,
+        "size": args.size,
+        "frames": frames,
+        "job_fps": frames / job_s,
+    }
     for kind in ("robosuite_obs", "step_render"):
         floor_s, n = floor_seconds(job, episodes, kind)
         assert n == frames

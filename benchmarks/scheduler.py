@@ -61,8 +61,10 @@ def wrapped(args: list[str]) -> None:
     def report() -> None:
         r, end = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
         after = end - last_job[0] if last_job[0] else float("nan")
-        sys.stderr.write(f"SCHEDULER main_cpu_s={r.ru_utime + r.ru_stime:.2f} selections={calls[0]} "
-                         f"wall_s={end - t0:.1f} exit_wait_s={after:.1f}\n")
+        sys.stderr.write(
+            f"SCHEDULER main_cpu_s={r.ru_utime + r.ru_stime:.2f} selections={calls[0]} "
+            f"wall_s={end - t0:.1f} exit_wait_s={after:.1f}\n"
+        )
 
     atexit.register(report)  # atexit runs after the interpreter joined the timer threads
     sys.argv = ["snakemake", *args]
@@ -74,9 +76,27 @@ def wrapped(args: list[str]) -> None:
 def synthetic(jobs: int, sleep: float, timespan: str) -> dict[str, str]:
     with tempfile.TemporaryDirectory() as tmp:
         Path(tmp, "Snakefile").write_text(SYNTHETIC.format(jobs=jobs, sleep=sleep))
-        res = subprocess.run([sys.executable, __file__, "--wrap", "--", "all", "--cores", "2", "--quiet", "progress", "rules",
-                              "--scheduler", "greedy", "--max-jobs-per-timespan", f"1000/{timespan}"],
-                             cwd=tmp, capture_output=True, text=True)
+        res = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--wrap",
+                "--",
+                "all",
+                "--cores",
+                "2",
+                "--quiet",
+                "progress",
+                "rules",
+                "--scheduler",
+                "greedy",
+                "--max-jobs-per-timespan",
+                f"1000/{timespan}",
+            ],
+            cwd=tmp,
+            capture_output=True,
+            text=True,
+        )
         line = [ln for ln in res.stderr.splitlines() if ln.startswith("SCHEDULER ")]
         if res.returncode or not line:
             raise SystemExit(f"snakemake failed at 1000/{timespan}:\n{res.stderr[-2000:]}")
@@ -85,7 +105,7 @@ def synthetic(jobs: int, sleep: float, timespan: str) -> dict[str, str]:
 
 def main() -> None:
     if "--wrap" in sys.argv:
-        rest = sys.argv[sys.argv.index("--wrap") + 1:]
+        rest = sys.argv[sys.argv.index("--wrap") + 1 :]
         wrapped(rest[1:] if rest[:1] == ["--"] else rest)
         return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -97,7 +117,9 @@ def main() -> None:
     print(f"{'timespan':>9} {'wall_s':>7} {'exit_wait_s':>12} {'main_cpu_s':>11} {'selections':>11}")
     for span in a.timespans:
         r = synthetic(a.jobs, a.sleep, span)
-        print(f"{span:>9} {r['wall_s']:>7} {r['exit_wait_s']:>12} {r['main_cpu_s']:>11} {r['selections']:>11}")
+        print(
+            f"{span:>9} {r['wall_s']:>7} {r['exit_wait_s']:>12} {r['main_cpu_s']:>11} {r['selections']:>11}"
+        )
 
 
 if __name__ == "__main__":

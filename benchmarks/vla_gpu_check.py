@@ -78,12 +78,22 @@ def main() -> None:
         out["batched_speedup"] = round((t2 - t1) / (t1 - t0), 2)
         out["batched_equals_single_max_abs"] = float(np.abs(batched - single).max())
 
-        entry = {"name": "pi05", "kind": "pi05", "model": str(ckpt), "device": args.device,
-                 "layers": ["vlm_final"], "cameras": ["agentview"]}
+        entry = {
+            "name": "pi05",
+            "kind": "pi05",
+            "model": str(ckpt),
+            "device": args.device,
+            "layers": ["vlm_final"],
+            "cameras": ["agentview"],
+        }
         bb = make_backbone(entry)
         obs["images"] = env.render()
-        frames = observation_frames(bb.columns, [obs] * args.K, "agentview",
-                                    {"instruction": env.instruction, "suite": "libero_goal", "task": TASK})
+        frames = observation_frames(
+            bb.columns,
+            [obs] * args.K,
+            "agentview",
+            {"instruction": env.instruction, "suite": "libero_goal", "task": TASK},
+        )
         bb.extract(frames)  # warm
         _sync(args.device)
         t0 = time.perf_counter()
@@ -96,18 +106,40 @@ def main() -> None:
         probe_dir = Path(tmp) / "probe"
         probe_dir.mkdir()
         np.savez(probe_dir / "probe.npz", **probe.state())
-        scorer = ProbeScorer(entry, "vlm_final", str(probe_dir / "probe.npz"), "libero_goal", TASK, env.instruction,
-                             camera="agentview")
-        job = OnlineJob(family="f", server="s1", server_seed=1111, suite="libero_goal", task=TASK, strategy="value",
-                        episodes=1, K=args.K, h=5, policy="pi05", policy_options=opts, height=64, width=64,
-                        settle_steps=2, probe={"backbone": entry, "layer": "vlm_final",
-                                               "path": str(probe_dir / "probe.npz")})
+        scorer = ProbeScorer(
+            entry,
+            "vlm_final",
+            str(probe_dir / "probe.npz"),
+            "libero_goal",
+            TASK,
+            env.instruction,
+            camera="agentview",
+        )
+        job = OnlineJob(
+            family="f",
+            server="s1",
+            server_seed=1111,
+            suite="libero_goal",
+            task=TASK,
+            strategy="value",
+            episodes=1,
+            K=args.K,
+            h=5,
+            policy="pi05",
+            policy_options=opts,
+            height=64,
+            width=64,
+            settle_steps=2,
+            probe={"backbone": entry, "layer": "vlm_final", "path": str(probe_dir / "probe.npz")},
+        )
         for workers in sorted({1, args.branch_workers}):
             obs = env.reset(0, 3)
             policy.reset(EpisodeContext("libero_goal", TASK, env.instruction, 0, 3, env))
             with BranchPool(job, workers) as pool:
                 chosen = []
-                for r in range(2):  # the second replan is the steady state (the first starts the workers' episode)
+                for r in range(
+                    2
+                ):  # the second replan is the steady state (the first starts the workers' episode)
                     t0 = time.perf_counter()
                     plan = ValueGuided().replan(env, policy, obs, 3, r, args.K, 5, scorer, pool)
                     _sync(args.device)
@@ -123,7 +155,9 @@ def main() -> None:
     out["ok"] = bool(out["batched_equals_single_max_abs"] < 1e-4 and all(c == chosen[0] for c in chosen))
     print(json.dumps(out, indent=1))
     if not out["ok"]:
-        raise SystemExit("GPU check failed: batched and single sampling, or serial and parallel branches, differ")
+        raise SystemExit(
+            "GPU check failed: batched and single sampling, or serial and parallel branches, differ"
+        )
 
 
 if __name__ == "__main__":

@@ -27,7 +27,9 @@ def pytest_collection_modifyitems(config, items):
         module = item.module.__name__.rsplit(".", 1)[-1]
         if "tiny_run" in item.fixturenames:
             item.add_marker(pytest.mark.workflow)
-        if "tiny_run" in item.fixturenames or module == "test_slurm":  # the SLURM test asks for it at run time
+        if (
+            "tiny_run" in item.fixturenames or module == "test_slurm"
+        ):  # the SLURM test asks for it at run time
             # one xdist worker runs every reader of the tiny run (`-n 2 --dist loadgroup`), so it is run once
             item.add_marker(pytest.mark.xdist_group("tiny_run"))
         if module == "test_slurm":
@@ -75,8 +77,15 @@ def env_factory():
     def get(task: str, cameras=("agentview",), height=64, width=64, max_steps=None, render_quality="libero"):
         key = (task, tuple(cameras), height, width, max_steps, render_quality)
         if key not in _ENVS:
-            _ENVS[key] = make_env("libero_goal", task, cameras, height, width, max_steps=max_steps,
-                                  render_quality=render_quality)
+            _ENVS[key] = make_env(
+                "libero_goal",
+                task,
+                cameras,
+                height,
+                width,
+                max_steps=max_steps,
+                render_quality=render_quality,
+            )
         return _ENVS[key]
 
     yield get
@@ -91,7 +100,9 @@ def rollout(tiny_config, tmp_path_factory):
     from vlaprobe.config import load_config, rollout_params
     from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 
-    settings = rollout_params(load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0)
+    settings = rollout_params(
+        load_config(tiny_config), "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0
+    )
     job = RolloutJob(**{**settings, "max_steps": 12})
     out = tmp_path_factory.mktemp("rollout") / "block0.parquet"
     run_rollout_shard(job, str(out))

@@ -15,13 +15,27 @@ def smk_command(root: Path, workdir: Path, *args: str) -> list[str]:
     return [*SNAKEMAKE, "-s", str(root / "Snakefile"), "--directory", str(workdir), *args]
 
 
-def smk(root: Path, workdir: Path, *args: str, check: bool = True, timeout: float | None = None,
-        env: dict | None = None) -> subprocess.CompletedProcess:
+def smk(
+    root: Path,
+    workdir: Path,
+    *args: str,
+    check: bool = True,
+    timeout: float | None = None,
+    env: dict | None = None,
+) -> subprocess.CompletedProcess:
     """Run :func:`smk_command`, failing with its output tail unless ``check`` is off."""
-    res = subprocess.run(smk_command(root, workdir, *args),
-                         capture_output=True, text=True, cwd=root, env=env or dict(os.environ), timeout=timeout)
+    res = subprocess.run(
+        smk_command(root, workdir, *args),
+        capture_output=True,
+        text=True,
+        cwd=root,
+        env=env or dict(os.environ),
+        timeout=timeout,
+    )
     if check and res.returncode != 0:
-        raise AssertionError(f"snakemake {' '.join(args)} failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
+        raise AssertionError(
+            f"snakemake {' '.join(args)} failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+        )
     return res
 
 

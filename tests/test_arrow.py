@@ -39,8 +39,9 @@ CASES = [
 def test_arrays_are_pyarrows(values, typ):
     ours, ref = arrow.array(values, typ), pa.array(values, type=typ)
     assert ours.type == ref.type and len(ours) == len(ref) and ours.null_count == ref.null_count
-    assert ours.to_pylist() == ref.to_pylist() or np.array_equal(ours.to_numpy(zero_copy_only=False),
-                                                                 ref.to_numpy(zero_copy_only=False), equal_nan=True)
+    assert ours.to_pylist() == ref.to_pylist() or np.array_equal(
+        ours.to_numpy(zero_copy_only=False), ref.to_numpy(zero_copy_only=False), equal_nan=True
+    )
     # the same array, stored alike: no validity bitmap where pyarrow writes none
     assert (ours.buffers()[0] is None) == (ref.buffers()[0] is None)
 
@@ -48,8 +49,13 @@ def test_arrays_are_pyarrows(values, typ):
 @pytest.mark.parametrize("values,typ", CASES)
 def test_numpy_values_are_pyarrows(values, typ):
     ref = pa.array(values, type=typ)
-    for col in (ref, ref.slice(1), pa.chunked_array([ref, ref]), pa.chunked_array([ref.slice(1)]),
-                pa.chunked_array([], type=ref.type)):
+    for col in (
+        ref,
+        ref.slice(1),
+        pa.chunked_array([ref, ref]),
+        pa.chunked_array([ref.slice(1)]),
+        pa.chunked_array([], type=ref.type),
+    ):
         ours, theirs = arrow.to_numpy(col), col.to_numpy(zero_copy_only=False)
         assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, col
         if ours.dtype == object:
@@ -67,10 +73,12 @@ def test_fixed_size_lists_flatten_to_the_same_matrix():
 
 def test_conversions_import_no_pandas():
     # pyarrow's converters import pandas on first use (0.3-0.4 s of a short job); these do not
-    code = ("import sys, numpy as np, pyarrow as pa; from vlaprobe import arrow; "
-            "a = arrow.array(np.arange(4.0)); s = arrow.array(['x', 'y'], pa.string()); "
-            "b = arrow.array(np.array([True, False])); arrow.to_numpy(pa.chunked_array([a, a])); "
-            "arrow.to_numpy(s); arrow.to_numpy(b); assert 'pandas' not in sys.modules, 'pandas was imported'")
+    code = (
+        "import sys, numpy as np, pyarrow as pa; from vlaprobe import arrow; "
+        "a = arrow.array(np.arange(4.0)); s = arrow.array(['x', 'y'], pa.string()); "
+        "b = arrow.array(np.array([True, False])); arrow.to_numpy(pa.chunked_array([a, a])); "
+        "arrow.to_numpy(s); arrow.to_numpy(b); assert 'pandas' not in sys.modules, 'pandas was imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
     ref = "import sys, numpy as np, pyarrow as pa; pa.array(np.arange(4.0)); assert 'pandas' in sys.modules"
     subprocess.run([sys.executable, "-c", ref], check=True)  # why this module exists: pyarrow's does

@@ -14,8 +14,10 @@ from vlaprobe.hub import ModelNotFoundError
 def config(tiny_config, tmp_path):
     """The tiny config plus two backbones whose models are not on this machine."""
     cfg = yaml.safe_load(tiny_config.read_text())
-    cfg["backbones"] += [{"name": "dino", "kind": "dinov2", "model": str(tmp_path / "no_dinov2")},
-                         {"name": "smol", "kind": "smolvla", "model": str(tmp_path / "no_smolvla")}]
+    cfg["backbones"] += [
+        {"name": "dino", "kind": "dinov2", "model": str(tmp_path / "no_dinov2")},
+        {"name": "smol", "kind": "smolvla", "model": str(tmp_path / "no_smolvla")},
+    ]
     cfg["sim"]["render_quality"] = "libero"  # what a smolvla checkpoint needs (the config check refuses fast)
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))
@@ -32,19 +34,87 @@ def one_error(capsys, argv) -> str:
 def test_each_command_names_its_bad_input(config, tmp_path, capsys):
     out = tmp_path / "out"
     cases = [
-        (["rollout", "--config", config, "--task", "nope", "--block", "0", "--out", str(out / "r.parquet")],
-         "unknown task 'nope'"),
-        (["rollout", "--config", config, "--task", "turn_on_the_stove", "--block", "9", "--out",
-          str(out / "r.parquet")], "block 9 out of range"),
-        (["probe", "--config", config, "--backbone", "proprio", "--layer", "features", "--target", "value_mc",
-          "--split", "demo", "--seed", "0", "--results", str(tmp_path / "no_results"), "--out-dir", str(out)],
-         f"no shard at {tmp_path / 'no_results'}"),
-        (["online", "--config", config, "--family", "tiny", "--server", "s1", "--task", "turn_on_the_stove",
-          "--strategy", "value", "--out", str(out / "o.parquet")], "pass --probe"),
+        (
+            [
+                "rollout",
+                "--config",
+                config,
+                "--task",
+                "nope",
+                "--block",
+                "0",
+                "--out",
+                str(out / "r.parquet"),
+            ],
+            "unknown task 'nope'",
+        ),
+        (
+            [
+                "rollout",
+                "--config",
+                config,
+                "--task",
+                "turn_on_the_stove",
+                "--block",
+                "9",
+                "--out",
+                str(out / "r.parquet"),
+            ],
+            "block 9 out of range",
+        ),
+        (
+            [
+                "probe",
+                "--config",
+                config,
+                "--backbone",
+                "proprio",
+                "--layer",
+                "features",
+                "--target",
+                "value_mc",
+                "--split",
+                "demo",
+                "--seed",
+                "0",
+                "--results",
+                str(tmp_path / "no_results"),
+                "--out-dir",
+                str(out),
+            ],
+            f"no shard at {tmp_path / 'no_results'}",
+        ),
+        (
+            [
+                "online",
+                "--config",
+                config,
+                "--family",
+                "tiny",
+                "--server",
+                "s1",
+                "--task",
+                "turn_on_the_stove",
+                "--strategy",
+                "value",
+                "--out",
+                str(out / "o.parquet"),
+            ],
+            "pass --probe",
+        ),
         (["check-rollouts", str(tmp_path / "absent.parquet")], "absent.parquet"),
-        (["rescue", "--config", config, "--task", "nope", "--out", str(out / "r.csv")], "unknown task 'nope'"),
-        (["calibrate", "--config", config, "--task", "nope", "--out", str(out / "c.csv")], "unknown task 'nope'"),
-        (["regime", "--config", config, "--family", "nope", "--out", str(out / "g.csv")], "no online family 'nope'"),
+        (
+            ["rescue", "--config", config, "--task", "nope", "--out", str(out / "r.csv")],
+            "unknown task 'nope'",
+        ),
+        (
+            ["calibrate", "--config", config, "--task", "nope", "--out", str(out / "c.csv")],
+            "unknown task 'nope'",
+        ),
+        (
+            ["regime", "--config", config, "--family", "nope", "--out", str(out / "g.csv")],
+            "no online family 'nope'",
+        ),
         (["check-config", "--config", str(tmp_path / "absent.yaml")], "absent.yaml"),
     ]
     for argv, culprit in cases:
@@ -55,19 +125,55 @@ def test_each_command_names_its_bad_input(config, tmp_path, capsys):
 def test_missing_models_and_extras_are_one_line(config, rollout, tmp_path, capsys):
     """A model that is not on this machine and a VLA without the `vla` extra: a message, not a traceback."""
     out = tmp_path / "feats"
-    msg = one_error(capsys, ["features", "--config", config, "--backbone", "dino", "--rollout", str(rollout),
-                             "--out-dir", str(out)])
+    msg = one_error(
+        capsys,
+        [
+            "features",
+            "--config",
+            config,
+            "--backbone",
+            "dino",
+            "--rollout",
+            str(rollout),
+            "--out-dir",
+            str(out),
+        ],
+    )
     assert "no_dinov2" in msg and "does not exist" in msg
     try:
         import lerobot  # noqa: F401
     except ImportError:
-        msg = one_error(capsys, ["features", "--config", config, "--backbone", "smol", "--rollout", str(rollout),
-                                 "--out-dir", str(out)])
+        msg = one_error(
+            capsys,
+            [
+                "features",
+                "--config",
+                config,
+                "--backbone",
+                "smol",
+                "--rollout",
+                str(rollout),
+                "--out-dir",
+                str(out),
+            ],
+        )
         assert "LeRobot" in msg and "vla" in msg
     assert not out.exists() or not any(out.iterdir())
     with pytest.raises(ModelNotFoundError):
-        main(["--debug", "features", "--config", config, "--backbone", "dino", "--rollout", str(rollout),
-              "--out-dir", str(out)])
+        main(
+            [
+                "--debug",
+                "features",
+                "--config",
+                config,
+                "--backbone",
+                "dino",
+                "--rollout",
+                str(rollout),
+                "--out-dir",
+                str(out),
+            ]
+        )
 
 
 def test_results_are_not_replaced_without_force(config, tmp_path, capsys):
@@ -75,38 +181,146 @@ def test_results_are_not_replaced_without_force(config, tmp_path, capsys):
     probe_dir = tmp_path / "probe"
     probe_dir.mkdir()
     (probe_dir / "metrics.json").write_text("{}")
-    argv = ["probe", "--config", config, "--backbone", "proprio", "--layer", "features", "--target", "value_mc",
-            "--split", "demo", "--seed", "0", "--results", str(tmp_path / "no_results"), "--out-dir", str(probe_dir)]
+    argv = [
+        "probe",
+        "--config",
+        config,
+        "--backbone",
+        "proprio",
+        "--layer",
+        "features",
+        "--target",
+        "value_mc",
+        "--split",
+        "demo",
+        "--seed",
+        "0",
+        "--results",
+        str(tmp_path / "no_results"),
+        "--out-dir",
+        str(probe_dir),
+    ]
     assert "metrics.json exists" in one_error(capsys, argv) and "--force" in one_error(capsys, argv)
     assert "no shard at" in one_error(capsys, [*argv, "--force"])  # past the check, to the missing inputs
     regime_out = tmp_path / "regime.csv"
     (tmp_path / "regime_summary.csv").write_text("x")
     assert "regime_summary.csv exists" in one_error(
-        capsys, ["regime", "--config", config, "--family", "tiny", "--units", "1", "--out", str(regime_out)])
+        capsys, ["regime", "--config", config, "--family", "tiny", "--units", "1", "--out", str(regime_out)]
+    )
     assert (probe_dir / "metrics.json").read_text() == "{}" and not regime_out.exists()
 
 
 def test_arguments_outside_their_range_are_one_line_before_any_work(config, tmp_path, capsys):
     out = tmp_path / "out"
     cases = [
-        (["rescue", "--config", config, "--task", "turn_on_the_stove", "--K", "0", "--out", str(out / "r.csv")],
-         "argument --K: 0 is below 1"),
-        (["rescue", "--config", config, "--task", "turn_on_the_stove", "--points", "1.5", "--out", str(out / "r.csv")],
-         "argument --points: 1.5 is neither 'phases' nor a fraction in [0, 1]"),
-        (["calibrate", "--config", config, "--n-init", "0", "--out", str(out / "c.csv")], "argument --n-init: 0 is below 1"),
-        (["calibrate", "--config", config, "--temperatures", "nan", "--out", str(out / "c.csv")],
-         "argument --temperatures: nan is not a finite number"),
-        (["regime", "--config", config, "--family", "tiny", "--units", "0", "--out", str(out / "g.csv")],
-         "argument --units: 0 is below 1"),
-        (["regime", "--config", config, "--family", "tiny", "--strategies", "value", "--out", str(out / "g.csv")],
-         "among the strategies that need no probe"),
-        (["online", "--config", config, "--family", "tiny", "--server", "nope", "--task", "turn_on_the_stove",
-          "--strategy", "greedy", "--out", str(out / "o.parquet")], "no server 'nope' in online family 'tiny'"),
-        (["online", "--config", config, "--family", "tiny", "--server", "s1", "--task", "put_the_bowl_on_the_stove",
-          "--strategy", "greedy", "--out", str(out / "o.parquet")],
-         "task 'put_the_bowl_on_the_stove' is not one of online family 'tiny''s tasks"),
-        (["online", "--config", config, "--family", "tiny", "--server", "s1", "--task", "turn_on_the_stove",
-          "--strategy", "reward_only", "--out", str(out / "o.parquet")], "is not one of online family 'tiny''s strategies"),
+        (
+            [
+                "rescue",
+                "--config",
+                config,
+                "--task",
+                "turn_on_the_stove",
+                "--K",
+                "0",
+                "--out",
+                str(out / "r.csv"),
+            ],
+            "argument --K: 0 is below 1",
+        ),
+        (
+            [
+                "rescue",
+                "--config",
+                config,
+                "--task",
+                "turn_on_the_stove",
+                "--points",
+                "1.5",
+                "--out",
+                str(out / "r.csv"),
+            ],
+            "argument --points: 1.5 is neither 'phases' nor a fraction in [0, 1]",
+        ),
+        (
+            ["calibrate", "--config", config, "--n-init", "0", "--out", str(out / "c.csv")],
+            "argument --n-init: 0 is below 1",
+        ),
+        (
+            ["calibrate", "--config", config, "--temperatures", "nan", "--out", str(out / "c.csv")],
+            "argument --temperatures: nan is not a finite number",
+        ),
+        (
+            ["regime", "--config", config, "--family", "tiny", "--units", "0", "--out", str(out / "g.csv")],
+            "argument --units: 0 is below 1",
+        ),
+        (
+            [
+                "regime",
+                "--config",
+                config,
+                "--family",
+                "tiny",
+                "--strategies",
+                "value",
+                "--out",
+                str(out / "g.csv"),
+            ],
+            "among the strategies that need no probe",
+        ),
+        (
+            [
+                "online",
+                "--config",
+                config,
+                "--family",
+                "tiny",
+                "--server",
+                "nope",
+                "--task",
+                "turn_on_the_stove",
+                "--strategy",
+                "greedy",
+                "--out",
+                str(out / "o.parquet"),
+            ],
+            "no server 'nope' in online family 'tiny'",
+        ),
+        (
+            [
+                "online",
+                "--config",
+                config,
+                "--family",
+                "tiny",
+                "--server",
+                "s1",
+                "--task",
+                "put_the_bowl_on_the_stove",
+                "--strategy",
+                "greedy",
+                "--out",
+                str(out / "o.parquet"),
+            ],
+            "task 'put_the_bowl_on_the_stove' is not one of online family 'tiny''s tasks",
+        ),
+        (
+            [
+                "online",
+                "--config",
+                config,
+                "--family",
+                "tiny",
+                "--server",
+                "s1",
+                "--task",
+                "turn_on_the_stove",
+                "--strategy",
+                "reward_only",
+                "--out",
+                str(out / "o.parquet"),
+            ],
+            "is not one of online family 'tiny''s strategies",
+        ),
     ]
     for argv, culprit in cases:
         assert culprit in one_error(capsys, argv), argv
@@ -116,9 +330,26 @@ def test_arguments_outside_their_range_are_one_line_before_any_work(config, tmp_
 def test_an_online_probe_that_is_no_probe_names_its_file(config, tmp_path, capsys):
     junk = tmp_path / "probe.npz"
     junk.write_text("not a probe")
-    msg = one_error(capsys, ["online", "--config", config, "--family", "tiny", "--server", "s1", "--task",
-                             "turn_on_the_stove", "--strategy", "value", "--probe", str(junk),
-                             "--out", str(tmp_path / "o.parquet")])
+    msg = one_error(
+        capsys,
+        [
+            "online",
+            "--config",
+            config,
+            "--family",
+            "tiny",
+            "--server",
+            "s1",
+            "--task",
+            "turn_on_the_stove",
+            "--strategy",
+            "value",
+            "--probe",
+            str(junk),
+            "--out",
+            str(tmp_path / "o.parquet"),
+        ],
+    )
     assert f"{junk}: not a probe file" in msg and not (tmp_path / "o.parquet").exists()
 
 

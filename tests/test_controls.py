@@ -20,7 +20,9 @@ def brute_force(df: pl.DataFrame, min_gap: float):
         for a, b in itertools.combinations(g.iter_rows(named=True), 2):
             lo, hi = sorted((a, b), key=lambda r: r["label"])
             if hi["label"] - lo["label"] >= min_gap:
-                correct.append(1.0 if hi["score"] > lo["score"] else 0.5 if hi["score"] == lo["score"] else 0.0)
+                correct.append(
+                    1.0 if hi["score"] > lo["score"] else 0.5 if hi["score"] == lo["score"] else 0.0
+                )
     return np.array(correct)
 
 
@@ -28,8 +30,9 @@ def pair_frame(seed, n=600, noise=0.3):
     rng = np.random.default_rng(seed)
     label = rng.choice([0.0, 0.3, 0.7, 0.95, 1.0], n)
     score = np.round(label + noise * rng.standard_normal(n), 1)  # rounding makes ties
-    return pl.DataFrame({"task": rng.choice(["a", "b", "c"], n), "t": rng.integers(0, 8, n),
-                         "label": label, "score": score})
+    return pl.DataFrame(
+        {"task": rng.choice(["a", "b", "c"], n), "t": rng.integers(0, 8, n), "label": label, "score": score}
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -62,8 +65,12 @@ def test_goal_swap_scores_vision_only_is_exactly_zero():
     probe = RidgeProbe(cv=2).fit(X, X[:, 0] + 0.1 * rng.standard_normal(200), np.arange(200) % 4)
     orig = rng.standard_normal((10, 6)).astype(np.float32)
     moved = orig + np.float32(0.5) * rng.standard_normal((10, 6)).astype(np.float32)
-    base = {"episode_id": [f"e{i}" for i in range(10)], "t": list(range(10)), "task": ["a"] * 5 + ["b"] * 5,
-            "swap_task": ["z"] * 10}
+    base = {
+        "episode_id": [f"e{i}" for i in range(10)],
+        "t": list(range(10)),
+        "task": ["a"] * 5 + ["b"] * 5,
+        "swap_task": ["z"] * 10,
+    }
     same = goal_swap_scores(pl.DataFrame({**base, "feature": list(orig), "feature_orig": list(orig)}), probe)
     s = goal_swap_summary(same).row(0, named=True)
     assert s == {"pairs": 10, "score_delta": 0.0, "pos_frac": 0.0, "feature_l2": 0.0, "cosine": 1.0}
@@ -76,21 +83,47 @@ def test_goal_swap_scores_vision_only_is_exactly_zero():
 
 def test_representation_table_picks_best_layers_and_orders_by_task_r2(tmp_path):
     runs = []
-    values = {("enc", "l1", "demo"): [0.5, 0.7], ("enc", "l2", "demo"): [0.8, 0.9], ("enc", "l1", "task"): [0.4, 0.2],
-              ("enc", "l2", "task"): [0.1, 0.1], ("base", "features", "demo"): [0.1, 0.1],
-              ("base", "features", "task"): [0.5, 0.6]}
+    values = {
+        ("enc", "l1", "demo"): [0.5, 0.7],
+        ("enc", "l2", "demo"): [0.8, 0.9],
+        ("enc", "l1", "task"): [0.4, 0.2],
+        ("enc", "l2", "task"): [0.1, 0.1],
+        ("base", "features", "demo"): [0.1, 0.1],
+        ("base", "features", "task"): [0.5, 0.6],
+    }
     for (backbone, layer, split), r2s in values.items():
         for seed, r2 in enumerate(r2s):
             p = tmp_path / f"{backbone}_{layer}_{split}_{seed}.json"
-            p.write_text(json.dumps({"backbone": backbone, "kind": backbone, "layer": layer, "oracle": False,
-                                     "target": "value_mc", "split": split, "seed": seed, "r2": r2, "alpha": 1.0,
-                                     "spearman": 0.0, "rmse": 0.0, "mae": 0.0, "n_train": 1, "n_test": 1}))
+            p.write_text(
+                json.dumps(
+                    {
+                        "backbone": backbone,
+                        "kind": backbone,
+                        "layer": layer,
+                        "oracle": False,
+                        "target": "value_mc",
+                        "split": split,
+                        "seed": seed,
+                        "r2": r2,
+                        "alpha": 1.0,
+                        "spearman": 0.0,
+                        "rmse": 0.0,
+                        "mae": 0.0,
+                        "n_train": 1,
+                        "n_test": 1,
+                    }
+                )
+            )
             runs.append(str(p))
     table = representation_table(read_metrics(runs))
     assert table["family"].to_list() == ["base", "enc"]
     enc = table.filter(pl.col("family") == "enc").row(0, named=True)
     assert enc["demo_best_layer"] == "l2" and np.isclose(enc["demo_r2"], 0.85)
-    assert enc["task_best_layer"] == "l1" and np.isclose(enc["task_r2"], 0.3) and np.isclose(enc["task_r2_sd"], 0.1)
+    assert (
+        enc["task_best_layer"] == "l1"
+        and np.isclose(enc["task_r2"], 0.3)
+        and np.isclose(enc["task_r2_sd"], 0.1)
+    )
     paths = write_table(table, tmp_path / "t" / "representation", "Caption with R² & 50%")
     assert [p.suffix for p in paths] == [".csv", ".md", ".tex"]
     assert pl.read_csv(paths[0]).equals(table)

@@ -20,24 +20,31 @@ def rule_blocks(text: str) -> list[tuple[str, str]]:
     starts = [(i, m) for i, line in enumerate(lines) if (m := RULE.match(line))]
     for k, (i, m) in enumerate(starts):
         end = starts[k + 1][0] if k + 1 < len(starts) else len(lines)
-        body = "\n".join(lines[i + 1:end])
+        body = "\n".join(lines[i + 1 : end])
         name = m.group(2) or re.search(r"name:\s*\n\s*(.+)", body).group(1).strip()
         out.append((name, body))
     return out
 
 
 def test_every_rule_logs_benchmarks_and_declares_its_resources(root):
-    rules = [r for p in sorted((root / "workflow" / "rules").glob("*.smk")) for r in rule_blocks(p.read_text())]
+    rules = [
+        r for p in sorted((root / "workflow" / "rules").glob("*.smk")) for r in rule_blocks(p.read_text())
+    ]
     assert len(rules) >= 12
     envs, names = set(), set()
     for name, body in rules:
         for directive in ("log:", "benchmark:", "threads:", "resources:", "conda:"):
-            assert f"\n    {directive}" in f"\n{body}" or f"\n        {directive}" in f"\n{body}", (name, directive)
+            assert f"\n    {directive}" in f"\n{body}" or f"\n        {directive}" in f"\n{body}", (
+                name,
+                directive,
+            )
         res = body.split("resources:", 1)[1]
         assert "mem_mb=" in res and "runtime=" in res, name
         named = set(re.findall(r'conda:\s*\n\s*"([^"]+)"', body))
         # Only the LeRobot dataset export needs the vla environment whatever the config: LeRobot's dataset API.
-        assert named <= ({"../../envs/vla.yaml"} if name == "lerobot_dataset" else {"../../envs/base.yaml"}), name
+        assert named <= (
+            {"../../envs/vla.yaml"} if name == "lerobot_dataset" else {"../../envs/base.yaml"}
+        ), name
         envs |= named
         names |= set(re.findall(r"conda:\s*\n\s*([A-Z_]+)", body))
     assert envs == {"../../envs/base.yaml", "../../envs/vla.yaml"}
@@ -80,18 +87,58 @@ def test_profiles_leave_machine_settings_to_the_run(root):
     groups = {g.split("=")[0] for g in slurm["group-components"]}
     smk_text = "\n".join(p.read_text() for p in (root / "workflow" / "rules").glob("*.smk"))
     declared = set(re.findall(r'group:\s*\n\s*"([^"]+)"', smk_text))
-    assert groups == declared == {"features_{suite}_{task}_{block}", "online_{family}_{server}",
-                                  "probes_{backbone}_{layer}_{target}_{split}", "diagnostic_{family}",
-                                  "rescue_{family}"}
+    assert (
+        groups
+        == declared
+        == {
+            "features_{suite}_{task}_{block}",
+            "online_{family}_{server}",
+            "probes_{backbone}_{layer}_{target}_{split}",
+            "diagnostic_{family}",
+            "rescue_{family}",
+        }
+    )
 
 
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.
 LAYERS = [
-    {"vlaprobe", "seeds", "targets", "contracts", "identity", "layout", "frames", "hub", "atomic", "arrow", "parquet",
-     "journal", "logs", "process",
-     "stats", "encoders"},
-    {"sim"}, {"vla"}, {"learned"}, {"policies"}, {"episodes"}, {"rollouts"}, {"lerobot_dataset"}, {"preflight"}, {"backbones"}, {"features"}, {"probes"},
-    {"controls"}, {"online"}, {"calibration"}, {"tables"}, {"plots"}, {"videos", "filmstrips"}, {"report"}, {"config"},
+    {
+        "vlaprobe",
+        "seeds",
+        "targets",
+        "contracts",
+        "identity",
+        "layout",
+        "frames",
+        "hub",
+        "atomic",
+        "arrow",
+        "parquet",
+        "journal",
+        "logs",
+        "process",
+        "stats",
+        "encoders",
+    },
+    {"sim"},
+    {"vla"},
+    {"learned"},
+    {"policies"},
+    {"episodes"},
+    {"rollouts"},
+    {"lerobot_dataset"},
+    {"preflight"},
+    {"backbones"},
+    {"features"},
+    {"probes"},
+    {"controls"},
+    {"online"},
+    {"calibration"},
+    {"tables"},
+    {"plots"},
+    {"videos", "filmstrips"},
+    {"report"},
+    {"config"},
     {"cli"},
 ]
 
@@ -108,7 +155,9 @@ def _imports(root):
         here = mod if is_pkg else mod[:-1]
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
-                base = (here[:len(here) - node.level + 1] if node.level else []) + (node.module or "").split(".")
+                base = (here[: len(here) - node.level + 1] if node.level else []) + (node.module or "").split(
+                    "."
+                )
                 base = [b for b in base if b]
                 targets = [base + [a.name] for a in node.names]
             elif isinstance(node, ast.Import):
@@ -128,7 +177,9 @@ def _layer(module: str) -> int:
             return i
     if len(parts) > 2 or name[:1].isupper() or name.startswith("__"):  # an attribute of the package itself
         return 0
-    raise AssertionError(f"module vlaprobe.{name} has no place in the layer order of tests/test_conventions.py")
+    raise AssertionError(
+        f"module vlaprobe.{name} has no place in the layer order of tests/test_conventions.py"
+    )
 
 
 def test_imports_only_point_down_the_layer_order(root):
@@ -140,10 +191,14 @@ def test_imports_only_point_down_the_layer_order(root):
     up = [(m, t) for m, t in _imports(root) if _layer(t) > _layer(m)]
     assert not up, f"imports against the layer order: {up}"
     src = root / "src"
-    modules = {".".join(p.relative_to(src).with_suffix("").parts).removesuffix(".__init__")
-               for p in (src / "vlaprobe").rglob("*.py")}
+    modules = {
+        ".".join(p.relative_to(src).with_suffix("").parts).removesuffix(".__init__")
+        for p in (src / "vlaprobe").rglob("*.py")
+    }
 
-    def module_of(target: str) -> str:  # the longest prefix that is a module (a package's attribute: the package)
+    def module_of(
+        target: str,
+    ) -> str:  # the longest prefix that is a module (a package's attribute: the package)
         parts = target.split(".")
         return next(".".join(parts[:k]) for k in range(len(parts), 0, -1) if ".".join(parts[:k]) in modules)
 
@@ -156,7 +211,7 @@ def test_imports_only_point_down_the_layer_order(root):
     def cycle_from(node, path):
         for nxt in graph.get(node, ()):
             if nxt in path:
-                return path[path.index(nxt):] + [nxt]
+                return path[path.index(nxt) :] + [nxt]
             found = cycle_from(nxt, path + [nxt])
             if found:
                 return found
@@ -178,7 +233,9 @@ def test_config_reference_and_schema_enums_match_their_sources(root):
     from vlaprobe.sim.render import BACKENDS, RENDER_QUALITIES
     from vlaprobe.targets import TARGETS
 
-    assert (root / "config" / "README.md").read_text() == config_reference(), "run `vlaprobe config-docs --out config/README.md`"
+    assert (root / "config" / "README.md").read_text() == config_reference(), (
+        "run `vlaprobe config-docs --out config/README.md`"
+    )
     props = load_schema()["properties"]
     assert props["sim"]["properties"]["render_backend"]["enum"] == list(BACKENDS)
     assert props["sim"]["properties"]["render_quality"]["enum"] == list(RENDER_QUALITIES)

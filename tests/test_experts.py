@@ -33,8 +33,17 @@ def test_greedy_expert_solves_its_task(env_factory, task):
     """At temperature 0 every draw is the noise-free recipe: it solves its task."""
     env = env_factory(task, cameras=(), max_steps=300)
     expert = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0))
-    ep = run_episode(env, expert, suite="libero_goal", task=task, base_seed=7, episode_index=1,
-                     replan_every=5, mode="greedy", record=False)
+    ep = run_episode(
+        env,
+        expert,
+        suite="libero_goal",
+        task=task,
+        base_seed=7,
+        episode_index=1,
+        replan_every=5,
+        mode="greedy",
+        record=False,
+    )
     assert ep.success, f"greedy expert failed {task} from initial state 1"
 
 
@@ -82,14 +91,32 @@ def test_same_seed_same_episode(env_factory):
     env = env_factory(task, cameras=(), max_steps=60)
     runs = []
     for _ in range(2):
-        ep = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, base_seed=99, episode_index=3,
-                         replan_every=5, mode="sample", record=True)
+        ep = run_episode(
+            env,
+            ScriptedExpert(task),
+            suite="libero_goal",
+            task=task,
+            base_seed=99,
+            episode_index=3,
+            replan_every=5,
+            mode="sample",
+            record=True,
+        )
         runs.append(ep)
     assert runs[0].success == runs[1].success
     assert np.array_equal(np.stack(runs[0].frames["action"]), np.stack(runs[1].frames["action"]))
     assert np.array_equal(np.stack(runs[0].frames["sim_state"]), np.stack(runs[1].frames["sim_state"]))
-    other = run_episode(env, ScriptedExpert(task), suite="libero_goal", task=task, base_seed=100, episode_index=3,
-                        replan_every=5, mode="sample", record=True)
+    other = run_episode(
+        env,
+        ScriptedExpert(task),
+        suite="libero_goal",
+        task=task,
+        base_seed=100,
+        episode_index=3,
+        replan_every=5,
+        mode="sample",
+        record=True,
+    )
     assert not np.array_equal(np.stack(other.frames["action"]), np.stack(runs[0].frames["action"]))
 
 
@@ -109,14 +136,18 @@ def test_perception_temperature_scales_only_the_perception_error(env_factory):
     env = env_factory(task, cameras=())
     exact = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0))
     plan = exact.greedy_chunk(start(env, exact, task))
-    assert np.array_equal(plan, exact.noise_free_chunk(start(env, exact, task)))  # temperature 0: every draw is the plan
+    assert np.array_equal(
+        plan, exact.noise_free_chunk(start(env, exact, task))
+    )  # temperature 0: every draw is the plan
     hot = ScriptedExpert(task, ScriptedExpertConfig(temperature=3.0, perception_temperature=0.0))
     assert np.array_equal(hot.noise_free_chunk(start(env, hot, task)), plan)
     assert not np.array_equal(hot.greedy_chunk(start(env, hot, task)), plan)
     blind = ScriptedExpert(task, ScriptedExpertConfig(temperature=0.0, perception_temperature=5.0))
     assert not np.array_equal(blind.greedy_chunk(start(env, blind, task)), plan)
     assert ScriptedExpertConfig(temperature=2.0).perception_scale == pytest.approx(0.004)
-    assert ScriptedExpertConfig(temperature=2.0, perception_temperature=5.0).perception_scale == pytest.approx(0.01)
+    assert ScriptedExpertConfig(
+        temperature=2.0, perception_temperature=5.0
+    ).perception_scale == pytest.approx(0.01)
     with pytest.raises(ValueError, match="perception_temperature"):
         ScriptedExpertConfig(perception_temperature=-1.0)
 
@@ -239,8 +270,16 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails(env_factor
     # The drawer with a large perception error: greedy misses the handle from state 0; K sampled prefixes
     # are branched at the start and followed by greedy decoding. One physics-only env serves every call.
     env = env_factory("open_the_middle_drawer_of_the_cabinet", cameras=(), max_steps=120)
-    table = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
-                         temperature=1.0, perception_temperature=12.0, env=env)
+    table = rescue_table(
+        "libero_goal",
+        "open_the_middle_drawer_of_the_cabinet",
+        n_init=1,
+        K=3,
+        points=(0.0,),
+        temperature=1.0,
+        perception_temperature=12.0,
+        env=env,
+    )
     row = table.row(0, named=True)
     assert table.height == 1 and row["K"] == 3
     assert not row["greedy_success"] and row["replan"] == 0 and len(row["outcomes"]) == 3
@@ -249,22 +288,47 @@ def test_rescue_table_counts_branches_that_succeed_after_greedy_fails(env_factor
     # the policy's own greedy decoding to the cap.
     from vlaprobe.episodes import start_episode
     from vlaprobe.online.strategies import sample_candidates
+
     fresh = []
     for k in range(3):
-        pol = make_policy("scripted_expert", "open_the_middle_drawer_of_the_cabinet", temperature=1.0,
-                          perception_temperature=12.0)
-        obs, ep_seed, _ = start_episode(env, pol, "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0, 0)
+        pol = make_policy(
+            "scripted_expert",
+            "open_the_middle_drawer_of_the_cabinet",
+            temperature=1.0,
+            perception_temperature=12.0,
+        )
+        obs, ep_seed, _ = start_episode(
+            env, pol, "libero_goal", "open_the_middle_drawer_of_the_cabinet", 0, 0
+        )
         obs, _, ok, done = env.run_prefix(sample_candidates(pol, obs, ep_seed, 0, 3, 5)[k])
         while not (ok or done):
             obs, _, ok, done = env.run_prefix(pol.greedy_chunk(obs)[:5])
         fresh.append(ok)
     assert row["outcomes"] == fresh  # (so a rerun of the table reproduces it: every draw is seeded)
     # Default branch points: the replans whose greedy prefix enters a new recipe phase (several per episode).
-    entries = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=0,
-                           temperature=1.0, perception_temperature=12.0, env=env)
-    assert entries.height >= 3 and entries["replan"].is_sorted() and entries["replan"].n_unique() == entries.height
-    clean = rescue_table("libero_goal", "open_the_middle_drawer_of_the_cabinet", n_init=1, K=3, points=(0.0,),
-                         temperature=0.0, env=env_factory("open_the_middle_drawer_of_the_cabinet", cameras=()))
+    entries = rescue_table(
+        "libero_goal",
+        "open_the_middle_drawer_of_the_cabinet",
+        n_init=1,
+        K=0,
+        temperature=1.0,
+        perception_temperature=12.0,
+        env=env,
+    )
+    assert (
+        entries.height >= 3
+        and entries["replan"].is_sorted()
+        and entries["replan"].n_unique() == entries.height
+    )
+    clean = rescue_table(
+        "libero_goal",
+        "open_the_middle_drawer_of_the_cabinet",
+        n_init=1,
+        K=3,
+        points=(0.0,),
+        temperature=0.0,
+        env=env_factory("open_the_middle_drawer_of_the_cabinet", cameras=()),
+    )
     assert clean["greedy_success"].to_list() == [True] and clean["rescued"].to_list() == [None]
 
 

@@ -17,12 +17,16 @@ ENTRY = {"name": "rp", "kind": "random_projection", "dim": 8, "seed": 0}
 
 def flip_bit_in(column: str):
     """One flipped bit in the middle of ``column``'s first data page (a column the feature stage reads)."""
+
     def flip(src, dst) -> None:
         meta = pq.ParquetFile(src).metadata.row_group(0)
-        chunk = next(meta.column(i) for i in range(meta.num_columns) if meta.column(i).path_in_schema == column)
+        chunk = next(
+            meta.column(i) for i in range(meta.num_columns) if meta.column(i).path_in_schema == column
+        )
         data = bytearray(src.read_bytes())
         data[chunk.data_page_offset + chunk.total_compressed_size // 2] ^= 0x04
         dst.write_bytes(bytes(data))
+
     return flip
 
 
@@ -34,27 +38,48 @@ def rewrite(src, dst, change) -> None:
 def set_value(table: pa.Table, column: str, row: int, value) -> pa.Table:
     values = table.column(column).to_pylist()
     values[row] = value
-    return table.set_column(table.schema.get_field_index(column), column,
-                            pa.array(values, table.schema.field(column).type))
+    return table.set_column(
+        table.schema.get_field_index(column), column, pa.array(values, table.schema.field(column).type)
+    )
 
 
 FAULTS = {
     "one flipped bit in an image page": (flip_bit_in("image"), DamagedFileError, r"{path}: damaged"),
-    "truncated file": (lambda s, d: d.write_bytes(s.read_bytes()[: len(s.read_bytes()) // 2]), DamagedFileError,
-                       r"{path}: damaged"),
+    "truncated file": (
+        lambda s, d: d.write_bytes(s.read_bytes()[: len(s.read_bytes()) // 2]),
+        DamagedFileError,
+        r"{path}: damaged",
+    ),
     "value_mc 1.0 on a failed episode": (
-        lambda s, d: rewrite(s, d, lambda t: set_value(t, "value_mc", 3, 1.0)), ContractError,
-        r"{path}: column 'value_mc', row 3"),
-    "a gap in t": (lambda s, d: rewrite(s, d, lambda t: set_value(t, "t", 2, 7)), ContractError,
-                   r"{path}: episode .*: frames must be t = 0..T-1 once each"),
-    "a duplicated frame": (lambda s, d: rewrite(s, d, lambda t: set_value(t, "t", 2, 1)), ContractError,
-                           r"{path}: episode .*t = 1 appears twice"),
-    "no value_mc column": (lambda s, d: rewrite(s, d, lambda t: t.drop_columns(["value_mc"])), ContractError,
-                           r"{path} breaks the rollout contract: missing column 'value_mc'"),
-    "a broken PNG cell": (lambda s, d: rewrite(s, d, lambda t: set_value(t, "image", 4, b"\x89PNG broken")),
-                          FrameImageError, r"{path}: column 'image', episode .*, t = 4: not a valid PNG"),
-    "an empty shard": (lambda s, d: rewrite(s, d, lambda t: t.slice(0, 0)), ContractError,
-                       r"{path}: empty rollout shard"),
+        lambda s, d: rewrite(s, d, lambda t: set_value(t, "value_mc", 3, 1.0)),
+        ContractError,
+        r"{path}: column 'value_mc', row 3",
+    ),
+    "a gap in t": (
+        lambda s, d: rewrite(s, d, lambda t: set_value(t, "t", 2, 7)),
+        ContractError,
+        r"{path}: episode .*: frames must be t = 0..T-1 once each",
+    ),
+    "a duplicated frame": (
+        lambda s, d: rewrite(s, d, lambda t: set_value(t, "t", 2, 1)),
+        ContractError,
+        r"{path}: episode .*t = 1 appears twice",
+    ),
+    "no value_mc column": (
+        lambda s, d: rewrite(s, d, lambda t: t.drop_columns(["value_mc"])),
+        ContractError,
+        r"{path} breaks the rollout contract: missing column 'value_mc'",
+    ),
+    "a broken PNG cell": (
+        lambda s, d: rewrite(s, d, lambda t: set_value(t, "image", 4, b"\x89PNG broken")),
+        FrameImageError,
+        r"{path}: column 'image', episode .*, t = 4: not a valid PNG",
+    ),
+    "an empty shard": (
+        lambda s, d: rewrite(s, d, lambda t: t.slice(0, 0)),
+        ContractError,
+        r"{path}: empty rollout shard",
+    ),
 }
 
 

@@ -51,20 +51,33 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
     bowl = names.index("akita_black_bowl_1/x")
     cheese = names.index("cream_cheese_1/x")
     assert np.allclose(rel[:, col["akita_black_bowl_1-gripper/x"]], raw[:, bowl] - eef[:, 0], atol=1e-6)
-    assert np.allclose(rel[:, col["|cream_cheese_1-gripper|"]],
-                       np.linalg.norm(raw[:, cheese:cheese + 3] - eef, axis=1), atol=1e-6)
-    assert np.allclose(rel[:, col["akita_black_bowl_1-cream_cheese_1/y"]], raw[:, bowl + 1] - raw[:, cheese + 1], atol=1e-6)
+    assert np.allclose(
+        rel[:, col["|cream_cheese_1-gripper|"]],
+        np.linalg.norm(raw[:, cheese : cheese + 3] - eef, axis=1),
+        atol=1e-6,
+    )
+    assert np.allclose(
+        rel[:, col["akita_black_bowl_1-cream_cheese_1/y"]], raw[:, bowl + 1] - raw[:, cheese + 1], atol=1e-6
+    )
     joint = names.index("wooden_cabinet_1/wooden_cabinet_1_middle_level")
-    assert np.allclose(rel[:, col["wooden_cabinet_1/wooden_cabinet_1_middle_level (rounded)"]],
-                       np.round(raw[:, joint] / 0.01) * 0.01, atol=1e-7)
+    assert np.allclose(
+        rel[:, col["wooden_cabinet_1/wooden_cabinet_1_middle_level (rounded)"]],
+        np.round(raw[:, joint] / 0.01) * 0.01,
+        atol=1e-7,
+    )
     # the goal layer of the drawer task: the gripper stands in for the carried object, the target is the
     # middle drawer's region site, the goal joint is that drawer's slide (rounded)
-    goal, cols = features(outs["goal"]), json.loads(pq.read_schema(outs["goal"]).metadata[b"vlaprobe.feature_names"])
+    goal, cols = (
+        features(outs["goal"]),
+        json.loads(pq.read_schema(outs["goal"]).metadata[b"vlaprobe.feature_names"]),
+    )
     col = {n: i for i, n in enumerate(cols)}
     assert goal.shape[1] == len(cols) == 11
     target = raw[:, [names.index(f"goal/target/{c}") for c in "xyz"]]
     assert np.array_equal(goal[:, :4], np.zeros((len(goal), 4), np.float32))
-    assert np.allclose(goal[:, col["target-carried/x"]:col["target-carried/z"] + 1], target - eef, atol=1e-6)
+    assert np.allclose(
+        goal[:, col["target-carried/x"] : col["target-carried/z"] + 1], target - eef, atol=1e-6
+    )
     assert np.allclose(goal[:, col["|target-carried|"]], np.linalg.norm(target - eef, axis=1), atol=1e-6)
     assert np.allclose(goal[:, col["goal_joint (rounded)"]], np.round(raw[:, joint] / 0.01) * 0.01, atol=1e-7)
     assert "goal/joint" not in [c.split(" ")[0] for c in json.loads(meta[b"vlaprobe.feature_names"])]
@@ -80,13 +93,17 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
 def test_a_baseline_shard_job_imports_no_pandas_and_writes_the_same_shard(rollout, tmp_path):
     # pyarrow's converters import pandas (0.3-0.4 s of a job that takes under a second); the shard's own
     # conversions go through vlaprobe.arrow, and the shard is the in-process one's, byte for byte
-    code = ("import sys, json; from vlaprobe.features import run_feature_shard; "
-            "from vlaprobe.contracts import check_feature_shard; kw = json.loads(sys.argv[1]); "
-            "run_feature_shard(**kw); [check_feature_shard(o, kw['rollout']) for o in kw['outputs'].values()]; "
-            "assert 'pandas' not in sys.modules, 'pandas was imported'")
-    for entry, layers in (({"name": "p", "kind": "proprio"}, ["features"]),
-                          ({"name": "h", "kind": "task_onehot"}, ["features"]),
-                          ({"name": "o", "kind": "object_state"}, ["goal", "relative", "raw"])):
+    code = (
+        "import sys, json; from vlaprobe.features import run_feature_shard; "
+        "from vlaprobe.contracts import check_feature_shard; kw = json.loads(sys.argv[1]); "
+        "run_feature_shard(**kw); [check_feature_shard(o, kw['rollout']) for o in kw['outputs'].values()]; "
+        "assert 'pandas' not in sys.modules, 'pandas was imported'"
+    )
+    for entry, layers in (
+        ({"name": "p", "kind": "proprio"}, ["features"]),
+        ({"name": "h", "kind": "task_onehot"}, ["features"]),
+        ({"name": "o", "kind": "object_state"}, ["goal", "relative", "raw"]),
+    ):
         outs = {la: str(tmp_path / f"sub_{entry['name']}_{la}.parquet") for la in layers}
         kwargs = dict(backbone=entry, rollout=str(rollout), outputs=outs, batch_size=5)
         subprocess.run([sys.executable, "-c", code, json.dumps(kwargs)], check=True)
@@ -164,15 +181,19 @@ def test_efficientnet_layers_match_forward_hooks_on_the_packaged_models_own_pass
 
     from vlaprobe.encoders import packaged_efficientnet
 
-    bb = make_backbone({"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.0", "blocks.7", "head"]})
+    bb = make_backbone(
+        {"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.0", "blocks.7", "head"]}
+    )
     frames = pq.read_table(rollout).slice(0, 6)
     got = bb.extract(frames)
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in bb.load().modules())  # folded
     model = packaged_efficientnet()
     seen = {}
+
     def keep(i):
         def hook(module, inputs, output):
             seen[i] = output.mean((2, 3))  # returns None: the forward pass goes on unchanged
+
         return hook
 
     hooks = [model._blocks[i].register_forward_hook(keep(i)) for i in (0, 7)]
@@ -220,7 +241,9 @@ def test_for_inference_pads_inside_its_convolutions_and_relus_in_place_bit_for_b
     assert relus and all(m.inplace for m in relus)
     for m in relus:
         m.inplace = False
-    bb = make_backbone({"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.0", "blocks.7", "head"]})
+    bb = make_backbone(
+        {"name": "eff", "kind": "efficientnet_lite0", "layers": ["blocks.0", "blocks.7", "head"]}
+    )
     x = bb.image_batch(pq.read_table(rollout).slice(0, 6), IMAGENET_MEAN, IMAGENET_STD)
     got, want = (efficientnet_features(m, x, bb.layers) for m in (fast, ref))
     for layer in bb.layers:
@@ -241,18 +264,62 @@ def test_cli_features_matches_the_library(rollout, tmp_path, root):
     import yaml
 
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(yaml.safe_dump({"suite": "libero_goal", "tasks": ["open_the_middle_drawer_of_the_cabinet"],
-                                   "backbones": [{"name": "rp", "kind": "random_projection", "dim": 8}],
-                                   "features": {"batch_size": 4}, "probes": {"splits": ["demo"]}}))
-    res = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "features", "--config", str(cfg), "--backbone", "rp",
-                          "--rollout", str(rollout), "--out-dir", str(tmp_path / "cli")],
-                         capture_output=True, text=True, cwd=root)
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "suite": "libero_goal",
+                "tasks": ["open_the_middle_drawer_of_the_cabinet"],
+                "backbones": [{"name": "rp", "kind": "random_projection", "dim": 8}],
+                "features": {"batch_size": 4},
+                "probes": {"splits": ["demo"]},
+            }
+        )
+    )
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vlaprobe.cli",
+            "features",
+            "--config",
+            str(cfg),
+            "--backbone",
+            "rp",
+            "--rollout",
+            str(rollout),
+            "--out-dir",
+            str(tmp_path / "cli"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=root,
+    )
     assert res.returncode == 0, res.stderr
     lib = tmp_path / "lib.parquet"
-    run_feature_shard({"name": "rp", "kind": "random_projection", "dim": 8}, str(rollout),
-                      {"features": str(lib)}, batch_size=4)
+    run_feature_shard(
+        {"name": "rp", "kind": "random_projection", "dim": 8},
+        str(rollout),
+        {"features": str(lib)},
+        batch_size=4,
+    )
     assert np.array_equal(features(tmp_path / "cli" / "features.parquet"), features(lib))
-    bad = subprocess.run([sys.executable, "-m", "vlaprobe.cli", "features", "--config", str(cfg), "--backbone", "nope",
-                          "--rollout", str(rollout), "--out-dir", str(tmp_path / "x")],
-                         capture_output=True, text=True, cwd=root)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vlaprobe.cli",
+            "features",
+            "--config",
+            str(cfg),
+            "--backbone",
+            "nope",
+            "--rollout",
+            str(rollout),
+            "--out-dir",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=root,
+    )
     assert bad.returncode == 2 and "no backbone named 'nope'" in bad.stderr

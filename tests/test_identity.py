@@ -19,7 +19,14 @@ from vlaprobe.cli import main
 from vlaprobe.contracts import ContractError, check_rollout_table, rollout_identity
 from vlaprobe.features import run_feature_shard
 from vlaprobe.identity import IdentityError, identity_of
-from vlaprobe.probes import ProbeInputError, RidgeProbe, load_probe, load_probe_data, probe_identity, save_probe
+from vlaprobe.probes import (
+    ProbeInputError,
+    RidgeProbe,
+    load_probe,
+    load_probe_data,
+    probe_identity,
+    save_probe,
+)
 
 DRAWER = "open_the_middle_drawer_of_the_cabinet"  # the task of the shared ``rollout`` shard (block 0)
 RP = {"name": "random_projection", "kind": "random_projection", "dim": 8, "seed": 0}
@@ -46,7 +53,11 @@ def one_error(capsys, argv) -> str:
 def test_a_rollout_shard_records_what_it_is(rollout):
     ident = identity_of(pq.read_schema(rollout).metadata)
     assert {k: ident[k] for k in ("artifact", "suite", "task", "block")} == {
-        "artifact": "rollout_shard", "suite": "libero_goal", "task": DRAWER, "block": 0}
+        "artifact": "rollout_shard",
+        "suite": "libero_goal",
+        "task": DRAWER,
+        "block": 0,
+    }
     ids = pq.read_table(rollout, columns=["episode_id"]).column("episode_id").unique().to_pylist()
     assert ident["episode_ids"] == ids and ident["gamma"] == 0.99 and len(ident["config_sha"]) == 16
 
@@ -56,8 +67,11 @@ def test_a_shard_copied_to_another_tasks_path_is_refused(rollout, tmp_path, caps
     stage, naming the file and the field, before any work."""
     fake = dag_path(tmp_path, "turn_on_the_stove")
     shutil.copy(rollout, fake)
-    with pytest.raises(IdentityError, match=rf"{fake}: its task is '{DRAWER}', but 'turn_on_the_stove' is what "
-                                            rf"its path names"):
+    with pytest.raises(
+        IdentityError,
+        match=rf"{fake}: its task is '{DRAWER}', but 'turn_on_the_stove' is what "
+        rf"its path names",
+    ):
         check_rollout_table(fake)
     assert "its task is" in one_error(capsys, ["check-rollouts", str(fake)])
     out = tmp_path / "feat.parquet"
@@ -98,8 +112,12 @@ def test_a_nan_in_frame_values_is_refused_naming_file_column_and_row(rollout, tm
     cell = values[5]
     values[5] = [float("nan"), *cell[1:]] if isinstance(cell, list) else float("nan")
     bad = tmp_path / "nan.parquet"
-    pq.write_table(table.set_column(table.schema.get_field_index(column), column,
-                                    pa.array(values, table.schema.field(column).type)), bad)
+    pq.write_table(
+        table.set_column(
+            table.schema.get_field_index(column), column, pa.array(values, table.schema.field(column).type)
+        ),
+        bad,
+    )
     with pytest.raises(ContractError, match=rf"{bad}: column '{column}', row 5: nan"):
         check_rollout_table(bad)
 
@@ -108,7 +126,9 @@ def test_a_shard_of_another_gamma_is_refused_by_the_probe(rollout, tmp_path):
     feats = features_of(rollout, tmp_path / "f.parquet")
     X, _ = load_probe_data([str(feats)], [str(rollout)], gamma=0.99)
     assert X.shape[1] == 8
-    with pytest.raises(IdentityError, match=rf"{rollout}: written at gamma 0.99 .* but gamma 0.9 was asked for"):
+    with pytest.raises(
+        IdentityError, match=rf"{rollout}: written at gamma 0.99 .* but gamma 0.9 was asked for"
+    ):
         load_probe_data([str(feats)], [str(rollout)], gamma=0.9)
 
 
@@ -119,13 +139,20 @@ def test_features_of_another_rollout_shard_or_backbone_are_refused(rollout, tmp_
     table = pq.read_table(rollout)
     ident = identity_of(table.schema.metadata)
     rerun = tmp_path / "rerun.parquet"
-    meta = {**{k.decode(): v.decode() for k, v in table.schema.metadata.items()},
-            "vlaprobe.identity": json.dumps({**ident, "config_sha": "0" * 16})}
+    meta = {
+        **{k.decode(): v.decode() for k, v in table.schema.metadata.items()},
+        "vlaprobe.identity": json.dumps({**ident, "config_sha": "0" * 16}),
+    }
     pq.write_table(table.replace_schema_metadata(meta), rerun)
-    with pytest.raises(IdentityError, match=rf"{feats}: its config_sha is .* in the rollout shard it is read beside"):
+    with pytest.raises(
+        IdentityError, match=rf"{feats}: its config_sha is .* in the rollout shard it is read beside"
+    ):
         load_probe_data([str(feats)], [str(rerun)])
-    with pytest.raises(IdentityError, match=rf"{feats}: its backbone is 'random_projection', but 'proprio' was "
-                                            rf"asked for"):
+    with pytest.raises(
+        IdentityError,
+        match=rf"{feats}: its backbone is 'random_projection', but 'proprio' was "
+        rf"asked for",
+    ):
         load_probe_data([str(feats)], [str(rollout)], expect={"backbone": "proprio", "layer": "features"})
 
 
@@ -142,10 +169,17 @@ def test_the_online_scorer_refuses_a_probe_of_another_backbone_whatever_its_widt
     from vlaprobe.online.scorer import ProbeScorer
 
     args = ("libero_goal", DRAWER, "open the middle drawer of the cabinet")
-    other = _probe(tmp_path, 15, {"artifact": "probe", "backbone": "random_projection", "layer": "features",
-                                  "dim": 15}, "other.npz")  # the width of proprio's features
-    with pytest.raises(IdentityError, match=rf"{other}: its backbone is 'random_projection', but 'proprio' was "
-                                            rf"asked for"):
+    other = _probe(
+        tmp_path,
+        15,
+        {"artifact": "probe", "backbone": "random_projection", "layer": "features", "dim": 15},
+        "other.npz",
+    )  # the width of proprio's features
+    with pytest.raises(
+        IdentityError,
+        match=rf"{other}: its backbone is 'random_projection', but 'proprio' was "
+        rf"asked for",
+    ):
         ProbeScorer({"name": "proprio", "kind": "proprio"}, "features", other, *args)
     mine = _probe(tmp_path, 15, {"artifact": "probe", "backbone": "proprio", "layer": "features", "dim": 15})
     scorer = ProbeScorer({"name": "proprio", "kind": "proprio"}, "features", mine, *args)
@@ -159,8 +193,15 @@ def test_a_probe_file_names_itself_when_it_is_no_probe_or_another_runs(tmp_path)
         load_probe(str(junk))
     run = tmp_path / "probes" / "proprio" / "features" / "value_mc" / "demo" / "seed1"
     run.mkdir(parents=True)
-    ident = {"artifact": "probe", "backbone": "proprio", "layer": "features", "target": "value_mc", "split": "demo",
-             "seed": 0, "dim": 4}
+    ident = {
+        "artifact": "probe",
+        "backbone": "proprio",
+        "layer": "features",
+        "target": "value_mc",
+        "split": "demo",
+        "seed": 0,
+        "dim": 4,
+    }
     copied = _probe(run, 4, ident)  # seed 0's probe at seed 1's path
     with pytest.raises(IdentityError, match="its seed is 0, but 1 is what its path names"):
         load_probe(copied)
@@ -171,22 +212,46 @@ def test_probe_metrics_at_another_runs_path_are_refused(tmp_path):
 
     run = tmp_path / "probes" / "proprio" / "features" / "value_mc" / "task" / "seed0"
     run.mkdir(parents=True)
-    (run / "metrics.json").write_text(json.dumps({"backbone": "proprio", "layer": "features", "target": "value_mc",
-                                                  "split": "demo", "seed": 0, "r2": 0.5}))
+    (run / "metrics.json").write_text(
+        json.dumps(
+            {
+                "backbone": "proprio",
+                "layer": "features",
+                "target": "value_mc",
+                "split": "demo",
+                "seed": 0,
+                "r2": 0.5,
+            }
+        )
+    )
     with pytest.raises(IdentityError, match="its split is 'demo', but 'task' is what its path names"):
         read_metrics([str(run / "metrics.json")])
 
 
 def test_a_probe_records_backbone_layer_width_gamma_and_its_shards(rollout, tmp_path):
     feats = features_of(rollout, tmp_path / "f.parquet")
-    settings = {"target": "value_mc", "split": "demo", "seed": 3, "info": {"backbone": "random_projection",
-                                                                          "layer": "features"}}
+    settings = {
+        "target": "value_mc",
+        "split": "demo",
+        "seed": 3,
+        "info": {"backbone": "random_projection", "layer": "features"},
+    }
     ident = probe_identity([str(feats)], [str(rollout)], settings, 8, None)
     assert {k: ident[k] for k in ("backbone", "layer", "target", "split", "seed", "dim", "gamma")} == {
-        "backbone": "random_projection", "layer": "features", "target": "value_mc", "split": "demo", "seed": 3,
-        "dim": 8, "gamma": 0.99}
-    again = features_of(rollout, tmp_path / "g.parquet", {**RP, "seed": 1})  # other features, other shards hash
-    assert probe_identity([str(again)], [str(rollout)], settings, 8, None)["shards_sha"] != ident["shards_sha"]
+        "backbone": "random_projection",
+        "layer": "features",
+        "target": "value_mc",
+        "split": "demo",
+        "seed": 3,
+        "dim": 8,
+        "gamma": 0.99,
+    }
+    again = features_of(
+        rollout, tmp_path / "g.parquet", {**RP, "seed": 1}
+    )  # other features, other shards hash
+    assert (
+        probe_identity([str(again)], [str(rollout)], settings, 8, None)["shards_sha"] != ident["shards_sha"]
+    )
 
 
 def test_an_online_file_at_another_units_path_fails_the_merge(tmp_path):
@@ -195,8 +260,18 @@ def test_an_online_file_at_another_units_path_fails_the_merge(tmp_path):
 
     path = tmp_path / "online" / "fam" / "s1" / DRAWER / "value.parquet"
     path.parent.mkdir(parents=True)
-    parquet.write_frame(pl.DataFrame({"family": ["fam"], "server": ["s1"], "task": [DRAWER],
-                                      "strategy": ["random"], "episode_index": [0]}), path)
+    parquet.write_frame(
+        pl.DataFrame(
+            {
+                "family": ["fam"],
+                "server": ["s1"],
+                "task": [DRAWER],
+                "strategy": ["random"],
+                "episode_index": [0],
+            }
+        ),
+        path,
+    )
     with pytest.raises(MergeError, match=rf"{path}: records of strategy random, but its path names 'value'"):
         load_episodes([str(path)])
 
@@ -225,6 +300,9 @@ def test_an_identity_derived_from_columns_must_agree_with_the_record(rollout, tm
     meta = {"vlaprobe.identity": json.dumps({**ident, "task": "turn_on_the_stove"})}
     bad = tmp_path / "bad.parquet"
     pq.write_table(table.replace_schema_metadata(meta), bad)
-    with pytest.raises(IdentityError, match=rf"{bad}: its task is 'turn_on_the_stove', but '{DRAWER}' in its "
-                                            rf"columns"):
+    with pytest.raises(
+        IdentityError,
+        match=rf"{bad}: its task is 'turn_on_the_stove', but '{DRAWER}' in its "
+        rf"columns",
+    ):
         check_rollout_table(bad)

@@ -11,25 +11,49 @@ import torch
 
 from vlaprobe import seeds
 from vlaprobe.features import run_feature_shard
-from vlaprobe.learned import (CheckpointError, Dims, LearnedPolicyConfig, ObservationEncoder, chunk_targets,
-                              load_demonstrations, load_model, train_policy)
+from vlaprobe.learned import (
+    CheckpointError,
+    Dims,
+    LearnedPolicyConfig,
+    ObservationEncoder,
+    chunk_targets,
+    load_demonstrations,
+    load_model,
+    train_policy,
+)
 from vlaprobe.policies import EpisodeContext, make_policy
 
 TASK = "open_the_middle_drawer_of_the_cabinet"
-TINY = LearnedPolicyConfig(chunk_size=4, width=32, depth=2, head_width=32, head_depth=2, time_dim=8, ode_steps=4,
-                           epochs=3, batch_size=8, seed=3)
+TINY = LearnedPolicyConfig(
+    chunk_size=4,
+    width=32,
+    depth=2,
+    head_width=32,
+    head_depth=2,
+    time_dim=8,
+    ode_steps=4,
+    epochs=3,
+    batch_size=8,
+    seed=3,
+)
 
 
 @pytest.fixture(scope="module")
 def demos(rollout, tmp_path_factory):
     """The shared drawer shard (12 steps, no success: every episode taken) with its EfficientNet head shard."""
     head = tmp_path_factory.mktemp("learned") / "head.parquet"
-    run_feature_shard({"name": "efficientnet_lite0", "kind": "efficientnet_lite0", "layers": ["head"]}, str(rollout),
-                      {"head": str(head)}, batch_size=16, threads=1)
+    run_feature_shard(
+        {"name": "efficientnet_lite0", "kind": "efficientnet_lite0", "layers": ["head"]},
+        str(rollout),
+        {"head": str(head)},
+        batch_size=16,
+        threads=1,
+    )
     with pytest.raises(ValueError, match="no successful episode"):
         load_demonstrations([str(rollout)], {"head": [str(head)]}, 4, ObservationEncoder(("head",)))
-    return load_demonstrations([str(rollout)], {"head": [str(head)]}, 4, ObservationEncoder(("head",)),
-                               only_successful=False)
+    return load_demonstrations(
+        [str(rollout)], {"head": [str(head)]}, 4, ObservationEncoder(("head",)), only_successful=False
+    )
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +71,9 @@ def test_demonstrations_pair_each_frame_with_the_actions_that_followed(demos, ro
     actions = np.asarray([table["action"][i] for i in first], np.float32)
     np.testing.assert_array_equal(demos.chunks[: len(first)], chunk_targets(actions, 4))
     np.testing.assert_array_equal(demos.chunks[len(first) - 1], np.repeat(actions[-1:], 4, axis=0))  # padded
-    np.testing.assert_array_equal(demos.inputs[: len(first), 1280:1295], np.asarray([table["proprio"][i] for i in first]))
+    np.testing.assert_array_equal(
+        demos.inputs[: len(first), 1280:1295], np.asarray([table["proprio"][i] for i in first])
+    )
 
 
 def test_training_rows_are_what_the_policy_sees_live(demos, rollout):
@@ -59,8 +85,12 @@ def test_training_rows_are_what_the_policy_sees_live(demos, rollout):
     table = pq.read_table(rollout, columns=["image", "proprio", "instruction", "t"]).to_pydict()
     encoder = ObservationEncoder(("head",))
     for i in (0, 5, len(table["t"]) - 1):
-        obs = {"images": {"agentview": decode_png(table["image"][i])}, "proprio": np.asarray(table["proprio"][i]),
-               "instruction": table["instruction"][i], "t": table["t"][i]}
+        obs = {
+            "images": {"agentview": decode_png(table["image"][i])},
+            "proprio": np.asarray(table["proprio"][i]),
+            "instruction": table["instruction"][i],
+            "t": table["t"][i],
+        }
         np.testing.assert_allclose(encoder.observation(obs)[0], demos.inputs[i], rtol=1e-4, atol=1e-4)
 
 
@@ -72,11 +102,15 @@ def test_training_is_seeded_and_the_checkpoint_reloads_to_the_same_chunks(demos,
     curve = loaded.metadata["curve"]
     assert len(curve) == TINY.epochs and np.all(np.isfinite(curve))
     data = loaded.metadata["data"]
-    assert data["frames"] == len(demos.inputs) and data["tasks"] == {TASK: len(demos.episodes)} == {TASK: data["episodes"]}
+    assert data["frames"] == len(demos.inputs) and data["tasks"] == {TASK: len(demos.episodes)} == {
+        TASK: data["episodes"]
+    }
     other = train_policy(demos, LearnedPolicyConfig(**{**TINY.__dict__, "seed": 4}), threads=1)
     assert not torch.equal(other.net.trunk[0][0].weight, loaded.net.trunk[0][0].weight)
     noise = np.random.default_rng(0).standard_normal((3, 4, 7)).astype(np.float32)
-    np.testing.assert_array_equal(again.sample(demos.inputs[:1], noise), loaded.sample(demos.inputs[:1], noise))
+    np.testing.assert_array_equal(
+        again.sample(demos.inputs[:1], noise), loaded.sample(demos.inputs[:1], noise)
+    )
 
 
 def test_the_policy_keeps_the_vla_sampling_contract(checkpoint, env_factory):
@@ -92,33 +126,50 @@ def test_the_policy_keeps_the_vla_sampling_contract(checkpoint, env_factory):
     np.testing.assert_allclose(batched, single, rtol=1e-5, atol=1e-6)
     greedy = p.greedy_chunk(obs)
     assert np.array_equal(greedy, p.greedy_chunk(obs))
-    draw = p.sample_chunks(obs, [seeds.generator(77, seeds.STREAM_GREEDY_NOISE, int(obs["t"]))], temperature=1.0)[0]
+    draw = p.sample_chunks(
+        obs, [seeds.generator(77, seeds.STREAM_GREEDY_NOISE, int(obs["t"]))], temperature=1.0
+    )[0]
     assert np.array_equal(greedy, draw)  # greedy is one standard draw, seeded by (episode, step)
     # the temperature scales the candidates' noise: at 0 every candidate is the noise-free decode
     flat = p.sample_chunks(obs, rngs(), temperature=0.0)
     assert np.allclose(flat, flat[0]) and not np.allclose(flat[0], batched[0])
     # a chunk is the model's ODE solve from exactly that noise, on the observation's encoder row
-    noise = seeds.generator(seeds.candidate_seed(77, 0, 0)).standard_normal((4, 7), dtype=np.float32) * np.float32(0.5)
+    noise = seeds.generator(seeds.candidate_seed(77, 0, 0)).standard_normal(
+        (4, 7), dtype=np.float32
+    ) * np.float32(0.5)
     row = ObservationEncoder(("head",)).observation(obs)
-    np.testing.assert_allclose(batched[0], load_model(checkpoint, "t").sample(row, noise[None])[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        batched[0], load_model(checkpoint, "t").sample(row, noise[None])[0], rtol=1e-5, atol=1e-6
+    )
 
 
 def test_backbone_layers_are_what_the_model_computes(checkpoint, rollout, tmp_path):
     import torch.nn.functional as F
 
-    entry = {"name": "learned", "kind": "learned_policy", "checkpoint": str(checkpoint),
-             "layers": ["input", "trunk.0", "trunk.1", "final"]}
+    entry = {
+        "name": "learned",
+        "kind": "learned_policy",
+        "checkpoint": str(checkpoint),
+        "layers": ["input", "trunk.0", "trunk.1", "final"],
+    }
     outs = {layer: str(tmp_path / f"{layer}.parquet") for layer in entry["layers"]}
     run_feature_shard(entry, str(rollout), outs, batch_size=8, threads=1)
-    feats = {k: np.stack(pq.read_table(v).column("feature").to_numpy(zero_copy_only=False)) for k, v in outs.items()}
+    feats = {
+        k: np.stack(pq.read_table(v).column("feature").to_numpy(zero_copy_only=False))
+        for k, v in outs.items()
+    }
     model = load_model(checkpoint, "t")
     sd = {k: v.numpy() for k, v in model.net.state_dict().items()}
     # by hand from the weights: standardised input, two GELU layers, layer norm
     x = feats["input"]
     h0 = F.gelu(torch.from_numpy(x @ sd["trunk.0.0.weight"].T + sd["trunk.0.0.bias"])).numpy()
     h1 = F.gelu(torch.from_numpy(h0 @ sd["trunk.1.0.weight"].T + sd["trunk.1.0.bias"])).numpy()
-    fin = F.layer_norm(torch.from_numpy(h1), (32,), torch.from_numpy(sd["final_norm.weight"]),
-                       torch.from_numpy(sd["final_norm.bias"])).numpy()
+    fin = F.layer_norm(
+        torch.from_numpy(h1),
+        (32,),
+        torch.from_numpy(sd["final_norm.weight"]),
+        torch.from_numpy(sd["final_norm.bias"]),
+    ).numpy()
     np.testing.assert_allclose(feats["trunk.0"], h0, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(feats["trunk.1"], h1, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(feats["final"], fin, rtol=1e-4, atol=1e-4)
@@ -148,8 +199,9 @@ def test_missing_or_mismatched_checkpoints_are_refused_naming_them(checkpoint, t
     with pytest.raises(ValueError, match=r"reset\(\) it with the episode"):
         make_policy("learned", TASK, checkpoint=str(checkpoint)).greedy_chunk({"t": 0, "images": {}})
     cfg = yaml.safe_load(tiny_config.read_text())
-    cfg["backbones"].append({"name": "learned", "kind": "learned_policy", "checkpoint": str(checkpoint),
-                             "layers": ["trunk.2"]})
+    cfg["backbones"].append(
+        {"name": "learned", "kind": "learned_policy", "checkpoint": str(checkpoint), "layers": ["trunk.2"]}
+    )
     with pytest.raises(ConfigError, match=r"backbone 'learned': trunk.2 out of range: trunk.0..trunk.1"):
         validate_config(cfg)
 
@@ -160,8 +212,17 @@ def test_rescue_branches_of_the_learned_policy_render_what_it_reads(checkpoint, 
     from vlaprobe.calibration import rescue_table
 
     env = env_factory(TASK, max_steps=15)
-    table = rescue_table("libero_goal", TASK, n_init=1, K=2, h=4, points=(0.0,), policy="learned",
-                         checkpoint=str(checkpoint), env=env)
+    table = rescue_table(
+        "libero_goal",
+        TASK,
+        n_init=1,
+        K=2,
+        h=4,
+        points=(0.0,),
+        policy="learned",
+        checkpoint=str(checkpoint),
+        env=env,
+    )
     row = table.row(0, named=True)
     assert table.height == 1 and not row["greedy_success"] and row["greedy_steps"] == 15
     assert row["replan"] == 0 and row["outcomes"] == [False, False]
@@ -174,8 +235,19 @@ def test_the_same_seed_gives_the_same_episode(checkpoint, env_factory):
 
     env = env_factory(TASK, max_steps=15)  # the rescue test's env
     policy = make_policy("learned", TASK, checkpoint=str(checkpoint))  # one policy: each episode resets it
-    runs = [run_episode(env, policy, suite="libero_goal", task=TASK, base_seed=5, episode_index=1, replan_every=4,
-                        mode=mode) for mode in ("greedy", "sample", "greedy", "sample")]
+    runs = [
+        run_episode(
+            env,
+            policy,
+            suite="libero_goal",
+            task=TASK,
+            base_seed=5,
+            episode_index=1,
+            replan_every=4,
+            mode=mode,
+        )
+        for mode in ("greedy", "sample", "greedy", "sample")
+    ]
     actions = [np.asarray(r.frames["action"]) for r in runs]
     assert actions[0].shape == (15, 7)
     actions = [actions[0], actions[2], actions[1], actions[3]]  # greedy, greedy, sample, sample

@@ -16,7 +16,9 @@ import pyarrow.parquet as pq
 import pytest
 
 if os.environ.get("VLAPROBE_REQUIRE_VLA") != "1":
-    pytest.importorskip("lerobot.datasets.lerobot_dataset", reason="the `vla` extra (LeRobot 0.6.1) is not installed")
+    pytest.importorskip(
+        "lerobot.datasets.lerobot_dataset", reason="the `vla` extra (LeRobot 0.6.1) is not installed"
+    )
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
@@ -24,8 +26,14 @@ from vlaprobe import targets  # noqa: E402
 from vlaprobe.cli import main  # noqa: E402
 from vlaprobe.contracts import check_rollout_table  # noqa: E402
 from vlaprobe.frames import decode_images  # noqa: E402
-from vlaprobe.lerobot_dataset import (SCALARS, STRINGS, VECTORS, LeRobotFormatError, export_lerobot,  # noqa: E402
-                                      import_lerobot)
+from vlaprobe.lerobot_dataset import (
+    SCALARS,
+    STRINGS,
+    VECTORS,
+    LeRobotFormatError,
+    export_lerobot,  # noqa: E402
+    import_lerobot,
+)
 
 TASK = "put_the_cream_cheese_in_the_bowl"  # under the tiny config: one episode succeeds (91 steps), one fails
 CAMS = ["agentview", "robot0_eye_in_hand"]
@@ -47,7 +55,9 @@ def shards(tiny_config, tmp_path_factory):
     out = tmp_path_factory.mktemp("shards")
     paths = []
     for block, steps in ((0, 95), (1, 12)):
-        job = RolloutJob(**{**rollout_params(cfg, "libero_goal", TASK, block), "cameras": CAMS, "max_steps": steps})
+        job = RolloutJob(
+            **{**rollout_params(cfg, "libero_goal", TASK, block), "cameras": CAMS, "max_steps": steps}
+        )
         paths.append(out / f"block{block}.parquet")
         run_rollout_shard(job, str(paths[-1]))
     return paths
@@ -80,8 +90,11 @@ def test_exported_rollouts_load_in_lerobot_and_import_back_exactly(shards, tmp_p
     ds = LeRobotDataset("test/rollouts", root=root, video_backend="pyav")
     assert len(ds) == frames and ds.num_episodes == 4 and ds.fps == 20
     stored = ds.hf_dataset.with_format(None).to_dict()
-    ours = {c: [v for t in tables for v in t.column(c).to_pylist()] for c in tables[0].column_names
-            if not c.startswith("image")}
+    ours = {
+        c: [v for t in tables for v in t.column(c).to_pylist()]
+        for c in tables[0].column_names
+        if not c.startswith("image")
+    }
     assert stored["frame_index"] == ours["t"]
     order = {e: i for i, e in enumerate(dict.fromkeys(ours["episode_id"]))}  # one LeRobot episode per ours
     assert stored["episode_index"] == [order[e] for e in ours["episode_id"]]
@@ -102,7 +115,9 @@ def test_exported_rollouts_load_in_lerobot_and_import_back_exactly(shards, tmp_p
     back_dir = tmp_path / "back"
     assert main(["import-lerobot", str(root), "--results", str(back_dir)]) == 0
     for block, table in enumerate(tables):
-        back = check_rollout_table(back_dir / "rollouts" / LAYOUT.format(suite="libero_goal", task=TASK, block=block))
+        back = check_rollout_table(
+            back_dir / "rollouts" / LAYOUT.format(suite="libero_goal", task=TASK, block=block)
+        )
         assert back.column_names == table.column_names
         for c in table.column_names:
             if not c.startswith("image"):
@@ -134,13 +149,19 @@ def test_a_dataset_recorded_elsewhere_enters_the_feature_stage(shards, tmp_path)
     src = pq.read_table(shards[0])
     images = decode_images(src)
     root = tmp_path / "elsewhere"
-    feats = {"observation.images.agentview": {"dtype": "video", "shape": images[0].shape,
-                                              "names": ["height", "width", "channels"]},
-             "observation.state": {"dtype": "float32", "shape": (8,), "names": None},
-             "action": {"dtype": "float32", "shape": (7,), "names": None},
-             "next.success": {"dtype": "bool", "shape": (1,), "names": None}}
-    ds = LeRobotDataset.create("lab/libero_runs", fps=20, features=feats, root=root, use_videos=True,
-                               video_backend="pyav")
+    feats = {
+        "observation.images.agentview": {
+            "dtype": "video",
+            "shape": images[0].shape,
+            "names": ["height", "width", "channels"],
+        },
+        "observation.state": {"dtype": "float32", "shape": (8,), "names": None},
+        "action": {"dtype": "float32", "shape": (7,), "names": None},
+        "next.success": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+    ds = LeRobotDataset.create(
+        "lab/libero_runs", fps=20, features=feats, root=root, use_videos=True, video_backend="pyav"
+    )
     ids = src.column("episode_id").to_pylist()
     outcomes = []
     for eid in dict.fromkeys(ids):
@@ -148,10 +169,15 @@ def test_a_dataset_recorded_elsewhere_enters_the_feature_stage(shards, tmp_path)
         success = src.column("success")[rows[0]].as_py()
         outcomes.append(success)
         for k, r in enumerate(rows):
-            ds.add_frame({"task": src.column("instruction")[r].as_py(), "observation.images.agentview": images[r],
-                          "observation.state": np.asarray(src.column("proprio")[r].as_py()[:8], np.float32),
-                          "action": np.asarray(src.column("action")[r].as_py(), np.float32),
-                          "next.success": np.asarray([success and k == len(rows) - 1])})
+            ds.add_frame(
+                {
+                    "task": src.column("instruction")[r].as_py(),
+                    "observation.images.agentview": images[r],
+                    "observation.state": np.asarray(src.column("proprio")[r].as_py()[:8], np.float32),
+                    "action": np.asarray(src.column("action")[r].as_py(), np.float32),
+                    "next.success": np.asarray([success and k == len(rows) - 1]),
+                }
+            )
         ds.save_episode()
     ds.finalize()
 
@@ -169,8 +195,10 @@ def test_a_dataset_recorded_elsewhere_enters_the_feature_stage(shards, tmp_path)
     lengths = [ids.count(e) for e in dict.fromkeys(ids)]
     assert got.column("policy").unique().to_pylist() == ["lerobot:elsewhere"]
     assert got.column("T").to_pylist() == [T for T in lengths for _ in range(T)]
-    np.testing.assert_array_equal(got.column("value_mc").to_numpy(),
-                                  np.concatenate([targets.value_mc(T, s, 0.9) for T, s in zip(lengths, outcomes)]))
+    np.testing.assert_array_equal(
+        got.column("value_mc").to_numpy(),
+        np.concatenate([targets.value_mc(T, s, 0.9) for T, s in zip(lengths, outcomes)]),
+    )
     assert got.column("success").to_pylist() == src.column("success").to_pylist()
     assert got.column("action").equals(src.column("action"))
     assert got.column("proprio").to_pylist() == [p[:8] for p in src.column("proprio").to_pylist()]

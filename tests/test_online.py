@@ -14,9 +14,9 @@ import pytest
 
 from vlaprobe import seeds
 from vlaprobe.online import MergeError, OnlineJob, check_pairing, make_strategy, run_online_job, zscore
-from vlaprobe.tables import online_tables
 from vlaprobe.probes import RidgeProbe
 from vlaprobe.stats import mcnemar_exact
+from vlaprobe.tables import online_tables
 
 TASK = "turn_on_the_stove"
 
@@ -73,9 +73,23 @@ def probe_file(tmp_path_factory):
 
 def job(strategy, probe_file=None, episodes=1, **kw):
     probe = {"backbone": {"name": "proprio", "kind": "proprio"}, "layer": "features", "path": probe_file}
-    base = dict(family="f", server="s1", server_seed=1111, suite="libero_goal", task=TASK, strategy=strategy,
-                episodes=episodes, K=3, h=5, policy_options={"temperature": 3.0}, height=64, width=64,
-                max_steps=25, settle_steps=2, probe=probe if probe_file else None)
+    base = dict(
+        family="f",
+        server="s1",
+        server_seed=1111,
+        suite="libero_goal",
+        task=TASK,
+        strategy=strategy,
+        episodes=episodes,
+        K=3,
+        h=5,
+        policy_options={"temperature": 3.0},
+        height=64,
+        width=64,
+        max_steps=25,
+        settle_steps=2,
+        probe=probe if probe_file else None,
+    )
     return OnlineJob(**{**base, **kw})
 
 
@@ -84,7 +98,9 @@ TIMING = ["wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"]
 
 def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_file, tmp_path, env_factory):
     b = tmp_path / "b.parquet"
-    run_online_job(job("value", probe_file, episodes=2, max_steps=15), str(b), str(tmp_path / "b.replans.parquet"))
+    run_online_job(
+        job("value", probe_file, episodes=2, max_steps=15), str(b), str(tmp_path / "b.replans.parquet")
+    )
     ra = pl.read_parquet(tmp_path / "b.replans.parquet").filter(pl.col("episode_index") == 0)
     assert pl.read_parquet(b)["render_quality"].to_list() == ["libero"] * 2
     assert pl.read_parquet(b)["observation_timing"].to_list() == ["fresh"] * 2
@@ -100,10 +116,18 @@ def test_value_episode_is_deterministic_and_shares_candidates_with_random(probe_
     # the two episodes again, with the K branches spread over 2 processes (a worker env follows each episode):
     # the same episodes and replans bit for bit (so also a rerun reproduces them)
     c = tmp_path / "c.parquet"
-    run_online_job(job("value", probe_file, episodes=2, max_steps=15, branch_workers=2), str(c),
-                   str(tmp_path / "c.replans.parquet"))
-    assert pl.read_parquet(c).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING)) and pl.read_parquet(c).height == 2
-    assert pl.read_parquet(tmp_path / "c.replans.parquet").equals(pl.read_parquet(tmp_path / "b.replans.parquet"))
+    run_online_job(
+        job("value", probe_file, episodes=2, max_steps=15, branch_workers=2),
+        str(c),
+        str(tmp_path / "c.replans.parquet"),
+    )
+    assert (
+        pl.read_parquet(c).drop(TIMING).equals(pl.read_parquet(b).drop(TIMING))
+        and pl.read_parquet(c).height == 2
+    )
+    assert pl.read_parquet(tmp_path / "c.replans.parquet").equals(
+        pl.read_parquet(tmp_path / "b.replans.parquet")
+    )
     # a filmstrip re-runs an episode to its last shown replan: replaying the job's choices at the others (no
     # branches) stands in the state branching again does, so the shown replan's frames and numbers are equal
     from vlaprobe.filmstrips import capture_episode, check_reproduced
@@ -128,8 +152,14 @@ def test_branch_pool_returns_the_serial_branches_images_included(env_factory):
     from vlaprobe.online.branches import BranchPool, _run
 
     env = env_factory(TASK)
-    job = EpisodeJob(suite="libero_goal", task=TASK, height=64, width=64, max_steps=env.max_steps,
-                     settle_steps=env.settle_steps)
+    job = EpisodeJob(
+        suite="libero_goal",
+        task=TASK,
+        height=64,
+        width=64,
+        max_steps=env.max_steps,
+        settle_steps=env.settle_steps,
+    )
     rng = np.random.default_rng(0)
     cands = [np.concatenate([rng.uniform(-0.8, 0.8, (5, 6)), -np.ones((5, 1))], axis=1) for _ in range(3)]
     env.reset(0, 5)
@@ -178,8 +208,9 @@ def test_random_and_value_draw_the_same_candidates_inside_their_replans(probe_fi
     policy = make_policy("scripted_expert", TASK, temperature=3.0)
     obs, seed, _ = start_episode(env, policy, "libero_goal", TASK, 1111, 0)
     snap, state = env.snapshot(), policy.save_state()
-    scorer = ProbeScorer({"name": "proprio", "kind": "proprio"}, "features", probe_file, "libero_goal", TASK,
-                         env.instruction)
+    scorer = ProbeScorer(
+        {"name": "proprio", "kind": "proprio"}, "features", probe_file, "libero_goal", TASK, env.instruction
+    )
     drawn = {}
     for name in ("random", "value"):
         env.restore(snap, render=False)
@@ -190,7 +221,9 @@ def test_random_and_value_draw_the_same_candidates_inside_their_replans(probe_fi
     (rand, rplan), (val, vplan) = drawn["random"], drawn["value"]
     assert len(rand) == len(val) == 4 and len({c.tobytes() for c in val}) == 4
     assert all(np.array_equal(a, b) for a, b in zip(rand, val))
-    assert np.array_equal(rplan.prefix, val[rplan.chosen][:5]) and np.array_equal(vplan.prefix, val[vplan.chosen][:5])
+    assert np.array_equal(rplan.prefix, val[rplan.chosen][:5]) and np.array_equal(
+        vplan.prefix, val[vplan.chosen][:5]
+    )
 
 
 @pytest.mark.workflow
@@ -203,17 +236,24 @@ def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, roo
     # lands at a known point however fast the machine is.
     # test_online is imported from tests/ itself: `tests` may name another package in site-packages
     # (flow_matching 1.0.10's wheel installs one)
-    script = (f"import pathlib, sys, time; sys.path.insert(0, {str(root / 'tests')!r})\n"
-              f"import vlaprobe.online.job as m; from test_online import job\n"
-              f"real = m.run_online_episode\n"
-              f"def held(env, policy, strategy, j, i, *args):\n"
-              f"    if i == 1:\n"
-              f"        pathlib.Path({str(marker)!r}).touch(); time.sleep(600)\n"
-              f"    return real(env, policy, strategy, j, i, *args)\n"
-              f"m.run_online_episode = held\n"
-              f"m.run_online_job(job('random', episodes=3), {str(out)!r}, {str(tmp_path / 'killed.replans.parquet')!r})")
-    proc = subprocess.Popen([sys.executable, "-c", script], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    script = (
+        f"import pathlib, sys, time; sys.path.insert(0, {str(root / 'tests')!r})\n"
+        f"import vlaprobe.online.job as m; from test_online import job\n"
+        f"real = m.run_online_episode\n"
+        f"def held(env, policy, strategy, j, i, *args):\n"
+        f"    if i == 1:\n"
+        f"        pathlib.Path({str(marker)!r}).touch(); time.sleep(600)\n"
+        f"    return real(env, policy, strategy, j, i, *args)\n"
+        f"m.run_online_episode = held\n"
+        f"m.run_online_job(job('random', episodes=3), {str(out)!r}, {str(tmp_path / 'killed.replans.parquet')!r})"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     journal = tmp_path / "killed.parquet.journal"
     deadline = time.time() + 240
     while time.time() < deadline and not marker.exists() and proc.poll() is None:
@@ -225,19 +265,41 @@ def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, roo
     run_online_job(job("random", episodes=3), str(out), str(tmp_path / "killed.replans.parquet"))
     got, want = pl.read_parquet(out).drop(TIMING), pl.read_parquet(whole).drop(TIMING)
     assert got["episode_index"].to_list() == [0, 1, 2] and got.equals(want)
-    assert pl.read_parquet(tmp_path / "killed.replans.parquet").equals(pl.read_parquet(tmp_path / "whole.replans.parquet"))
+    assert pl.read_parquet(tmp_path / "killed.replans.parquet").equals(
+        pl.read_parquet(tmp_path / "whole.replans.parquet")
+    )
 
 
 def records(successes: dict[str, list[int]], family="f", task="t"):
     rows = []
     for strategy, succ in successes.items():
         for i, s in enumerate(succ):
-            rows.append({"family": family, "server": f"s{i % 3}", "server_seed": 1111 * (i % 3 + 1), "suite": "x",
-                         "task": task, "episode_index": i // 3, "episode_seed": 1000 + i, "init_index": i,
-                         "strategy": strategy, "K": 16, "h": 5, "temperature": 1.0, "success": bool(s),
-                         "steps": 100, "replans": 20, "wall_s": {"greedy": 1.0, "random": 10.0, "value": 20.0}[strategy],
-                         "policy_s": 0.0, "sim_s": 0.0, "render_s": 0.0, "features_s": 0.0, "scoring_s": 0.0,
-                         "file": "f.parquet"})
+            rows.append(
+                {
+                    "family": family,
+                    "server": f"s{i % 3}",
+                    "server_seed": 1111 * (i % 3 + 1),
+                    "suite": "x",
+                    "task": task,
+                    "episode_index": i // 3,
+                    "episode_seed": 1000 + i,
+                    "init_index": i,
+                    "strategy": strategy,
+                    "K": 16,
+                    "h": 5,
+                    "temperature": 1.0,
+                    "success": bool(s),
+                    "steps": 100,
+                    "replans": 20,
+                    "wall_s": {"greedy": 1.0, "random": 10.0, "value": 20.0}[strategy],
+                    "policy_s": 0.0,
+                    "sim_s": 0.0,
+                    "render_s": 0.0,
+                    "features_s": 0.0,
+                    "scoring_s": 0.0,
+                    "file": "f.parquet",
+                }
+            )
     return pl.DataFrame(rows)
 
 
@@ -251,22 +313,41 @@ def test_merge_statistics_and_refusals():
     assert np.isclose(row["diff_pts"], 100 * (v.mean() - r.mean()))
     assert row["mcnemar_p"] == mcnemar_exact(int((v & ~r).sum()), int((~v & r).sum()))
     t3 = tables["table3"].filter(pl.col("task") == "t").row(0, named=True)
-    assert t3["value"] == f"{v.sum()}/60 ({100 * v.mean():.1f}%)" and np.isclose(t3["wall_value_over_random"], 2.0)
+    assert t3["value"] == f"{v.sum()}/60 ({100 * v.mean():.1f}%)" and np.isclose(
+        t3["wall_value_over_random"], 2.0
+    )
     assert tables["regime"]["ceiling"].to_list() == [False]
     # A K sweep is a set of families: Table 3 tells them apart by K (and temperature).
-    sweep = pl.concat([df, records({"random": r, "value": g}, family="k8").with_columns(pl.lit(8, pl.Int64).alias("K"))])
+    sweep = pl.concat(
+        [df, records({"random": r, "value": g}, family="k8").with_columns(pl.lit(8, pl.Int64).alias("K"))]
+    )
     t3 = online_tables(sweep.drop("file"), n_boot=200)["table3"].filter(pl.col("task") == "t")
-    assert dict(zip(t3["family"], t3["K"])) == {"f": 16, "k8": 8} and t3["temperature"].to_list() == [1.0, 1.0]
+    assert dict(zip(t3["family"], t3["K"])) == {"f": 16, "k8": 8} and t3["temperature"].to_list() == [
+        1.0,
+        1.0,
+    ]
     with pytest.raises(MergeError, match="duplicated paired unit"):
         check_pairing(pl.concat([df, df.head(1)]))
     with pytest.raises(MergeError, match="lacks paired units"):
         check_pairing(df.filter(~((pl.col("strategy") == "value") & (pl.col("episode_index") == 3))))
     with pytest.raises(MergeError, match="episode seeds differ"):
-        check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.col("episode_seed") + 1)
-                                      .otherwise(pl.col("episode_seed")).alias("episode_seed")))
+        check_pairing(
+            df.with_columns(
+                pl.when(pl.col("strategy") == "value")
+                .then(pl.col("episode_seed") + 1)
+                .otherwise(pl.col("episode_seed"))
+                .alias("episode_seed")
+            )
+        )
     with pytest.raises(MergeError, match="render qualities differ"):
-        check_pairing(df.with_columns(pl.when(pl.col("strategy") == "value").then(pl.lit("fast"))
-                                      .otherwise(pl.lit("libero")).alias("render_quality")))
+        check_pairing(
+            df.with_columns(
+                pl.when(pl.col("strategy") == "value")
+                .then(pl.lit("fast"))
+                .otherwise(pl.lit("libero"))
+                .alias("render_quality")
+            )
+        )
 
 
 def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
@@ -276,8 +357,10 @@ def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
     from statsmodels.stats.proportion import proportion_confint
 
     rng = np.random.default_rng(7)
-    succ = {t: {s: rng.random(45) < p for s, p in (("greedy", 0.3), ("random", q), ("value", q + 0.25))}
-            for t, q in (("a", 0.2), ("b", 0.5))}
+    succ = {
+        t: {s: rng.random(45) < p for s, p in (("greedy", 0.3), ("random", q), ("value", q + 0.25))}
+        for t, q in (("a", 0.2), ("b", 0.5))
+    }
     df = pl.concat([records(succ[t], task=t) for t in ("a", "b")])
     check_pairing(df)
     tables = online_tables(df.drop("file"), n_boot=20000)
@@ -287,24 +370,51 @@ def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
     b, c = int((v & ~r).sum()), int((~v & r).sum())
     assert (row["a_only"], row["b_only"]) == (b, c)
     assert np.isclose(row["mcnemar_p"], binomtest(b, b + c, 0.5).pvalue)
-    assert np.isclose(row["fisher_p"], fisher_exact([[v.sum(), 90 - v.sum()], [r.sum(), 90 - r.sum()]]).pvalue)
-    ref = bootstrap((v.astype(float), r.astype(float)), lambda x, y: np.mean(x - y), paired=True,
-                    vectorized=False, n_resamples=20000, method="percentile", random_state=1).confidence_interval
+    assert np.isclose(
+        row["fisher_p"], fisher_exact([[v.sum(), 90 - v.sum()], [r.sum(), 90 - r.sum()]]).pvalue
+    )
+    ref = bootstrap(
+        (v.astype(float), r.astype(float)),
+        lambda x, y: np.mean(x - y),
+        paired=True,
+        vectorized=False,
+        n_resamples=20000,
+        method="percentile",
+        random_state=1,
+    ).confidence_interval
     assert abs(row["boot_lo_pts"] - 100 * ref.low) < 1.5 and abs(row["boot_hi_pts"] - 100 * ref.high) < 1.5
-    per = tables["strategies"].filter((pl.col("task") == "all") & (pl.col("strategy") == "value")).row(0, named=True)
+    per = (
+        tables["strategies"]
+        .filter((pl.col("task") == "all") & (pl.col("strategy") == "value"))
+        .row(0, named=True)
+    )
     assert per["episodes"] == 90 and per["successes"] == v.sum()
-    assert np.allclose((per["wilson_lo"], per["wilson_hi"]), proportion_confint(int(v.sum()), 90, method="wilson"))
+    assert np.allclose(
+        (per["wilson_lo"], per["wilson_hi"]), proportion_confint(int(v.sum()), 90, method="wilson")
+    )
     compute = tables["compute"].filter(pl.col("task") == "all").row(0, named=True)
-    assert np.isclose(compute["extra_min_per_extra_success"], (90 * 20.0 - 90 * 10.0) / (v.sum() - r.sum()) / 60)
+    assert np.isclose(
+        compute["extra_min_per_extra_success"], (90 * 20.0 - 90 * 10.0) / (v.sum() - r.sum()) / 60
+    )
     # two servers with one seed: their units are the same episodes, not independent ones
-    twin = df.with_columns(pl.when(pl.col("server") == "s1").then(pl.col("episode_seed") - 1)
-                           .otherwise(pl.col("episode_seed")).alias("episode_seed"))
+    twin = df.with_columns(
+        pl.when(pl.col("server") == "s1")
+        .then(pl.col("episode_seed") - 1)
+        .otherwise(pl.col("episode_seed"))
+        .alias("episode_seed")
+    )
     with pytest.raises(MergeError, match="share episode seed"):
         check_pairing(twin)
     for col in ("K", "h"):  # a unit whose strategies ran different K or h is no paired unit
-        bad = df.with_columns(pl.when((pl.col("strategy") == "value") & (pl.col("episode_index") == 2))
-                              .then(pl.col(col) * 2).otherwise(pl.col(col)).alias(col))
-        with pytest.raises(MergeError, match={"K": "candidate counts K differ", "h": "prefix lengths h differ"}[col]):
+        bad = df.with_columns(
+            pl.when((pl.col("strategy") == "value") & (pl.col("episode_index") == 2))
+            .then(pl.col(col) * 2)
+            .otherwise(pl.col(col))
+            .alias(col)
+        )
+        with pytest.raises(
+            MergeError, match={"K": "candidate counts K differ", "h": "prefix lengths h differ"}[col]
+        ):
             check_pairing(bad)
 
 
@@ -317,8 +427,9 @@ def test_regime_screening_is_reproducible_and_paired_like_online_jobs():
     a = regime_table("libero_goal", opts, units=2, seed=1111, K=3, h=5, max_steps=25)
     b = regime_table("libero_goal", opts, units=2, seed=1111, K=3, h=5, max_steps=25)
     assert a.drop("wall_s").equals(b.drop("wall_s")) and a.height == 4
-    assert a["episode_seed"].to_list() == [seeds.episode_seed(1111, "libero_goal", "turn_on_the_stove", i)
-                                           for i in (0, 0, 1, 1)]
+    assert a["episode_seed"].to_list() == [
+        seeds.episode_seed(1111, "libero_goal", "turn_on_the_stove", i) for i in (0, 0, 1, 1)
+    ]
     assert a["init_index"].to_list() == [0, 0, 1, 1] and set(a["strategy"]) == {"greedy", "random"}
     with pytest.raises(ValueError, match="without a probe"):
         regime_table("libero_goal", opts, units=1, strategies=("greedy", "value"))
@@ -336,8 +447,11 @@ def test_regime_summary_matches_the_library_statistics():
     rows = []
     for task, (pg, pr) in {"a": (0.3, 0.4), "b": (0.5, 0.2)}.items():
         g, r = rng.random(40) < pg, rng.random(40) < pr
-        rows += [{"task": task, "episode_index": i, "strategy": s, "success": bool(v[i])}
-                 for i in range(40) for s, v in (("greedy", g), ("random", r))]
+        rows += [
+            {"task": task, "episode_index": i, "strategy": s, "success": bool(v[i])}
+            for i in range(40)
+            for s, v in (("greedy", g), ("random", r))
+        ]
     table = pl.DataFrame(rows)
     out = regime_summary(table, n_boot=2000)
     assert out["task"].to_list() == ["all", "a", "b"] and out["units"].to_list() == [80, 40, 40]
@@ -370,8 +484,19 @@ def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
     for r in range(6):
         y = list(rng.random(8) < 0.4) if r != 2 else [True] * 8
         s = list(np.round(rng.normal(size=8), 1))  # rounding makes ties
-        rows.append({"task": "t", "init_index": 0, "greedy_success": False, "replan": r, "phase": f"p{r % 2}",
-                     "K": 8, "rescued": int(sum(y)), "outcomes": y, "scores": s})
+        rows.append(
+            {
+                "task": "t",
+                "init_index": 0,
+                "greedy_success": False,
+                "replan": r,
+                "phase": f"p{r % 2}",
+                "K": 8,
+                "rescued": int(sum(y)),
+                "outcomes": y,
+                "scores": s,
+            }
+        )
     table = pl.DataFrame(rows)
     diag = scorer_diagnostic(table)
     per = diag.filter(pl.col("phase") != "all")
@@ -393,7 +518,12 @@ def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(t
     them afterwards. The scored table equals ``rescue_table`` with the probe scoring inline, bit for bit (an
     image probe: the stored PNGs are the frames the inline scorer encodes), and a wrong K is refused."""
     from vlaprobe import parquet
-    from vlaprobe.calibration import rescue_table, run_rescue_branches, run_scorer_diagnostic, score_rescue_table
+    from vlaprobe.calibration import (
+        rescue_table,
+        run_rescue_branches,
+        run_scorer_diagnostic,
+        score_rescue_table,
+    )
     from vlaprobe.online.scorer import ProbeScorer
     from vlaprobe.sim import get_task
 
@@ -404,10 +534,26 @@ def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(t
     backbone = {"name": "rp", "kind": "random_projection", "dim": 8}
     task = "open_the_middle_drawer_of_the_cabinet"
     options = {"temperature": 1.0, "perception_temperature": 12.0}  # greedy misses the handle from state 0
-    settings = dict(suite="libero_goal", task=task, n_init=1, K=3, h=5, points=[0.0, 0.5], seed=0, max_steps=40,
-                    policy="scripted_expert", policy_options=options, camera="agentview", height=64, width=64,
-                    render_quality="fast", observation_timing="fresh")
-    scorer = ProbeScorer(backbone, "features", str(path), "libero_goal", task, get_task("libero_goal", task).instruction)
+    settings = dict(
+        suite="libero_goal",
+        task=task,
+        n_init=1,
+        K=3,
+        h=5,
+        points=[0.0, 0.5],
+        seed=0,
+        max_steps=40,
+        policy="scripted_expert",
+        policy_options=options,
+        camera="agentview",
+        height=64,
+        width=64,
+        render_quality="fast",
+        observation_timing="fresh",
+    )
+    scorer = ProbeScorer(
+        backbone, "features", str(path), "libero_goal", task, get_task("libero_goal", task).instruction
+    )
     s = {k: v for k, v in settings.items() if k not in ("suite", "task", "policy_options")}
     inline = rescue_table("libero_goal", task, scorer=scorer, **s, **options)
     branches, ends = tmp_path / "rescue.parquet", tmp_path / "rescue.ends.parquet"
@@ -416,12 +562,18 @@ def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(t
     assert stored.num_rows == 6 and stored.column("candidate").to_pylist() == [0, 1, 2] * 2
     assert parquet.read_frame(branches)["scores"].null_count() == 2  # unscored
     out = tmp_path / "diag.parquet"
-    scoring = {"probe": {"backbone": backbone, "layer": "features"}, "suite": "libero_goal", "task": task,
-               "camera": "agentview"}
+    scoring = {
+        "probe": {"backbone": backbone, "layer": "features"},
+        "suite": "libero_goal",
+        "task": task,
+        "camera": "agentview",
+    }
     scored = run_scorer_diagnostic(scoring, str(path), str(branches), str(ends), str(out))
     assert inline["scores"].list.len().to_list() == [3, 3]
     assert parquet.read_frame(out).equals(inline) and scored.equals(inline)
-    with pytest.raises(ValueError, match="2 stored branch ends for K = 3"):  # one end of state 0's first replan lost
+    with pytest.raises(
+        ValueError, match="2 stored branch ends for K = 3"
+    ):  # one end of state 0's first replan lost
         score_rescue_table(inline, stored.slice(1), scorer)
 
 
@@ -430,7 +582,6 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
     """`snakemake` killed with SIGKILL mid-job (no cleanup at all), then rerun: the job resumes after its
     journaled episodes, and its tables equal an uninterrupted run's."""
     import yaml
-
     from smk import smk, smk_command
 
     cfg = yaml.safe_load(tiny_config.read_text())
@@ -444,8 +595,13 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
 
     killed = tmp_path / "killed"
     killed.mkdir()
-    proc = subprocess.Popen(smk_command(root, killed, *args),
-                            cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        smk_command(root, killed, *args),
+        cwd=root,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     journal = killed / f"{target}.journal"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(journal.glob("episode_*.parquet"))) < 1 and proc.poll() is None:

@@ -35,8 +35,13 @@ def ctx_at(t, eef, anchor=None):
 
 def recipe():
     return [
-        Phase("reach", target=lambda c: c.anchor["goal"], enter=lambda c: {"goal": c.body("box")}, tol=0.01,
-              perturb={"goal": (0.01, 0.01, 0.0)}),
+        Phase(
+            "reach",
+            target=lambda c: c.anchor["goal"],
+            enter=lambda c: {"goal": c.body("box")},
+            tol=0.01,
+            perturb={"goal": (0.01, 0.01, 0.0)},
+        ),
         Phase("close", grip=1.0, steps=6, jitter=0.0, timing=2.0),
         Phase("lift", target=lambda c: c.anchor["goal"] + [0, 0, 0.1], tol=0.01),
     ]
@@ -46,7 +51,9 @@ def test_executed_sample_is_committed():
     runner = RecipeRunner(recipe())
     start = ctx_at(0, [0.095, 0.0, 1.0])  # 5 mm from the box: "reach" completes inside the first chunk
     runner.sync(start, START)
-    chunks = [runner.plan(start, START, 10, noise=EntryNoise(np.random.default_rng(k), 1.0)) for k in range(4)]
+    chunks = [
+        runner.plan(start, START, 10, noise=EntryNoise(np.random.default_rng(k), 1.0)) for k in range(4)
+    ]
     assert len({c.tobytes() for c in chunks}) == 4  # entry perturbations differ between samples
     chosen = chunks[2]
     # The selector executed 5 actions of sample 2; the observation then reports that history.
@@ -74,8 +81,10 @@ def test_unknown_history_commits_nothing_and_sync_is_idempotent():
 
 
 def test_confirm_phases_end_only_on_real_observations():
-    phases = [Phase("place", target=lambda c: np.array([0.0, 0.0, 1.0]), tol=0.02, confirm=True),
-              Phase("release", grip=-1.0, steps=3)]
+    phases = [
+        Phase("place", target=lambda c: np.array([0.0, 0.0, 1.0]), tol=0.02, confirm=True),
+        Phase("release", grip=-1.0, steps=3),
+    ]
     runner = RecipeRunner(phases)
     c0 = ctx_at(0, [0.0, 0.0, 1.005])  # already within tolerance, but no real observation confirmed it
     runner.sync(c0, START)
@@ -106,9 +115,11 @@ def test_greedy_plans_draw_no_entry_noise():
 def test_chunks_that_end_alike_commit_their_own_plan():
     """Candidates whose histories differ but whose last actions coincide (a still, jitter-free hold) each
     commit their own predicted state; identical histories keep the first planned chunk's."""
-    phases = [Phase("wiggle", target=lambda c: np.array([0.0, 0.0, 1.0]), steps=2),
-              Phase("close", grip=1.0, steps=6, timing=3.0, jitter=0.0, vmax=0.0),
-              Phase("lift", target=lambda c: np.array([0.0, 0.0, 1.1]))]
+    phases = [
+        Phase("wiggle", target=lambda c: np.array([0.0, 0.0, 1.0]), steps=2),
+        Phase("close", grip=1.0, steps=6, timing=3.0, jitter=0.0, vmax=0.0),
+        Phase("lift", target=lambda c: np.array([0.0, 0.0, 1.1])),
+    ]
     c0 = ctx_at(0, [0.0, 0.0, 1.0])
     runner = RecipeRunner(phases)
     runner.sync(c0, START)
@@ -118,7 +129,9 @@ def test_chunks_that_end_alike_commit_their_own_plan():
         noise = np.zeros((10, 6))
         noise[:, :3] = rng.normal(0, 0.05, (10, 3))  # position noise only: the hold's rotation stays still
         chunk = runner.plan(c0, START, 10, action_noise=noise, noise=EntryNoise(rng, 1.0))
-        if chunk[4].tobytes() == np.array([0, 0, 0, 0, 0, 0, 1], np.float32).tobytes():  # a still hold (no -0.0)
+        if (
+            chunk[4].tobytes() == np.array([0, 0, 0, 0, 0, 0, 1], np.float32).tobytes()
+        ):  # a still hold (no -0.0)
             chunks.append(chunk)
             steps.append(predicted(runner, chunk[:5]).steps)
     assert len({c[:5].tobytes() for c in chunks}) == len(chunks) >= 3 and len(set(steps)) > 1
@@ -128,7 +141,10 @@ def test_chunks_that_end_alike_commit_their_own_plan():
         runner.sync(ctx_at(5, [0.0, 0.0, 1.0]), history(chunk[:5]))
         assert runner.phase_name == "close" and runner.state.steps == n
 
-    phases[1] = Phase("close", grip=1.0, steps=6, timing=1.0, jitter=0.0, vmax=0.0)  # never under 3 steps here
+    phases[1] = Phase(
+        "close", grip=1.0, steps=6, timing=1.0, jitter=0.0, vmax=0.0
+    )  # never under 3 steps here
+
     def plan_alone(k):  # chunk k's prefix and its own hidden close duration, planned by a fresh runner
         alone = RecipeRunner(phases)
         alone.sync(c0, START)

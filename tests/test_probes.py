@@ -19,10 +19,20 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from vlaprobe.features import feature_table
 from vlaprobe.contracts import ROLLOUT_COLUMNS, ContractError
-from vlaprobe.probes import (DEFAULT_ALPHAS, ProbeInputError, RidgeProbe, group_folds, load_probe,
-                             load_probe_data, probe_metrics, run_probe, split_groups, held_out_mask)
+from vlaprobe.features import feature_table
+from vlaprobe.probes import (
+    DEFAULT_ALPHAS,
+    ProbeInputError,
+    RidgeProbe,
+    group_folds,
+    held_out_mask,
+    load_probe,
+    load_probe_data,
+    probe_metrics,
+    run_probe,
+    split_groups,
+)
 from vlaprobe.probes.metrics import average_ranks
 
 
@@ -31,7 +41,11 @@ def synthetic(seed, n=1500, d=40, n_groups=23, dtype=np.float64):
     X = (rng.standard_normal((n, d)) * rng.uniform(0.1, 20, d) + rng.uniform(-50, 50, d)).astype(dtype)
     X[:, 1] = 3.0  # a constant column: standardized to zero, as StandardScaler does
     groups = rng.integers(0, n_groups, n)
-    y = X[:, 2:8].astype(np.float64) @ rng.standard_normal(6) * 0.05 + rng.standard_normal(n) + 0.3 * (groups % 4)
+    y = (
+        X[:, 2:8].astype(np.float64) @ rng.standard_normal(6) * 0.05
+        + rng.standard_normal(n)
+        + 0.3 * (groups % 4)
+    )
     return X, y, groups
 
 
@@ -53,8 +67,9 @@ def test_grouped_cv_matches_gridsearchcv_with_groupkfold(seed, cv):
     X, y, groups = synthetic(seed, n=1200 + 100 * seed, d=30 + seed)
     alphas = list(DEFAULT_ALPHAS)
     probe = RidgeProbe(alphas=alphas, cv=cv).fit(X, y, groups)
-    search = GridSearchCV(make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas},
-                          cv=GroupKFold(cv)).fit(X, y, groups=groups)
+    search = GridSearchCV(
+        make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas}, cv=GroupKFold(cv)
+    ).fit(X, y, groups=groups)
     assert probe.alpha_ == search.best_params_["ridge__alpha"]
     assert np.allclose(probe.cv_scores_, search.cv_results_["mean_test_score"], rtol=1e-9, atol=1e-10)
     assert np.allclose(probe.predict(X), search.predict(X), rtol=1e-6, atol=1e-9)
@@ -120,9 +135,20 @@ def frames_table(n_tasks=4, inits=5, T=30, seed=0) -> pl.DataFrame:
         for i in range(inits):
             ok = (i + k) % 2 == 0
             for t in range(T):
-                rows.append({"episode_id": f"s/task{k}/{i:06d}", "t": t, "suite": "s", "task": f"task{k}",
-                             "init_index": i, "T": T, "success": ok, "value_mc": 0.99 ** (T - 1 - t) if ok else 0.0,
-                             "progress": t / T, "time_to_go": (T - t) / T})
+                rows.append(
+                    {
+                        "episode_id": f"s/task{k}/{i:06d}",
+                        "t": t,
+                        "suite": "s",
+                        "task": f"task{k}",
+                        "init_index": i,
+                        "T": T,
+                        "success": ok,
+                        "value_mc": 0.99 ** (T - 1 - t) if ok else 0.0,
+                        "progress": t / T,
+                        "time_to_go": (T - t) / T,
+                    }
+                )
     return pl.DataFrame(rows)
 
 
@@ -173,7 +199,9 @@ def write_shards(tmp_path, frames: pl.DataFrame, X: np.ndarray, tag="f"):
         part = frames[idx.tolist()]
         roll, feat = tmp_path / f"roll{k}.parquet", tmp_path / f"{tag}{k}.parquet"
         arrow = part.to_arrow()  # in the rollout contract's types: the probe stage checks them
-        pq.write_table(arrow.cast(pa.schema([pa.field(c, ROLLOUT_COLUMNS[c]) for c in arrow.column_names])), roll)
+        pq.write_table(
+            arrow.cast(pa.schema([pa.field(c, ROLLOUT_COLUMNS[c]) for c in arrow.column_names])), roll
+        )
         table = feature_table(part["episode_id"].to_arrow(), part["t"].to_arrow(), X[idx])
         pq.write_table(table.replace_schema_metadata({"vlaprobe.dim": str(X.shape[1])}), feat)
         feats.append(str(feat))
@@ -187,10 +215,21 @@ def test_probe_job_writes_the_contract_and_its_probe_reproduces_the_scores(tmp_p
     y = frames["value_mc"].to_numpy()
     X = np.c_[y + 0.1 * rng.standard_normal(len(y)), rng.standard_normal((len(y), 7))].astype(np.float32)
     feats, rolls = write_shards(tmp_path, frames, X)
-    outs = {k: str(tmp_path / "out" / f"{k}.{e}") for k, e in
-            (("probe", "npz"), ("metrics", "json"), ("predictions", "parquet"))}
-    m = run_probe(feats, rolls, outs, target="value_mc", split="demo", seed=1, cv=3, test_fraction=0.4,
-                  info={"backbone": "synthetic", "layer": "features"})
+    outs = {
+        k: str(tmp_path / "out" / f"{k}.{e}")
+        for k, e in (("probe", "npz"), ("metrics", "json"), ("predictions", "parquet"))
+    }
+    m = run_probe(
+        feats,
+        rolls,
+        outs,
+        target="value_mc",
+        split="demo",
+        seed=1,
+        cv=3,
+        test_fraction=0.4,
+        info={"backbone": "synthetic", "layer": "features"},
+    )
     saved = json.loads(open(outs["metrics"]).read())
     assert saved["backbone"] == "synthetic" and saved["alpha"] == m["alpha"] and saved["r2"] > 0.5
     pred = pl.read_parquet(outs["predictions"])
@@ -203,12 +242,17 @@ def test_probe_job_writes_the_contract_and_its_probe_reproduces_the_scores(tmp_p
     # the same job in a fresh process: the same predictions, byte for byte, and no pandas imported (pyarrow's
     # converters would import it: 0.3-0.4 s of a one-second probe job)
     again = {k: v.replace("/out/", "/sub/") for k, v in outs.items()}
-    code = ("import sys, json; from vlaprobe.probes import run_probe; feats, rolls, outs = json.loads(sys.argv[1]); "
-            "run_probe(feats, rolls, outs, target='value_mc', split='demo', seed=1, cv=3, test_fraction=0.4, "
-            "info={'backbone': 'synthetic', 'layer': 'features'}); "
-            "assert 'pandas' not in sys.modules, 'pandas was imported'")
-    subprocess.run([sys.executable, "-c", code, json.dumps([feats, rolls, again])], check=True,
-                   env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+    code = (
+        "import sys, json; from vlaprobe.probes import run_probe; feats, rolls, outs = json.loads(sys.argv[1]); "
+        "run_probe(feats, rolls, outs, target='value_mc', split='demo', seed=1, cv=3, test_fraction=0.4, "
+        "info={'backbone': 'synthetic', 'layer': 'features'}); "
+        "assert 'pandas' not in sys.modules, 'pandas was imported'"
+    )
+    subprocess.run(
+        [sys.executable, "-c", code, json.dumps([feats, rolls, again])],
+        check=True,
+        env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
+    )
     assert open(again["predictions"], "rb").read() == open(outs["predictions"], "rb").read()
 
 
@@ -226,14 +270,22 @@ def test_probe_job_refuses_misaligned_shards_and_nan(tmp_path):
         load_probe_data(feats, rolls)
     outs = {k: str(tmp_path / f"o.{k}") for k in ("probe", "metrics", "predictions")}
     # a shard whose labels break the contract (value 1 on a failed episode) is refused naming file, column, row
-    bad = frames.with_columns(pl.when((pl.col("success").not_()) & (pl.col("t") == 3)).then(1.0)
-                              .otherwise(pl.col("value_mc")).alias("value_mc"))
+    bad = frames.with_columns(
+        pl.when((pl.col("success").not_()) & (pl.col("t") == 3))
+        .then(1.0)
+        .otherwise(pl.col("value_mc"))
+        .alias("value_mc")
+    )
     feats, rolls = write_shards(tmp_path, bad, np.nan_to_num(X, posinf=0.0), tag="b")
-    with pytest.raises(ContractError, match=r"roll0.parquet: column 'value_mc', row \d+ \(episode s/task0/000001, t = 3\)"):
+    with pytest.raises(
+        ContractError, match=r"roll0.parquet: column 'value_mc', row \d+ \(episode s/task0/000001, t = 3\)"
+    ):
         load_probe_data(feats, rolls)
     constant = frames.with_columns(pl.lit(False).alias("success"), pl.lit(0.0).alias("value_mc"))
     feats, rolls = write_shards(tmp_path, constant, np.nan_to_num(X, posinf=0.0), tag="c")
-    with pytest.raises(ProbeInputError, match=r"probe x/y \(value_mc, demo split, seed 0\): the target is constant"):
+    with pytest.raises(
+        ProbeInputError, match=r"probe x/y \(value_mc, demo split, seed 0\): the target is constant"
+    ):
         run_probe(feats, rolls, outs, cv=2, info={"backbone": "x", "layer": "y"})
     assert not any(tmp_path.glob("o.*"))  # nothing half-written
 
@@ -254,10 +306,11 @@ def test_fold_constant_columns_and_a_constant_validation_target_score_like_sklea
     X = (0.5 + rng.standard_normal((n, d))).astype(np.float32)
     X[folds == 0, :5] = np.float32(0.25)  # constant on fold 0 only
     y = X[:, 5:10].astype(np.float64) @ rng.standard_normal(5) + rng.standard_normal(n)
-    y[folds == 1] = 0.0                    # fold 1's target is constant
+    y[folds == 1] = 0.0  # fold 1's target is constant
     alphas = list(DEFAULT_ALPHAS)
-    ref = GridSearchCV(make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas},
-                       cv=GroupKFold(2)).fit(X.astype(np.float64), y, groups=groups)
+    ref = GridSearchCV(
+        make_pipeline(StandardScaler(), Ridge()), {"ridge__alpha": alphas}, cv=GroupKFold(2)
+    ).fit(X.astype(np.float64), y, groups=groups)
     for dtype in (np.float64, np.float32):
         probe = RidgeProbe(alphas=alphas, cv=2).fit(X.astype(dtype), y, groups)
         assert np.allclose(probe.cv_scores_, ref.cv_results_["mean_test_score"], rtol=1e-5, atol=1e-6)
@@ -285,11 +338,25 @@ def test_table1_flags_an_r2_blown_up_by_a_near_constant_training_column():
         p = RidgeProbe(alphas=[1e-2, 1.0], cv=3).fit(X[train], y[train], groups[train])
         pred = p.predict(X[test])
         r2 = 1 - ((y[test] - pred) ** 2).sum() / ((y[test] - y[test].mean()) ** 2).sum()
-        rows += [{"backbone": name, "kind": "k", "layer": "l", "oracle": False, "target": "value_mc",
-                  "split": split, "seed": seed, "r2": r2 + 0.01 * seed} for split in ("demo", "task") for seed in (0, 1)]
+        rows += [
+            {
+                "backbone": name,
+                "kind": "k",
+                "layer": "l",
+                "oracle": False,
+                "target": "value_mc",
+                "split": split,
+                "seed": seed,
+                "r2": r2 + 0.01 * seed,
+            }
+            for split in ("demo", "task")
+            for seed in (0, 1)
+        ]
     table = representation_table(pl.DataFrame(rows))
     by = {r["family"]: r for r in table.iter_rows(named=True)}
     assert by["bad"]["task_r2"] < -1 and by["bad"]["flags"] == "demo unstable, task unstable"
     assert by["good"]["task_r2"] > 0.5 and by["good"]["flags"] is None
-    assert by["bad"]["task_r2_worst_seed"] == pytest.approx(min(r["r2"] for r in rows if r["backbone"] == "bad"))
+    assert by["bad"]["task_r2_worst_seed"] == pytest.approx(
+        min(r["r2"] for r in rows if r["backbone"] == "bad")
+    )
     assert unstable_r2(0.3, -1.5) and not unstable_r2(-0.5, -0.9) and unstable_r2(float("nan"))

@@ -27,21 +27,35 @@ def test_plots_carry_the_numbers_of_their_tables(tiny_run):
     drawn = plot_data(res / "plots" / "representation.svg")
     row = rep.filter(pl.col("family") == "proprio").row(0, named=True)
     bar = drawn.filter((pl.col("family") == "proprio") & (pl.col("split") == "demo")).row(0, named=True)
-    assert bar["r2"] == pytest.approx(row["demo_r2"], abs=1e-12) and bar["sd"] == pytest.approx(row["demo_r2_sd"])
+    assert bar["r2"] == pytest.approx(row["demo_r2"], abs=1e-12) and bar["sd"] == pytest.approx(
+        row["demo_r2_sd"]
+    )
     labels = svg_texts(res / "plots" / "representation.svg")
     assert f"{row['demo_r2']:.3f}" in labels and f"{row['task_r2']:.3f}" in labels
 
     strategies = pl.read_csv(res / "online" / "strategies.csv")
     drawn = plot_data(res / "plots" / "online_success.svg")
     for r in strategies.iter_rows(named=True):
-        d = drawn.filter((pl.col("task") == r["task"]) & (pl.col("strategy") == r["strategy"])).row(0, named=True)
-        assert (d["rate"], d["wilson_lo"], d["wilson_hi"]) == pytest.approx((r["rate"], r["wilson_lo"], r["wilson_hi"]))
+        d = drawn.filter((pl.col("task") == r["task"]) & (pl.col("strategy") == r["strategy"])).row(
+            0, named=True
+        )
+        assert (d["rate"], d["wilson_lo"], d["wilson_hi"]) == pytest.approx(
+            (r["rate"], r["wilson_lo"], r["wilson_hi"])
+        )
         assert f"{r['successes']}/{r['episodes']}" in svg_texts(res / "plots" / "online_success.svg")
 
     pairs = pl.read_csv(res / "tables" / "matched_pairs.csv")
-    overall = pairs.filter((pl.col("probe_set") == "primary probe") & (pl.col("scope") == "overall")).row(0, named=True)
-    drawn = plot_data(res / "plots" / "matched_pairs.svg").filter(pl.col("task") == "all tasks").row(0, named=True)
-    assert (drawn["pair_acc"], drawn["shuffle_acc"]) == pytest.approx((overall["pair_acc"], overall["shuffle_acc"]))
+    overall = pairs.filter((pl.col("probe_set") == "primary probe") & (pl.col("scope") == "overall")).row(
+        0, named=True
+    )
+    drawn = (
+        plot_data(res / "plots" / "matched_pairs.svg")
+        .filter(pl.col("task") == "all tasks")
+        .row(0, named=True)
+    )
+    assert (drawn["pair_acc"], drawn["shuffle_acc"]) == pytest.approx(
+        (overall["pair_acc"], overall["shuffle_acc"])
+    )
 
     tasks = pl.read_csv(res / "tables" / "goal_swap_tasks.csv")
     drawn = plot_data(res / "plots" / "goal_swap.svg")
@@ -59,8 +73,9 @@ def test_plots_carry_the_numbers_of_their_tables(tiny_run):
     for col in ("episode_id", "t", "label", "score"):  # JSON keeps floats exactly
         assert drawn[col].to_list() == test[col].to_list(), col
     last = test.group_by("episode_id").agg(pl.col("label").sort_by("t").last())
-    assert dict(drawn.group_by("episode_id").agg(pl.col("success").first()).iter_rows()) == \
-        {e: v > 0 for e, v in last.iter_rows()}
+    assert dict(drawn.group_by("episode_id").agg(pl.col("success").first()).iter_rows()) == {
+        e: v > 0 for e, v in last.iter_rows()
+    }
 
     diag = pl.read_csv(res / "tables" / "scorer_diagnostic.csv")
     drawn = plot_data(res / "plots" / "scorer_diagnostic.svg")
@@ -96,10 +111,17 @@ def test_filmstrip_draws_the_value_jobs_own_replans(tiny_run):
 def test_a_filmstrip_re_run_stopped_at_its_last_shown_replan_must_reproduce_the_job_that_far():
     from vlaprobe.filmstrips import check_reproduced
 
-    table = pl.DataFrame({"episode_index": [0] * 4 + [1], "replan": [0, 1, 2, 3, 0], "t": [0, 5, 10, 15, 0],
-                          "chosen": [1, 0, 1, 1, 0], "n_success": [0, 1, 0, 2, 0],
-                          "scores": [[0.1, 0.2], [0.3, 0.1], [0.0, 0.5], [0.2, 0.4], [0.1, 0.1]],
-                          "rewards": [[0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0]]})
+    table = pl.DataFrame(
+        {
+            "episode_index": [0] * 4 + [1],
+            "replan": [0, 1, 2, 3, 0],
+            "t": [0, 5, 10, 15, 0],
+            "chosen": [1, 0, 1, 1, 0],
+            "n_success": [0, 1, 0, 2, 0],
+            "scores": [[0.1, 0.2], [0.3, 0.1], [0.0, 0.5], [0.2, 0.4], [0.1, 0.1]],
+            "rewards": [[0.0, 0.0], [0.0, 1.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0]],
+        }
+    )
     rows = table.filter(pl.col("episode_index") == 0).head(3).to_dicts()
     check_reproduced(rows, table, 0, "job", last_replan=2)  # the first three replans, as the job had them
     with pytest.raises(ValueError, match="did not reproduce"):
@@ -113,9 +135,11 @@ def test_a_filmstrip_re_run_stopped_at_its_last_shown_replan_must_reproduce_the_
     bare = {"n_success": 0, "scores": [], "rewards": []}
     replayed = [{**rows[0], **bare}, rows[1], {**rows[2], **bare}]
     check_reproduced(replayed, table, 0, "job", last_replan=2, shown={1})
-    for bad in ([replayed[0], {**rows[1], "scores": [0.3, 0.2]}, replayed[2]],  # a shown replan scored otherwise
-                [{**replayed[0], "t": 1}, rows[1], replayed[2]],  # a replayed one at another step
-                [replayed[0], rows[1], {**replayed[2], "chosen": 0}]):  # ... or another choice
+    for bad in (
+        [replayed[0], {**rows[1], "scores": [0.3, 0.2]}, replayed[2]],  # a shown replan scored otherwise
+        [{**replayed[0], "t": 1}, rows[1], replayed[2]],  # a replayed one at another step
+        [replayed[0], rows[1], {**replayed[2], "chosen": 0}],
+    ):  # ... or another choice
         with pytest.raises(ValueError, match="did not reproduce"):
             check_reproduced(bad, table, 0, "job", last_replan=2, shown={1})
     with pytest.raises(ValueError, match="did not reproduce"):
@@ -170,8 +194,11 @@ def test_layer_plot_is_the_seed_mean_per_layer(tiny_run, tiny_config):
     drawn = plot_data(res / "plots" / "probe_layers.svg")
     assert set(drawn["backbone"]) == {"efficientnet_lite0"}  # the only family probed at two layers
     for r in drawn.iter_rows(named=True):
-        seeds = metrics.filter((pl.col("backbone") == r["backbone"]) & (pl.col("layer") == r["layer"])
-                               & (pl.col("split") == r["split"]))
+        seeds = metrics.filter(
+            (pl.col("backbone") == r["backbone"])
+            & (pl.col("layer") == r["layer"])
+            & (pl.col("split") == r["split"])
+        )
         assert r["r2"] == pytest.approx(seeds["r2"].mean()) and r["seeds"] == seeds.height
     order = {r["layer"]: r["layer_index"] for r in drawn.iter_rows(named=True)}
     assert order == {"blocks.10": 0, "head": 1}  # the config's order, not alphabetical by accident
@@ -180,9 +207,19 @@ def test_layer_plot_is_the_seed_mean_per_layer(tiny_run, tiny_config):
 
 
 def test_representation_plot_floors_exploding_r2_but_labels_the_real_value(tmp_path):
-    rep = pl.DataFrame({"family": ["a", "oracle"], "demo_best_layer": ["x", "y"], "demo_r2": [0.5, -3.2e15],
-                        "demo_r2_sd": [0.1, 1e15], "demo_seeds": [5, 5], "task_best_layer": ["x", None],
-                        "task_r2": [0.2, None], "task_r2_sd": [0.05, None], "task_seeds": [5, 0]})
+    rep = pl.DataFrame(
+        {
+            "family": ["a", "oracle"],
+            "demo_best_layer": ["x", "y"],
+            "demo_r2": [0.5, -3.2e15],
+            "demo_r2_sd": [0.1, 1e15],
+            "demo_seeds": [5, 5],
+            "task_best_layer": ["x", None],
+            "task_r2": [0.2, None],
+            "task_r2_sd": [0.05, None],
+            "task_seeds": [5, 0],
+        }
+    )
     fig, data = representation_figure(rep)
     ax = fig.axes[0]
     assert ax.get_ylim()[0] >= -1.06 and min(p.get_height() for p in ax.patches) == pytest.approx(-1.0)
@@ -199,7 +236,9 @@ def test_summary_markdown_and_html(tiny_run):
     rep_md = (res / "tables" / "representation.md").read_text().strip()
     assert rep_md in md
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
-    assert len(links) == 9 and all((res / "report" / link).resolve().exists() for link in links)  # 8 plots, 1 filmstrip
+    assert len(links) == 9 and all(
+        (res / "report" / link).resolve().exists() for link in links
+    )  # 8 plots, 1 filmstrip
     assert sum("filmstrips/" in link for link in links) == 1
     html = (res / "report" / "summary.html").read_text()
     assert html.count("<svg") == 9 and "<table>" in html and "scorer diagnostic" in html

@@ -44,7 +44,9 @@ def test_shard_follows_the_contract(shard, job):
     meta = pq.read_schema(shard).metadata
     assert float(meta[b"vlaprobe.gamma"]) == job.gamma
     assert len(df["object_state"][0]) == len(json.loads(meta[b"vlaprobe.object_state"]))
-    assert json.loads(meta[b"vlaprobe.job"])["render_quality"] == job.render_quality == "lowpoly"  # the tiny config's
+    assert (
+        json.loads(meta[b"vlaprobe.job"])["render_quality"] == job.render_quality == "lowpoly"
+    )  # the tiny config's
     assert not (shard.parent / (shard.name + ".journal")).exists()
 
 
@@ -53,8 +55,17 @@ def test_a_successful_episode_carries_its_discounted_return(job, tmp_path):
     (numpy here), ``success`` and ``T`` are the episode's, and the shard passes its contract check."""
     import numpy as np
 
-    win = RolloutJob(**{**job.__dict__, "task": "turn_on_the_stove", "episodes_per_block": 1, "max_steps": 150,
-                        "height": 64, "width": 64, "policy_options": {"temperature": 0.0}})
+    win = RolloutJob(
+        **{
+            **job.__dict__,
+            "task": "turn_on_the_stove",
+            "episodes_per_block": 1,
+            "max_steps": 150,
+            "height": 64,
+            "width": 64,
+            "policy_options": {"temperature": 0.0},
+        }
+    )
     out = tmp_path / "win.parquet"
     run_rollout_shard(win, str(out))
     check_rollout_table(out)
@@ -89,7 +100,9 @@ def test_killed_job_resumes_without_loss_or_duplicates(shard, job, tmp_path, mon
     assert len(list((tmp_path / "resumed.parquet.journal").glob("episode_*.parquet"))) == 1
 
     seen = []
-    monkeypatch.setattr(rollouts, "run_episode", lambda *a, **k: seen.append(k["episode_index"]) or real(*a, **k))
+    monkeypatch.setattr(
+        rollouts, "run_episode", lambda *a, **k: seen.append(k["episode_index"]) or real(*a, **k)
+    )
     run_rollout_shard(job, str(out))
     assert seen == [1]  # only the unfinished episode ran again
     assert without_timing(out).equals(without_timing(shard))
@@ -121,13 +134,15 @@ def test_contract_check_catches_broken_tables(shard):
     table = pq.read_table(shard)
     with pytest.raises(ContractError, match="missing column 'value_mc'"):
         check_rollout_table(table.drop_columns(["value_mc"]))
-    bad = table.set_column(table.schema.get_field_index("value_mc"), "value_mc",
-                           pa.array([0.5] * table.num_rows, pa.float64()))
+    bad = table.set_column(
+        table.schema.get_field_index("value_mc"), "value_mc", pa.array([0.5] * table.num_rows, pa.float64())
+    )
     with pytest.raises(ContractError, match="value_mc"):  # neither 0 (failure) nor gamma**(T-1-t)
         check_rollout_table(bad)
     with pytest.raises(ContractError, match="type"):
-        check_rollout_table(table.set_column(table.schema.get_field_index("t"), "t",
-                                             table.column("t").cast(pa.int64())))
+        check_rollout_table(
+            table.set_column(table.schema.get_field_index("t"), "t", table.column("t").cast(pa.int64()))
+        )
 
 
 def test_preflight_refuses_a_policy_that_never_succeeds(tmp_path):
@@ -135,10 +150,21 @@ def test_preflight_refuses_a_policy_that_never_succeeds(tmp_path):
     success seen, the floor and the known causes, and leaves no result file."""
     from vlaprobe.preflight import PreflightError, PreflightJob, run_preflight
 
-    job = PreflightJob(suite="libero_goal", task="turn_on_the_stove", episodes=2, min_success=0.5, max_steps=5,
-                       height=64, width=64, settle_steps=2)
+    job = PreflightJob(
+        suite="libero_goal",
+        task="turn_on_the_stove",
+        episodes=2,
+        min_success=0.5,
+        max_steps=5,
+        height=64,
+        width=64,
+        settle_steps=2,
+    )
     out = tmp_path / "preflight.json"
-    with pytest.raises(PreflightError, match=r"scripted_expert succeeded in 0/2 greedy episodes of turn_on_the_stove "
-                                             r"\(0%\), below the floor of 50%.*pi05_libero_base"):
+    with pytest.raises(
+        PreflightError,
+        match=r"scripted_expert succeeded in 0/2 greedy episodes of turn_on_the_stove "
+        r"\(0%\), below the floor of 50%.*pi05_libero_base",
+    ):
         run_preflight(job, out)
     assert not out.exists()

@@ -6,14 +6,27 @@ import numpy as np
 import pytest
 
 from vlaprobe import seeds
-from vlaprobe.sim import (EpisodeOverError, RenderBackendError, UnknownTaskError, check_backend, get_task,
-                          list_suites, list_tasks, make_env)
+from vlaprobe.sim import (
+    EpisodeOverError,
+    RenderBackendError,
+    UnknownTaskError,
+    check_backend,
+    get_task,
+    list_suites,
+    list_tasks,
+    make_env,
+)
 
 LIBERO_GOAL = [
-    "open_the_middle_drawer_of_the_cabinet", "put_the_bowl_on_the_stove",
-    "put_the_wine_bottle_on_top_of_the_cabinet", "open_the_top_drawer_and_put_the_bowl_inside",
-    "put_the_bowl_on_top_of_the_cabinet", "push_the_plate_to_the_front_of_the_stove",
-    "put_the_cream_cheese_in_the_bowl", "turn_on_the_stove", "put_the_bowl_on_the_plate",
+    "open_the_middle_drawer_of_the_cabinet",
+    "put_the_bowl_on_the_stove",
+    "put_the_wine_bottle_on_top_of_the_cabinet",
+    "open_the_top_drawer_and_put_the_bowl_inside",
+    "put_the_bowl_on_top_of_the_cabinet",
+    "push_the_plate_to_the_front_of_the_stove",
+    "put_the_cream_cheese_in_the_bowl",
+    "turn_on_the_stove",
+    "put_the_bowl_on_the_plate",
     "put_the_wine_bottle_on_the_rack",
 ]
 
@@ -73,8 +86,9 @@ def test_goal_roles_follow_the_bddl_goal(env_factory):
     at = {n: i for i, n in enumerate(env.object_state_names)}
     state = obs["object_state"]
     assert np.allclose(state[[at[f"goal/carried/{c}"] for c in "xyz"]], obs["eef_pos"], atol=1e-6)
-    assert np.allclose(state[[at[f"goal/target/{c}"] for c in "xyz"]], env.scene.body_pos("flat_stove_1_main"),
-                       atol=1e-6)
+    assert np.allclose(
+        state[[at[f"goal/target/{c}"] for c in "xyz"]], env.scene.body_pos("flat_stove_1_main"), atol=1e-6
+    )
     assert np.isclose(state[at["goal/joint"]], env.scene.joint_qpos("flat_stove_1_button"), atol=1e-6)
 
 
@@ -86,7 +100,10 @@ def test_fast_render_quality_drops_reflections_and_msaa_after_every_reset(env_fa
     libero = env_factory("put_the_bowl_on_the_stove")
     before = libero.reset(3, 5)["images"]["agentview"]
     fast = env_factory("put_the_bowl_on_the_stove", render_quality="fast")
-    for index in (3, 4):  # the first reset rebuilds the MjSim and its render context, the next one is in place
+    for index in (
+        3,
+        4,
+    ):  # the first reset rebuilds the MjSim and its render context, the next one is in place
         a, b = libero.reset(index, 5), fast.reset(index, 5)
         assert np.array_equal(libero.sim_state(), fast.sim_state())
         if index == 3:  # a fast env in the same process leaves the other env's renderer alone
@@ -114,8 +131,12 @@ def test_lowpoly_render_quality_simplifies_only_meshes_that_never_collide(env_fa
         fast.reset(index, 5), low.reset(index, 5)
         mf, ml = fast.sim.model._model, low.sim.model._model
         assert ml.mesh_facenum.sum() < 0.4 * mf.mesh_facenum.sum()
-        colliding = {int(ml.geom_dataid[g]) for g in range(ml.ngeom)
-                     if ml.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH and (ml.geom_contype[g] or ml.geom_conaffinity[g])}
+        colliding = {
+            int(ml.geom_dataid[g])
+            for g in range(ml.ngeom)
+            if ml.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+            and (ml.geom_contype[g] or ml.geom_conaffinity[g])
+        }
         assert colliding and all(ml.mesh_facenum[m] == mf.mesh_facenum[m] for m in colliding)
         for name in ("mesh_vert", "body_mass", "body_inertia", "geom_size", "geom_aabb"):
             assert np.array_equal(getattr(mf, name), getattr(ml, name)), name
@@ -136,12 +157,43 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
     from vlaprobe.sim.render import _SIMPLIFIED, simplify_visual_meshes
 
     # an icosphere of radius 5 cm, subdivided to 5120 triangles
-    t = (1 + 5 ** 0.5) / 2
-    verts = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
-             (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
-    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-             (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11),
-             (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    t = (1 + 5**0.5) / 2
+    verts = [
+        (-1, t, 0),
+        (1, t, 0),
+        (-1, -t, 0),
+        (1, -t, 0),
+        (0, -1, t),
+        (0, 1, t),
+        (0, -1, -t),
+        (0, 1, -t),
+        (t, 0, -1),
+        (t, 0, 1),
+        (-t, 0, -1),
+        (-t, 0, 1),
+    ]
+    faces = [
+        (0, 11, 5),
+        (0, 5, 1),
+        (0, 1, 7),
+        (0, 7, 10),
+        (0, 10, 11),
+        (1, 5, 9),
+        (5, 11, 4),
+        (11, 10, 2),
+        (10, 7, 6),
+        (7, 1, 8),
+        (3, 9, 4),
+        (3, 4, 2),
+        (3, 2, 6),
+        (3, 6, 8),
+        (3, 8, 9),
+        (4, 9, 5),
+        (2, 4, 11),
+        (6, 2, 10),
+        (8, 6, 7),
+        (9, 8, 1),
+    ]
     v = [np.array(p, float) / np.linalg.norm(p) for p in verts]
     for _ in range(4):
         mid: dict = {}
@@ -152,8 +204,17 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
                 v.append(p / np.linalg.norm(p))
                 mid[min(a, b), max(a, b)] = len(v) - 1
             return mid[min(a, b), max(a, b)]
-        faces = [f for a, b, c in faces for f in ((a, half(a, b), half(c, a)), (b, half(b, c), half(a, b)),
-                                                  (c, half(c, a), half(b, c)), (half(a, b), half(b, c), half(c, a)))]
+
+        faces = [
+            f
+            for a, b, c in faces
+            for f in (
+                (a, half(a, b), half(c, a)),
+                (b, half(b, c), half(a, b)),
+                (c, half(c, a), half(b, c)),
+                (half(a, b), half(b, c), half(c, a)),
+            )
+        ]
     vs = " ".join(f"{x:.6f}" for p in v for x in 0.05 * p)
     fs = " ".join(str(i) for f in faces for i in f)
     xml = f"""<mujoco><asset><mesh name="vis" vertex="{vs}" face="{fs}"/><mesh name="col" vertex="{vs}"
@@ -166,8 +227,8 @@ def test_mesh_clusters_keep_vertices_orientation_and_colliding_meshes():
     vis, col = m.mesh("vis").id, m.mesh("col").id
     assert left == m.mesh_facenum[vis] < 0.25 * len(faces) and m.mesh_facenum[col] == len(faces)
     fa, va = m.mesh_faceadr[col], m.mesh_vertadr[vis]
-    assert np.array_equal(m.mesh_face[fa:fa + len(faces)], before[fa:fa + len(faces)])
-    kept = m.mesh_face[m.mesh_faceadr[vis]:m.mesh_faceadr[vis] + left]
+    assert np.array_equal(m.mesh_face[fa : fa + len(faces)], before[fa : fa + len(faces)])
+    kept = m.mesh_face[m.mesh_faceadr[vis] : m.mesh_faceadr[vis] + left]
     assert kept.min() >= 0 and kept.max() < m.mesh_vertnum[vis]
     tri = m.mesh_vert[va + kept].astype(np.float64)  # (faces, 3 corners, xyz)
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -190,8 +251,19 @@ def same_expert_episode(one, other, expert, task: str, seed: int, index: int):
     timings aside) and the same final state; returns the first env's episode."""
     from vlaprobe.rollouts import run_episode
 
-    a, b = (run_episode(env, expert, suite="libero_goal", task=task, base_seed=seed, episode_index=index,
-                        replan_every=5, mode="sample") for env in (one, other))
+    a, b = (
+        run_episode(
+            env,
+            expert,
+            suite="libero_goal",
+            task=task,
+            base_seed=seed,
+            episode_index=index,
+            replan_every=5,
+            mode="sample",
+        )
+        for env in (one, other)
+    )
     assert (a.success, a.T) == (b.success, b.T)
     for key in a.frames:
         if key not in ("step_s", "render_s"):
@@ -210,8 +282,18 @@ def test_soft_reset_episodes_equal_rebuilt_ones_bit_for_bit(timing):
     from vlaprobe.policies import ScriptedExpert
 
     task = "turn_on_the_stove"
-    soft, hard = (make_env("libero_goal", task, height=32, width=32, render_quality="lowpoly",
-                           observation_timing=timing, soft_reset=flag) for flag in (True, False))
+    soft, hard = (
+        make_env(
+            "libero_goal",
+            task,
+            height=32,
+            width=32,
+            render_quality="lowpoly",
+            observation_timing=timing,
+            soft_reset=flag,
+        )
+        for flag in (True, False)
+    )
     expert = ScriptedExpert(task)
     built = soft.sim  # the constructor's simulator: no reset, the first included, rebuilds it
     for i in (0, 1, 0):  # episode 2 repeats episode 0's start after a different episode in between
@@ -258,7 +340,9 @@ def test_a_scene_from_the_model_cache_is_the_compiled_scene(tmp_path, monkeypatc
     with caplog.at_level(logging.INFO, logger=model_cache.__name__):
         loaded = make_env("libero_goal", task, **size)
     assert any("loaded" in r.message for r in caplog.records)
-    assert np.array_equal(saved(mujoco.MjModel.from_binary_path(str(stored))), saved(mujoco.MjModel.from_xml_string(xml)))
+    assert np.array_equal(
+        saved(mujoco.MjModel.from_binary_path(str(stored))), saved(mujoco.MjModel.from_xml_string(xml))
+    )
     expert = ScriptedExpert(task)
     for i in (0, 1):
         same_expert_episode(compiled, loaded, expert, task, seed=5, index=i)
@@ -369,8 +453,10 @@ def _mjdata_arrays(env, data=None) -> dict[str, np.ndarray]:
     if not mujoco.mj_isSparse(m):
         skip |= {"efc_J_colind", "efc_J_rowadr", "efc_J_rownnz", "efc_J_rowsuper"}
     spec = mujoco.mjtState.mjSTATE_INTEGRATION  # the full integration state (warm-start, controls, ...)
-    out = {"state": np.empty(mujoco.mj_stateSize(m, spec)),
-           "scalars": np.array([d.time, d.ncon, d.nefc, d.ne, d.nf, d.nl, d.nisland], dtype=np.float64)}
+    out = {
+        "state": np.empty(mujoco.mj_stateSize(m, spec)),
+        "scalars": np.array([d.time, d.ncon, d.nefc, d.ne, d.nf, d.nl, d.nisland], dtype=np.float64),
+    }
     mujoco.mj_getState(m, d, out["state"], spec)
     for name in dir(d):
         value = getattr(d, name) if not name.startswith("_") and name not in skip else None
@@ -385,8 +471,11 @@ def _same_attrs(a, b) -> bool:
     if isinstance(a, (list, tuple)):
         return len(a) == len(b) and all(_same_attrs(x, y) for x, y in zip(a, b))
     if isinstance(a, np.ndarray):  # the layout too: robosuite's compiled kernels specialise on it
-        return (isinstance(b, np.ndarray) and (a.dtype, a.strides, a.flags.c_contiguous) == (b.dtype, b.strides,
-                b.flags.c_contiguous) and bool(np.array_equal(a, b)))
+        return (
+            isinstance(b, np.ndarray)
+            and (a.dtype, a.strides, a.flags.c_contiguous) == (b.dtype, b.strides, b.flags.c_contiguous)
+            and bool(np.array_equal(a, b))
+        )
     return a == b and type(a) is type(b)
 
 
@@ -452,7 +541,9 @@ def test_control_step_refuses_arms_it_does_not_compute(env_factory, monkeypatch)
     with monkeypatch.context() as patch:
         patch.setattr(robot.gripper, "__class__", type("OtherGripper", (PandaGripper,), {}))
         assert not supports(env.raw)
-    with monkeypatch.context() as patch:  # osc_law calls robosuite's numba kernels: plain Python ones it cannot
+    with (
+        monkeypatch.context() as patch
+    ):  # osc_law calls robosuite's numba kernels: plain Python ones it cannot
         patch.setattr(macros, "ENABLE_NUMBA", False)
         assert not supports(env.raw)
     assert supports(env.raw)
@@ -467,7 +558,7 @@ def _finger_touches(env, name: str) -> bool:
     def body(geom) -> str:
         return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[geom])) or ""
 
-    pairs = [(body(g1), body(g2)) for g1, g2 in zip(d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon])]
+    pairs = [(body(g1), body(g2)) for g1, g2 in zip(d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon])]
     return any(("finger" in a and name in b) or ("finger" in b and name in a) for a, b in pairs)
 
 
@@ -490,8 +581,10 @@ def _compare_with_robosuite(ours, theirs, task):
         obs, reward, ok, _ = ours.step(a, render=False)
         _, their_reward, their_ok, _ = theirs.step(a, render=False)
         assert (reward, ok) == (their_reward, their_ok), t
-        for mine, ref in [(ours.sim.data._data, theirs.sim.data._data),
-                          (ours._sampled_data, theirs._sampled_data)]:  # stale: the data robosuite sampled
+        for mine, ref in [
+            (ours.sim.data._data, theirs.sim.data._data),
+            (ours._sampled_data, theirs._sampled_data),
+        ]:  # stale: the data robosuite sampled
             if mine is None:
                 continue
             mine, ref = _mjdata_arrays(ours, mine), _mjdata_arrays(theirs, ref)

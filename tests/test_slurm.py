@@ -35,7 +35,9 @@ SKIP_FILES = {"online_compute.csv"}
 
 @pytest.fixture(scope="module")
 def slurm_cluster(root, tmp_path_factory):
-    missing = [exe for exe in ("slurmctld", "slurmd", "munged", "sbatch", "squeue") if shutil.which(exe) is None]
+    missing = [
+        exe for exe in ("slurmctld", "slurmd", "munged", "sbatch", "squeue") if shutil.which(exe) is None
+    ]
     why = None
     if missing:
         why = f"SLURM not installed ({', '.join(missing)} missing): run `sudo tools/slurm_local.sh install`"
@@ -76,8 +78,9 @@ def slurm_targets(cfg: dict) -> list[str]:
     goal-swap shards (a two-member group per rollout shard), the primary probe's seed sweep (one group),
     every online seed block (one group each), and the local rules above them."""
     tasks = cfg["tasks"]
-    return (["results/tables/online.csv", "results/tables/matched_pairs.csv"]
-            + [f"results/goal_swap/goal_rp/features/libero_goal/{t}/block0.parquet" for t in tasks])
+    return ["results/tables/online.csv", "results/tables/matched_pairs.csv"] + [
+        f"results/goal_swap/goal_rp/features/libero_goal/{t}/block0.parquet" for t in tasks
+    ]
 
 
 def stop_process_group(proc: subprocess.Popen) -> None:
@@ -100,12 +103,31 @@ def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster
     log_path = tmp_path / "snakemake.log"
     with open(log_path, "w") as log_file:
         proc = subprocess.Popen(
-            smk_command(root, tmp_path, "--profile", "profiles/slurm", "--configfile", str(tiny_config),
-                        # the node: 2 CPUs; no accounting database (README, "Cluster submission")
-                        "--cores", "2", "--resources", "mem_mb=12000",
-                        "--slurm-status-command", "squeue", "--slurm-no-account",
-                        "--slurm-init-seconds-before-status-checks", "2", *slurm_targets(cfg)),
-            cwd=root, stdout=log_file, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+            smk_command(
+                root,
+                tmp_path,
+                "--profile",
+                "profiles/slurm",
+                "--configfile",
+                str(tiny_config),
+                # the node: 2 CPUs; no accounting database (README, "Cluster submission")
+                "--cores",
+                "2",
+                "--resources",
+                "mem_mb=12000",
+                "--slurm-status-command",
+                "squeue",
+                "--slurm-no-account",
+                "--slurm-init-seconds-before-status-checks",
+                "2",
+                *slurm_targets(cfg),
+            ),
+            cwd=root,
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         try:
             # The local run of the same config, beside the cluster's (whose snakemake mostly waits on status
             # checks): this test comes first among the tiny run's readers (conftest), so it builds it.
@@ -135,12 +157,17 @@ def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster
     compared = 0
     for path in sorted(remote.rglob("*")):
         rel = path.relative_to(remote)
-        if not path.is_file() or rel.parts[0] in SKIP_DIRS or ".journal" in str(rel) or rel.name in SKIP_FILES:
+        if (
+            not path.is_file()
+            or rel.parts[0] in SKIP_DIRS
+            or ".journal" in str(rel)
+            or rel.name in SKIP_FILES
+        ):
             continue
         a, b = comparable(local / rel), comparable(path)
         if a is None:
             continue
-        assert (a.equals(b) if isinstance(a, pl.DataFrame) else a == b), f"{rel} differs from the local run"
+        assert a.equals(b) if isinstance(a, pl.DataFrame) else a == b, f"{rel} differs from the local run"
         compared += 1
     assert compared >= 30
     for target in slurm_targets(cfg):

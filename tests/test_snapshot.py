@@ -25,14 +25,22 @@ def python_state(env) -> np.ndarray:
     raw = env.raw
     robot = raw.robots[0]
     c = robot.controller
-    return np.concatenate([
-        [raw.timestep, raw.cur_time, env.t],
-        c.goal_pos, c.goal_ori.ravel(), c.torques, robot.gripper.current_action, robot.torques,
-    ]).astype(np.float64)
+    return np.concatenate(
+        [
+            [raw.timestep, raw.cur_time, env.t],
+            c.goal_pos,
+            c.goal_ori.ravel(),
+            c.torques,
+            robot.gripper.current_action,
+            robot.torques,
+        ]
+    ).astype(np.float64)
 
 
 def observation_vector(obs) -> np.ndarray:
-    return np.concatenate([obs["state"], obs["proprio"], obs["object_state"], obs["eef_vel"]]).astype(np.float64)
+    return np.concatenate([obs["state"], obs["proprio"], obs["object_state"], obs["eef_vel"]]).astype(
+        np.float64
+    )
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -57,8 +65,15 @@ def test_replayed_prefixes_are_bit_identical(env_factory, task):
             for a in prefix:
                 obs, _, _, _ = env.step(a, render=False)
             obs["images"] = env.render()
-            results.append((integration_state(env), python_state(env), observation_vector(obs), obs["images"],
-                            env.sim.model.site_rgba.copy()))
+            results.append(
+                (
+                    integration_state(env),
+                    python_state(env),
+                    observation_vector(obs),
+                    obs["images"],
+                    env.sim.model.site_rgba.copy(),
+                )
+            )
         (s1, p1, o1, i1, c1), (s2, p2, o2, i2, c2) = results
         assert np.abs(s1 - s2).max() == 0.0
         assert np.abs(p1 - p2).max() == 0.0

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.stats import binomtest, fisher_exact as scipy_fisher
+from scipy.stats import binomtest
+from scipy.stats import fisher_exact as scipy_fisher
 from statsmodels.stats.contingency_tables import mcnemar as sm_mcnemar
 from statsmodels.stats.proportion import proportion_confint
 
@@ -13,8 +14,10 @@ from vlaprobe.stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wil
 RNG = np.random.default_rng(0)
 
 
-@pytest.mark.parametrize("k,n", [(int(k), int(n)) for n in RNG.integers(1, 400, 8) for k in [0, RNG.integers(0, n + 1), n]]
-                         + [(0, 18)])
+@pytest.mark.parametrize(
+    "k,n",
+    [(int(k), int(n)) for n in RNG.integers(1, 400, 8) for k in [0, RNG.integers(0, n + 1), n]] + [(0, 18)],
+)
 def test_wilson_matches_statsmodels(k, n):
     assert np.allclose(wilson_interval(k, n), proportion_confint(k, n, method="wilson"))
     lo, hi = wilson_interval(k, n)
@@ -28,7 +31,9 @@ def test_wilson_matches_statsmodels(k, n):
         assert np.allclose(wilson_interval(k, n, alpha=alpha), (min(centre - half, p), max(centre + half, p)))
 
 
-@pytest.mark.parametrize("b,c", [(int(b), int(c)) for b, c in RNG.integers(0, 60, (10, 2))] + [(0, 0), (0, 7)])
+@pytest.mark.parametrize(
+    "b,c", [(int(b), int(c)) for b, c in RNG.integers(0, 60, (10, 2))] + [(0, 0), (0, 7)]
+)
 def test_mcnemar_is_the_exact_binomial_test_on_discordant_pairs(b, c):
     want = 1.0 if b + c == 0 else binomtest(b, b + c, 0.5).pvalue
     assert np.isclose(mcnemar_exact(b, c), want)
@@ -71,7 +76,14 @@ def test_paired_bootstrap_matches_scipy_within_monte_carlo_error(seed):
     x, y = rng.random(n) < 0.45, rng.random(n) < 0.35
     for alpha in (0.05, 0.1):
         lo, hi = paired_bootstrap_ci(x, y, n_boot=20000, seed=seed, alpha=alpha)
-        ref = bootstrap((x.astype(float), y.astype(float)), lambda a, b: np.mean(a - b), paired=True,
-                        vectorized=False, n_resamples=20000, method="percentile", confidence_level=1 - alpha,
-                        random_state=seed + 100).confidence_interval
+        ref = bootstrap(
+            (x.astype(float), y.astype(float)),
+            lambda a, b: np.mean(a - b),
+            paired=True,
+            vectorized=False,
+            n_resamples=20000,
+            method="percentile",
+            confidence_level=1 - alpha,
+            random_state=seed + 100,
+        ).confidence_interval
         assert abs(lo - ref.low) < 0.01 and abs(hi - ref.high) < 0.01

@@ -83,8 +83,10 @@ def test_chunks_are_seeded_explicit_and_batched(tiny, obs):
     assert np.array_equal(g, p.greedy_chunk(obs))  # the standard decode is reproducible per (episode, step)
     # A chunk is LeRobot's own decode of exactly that noise, unnormalised by the checkpoint's post-processor.
     vla = load_vla(p.cfg)
-    raw = vla.policy.predict_action_chunk(vla.batch([obs["images"]], obs["state"][None], [obs["instruction"]]),
-                                          noise=torch.as_tensor(vla.noise(seeds.generator(1)))[None])
+    raw = vla.policy.predict_action_chunk(
+        vla.batch([obs["images"]], obs["state"][None], [obs["instruction"]]),
+        noise=torch.as_tensor(vla.noise(seeds.generator(1)))[None],
+    )
     np.testing.assert_allclose(a, vla.post(raw)[0].numpy(), rtol=1e-5, atol=1e-6)
     assert not np.allclose(a, p.sample_chunks(obs, [seeds.generator(1)], temperature=0.5)[0])
 
@@ -105,13 +107,21 @@ def test_the_tokenized_prompt_is_the_checkpoints_prompt(tiny, obs):
         norm = 2 * (obs["state"][:8].astype(np.float32) - q["q01"]) / (q["q99"] - q["q01"]) - 1
         bins = np.digitize(norm, bins=np.linspace(-1, 1, 257)[:-1]) - 1
         assert 0 < bins.min() and bins.max() < 255  # the state sits inside the bins, not at a clipped edge
-        expected, tokenizer = f"Task: {instruction}, State: {' '.join(map(str, bins))};\nAction: ", directory / "tokenizer"
+        expected, tokenizer = (
+            f"Task: {instruction}, State: {' '.join(map(str, bins))};\nAction: ",
+            directory / "tokenizer",
+        )
     else:
         expected, tokenizer = f"{instruction}\n", directory / "vlm"
     ids = AutoTokenizer.from_pretrained(str(tokenizer))(expected)["input_ids"]
-    tokens, mask = batch["observation.language.tokens"][0], batch["observation.language.attention_mask"][0].bool()
+    tokens, mask = (
+        batch["observation.language.tokens"][0],
+        batch["observation.language.attention_mask"][0].bool(),
+    )
     assert tokens[mask].tolist() == ids
-    other = vla.batch([obs["images"]], obs["state"][None] + 0.05, [instruction])["observation.language.tokens"][0]
+    other = vla.batch([obs["images"]], obs["state"][None] + 0.05, [instruction])[
+        "observation.language.tokens"
+    ][0]
     assert (other.tolist() != tokens.tolist()) == (kind == "pi05")  # only Pi0.5's prompt carries the state
 
 
@@ -120,11 +130,14 @@ def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny, obs):
 
     kind, directory = tiny
     layers = ["vision", "vlm.0", f"vlm.{DEPTH - 1}", "vlm_final"]
-    bb = make_backbone({"name": f"{kind}_tiny", "kind": kind, "model": str(directory), "layers": layers,
-                        "cameras": CAMS})
+    bb = make_backbone(
+        {"name": f"{kind}_tiny", "kind": kind, "model": str(directory), "layers": layers, "cameras": CAMS}
+    )
     assert bb.columns == ("image", "proprio", "instruction", "image_robot0_eye_in_hand")
     vla = bb.load()
-    batch = vla.batch([obs["images"]] * 2, np.stack([obs["state"]] * 2), [obs["instruction"], "turn on the stove"])
+    batch = vla.batch(
+        [obs["images"]] * 2, np.stack([obs["state"]] * 2), [obs["instruction"], "turn on the stove"]
+    )
     feats = vla.features(batch, tuple(layers))
     assert feats["vision"].shape == (2, 2 * 48)  # one pooled SigLIP block per camera
     assert all(feats[la].shape == (2, WIDTH) for la in layers[1:])
@@ -141,15 +154,19 @@ def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny, obs):
         pad = model.embed_prefix(*vla.policy._preprocess_images(batch), tokens, masks)[1]
     else:
         lm = model.vlm_with_expert.get_vlm_model().text_model
-        pad = model.embed_prefix(*vla.policy.prepare_images(batch), tokens, masks,
-                                 state=vla.policy.prepare_state(batch))[1]
+        pad = model.embed_prefix(
+            *vla.policy.prepare_images(batch), tokens, masks, state=vla.policy.prepare_state(batch)
+        )[1]
     seen: dict[int, torch.Tensor] = {}
 
     def keep(i):
         def hook(module, inputs, output):  # the first call is the prefix pass; returns None: output unchanged
             if i not in seen:
-                value = inputs[0] if i >= 0 else output[0] if isinstance(output, tuple) else output  # Pi0.5: (x, gate)
+                value = (
+                    inputs[0] if i >= 0 else output[0] if isinstance(output, tuple) else output
+                )  # Pi0.5: (x, gate)
                 seen[i] = value.detach().clone()
+
         return hook
 
     hooks = [lm.layers[i].input_layernorm.register_forward_hook(keep(i)) for i in range(DEPTH)]
@@ -165,15 +182,18 @@ def test_every_feature_layer_matches_lerobots_own_prefix_pass(tiny, obs):
     np.testing.assert_allclose(feats[f"vlm.{DEPTH - 1}"], pool(seen[DEPTH - 1]), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(feats["vlm_final"], pool(seen[-1]), rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="out of range"):
-        make_backbone({"name": "x", "kind": kind, "model": str(directory), "layers": [f"vlm.{DEPTH}"],
-                       "cameras": CAMS}).load()
+        make_backbone(
+            {"name": "x", "kind": kind, "model": str(directory), "layers": [f"vlm.{DEPTH}"], "cameras": CAMS}
+        ).load()
 
 
 def test_feature_shard_of_a_real_rollout(tiny, rollout, tmp_path):
     from vlaprobe.features import run_feature_shard
 
     kind, _ = tiny
-    directory = BUILDERS[kind](tmp_path / f"one_camera_{kind}", cameras=1)  # the rollout renders agentview only
+    directory = BUILDERS[kind](
+        tmp_path / f"one_camera_{kind}", cameras=1
+    )  # the rollout renders agentview only
     entry = {"name": f"{kind}_tiny", "kind": kind, "model": str(directory), "layers": ["vision", "vlm_final"]}
     outs = {la: str(tmp_path / f"{la}.parquet") for la in entry["layers"]}
     run_feature_shard(entry, str(rollout), outs, batch_size=5)
@@ -183,8 +203,12 @@ def test_feature_shard_of_a_real_rollout(tiny, rollout, tmp_path):
     assert pq.read_schema(outs["vision"]).metadata[b"vlaprobe.dim"] == b"48"
     again = {la: str(tmp_path / f"again_{la}.parquet") for la in entry["layers"]}
     run_feature_shard(entry, str(rollout), again, batch_size=n)  # batch size does not change features
-    np.testing.assert_allclose(np.stack(pl.read_parquet(again["vlm_final"])["feature"].to_numpy()),
-                               np.stack(shard["feature"].to_numpy()), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        np.stack(pl.read_parquet(again["vlm_final"])["feature"].to_numpy()),
+        np.stack(shard["feature"].to_numpy()),
+        rtol=1e-4,
+        atol=1e-5,
+    )
 
 
 def test_loading_never_downloads_and_refuses_random_weights(tiny, tmp_path):
@@ -202,7 +226,12 @@ def test_loading_never_downloads_and_refuses_random_weights(tiny, tmp_path):
     (no_file / "model.safetensors").unlink()
     with pytest.raises(RandomWeightsError, match="refusing a randomly initialised model"):
         load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(no_file)))
-    assert load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(no_file), allow_random_weights=True)).chunk_size == 10
+    assert (
+        load_vla(
+            VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(no_file), allow_random_weights=True)
+        ).chunk_size
+        == 10
+    )
     partial = tmp_path / "partial"  # a checkpoint lacking one tensor would load partly random
     shutil.copytree(directory, partial)
     state = load_file(partial / "model.safetensors")
@@ -210,9 +239,13 @@ def test_loading_never_downloads_and_refuses_random_weights(tiny, tmp_path):
     save_file(state, partial / "model.safetensors")
     with pytest.raises(RandomWeightsError, match="did not load"):
         load_vla(VLAConfig(kind=kind, cameras=tuple(CAMS), model=str(partial)))
-    with pytest.raises(ValueError, match=r"missing \['agentview', 'robot0_eye_in_hand'\]; not read by it: \['a'"):
+    with pytest.raises(
+        ValueError, match=r"missing \['agentview', 'robot0_eye_in_hand'\]; not read by it: \['a'"
+    ):
         load_vla(VLAConfig(kind=kind, model=str(directory), cameras=("a", "b", "c")))
-    with pytest.raises(ValueError, match=r"missing \['robot0_eye_in_hand'\]"):  # no wrist image padded as empty
+    with pytest.raises(
+        ValueError, match=r"missing \['robot0_eye_in_hand'\]"
+    ):  # no wrist image padded as empty
         load_vla(VLAConfig(kind=kind, model=str(directory), cameras=("agentview",)))
 
 
@@ -225,14 +258,22 @@ def test_cameras_map_to_image_features_by_name(tmp_path, obs):
     vla = load_vla(VLAConfig(kind="pi05", model=str(directory), cameras=tuple(CAMS)))
     assert vla.image_keys == ("observation.images.image2", "observation.images.image")
     raw = vla.raw_batch([obs["images"]], np.asarray([obs["state"]]), ["x"])
-    for key, cam in (("observation.images.image", "agentview"), ("observation.images.image2", "robot0_eye_in_hand")):
+    for key, cam in (
+        ("observation.images.image", "agentview"),
+        ("observation.images.image2", "robot0_eye_in_hand"),
+    ):
         want = obs["images"][cam].transpose(2, 0, 1).astype(np.float32) / 255.0
         np.testing.assert_array_equal(raw[key][0].numpy(), want)
     assert not np.array_equal(obs["images"]["agentview"], obs["images"]["robot0_eye_in_hand"])
     config = json.loads((directory / "config.json").read_text())
-    config["input_features"]["observation.images.top_cam"] = config["input_features"].pop("observation.images.image2")
+    config["input_features"]["observation.images.top_cam"] = config["input_features"].pop(
+        "observation.images.image2"
+    )
     (directory / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="'observation.images.top_cam' names no known LIBERO camera .*image2 -> robot0_eye_in_hand"):
+    with pytest.raises(
+        ValueError,
+        match="'observation.images.top_cam' names no known LIBERO camera .*image2 -> robot0_eye_in_hand",
+    ):
         load_vla(VLAConfig(kind="pi05", model=str(directory), cameras=tuple(CAMS), allow_random_weights=True))
 
 
@@ -274,14 +315,30 @@ def test_value_guided_online_episode_with_pi05(tiny_dir, rollout, tmp_path):
     y = pl.read_parquet(rollout, columns=["progress"])["progress"].to_numpy()
     probe = RidgeProbe(cv=2).fit(X, y, np.arange(len(y)) % 4)
     np.savez(tmp_path / "probe.npz", **probe.state())
-    job = OnlineJob(family="f", server="s1", server_seed=1111, suite="libero_goal", task=TASK, strategy="value",
-                    episodes=1, K=3, h=5, policy="pi05", policy_options={"model": str(tiny_dir)}, height=64,
-                    width=64, max_steps=15, settle_steps=2,
-                    probe={"backbone": entry, "layer": "vlm_final", "path": str(tmp_path / "probe.npz")})
+    job = OnlineJob(
+        family="f",
+        server="s1",
+        server_seed=1111,
+        suite="libero_goal",
+        task=TASK,
+        strategy="value",
+        episodes=1,
+        K=3,
+        h=5,
+        policy="pi05",
+        policy_options={"model": str(tiny_dir)},
+        height=64,
+        width=64,
+        max_steps=15,
+        settle_steps=2,
+        probe={"backbone": entry, "layer": "vlm_final", "path": str(tmp_path / "probe.npz")},
+    )
     runs = []
     for i in range(2):  # twice: the episode reproduces exactly
         run_online_job(job, str(tmp_path / f"ep{i}.parquet"), str(tmp_path / f"rp{i}.parquet"))
-        runs.append((pl.read_parquet(tmp_path / f"ep{i}.parquet"), pl.read_parquet(tmp_path / f"rp{i}.parquet")))
+        runs.append(
+            (pl.read_parquet(tmp_path / f"ep{i}.parquet"), pl.read_parquet(tmp_path / f"rp{i}.parquet"))
+        )
     (ep, rp), (ep2, rp2) = runs
     assert ep.height == 1 and ep["steps"][0] == 15 and ep["replans"][0] == 3
     assert rp["chosen"].to_list() == rp2["chosen"].to_list() and all(0 <= k < 3 for k in rp["chosen"])
@@ -300,14 +357,18 @@ def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_conf
     from vlaprobe.config import ConfigError, load_yaml, validate_config
 
     kind, directory = tiny
-    n = json.loads((directory / "config.json").read_text())["input_features"]["observation.images.image"]["shape"][-1]
+    n = json.loads((directory / "config.json").read_text())["input_features"]["observation.images.image"][
+        "shape"
+    ][-1]
     base = load_yaml(tiny_config)
     base["sim"] = {**base["sim"], "render_quality": "libero", "cameras": CAMS, "height": n, "width": n}
     base["policy"] = {"name": kind, "model": str(directory), "cameras": CAMS}
     validate_config(copy.deepcopy(base))
-    for change, match in (({"sim": {"height": n + 8, "width": n + 8}}, f"trained on {n}x{n} images .*renders {n + 8}x{n + 8}"),
-                          ({"policy": {"cameras": CAMS[:1]}}, r"missing \['robot0_eye_in_hand'\]"),
-                          ({"sim": {"render_quality": "fast"}}, "LIBERO's own rendering")):
+    for change, match in (
+        ({"sim": {"height": n + 8, "width": n + 8}}, f"trained on {n}x{n} images .*renders {n + 8}x{n + 8}"),
+        ({"policy": {"cameras": CAMS[:1]}}, r"missing \['robot0_eye_in_hand'\]"),
+        ({"sim": {"render_quality": "fast"}}, "LIBERO's own rendering"),
+    ):
         cfg = copy.deepcopy(base)
         for section, values in change.items():
             cfg[section].update(values)
@@ -316,7 +377,9 @@ def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_conf
     cfg = copy.deepcopy(base)
     cfg["policy"] = {"name": "scripted_expert"}
     cfg["sim"]["height"] = cfg["sim"]["width"] = n + 8
-    cfg["backbones"] = cfg["backbones"] + [{"name": "vla", "kind": kind, "model": str(directory), "cameras": CAMS}]
+    cfg["backbones"] = cfg["backbones"] + [
+        {"name": "vla", "kind": kind, "model": str(directory), "cameras": CAMS}
+    ]
     with pytest.raises(ConfigError, match=rf"backbones\[vla\]: .*trained on {n}x{n}"):
         validate_config(cfg)
     # Layer depth from config.json alone: Pi0.5's PaliGemma variant (LeRobot's table: 18 layers, the tiny
@@ -326,7 +389,9 @@ def test_config_refuses_images_the_checkpoint_was_not_trained_on(tiny, tiny_conf
     cfg["backbones"][-1]["layers"] = [f"vlm.{top - 1}", "vlm_final"]
     validate_config(copy.deepcopy(cfg))
     cfg["backbones"][-1]["layers"] = [f"vlm.{top}"]
-    with pytest.raises(ConfigError, match=rf"backbones: backbone 'vla': vlm.{top} out of range: vlm.0..vlm.{top - 1}"):
+    with pytest.raises(
+        ConfigError, match=rf"backbones: backbone 'vla': vlm.{top} out of range: vlm.0..vlm.{top - 1}"
+    ):
         validate_config(cfg)
 
 
@@ -341,9 +406,18 @@ def test_preflight_stops_a_random_pi05(tiny_dir, tmp_path):
     and writes no result that the policy jobs could start from."""
     from vlaprobe.preflight import PreflightError, PreflightJob, run_preflight
 
-    job = PreflightJob(suite="libero_goal", task="put_the_bowl_on_the_stove", episodes=2, min_success=0.5,
-                       policy="pi05", policy_options={"model": str(tiny_dir)}, height=64, width=64, max_steps=10,
-                       settle_steps=2)
+    job = PreflightJob(
+        suite="libero_goal",
+        task="put_the_bowl_on_the_stove",
+        episodes=2,
+        min_success=0.5,
+        policy="pi05",
+        policy_options={"model": str(tiny_dir)},
+        height=64,
+        width=64,
+        max_steps=10,
+        settle_steps=2,
+    )
     out = tmp_path / "policy.json"
     with pytest.raises(PreflightError, match=rf"pi05 \({tiny_dir}\) succeeded in 0/2 greedy episodes"):
         run_preflight(job, out)
@@ -359,18 +433,29 @@ def _lerobot_inputs(formatted: dict) -> dict:
 
     batch = preprocess_observation(formatted)
     flat = {k: v for k, v in batch.items() if k != "observation.robot_state"}
-    flat["observation.robot_state"] = {g: {k: torch.as_tensor(v).unsqueeze(0) for k, v in part.items()}
-                                       for g, part in formatted["robot_state"].items() if g in ("eef", "gripper")}
+    flat["observation.robot_state"] = {
+        g: {k: torch.as_tensor(v).unsqueeze(0) for k, v in part.items()}
+        for g, part in formatted["robot_state"].items()
+        if g in ("eef", "gripper")
+    }
     return LiberoProcessorStep()._process_observation(flat)
 
 
 def _lerobot_env(**kw):
-    from lerobot.envs.libero import LiberoEnv as LeRobotLiberoEnv, _get_suite
+    from lerobot.envs.libero import LiberoEnv as LeRobotLiberoEnv
+    from lerobot.envs.libero import _get_suite
 
     from vlaprobe.sim import list_tasks
 
-    return LeRobotLiberoEnv(_get_suite("libero_goal"), list_tasks("libero_goal").index(TASK), "libero_goal",
-                            obs_type="pixels_agent_pos", observation_width=64, observation_height=64, **kw)
+    return LeRobotLiberoEnv(
+        _get_suite("libero_goal"),
+        list_tasks("libero_goal").index(TASK),
+        "libero_goal",
+        obs_type="pixels_agent_pos",
+        observation_width=64,
+        observation_height=64,
+        **kw,
+    )
 
 
 def _assert_same_inputs(vla, ours: dict, theirs: dict) -> None:
@@ -378,7 +463,9 @@ def _assert_same_inputs(vla, ours: dict, theirs: dict) -> None:
 
     for key in vla.image_keys:
         assert torch.equal(ours[key], theirs[key]), key
-    np.testing.assert_allclose(ours["observation.state"].numpy(), theirs["observation.state"].numpy(), atol=1e-6)
+    np.testing.assert_allclose(
+        ours["observation.state"].numpy(), theirs["observation.state"].numpy(), atol=1e-6
+    )
 
 
 def test_pi05_inputs_equal_lerobot_libero_processing(tiny, env_factory):
@@ -422,7 +509,11 @@ def test_stale_timing_sees_what_lerobots_own_episode_sees(env_factory, tmp_path)
     # LeRobot's own reset, from the official state 2: its loader expects torch pickles where this LIBERO ships
     # .npz files, so the states it would load are handed to it (as LIBERO's benchmark API reads them).
     theirs_env = _lerobot_env(init_states=False)
-    theirs_env.init_states, theirs_env._init_states, theirs_env.init_state_id = True, init_states("libero_goal", TASK), 2
+    theirs_env.init_states, theirs_env._init_states, theirs_env.init_state_id = (
+        True,
+        init_states("libero_goal", TASK),
+        2,
+    )
     try:
         obs = env.reset(2, 11)
         formatted, _ = theirs_env.reset(seed=11)

@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import pytest
-
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import polars as pl
+import pytest
 import yaml
-
 from smk import planned_jobs, smk
 
-pytestmark = pytest.mark.workflow  # every test here runs Snakemake
 from vlaprobe.contracts import check_feature_shard, check_rollout_table
+
+pytestmark = pytest.mark.workflow  # every test here runs Snakemake
 
 
 def test_tiny_config_runs_the_whole_dag(root, tiny_config, tiny_run):
@@ -25,11 +24,16 @@ def test_tiny_config_runs_the_whole_dag(root, tiny_config, tiny_run):
     assert [s.parent.name for s in shards] == sorted(cfg["tasks"])
     for s in shards:
         check_rollout_table(s)
-    for backbone, layer in (("proprio", "features"), ("random_projection", "features"),
-                            ("efficientnet_lite0", "head"), ("efficientnet_lite0", "blocks.10")):
+    for backbone, layer in (
+        ("proprio", "features"),
+        ("random_projection", "features"),
+        ("efficientnet_lite0", "head"),
+        ("efficientnet_lite0", "blocks.10"),
+    ):
         for s in shards:
             check_feature_shard(
-                tmp_path / "results" / "features" / backbone / layer / "libero_goal" / s.parent.name / s.name, s
+                tmp_path / "results" / "features" / backbone / layer / "libero_goal" / s.parent.name / s.name,
+                s,
             )
     summary = pl.read_csv(tmp_path / "results" / "rollouts" / "summary.csv")
     assert summary["episodes"].to_list() == [2, 2, 2]
@@ -55,13 +59,34 @@ def check_identities(results: Path, tiny_config: Path) -> None:
     shard = results / "rollouts" / "libero_goal" / "turn_on_the_stove" / "block0.parquet"
     job = RolloutJob(**rollout_params(cfg, "libero_goal", "turn_on_the_stove", 0))
     assert identity_of(pq.read_schema(shard).metadata)["config_sha"] == job.config_sha()
-    feat = identity_of(pq.read_schema(results / "features" / "proprio" / "features" / "libero_goal" /
-                                      "turn_on_the_stove" / "block0.parquet").metadata)
+    feat = identity_of(
+        pq.read_schema(
+            results
+            / "features"
+            / "proprio"
+            / "features"
+            / "libero_goal"
+            / "turn_on_the_stove"
+            / "block0.parquet"
+        ).metadata
+    )
     assert (feat["backbone"], feat["layer"], feat["stage"], feat["rollout"]["config_sha"]) == (
-        "proprio", "features", "features", job.config_sha())
-    probe = load_probe(str(results / "probes" / "goal_rp" / "features" / "value_mc" / "demo" / "seed0" / "probe.npz"))
+        "proprio",
+        "features",
+        "features",
+        job.config_sha(),
+    )
+    probe = load_probe(
+        str(results / "probes" / "goal_rp" / "features" / "value_mc" / "demo" / "seed0" / "probe.npz")
+    )
     assert {k: probe.identity[k] for k in ("backbone", "layer", "target", "split", "seed", "gamma")} == {
-        "backbone": "goal_rp", "layer": "features", "target": "value_mc", "split": "demo", "seed": 0, "gamma": 0.99}
+        "backbone": "goal_rp",
+        "layer": "features",
+        "target": "value_mc",
+        "split": "demo",
+        "seed": 0,
+        "gamma": 0.99,
+    }
     episodes = pl.read_parquet(results / "online" / "tiny" / "s1" / "turn_on_the_stove" / "value.parquet")
     greedy = pl.read_parquet(results / "online" / "tiny" / "s1" / "turn_on_the_stove" / "greedy.parquet")
     assert episodes["probe_sha"].to_list() == [config_sha(probe.identity)] * episodes.height
@@ -81,10 +106,19 @@ def test_noop_rerun_and_one_seed_change(root, tiny_config, tiny_run, tmp_path):
     plan = planned_jobs(smk(root, tiny_run, "-n", "--cores", "2", "--configfile", str(changed)).stdout)
     layers = {b["name"]: len(b.get("layers", [None])) for b in cfg["backbones"]}
     n_probes = sum(layers[b] for b in cfg["probes"]["backbones"]) * 2  # demo and task splits
-    assert plan == {"probe_fit": n_probes, "representation_table": 1, "matched_pair_table": 1,
-                    "goal_swap_scores": 2, "goal_swap_tables": 1, "plot_representation": 1,
-                    "plot_probe_layers": 1, "plot_matched_pairs": 1, "plot_goal_swap": 1, "report_summary": 1,
-                    "all": 1}  # online uses probe seed 0: untouched
+    assert plan == {
+        "probe_fit": n_probes,
+        "representation_table": 1,
+        "matched_pair_table": 1,
+        "goal_swap_scores": 2,
+        "goal_swap_tables": 1,
+        "plot_representation": 1,
+        "plot_probe_layers": 1,
+        "plot_matched_pairs": 1,
+        "plot_goal_swap": 1,
+        "report_summary": 1,
+        "all": 1,
+    }  # online uses probe seed 0: untouched
 
 
 def check_tables(results: Path, cfg: dict) -> None:
@@ -99,8 +133,21 @@ def check_tables(results: Path, cfg: dict) -> None:
     rep = pl.read_csv(results / "tables" / "representation.csv")
     assert sorted(rep["family"]) == sorted(cfg["probes"]["backbones"])
     row = rep.filter(pl.col("family") == "proprio").row(0, named=True)
-    r2s = [json.loads((results / "probes" / "proprio" / "features" / "value_mc" / "demo" / f"seed{s}" /
-                       "metrics.json").read_text())["r2"] for s in cfg["probes"]["seeds"]]
+    r2s = [
+        json.loads(
+            (
+                results
+                / "probes"
+                / "proprio"
+                / "features"
+                / "value_mc"
+                / "demo"
+                / f"seed{s}"
+                / "metrics.json"
+            ).read_text()
+        )["r2"]
+        for s in cfg["probes"]["seeds"]
+    ]
     assert np.isclose(row["demo_r2"], np.mean(r2s))
     pairs = pl.read_csv(results / "tables" / "matched_pairs.csv")
     assert pairs["scope"][0] == "overall" and int(pairs["pairs_or_runs"][0].split()[0]) > 0
@@ -115,14 +162,21 @@ def check_tables(results: Path, cfg: dict) -> None:
     per_task = strategies.filter(pl.col("task") != "all")
     assert sorted(per_task["strategy"]) == sorted(fam["strategies"])
     assert (per_task["episodes"] == len(fam["servers"])).all()
-    episodes = pl.concat([pl.read_parquet(p) for p in (results / "online").rglob("*.parquet")
-                          if not p.name.endswith(".replans.parquet") and not {"diagnostic", "rescue"} & set(p.parts)])
+    episodes = pl.concat(
+        [
+            pl.read_parquet(p)
+            for p in (results / "online").rglob("*.parquet")
+            if not p.name.endswith(".replans.parquet") and not {"diagnostic", "rescue"} & set(p.parts)
+        ]
+    )
     assert episodes.height == len(fam["servers"]) * len(fam["strategies"])
     # the scorer diagnostic: one scored rescue table per task of the diagnosed family
     diag = pl.read_parquet(results / "online" / "diagnostic" / fam["name"] / f"{fam['tasks'][0]}.parquet")
     assert diag["init_index"].n_unique() == cfg["online"]["diagnostic"]["states"]
     branched = diag.filter(pl.col("rescued").is_not_null())
-    assert (branched["outcomes"].list.len() == fam["K"]).all() and (branched["scores"].list.len() == fam["K"]).all()
+    assert (branched["outcomes"].list.len() == fam["K"]).all() and (
+        branched["scores"].list.len() == fam["K"]
+    ).all()
     assert (branched["rescued"] == branched["outcomes"].list.sum()).all()
     # ... from its probe-free branch job, whose stored ends it scored: one per branch
     ends = pl.read_parquet(results / "online" / "rescue" / fam["name"] / f"{fam['tasks'][0]}.ends.parquet")
@@ -152,8 +206,9 @@ def test_a_configfile_is_the_whole_config_at_the_repository_root(root, tmp_path)
     from vlaprobe.config import policy_options, workflow_config
 
     def dry(*args):
-        res = subprocess.run([*SNAKEMAKE, "-n", "--nolock", "--cores", "1", *args], capture_output=True, text=True,
-                             cwd=root)
+        res = subprocess.run(
+            [*SNAKEMAKE, "-n", "--nolock", "--cores", "1", *args], capture_output=True, text=True, cwd=root
+        )
         return res.returncode, res.stdout + res.stderr
 
     rc, out = dry("--configfile", "tests/data/tiny.yaml")
@@ -169,7 +224,10 @@ def test_a_configfile_is_the_whole_config_at_the_repository_root(root, tmp_path)
     assert rc == 0 and f"config/paper.yaml (effective config sha {source['sha']})" in out, out[-2000:]
     assert policy_options(paper, "turn_on_the_stove")["temperature"] == 1.0
     rc, out = dry()  # no --configfile: the workflow's own default, alone
-    assert rc == 0 and f"(effective config sha {workflow_config([root / 'config' / 'config.yaml'])[1]['sha']})" in out
+    assert (
+        rc == 0
+        and f"(effective config sha {workflow_config([root / 'config' / 'config.yaml'])[1]['sha']})" in out
+    )
 
 
 def test_lint_is_clean(root, tmp_path):
@@ -179,7 +237,9 @@ def test_lint_is_clean(root, tmp_path):
 
 def test_snakefmt_is_clean(root):
     exe = shutil.which("snakefmt") or str(Path(sys.executable).parent / "snakefmt")
-    res = subprocess.run([exe, "--check", "Snakefile", "workflow/rules"], capture_output=True, text=True, cwd=root)
+    res = subprocess.run(
+        [exe, "--check", "Snakefile", "workflow/rules"], capture_output=True, text=True, cwd=root
+    )
     assert res.returncode == 0, res.stdout + res.stderr
 
 
@@ -213,13 +273,32 @@ def test_branch_workers_through_the_rule_reproduce_the_serial_job(root, tiny_con
     shutil.copytree(tiny_run, work, symlinks=True)
     target = "results/online/tiny/s1/turn_on_the_stove/value"
     timing = ["wall_s", "policy_s", "sim_s", "render_s", "features_s", "scoring_s"]
-    before = (pl.read_parquet(work / f"{target}.parquet").drop(timing), pl.read_parquet(work / f"{target}.replans.parquet"))
+    before = (
+        pl.read_parquet(work / f"{target}.parquet").drop(timing),
+        pl.read_parquet(work / f"{target}.replans.parquet"),
+    )
     cfg = yaml.safe_load(tiny_config.read_text())
     cfg["online"]["branch_workers"] = 2
     path = tmp_path / "workers.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    smk(root, work, f"{target}.parquet", "--forcerun", "online_episodes", "--cores", "2", "--configfile", str(path),
-        timeout=600)
-    assert "branch pool: 1 worker processes" in (work / "results/logs/online/tiny/s1/turn_on_the_stove/value.log").read_text()
-    after = (pl.read_parquet(work / f"{target}.parquet").drop(timing), pl.read_parquet(work / f"{target}.replans.parquet"))
+    smk(
+        root,
+        work,
+        f"{target}.parquet",
+        "--forcerun",
+        "online_episodes",
+        "--cores",
+        "2",
+        "--configfile",
+        str(path),
+        timeout=600,
+    )
+    assert (
+        "branch pool: 1 worker processes"
+        in (work / "results/logs/online/tiny/s1/turn_on_the_stove/value.log").read_text()
+    )
+    after = (
+        pl.read_parquet(work / f"{target}.parquet").drop(timing),
+        pl.read_parquet(work / f"{target}.replans.parquet"),
+    )
     assert after[0].equals(before[0]) and after[1].equals(before[1])

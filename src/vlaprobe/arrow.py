@@ -15,9 +15,19 @@ import numpy as np
 import pyarrow as pa
 
 # Arrow types whose values are one fixed-width NumPy scalar each, stored as is in the data buffer
-_NUMERIC = {pa.int8(): np.int8, pa.int16(): np.int16, pa.int32(): np.int32, pa.int64(): np.int64,
-            pa.uint8(): np.uint8, pa.uint16(): np.uint16, pa.uint32(): np.uint32, pa.uint64(): np.uint64,
-            pa.float16(): np.float16, pa.float32(): np.float32, pa.float64(): np.float64}
+_NUMERIC = {
+    pa.int8(): np.int8,
+    pa.int16(): np.int16,
+    pa.int32(): np.int32,
+    pa.int64(): np.int64,
+    pa.uint8(): np.uint8,
+    pa.uint16(): np.uint16,
+    pa.uint32(): np.uint32,
+    pa.uint64(): np.uint64,
+    pa.float16(): np.float16,
+    pa.float32(): np.float32,
+    pa.float64(): np.float64,
+}
 _BY_DTYPE = {np.dtype(v): k for k, v in _NUMERIC.items()}
 _TEXT = {pa.string(): str, pa.large_string(): str, pa.binary(): bytes, pa.large_binary(): bytes}
 
@@ -37,7 +47,7 @@ def to_numpy(col: pa.Array | pa.ChunkedArray) -> np.ndarray:
             return np.empty(0, dtype)
         if typ == pa.bool_():  # one bit a value, least significant first
             bits = np.unpackbits(np.frombuffer(buf, np.uint8), bitorder="little")
-            return bits[arr.offset:arr.offset + n].astype(bool)
+            return bits[arr.offset : arr.offset + n].astype(bool)
         return np.frombuffer(buf, dtype=dtype, count=n, offset=arr.offset * dtype.itemsize)
     out = np.empty(n, dtype=object)
     out[:] = arr.to_pylist()

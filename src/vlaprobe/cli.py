@@ -27,8 +27,10 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     print(f"config OK: suite {cfg['suite']}, tasks: {', '.join(tasks_of(cfg))}")
     for (family, task), what in probe_data_mismatches(cfg).items():
-        print(f"warning: online family {family!r}, task {task!r}: the scoring probe is trained on another policy "
-              f"setting ({what})")
+        print(
+            f"warning: online family {family!r}, task {task!r}: the scoring probe is trained on another policy "
+            f"setting ({what})"
+        )
     return 0
 
 
@@ -56,8 +58,13 @@ def _cmd_features(args: argparse.Namespace) -> int:
     bb = make_backbone(entry)
     start_job(args.log)
     outs = {layer: str(Path(args.out_dir) / f"{layer}.parquet") for layer in bb.layers}
-    summary = run_feature_shard(entry, args.rollout, outs, batch_size=backbone_batch_size(cfg, args.backbone),
-                                threads=args.threads or backbone_threads(bb))
+    summary = run_feature_shard(
+        entry,
+        args.rollout,
+        outs,
+        batch_size=backbone_batch_size(cfg, args.backbone),
+        threads=args.threads or backbone_threads(bb),
+    )
     print(json.dumps({**summary, "outputs": outs}))
     return 0
 
@@ -72,16 +79,24 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     start_job(args.log)
     out = Path(args.out_dir)
     outputs = {kind: str(out / f"{kind}.{ext}") for kind, ext in PROBE_OUTPUTS.items()}
-    features = shard_paths(cfg, "feature_shard", args.results, stage="features", backbone=args.backbone,
-                           layer=args.layer)
+    features = shard_paths(
+        cfg, "feature_shard", args.results, stage="features", backbone=args.backbone, layer=args.layer
+    )
     rollouts = shard_paths(cfg, "rollout_shard", args.results)
     missing = [p for p in [*features, *rollouts] if not Path(p).exists()]
     if missing:
-        raise ConfigError(f"no shard at {missing[0]} ({len(missing)} of {len(features) + len(rollouts)} missing): "
-                          f"run the rollouts and features first (snakemake, or `vlaprobe rollout/features`)")
-    m = run_probe(features, rollouts, outputs, threads=args.threads,
-                  info=probe_info(cfg, args.backbone, args.layer),
-                  **probe_settings(cfg, args.target, args.split, args.seed))
+        raise ConfigError(
+            f"no shard at {missing[0]} ({len(missing)} of {len(features) + len(rollouts)} missing): "
+            f"run the rollouts and features first (snakemake, or `vlaprobe rollout/features`)"
+        )
+    m = run_probe(
+        features,
+        rollouts,
+        outputs,
+        threads=args.threads,
+        info=probe_info(cfg, args.backbone, args.layer),
+        **probe_settings(cfg, args.target, args.split, args.seed),
+    )
     print(json.dumps({k: m[k] for k in ("alpha", "r2", "spearman", "rmse", "mae", "n_train", "n_test")}))
     return 0
 
@@ -95,14 +110,23 @@ def _cmd_online(args: argparse.Namespace) -> int:
     settings = online_params(cfg, args.family, args.server, args.task, args.strategy)
     strategies = family_entry(cfg, args.family)["strategies"]
     if args.strategy not in strategies:
-        raise ConfigError(f"--strategy {args.strategy!r} is not one of online family {args.family!r}'s strategies: "
-                          f"{', '.join(strategies)}")
+        raise ConfigError(
+            f"--strategy {args.strategy!r} is not one of online family {args.family!r}'s strategies: "
+            f"{', '.join(strategies)}"
+        )
     if settings["probe"] is not None:
         if not args.probe:
             raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")
         settings["probe"] = {**settings["probe"], "path": args.probe}
-    print(json.dumps(run_online_job(OnlineJob(**settings, threads=args.threads, branch_workers=args.branch_workers), args.out,
-                                    _replans_path(args.out))))
+    print(
+        json.dumps(
+            run_online_job(
+                OnlineJob(**settings, threads=args.threads, branch_workers=args.branch_workers),
+                args.out,
+                _replans_path(args.out),
+            )
+        )
+    )
     return 0
 
 
@@ -133,8 +157,15 @@ def _cmd_import_lerobot(args: argparse.Namespace) -> int:
     from .lerobot_dataset import import_lerobot
 
     start_job(args.log)
-    written = import_lerobot(args.dataset, result("rollout_shard", args.results), suite=args.suite,
-                             success_key=args.success_key, gamma=args.gamma, policy=args.policy, overwrite=args.force)
+    written = import_lerobot(
+        args.dataset,
+        result("rollout_shard", args.results),
+        suite=args.suite,
+        success_key=args.success_key,
+        gamma=args.gamma,
+        policy=args.policy,
+        overwrite=args.force,
+    )
     for path in written:
         print(path)
     return 0
@@ -151,8 +182,9 @@ def _write_and_print(table, out: str) -> None:
         parquet.write_frame(table, out)
     else:
         lists = [c for c, t in table.schema.items() if isinstance(t, pl.List)]
-        table.with_columns(pl.col(c).map_elements(lambda v: json.dumps(list(v)), return_dtype=pl.String)
-                           for c in lists).write_csv(out)
+        table.with_columns(
+            pl.col(c).map_elements(lambda v: json.dumps(list(v)), return_dtype=pl.String) for c in lists
+        ).write_csv(out)
     with pl.Config(tbl_rows=200):
         print(table)
 
@@ -168,8 +200,18 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
         if getattr(args, key) is not None:
             opts[key] = getattr(args, key)
     points = list(args.points)
-    table = rescue_table(cfg["suite"], args.task, n_init=args.n_init, K=args.K, h=args.h, points=points,
-                         seed=args.seed, max_steps=cfg["online"]["max_steps"], policy=cfg["policy"]["name"], **opts)
+    table = rescue_table(
+        cfg["suite"],
+        args.task,
+        n_init=args.n_init,
+        K=args.K,
+        h=args.h,
+        points=points,
+        seed=args.seed,
+        max_steps=cfg["online"]["max_steps"],
+        policy=cfg["policy"]["name"],
+        **opts,
+    )
     _write_and_print(table, args.out)
     print(rescue_summary(table))
     return 0
@@ -182,10 +224,19 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     start_job(args.log)
     tasks = args.task or tasks_of(cfg)
-    frames = [calibrate(cfg["suite"], [t], args.temperatures, n_init=args.n_init, seed=args.seed,
-                        max_steps=cfg["sim"]["max_steps"], policy=cfg["policy"]["name"],
-                        **{k: v for k, v in policy_options(cfg, t).items() if k != "temperature"})
-              for t in tasks]
+    frames = [
+        calibrate(
+            cfg["suite"],
+            [t],
+            args.temperatures,
+            n_init=args.n_init,
+            seed=args.seed,
+            max_steps=cfg["sim"]["max_steps"],
+            policy=cfg["policy"]["name"],
+            **{k: v for k, v in policy_options(cfg, t).items() if k != "temperature"},
+        )
+        for t in tasks
+    ]
     import polars as pl
 
     _write_and_print(pl.concat(frames), args.out)
@@ -204,8 +255,10 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     free = [name for name in STRATEGIES if not needs_probe(name)]
     bad = [name for name in args.strategies if name not in free]
     if bad or len(set(args.strategies)) != len(args.strategies):
-        raise ConfigError(f"--strategies {' '.join(args.strategies)}: each once, among the strategies that need no "
-                          f"probe: {', '.join(free)}")
+        raise ConfigError(
+            f"--strategies {' '.join(args.strategies)}: each once, among the strategies that need no "
+            f"probe: {', '.join(free)}"
+        )
     tasks = args.task or fam["tasks"]
     outside = [t for t in tasks if t not in fam["tasks"]]
     if outside:
@@ -214,9 +267,18 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     for t in tasks:
         opts = family_task_policy(cfg, fam, t)
         options[t] = opts | ({"temperature": args.temperature} if args.temperature is not None else {})
-    table = regime_table(cfg["suite"], options, units=args.units, seed=args.seed, K=fam["K"], h=fam["h"],
-                         strategies=args.strategies, max_steps=cfg["online"]["max_steps"],
-                         policy=cfg["policy"]["name"], jobs=args.jobs)
+    table = regime_table(
+        cfg["suite"],
+        options,
+        units=args.units,
+        seed=args.seed,
+        K=fam["K"],
+        h=fam["h"],
+        strategies=args.strategies,
+        max_steps=cfg["online"]["max_steps"],
+        policy=cfg["policy"]["name"],
+        jobs=args.jobs,
+    )
     table.write_csv(args.out)
     summary = regime_summary(table)
     summary.write_csv(_summary_path(args.out))
@@ -254,6 +316,7 @@ def _bounded_int(low: int):
         if value < low:
             raise argparse.ArgumentTypeError(f"{value} is below {low}")
         return value
+
     parse.__name__ = f"integer >= {low}"
     return parse
 
@@ -269,6 +332,7 @@ def _finite(low: float = float("-inf")):
         if not math.isfinite(value) or value < low:
             raise argparse.ArgumentTypeError(f"{text} is not a finite number >= {low:g}")
         return value
+
     parse.__name__ = "number"
     return parse
 
@@ -342,8 +406,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--strategy", required=True)
     s.add_argument("--probe", default=None, help="probe.npz for value/probe_only")
     s.add_argument("--threads", type=COUNT, default=1)
-    s.add_argument("--branch-workers", type=COUNT, default=1,
-                   help="processes for a value replan's K simulator branches (results identical for any number)")
+    s.add_argument(
+        "--branch-workers",
+        type=COUNT,
+        default=1,
+        help="processes for a value replan's K simulator branches (results identical for any number)",
+    )
     s.add_argument("--out", required=True, help="episodes Parquet (replans beside it)")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_online)
@@ -361,29 +429,47 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("rescue", help="where greedy fails, how many of K sampled prefixes lead to success")
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--task", required=True)
-    s.add_argument("--temperature", type=NONNEG, default=None, help="chunk temperature (default: the config's)")
-    s.add_argument("--perception-temperature", type=NONNEG, default=None,
-                   help="perception-error scale (default: the config's, else the temperature)")
+    s.add_argument(
+        "--temperature", type=NONNEG, default=None, help="chunk temperature (default: the config's)"
+    )
+    s.add_argument(
+        "--perception-temperature",
+        type=NONNEG,
+        default=None,
+        help="perception-error scale (default: the config's, else the temperature)",
+    )
     s.add_argument("--K", type=COUNT, default=16)
     s.add_argument("--h", type=COUNT, default=5)
-    s.add_argument("--points", nargs="+", type=_branch_point, default=["phases", 0.25, 0.5, 0.75],
-                   help="where to branch: 'phases' (every replan entering a recipe phase) and/or fractions of "
-                        "the failed greedy episode")
+    s.add_argument(
+        "--points",
+        nargs="+",
+        type=_branch_point,
+        default=["phases", 0.25, 0.5, 0.75],
+        help="where to branch: 'phases' (every replan entering a recipe phase) and/or fractions of "
+        "the failed greedy episode",
+    )
     s.add_argument("--n-init", type=COUNT, default=10)
     s.add_argument("--seed", type=SEED, default=0)
     s.add_argument("--out", required=True, help="CSV table")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_rescue)
 
-    s = sub.add_parser("regime", help="paired greedy vs random of an online family, physics only: rates, Wilson "
-                                      "intervals, paired bootstrap CI and McNemar p")
+    s = sub.add_parser(
+        "regime",
+        help="paired greedy vs random of an online family, physics only: rates, Wilson "
+        "intervals, paired bootstrap CI and McNemar p",
+    )
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--family", required=True)
     s.add_argument("--task", action="append", help="repeatable; default: the family's tasks")
     s.add_argument("--units", type=COUNT, default=50, help="paired units (episodes per strategy) per task")
-    s.add_argument("--strategies", nargs="+", default=["greedy", "random"], help="strategies that need no probe")
+    s.add_argument(
+        "--strategies", nargs="+", default=["greedy", "random"], help="strategies that need no probe"
+    )
     s.add_argument("--temperature", type=NONNEG, default=None, help="override the family's temperature")
-    s.add_argument("--seed", type=SEED, default=0, help="screening seed (keep it apart from the server seeds)")
+    s.add_argument(
+        "--seed", type=SEED, default=0, help="screening seed (keep it apart from the server seeds)"
+    )
     s.add_argument("--jobs", type=COUNT, default=1, help="worker processes")
     s.add_argument("--out", required=True, help="per-unit CSV; the summary goes to <out>_summary.csv")
     s.add_argument("--log", default=None)
@@ -394,28 +480,45 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_check_rollouts)
 
     s = sub.add_parser("export-lerobot", help="rollout shards as one LeRobot dataset (the `vla` environment)")
-    s.add_argument("shards", nargs="*", help="rollout shards (default: every shard of --config under --results)")
+    s.add_argument(
+        "shards", nargs="*", help="rollout shards (default: every shard of --config under --results)"
+    )
     s.add_argument("--config", default="config/config.yaml")
     s.add_argument("--results", default="results")
-    s.add_argument("--out", required=True, help="the dataset's root directory (--force replaces a dataset there)")
+    s.add_argument(
+        "--out", required=True, help="the dataset's root directory (--force replaces a dataset there)"
+    )
     s.add_argument("--repo-id", default="vlaprobe/rollouts", help="the dataset's name in its metadata")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_export_lerobot)
 
-    s = sub.add_parser("import-lerobot", help="a LeRobot dataset with an outcome label as rollout shards under "
-                                              "--results, where the offline stages read them")
+    s = sub.add_parser(
+        "import-lerobot",
+        help="a LeRobot dataset with an outcome label as rollout shards under "
+        "--results, where the offline stages read them",
+    )
     s.add_argument("dataset", help="the dataset's root directory")
     s.add_argument("--results", default="results")
     s.add_argument("--suite", default=None, help="its LIBERO suite (needed unless vlaprobe exported it)")
-    s.add_argument("--success-key", default="success", help="the per-frame outcome feature (e.g. next.success)")
-    s.add_argument("--gamma", type=_finite(0.0), default=None, help="discount of value_mc (default 0.99; an exported "
-                                                              "dataset keeps its shards' own)")
-    s.add_argument("--policy", default=None, help="the policy column (default: lerobot:<dataset folder name>)")
+    s.add_argument(
+        "--success-key", default="success", help="the per-frame outcome feature (e.g. next.success)"
+    )
+    s.add_argument(
+        "--gamma",
+        type=_finite(0.0),
+        default=None,
+        help="discount of value_mc (default 0.99; an exported dataset keeps its shards' own)",
+    )
+    s.add_argument(
+        "--policy", default=None, help="the policy column (default: lerobot:<dataset folder name>)"
+    )
     s.add_argument("--force", action="store_true", help="replace rollout shards that already exist")
     s.add_argument("--log", default=None)
     s.set_defaults(func=_cmd_import_lerobot)
     for name in WRITES_RESULTS:
-        sub.choices[name].add_argument("--force", action="store_true", help="replace outputs that already exist")
+        sub.choices[name].add_argument(
+            "--force", action="store_true", help="replace outputs that already exist"
+        )
     return p
 
 
@@ -469,8 +572,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         existing = _existing_outputs(args)
         if existing:
-            raise ConfigError(f"{existing[0]} exists ({len(existing)} output(s) would be replaced); pass --force "
-                              f"to replace them")
+            raise ConfigError(
+                f"{existing[0]} exists ({len(existing)} output(s) would be replaced); pass --force "
+                f"to replace them"
+            )
         return args.func(args)
     except (ConfigError, KeyError, ValueError, RuntimeError, OSError, ImportError) as exc:
         if args.debug:

@@ -1,4 +1,4 @@
-"""Parquet column contracts between stages (the README, "Opening the artifacts"): names and types that later stages rely on."""
+"""Parquet column contracts between stages (docs: artifacts): names and types that later stages rely on."""
 
 from __future__ import annotations
 
@@ -54,7 +54,15 @@ def rollout_schema(extra_cameras: tuple[str, ...] = ()) -> pa.Schema:
     return pa.schema([pa.field(k, v) for k, v in cols.items()])
 
 
-LABEL_COLUMNS = ("episode_id", "t", "T", "success", "value_mc", "progress", "time_to_go")  # what the labels need
+LABEL_COLUMNS = (
+    "episode_id",
+    "t",
+    "T",
+    "success",
+    "value_mc",
+    "progress",
+    "time_to_go",
+)  # what the labels need
 # Numeric columns whose every value must be finite (a NaN there fails a later stage without naming its row).
 FINITE_COLUMNS = ("action", "reward", "proprio", "object_state", "sim_state")
 
@@ -80,8 +88,11 @@ def canonical_types(table: pa.Table | pa.RecordBatch, contract: dict[str, pa.Dat
     """``table`` with every contract column of an equivalent type (``_same_kind``) cast to the contract's own
     type, so that every reader sees one layout; the table itself where nothing differs."""
     contract = contract or ROLLOUT_COLUMNS
-    fields = [(i, f.name, contract[f.name]) for i, f in enumerate(table.schema)
-              if f.name in contract and not f.type.equals(contract[f.name])]
+    fields = [
+        (i, f.name, contract[f.name])
+        for i, f in enumerate(table.schema)
+        if f.name in contract and not f.type.equals(contract[f.name])
+    ]
     for i, name, typ in fields:
         table = table.set_column(i, name, table.column(i).cast(typ))
     return table
@@ -96,10 +107,15 @@ def _check_finite(where: str, table: pa.Table) -> None:
         values = arrow.to_numpy(col.flatten() if pa.types.is_list(col.type) else col)
         bad = np.flatnonzero(~np.isfinite(values.astype(np.float64, copy=False)))
         if len(bad):
-            offsets = arrow.to_numpy(col.offsets) - int(col.offsets[0].as_py()) if pa.types.is_list(col.type) else None
+            offsets = (
+                arrow.to_numpy(col.offsets) - int(col.offsets[0].as_py())
+                if pa.types.is_list(col.type)
+                else None
+            )
             row = int(bad[0]) if offsets is None else int(np.searchsorted(offsets, bad[0], side="right") - 1)
-            raise ContractError(f"{where}: column {name!r}, row {row}: {float(values[bad[0]])} (frame values must be "
-                                f"finite)")
+            raise ContractError(
+                f"{where}: column {name!r}, row {row}: {float(values[bad[0]])} (frame values must be finite)"
+            )
 
 
 def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str, Any]:
@@ -112,8 +128,10 @@ def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str,
         if name in table.column_names and table.num_rows:
             values = table.column(name).unique().to_pylist()
             if len(values) != 1:
-                raise IdentityError(f"{where}: column {name!r} holds {sorted(map(str, values))}: a rollout shard is "
-                                    f"one {name}")
+                raise IdentityError(
+                    f"{where}: column {name!r} holds {sorted(map(str, values))}: a rollout shard is "
+                    f"one {name}"
+                )
             derived[name] = values[0]
     if "episode_id" in table.column_names:
         derived["episode_ids"] = table.column("episode_id").unique().to_pylist()
@@ -121,8 +139,12 @@ def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str,
     return {**derived, **record}
 
 
-def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None,
-                        columns: tuple[str, ...] | None = None, expect: dict[str, Any] | None = None) -> pa.Table:
+def check_rollout_table(
+    table: pa.Table | str | Path,
+    gamma: float | None = None,
+    columns: tuple[str, ...] | None = None,
+    expect: dict[str, Any] | None = None,
+) -> pa.Table:
     """Check columns, types and per-episode invariants of a rollout table; returns the table, equivalent types
     (string and large_string, ...) cast to the contract's.
 
@@ -143,8 +165,11 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
         where = str(path)
         claimed = parse_result("rollout_shard", path) or parse_result("demo_shard", path) or {}
         present = set(parquet.schema(path).names)  # a missing column is a contract problem, reported below
-        wanted = None if columns is None else [c for c in dict.fromkeys([*columns, "suite", "task", "block"])
-                                                if c in present]
+        wanted = (
+            None
+            if columns is None
+            else [c for c in dict.fromkeys([*columns, "suite", "task", "block"]) if c in present]
+        )
         table = parquet.read_table(path, columns=wanted)
     expected = {k: v for k, v in ROLLOUT_COLUMNS.items() if columns is None or k in columns}
     problems = []
@@ -157,14 +182,18 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
         raise ContractError(f"{where} breaks the rollout contract: " + "; ".join(problems))
     table = canonical_types(table)
     identity = rollout_identity(table, where)
-    check_identity(where, identity, claimed, "is what its path names (a shard of another artifact copied here?)")
+    check_identity(
+        where, identity, claimed, "is what its path names (a shard of another artifact copied here?)"
+    )
     check_identity(where, identity, expect or {})
     meta_gamma = identity.get("gamma")
     if meta_gamma is None and b"vlaprobe.gamma" in (table.schema.metadata or {}):
         meta_gamma = float(table.schema.metadata[b"vlaprobe.gamma"])
     if gamma is not None and meta_gamma is not None and float(meta_gamma) != float(gamma):
-        raise IdentityError(f"{where}: written at gamma {meta_gamma} (its value_mc), but gamma {gamma} was asked "
-                            f"for (rollouts.gamma): rerun the rollouts under this config")
+        raise IdentityError(
+            f"{where}: written at gamma {meta_gamma} (its value_mc), but gamma {gamma} was asked "
+            f"for (rollouts.gamma): rerun the rollouts under this config"
+        )
     gamma = float(gamma if gamma is not None else meta_gamma if meta_gamma is not None else 0.99)
     _check_finite(where, table)
     if not {"episode_id", "t", "T"} <= set(expected):
@@ -182,26 +211,39 @@ def check_rollout_table(table: pa.Table | str | Path, gamma: float | None = None
         if not np.array_equal(order, np.arange(n)) or np.any(T[rows] != n):
             dup = order[np.flatnonzero(np.diff(order) == 0)]
             gap = np.flatnonzero(order != np.arange(n))
-            what = (f"t = {int(dup[0])} appears twice" if len(dup) else f"t = {int(order[gap[0]])} where "
-                    f"{int(gap[0])} belongs" if len(gap) else f"T is not {n} (its frame count)")
-            raise ContractError(f"{where}: episode {eid}: frames must be t = 0..T-1 once each ({what}; "
-                                f"first row {int(rows[0])})")
+            what = (
+                f"t = {int(dup[0])} appears twice"
+                if len(dup)
+                else f"t = {int(order[gap[0]])} where {int(gap[0])} belongs"
+                if len(gap)
+                else f"T is not {n} (its frame count)"
+            )
+            raise ContractError(
+                f"{where}: episode {eid}: frames must be t = 0..T-1 once each ({what}; "
+                f"first row {int(rows[0])})"
+            )
         if success is not None and len(set(success[rows].tolist())) != 1:
-            raise ContractError(f"{where}: episode {eid}: column 'success' must be constant within an episode")
+            raise ContractError(
+                f"{where}: episode {eid}: column 'success' must be constant within an episode"
+            )
         if value is not None:
             tt = t[rows].astype(np.float64)
             expect = gamma ** (n - 1 - tt) if success[rows][0] else np.zeros(n)
             bad = np.flatnonzero(~np.isclose(value[rows], expect, rtol=1e-12, atol=0))
             if len(bad):
                 k = rows[bad[0]]
-                raise ContractError(f"{where}: column 'value_mc', row {int(k)} (episode {eid}, t = {int(t[k])}): "
-                                    f"{value[k]!r}, expected {expect[bad[0]]!r} (gamma**(T-1-t) on success, 0 on "
-                                    f"failure; gamma={gamma}, success={bool(success[rows][0])})")
+                raise ContractError(
+                    f"{where}: column 'value_mc', row {int(k)} (episode {eid}, t = {int(t[k])}): "
+                    f"{value[k]!r}, expected {expect[bad[0]]!r} (gamma**(T-1-t) on success, 0 on "
+                    f"failure; gamma={gamma}, success={bool(success[rows][0])})"
+                )
     for name, expect in (("progress", t / np.maximum(T, 1)), ("time_to_go", (T - t) / np.maximum(T, 1))):
         if name in has:
             bad = np.flatnonzero(~np.isclose(arrow.to_numpy(table.column(name)), expect, rtol=1e-12, atol=0))
             if len(bad):
-                raise ContractError(f"{where}: column {name!r}, row {int(bad[0])}: does not follow its definition")
+                raise ContractError(
+                    f"{where}: column {name!r}, row {int(bad[0])}: does not follow its definition"
+                )
     return table
 
 
@@ -212,8 +254,10 @@ def check_unique_episodes(identities: dict[str, dict[str, Any]]) -> None:
     for path, ident in identities.items():
         for eid in ident.get("episode_ids", []):
             if eid in seen:
-                raise IdentityError(f"{path}: episode {eid!r} is also in {seen[eid]} (episode ids must be unique "
-                                    f"across the shards a job reads: a shard given twice or copied?)")
+                raise IdentityError(
+                    f"{path}: episode {eid!r} is also in {seen[eid]} (episode ids must be unique "
+                    f"across the shards a job reads: a shard given twice or copied?)"
+                )
             seen[eid] = path
 
 
@@ -226,8 +270,12 @@ def rollout_ref(identity: dict[str, Any]) -> dict[str, Any]:
     return ref
 
 
-def feature_identity(path: str | Path, table: pa.Table | None = None, expect: dict[str, Any] | None = None,
-                     rollout: dict[str, Any] | None = None) -> dict[str, Any]:
+def feature_identity(
+    path: str | Path,
+    table: pa.Table | None = None,
+    expect: dict[str, Any] | None = None,
+    rollout: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """A feature or goal-swap shard's identity record, checked against what its path names in the DAG's layout
     (stage, backbone, layer, suite, task, block), against ``expect`` and, given the identity of the rollout
     shard it is read beside, against that shard (a feature shard of an older or another rollout shard is
@@ -236,16 +284,26 @@ def feature_identity(path: str | Path, table: pa.Table | None = None, expect: di
     record = dict(identity_of(meta) or {})
     if not record and b"vlaprobe.backbone" in meta:
         record = {"backbone": meta[b"vlaprobe.backbone"].decode(), "layer": meta[b"vlaprobe.layer"].decode()}
-    check_identity(path, record, parse_result("feature_shard", path) or {},
-                   "is what its path names (a shard of another artifact copied here?)")
+    check_identity(
+        path,
+        record,
+        parse_result("feature_shard", path) or {},
+        "is what its path names (a shard of another artifact copied here?)",
+    )
     check_identity(path, record, expect or {})
     if rollout is not None and "rollout" in record:
-        check_identity(path, record["rollout"], rollout_ref(rollout),
-                       "in the rollout shard it is read beside (computed from another rollout shard: rebuild it)")
+        check_identity(
+            path,
+            record["rollout"],
+            rollout_ref(rollout),
+            "in the rollout shard it is read beside (computed from another rollout shard: rebuild it)",
+        )
     return record
 
 
-def check_feature_shard(feature: str | Path, rollout: str | Path, expect: dict[str, Any] | None = None) -> pa.Table:
+def check_feature_shard(
+    feature: str | Path, rollout: str | Path, expect: dict[str, Any] | None = None
+) -> pa.Table:
     """A feature shard has the rollout's (episode_id, t) rows in order, finite float32 features of the
     dimension its metadata states, backbone/layer/dim metadata and the identity ``expect`` asks for (and its
     path names, and its rollout shard's); returns the feature table."""
@@ -258,9 +316,14 @@ def check_feature_shard(feature: str | Path, rollout: str | Path, expect: dict[s
             raise ContractError(f"{feature}: metadata lacks {key.decode()}")
     typ = table.schema.field("feature").type if "feature" in table.column_names else None
     dim = int(meta[b"vlaprobe.dim"])
-    if not (isinstance(typ, pa.FixedSizeListType) and typ.list_size == dim and typ.value_type == pa.float32()):
+    if not (
+        isinstance(typ, pa.FixedSizeListType) and typ.list_size == dim and typ.value_type == pa.float32()
+    ):
         raise ContractError(f"{feature}: 'feature' must be fixed_size_list<float32>[{dim}], got {typ}")
-    if not (table.column("episode_id").equals(ref.column("episode_id")) and table.column("t").equals(ref.column("t"))):
+    if not (
+        table.column("episode_id").equals(ref.column("episode_id"))
+        and table.column("t").equals(ref.column("t"))
+    ):
         raise ContractError(f"{feature}: rows are not the rollout shard's (episode_id, t) rows in order")
     values = arrow.to_numpy(table.column("feature").combine_chunks().flatten())
     if not np.all(np.isfinite(values)):

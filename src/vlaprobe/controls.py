@@ -19,9 +19,9 @@ def _pairs(df: pl.DataFrame, min_gap: float) -> pl.DataFrame:
     """All (low, high) pairs of rows sharing task and t whose labels differ by >= min_gap."""
     rows = df.select("task", "t", "label", "score").with_row_index("i")
     pairs = rows.join(rows, on=["task", "t"], suffix="_hi").filter(
-        pl.col("label_hi") - pl.col("label") >= min_gap - 1e-12)
-    return pairs.sort("i", "i_hi").select(
-        "task", "t", pl.col("score").alias("score_lo"), pl.col("score_hi"))
+        pl.col("label_hi") - pl.col("label") >= min_gap - 1e-12
+    )
+    return pairs.sort("i", "i_hi").select("task", "t", pl.col("score").alias("score_lo"), pl.col("score_hi"))
 
 
 def matched_pair_table(df: pl.DataFrame, min_gap: float = 0.2, seed: int = 0) -> pl.DataFrame:
@@ -40,13 +40,26 @@ def matched_pair_table(df: pl.DataFrame, min_gap: float = 0.2, seed: int = 0) ->
     flip = seeds.generator(seed, seeds.name_key("label_shuffle")).random(len(correct)) < 0.5
     shuffled = np.where(flip, 1.0 - correct, correct)
     scored = pairs.select("task").with_columns(pl.Series("correct", correct), pl.Series("shuffled", shuffled))
-    per_task = scored.group_by("task").agg(
-        pl.len().alias("n_pairs"), pl.col("correct").mean().alias("pair_acc"),
-        pl.col("shuffled").mean().alias("shuffle_acc")).sort("task")
-    overall = pl.DataFrame({"task": ["all"], "n_pairs": [len(correct)],
-                            "pair_acc": [float(correct.mean()) if len(correct) else float("nan")],
-                            "shuffle_acc": [float(shuffled.mean()) if len(correct) else float("nan")]})
-    out = pl.concat([overall, per_task.with_columns(pl.col("n_pairs").cast(pl.Int64))], how="vertical_relaxed")
+    per_task = (
+        scored.group_by("task")
+        .agg(
+            pl.len().alias("n_pairs"),
+            pl.col("correct").mean().alias("pair_acc"),
+            pl.col("shuffled").mean().alias("shuffle_acc"),
+        )
+        .sort("task")
+    )
+    overall = pl.DataFrame(
+        {
+            "task": ["all"],
+            "n_pairs": [len(correct)],
+            "pair_acc": [float(correct.mean()) if len(correct) else float("nan")],
+            "shuffle_acc": [float(shuffled.mean()) if len(correct) else float("nan")],
+        }
+    )
+    out = pl.concat(
+        [overall, per_task.with_columns(pl.col("n_pairs").cast(pl.Int64))], how="vertical_relaxed"
+    )
     return out.with_columns((pl.col("pair_acc") - pl.col("shuffle_acc")).alias("gap"))
 
 
@@ -67,17 +80,24 @@ def goal_swap_scores(swap: pl.DataFrame, probe) -> pl.DataFrame:
     norms = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
     cos = np.where(same, 1.0, np.einsum("ij,ij->i", a, b) / np.where(norms > 0, norms, 1.0))
     return swap.select("episode_id", "t", "task", "swap_task").with_columns(
-        pl.Series("score_orig", s_orig), pl.Series("score_swap", s_swap),
-        pl.Series("delta", s_orig - s_swap), pl.Series("feature_l2", np.linalg.norm(a - b, axis=1)),
-        pl.Series("cosine", np.clip(cos, -1.0, 1.0)))
+        pl.Series("score_orig", s_orig),
+        pl.Series("score_swap", s_swap),
+        pl.Series("delta", s_orig - s_swap),
+        pl.Series("feature_l2", np.linalg.norm(a - b, axis=1)),
+        pl.Series("cosine", np.clip(cos, -1.0, 1.0)),
+    )
 
 
 def goal_swap_summary(scores: pl.DataFrame, by: list[str] | None = None) -> pl.DataFrame:
     """Pairs, mean score delta, fraction of pairs where the own goal scores higher, mean feature L2 and
     cosine; overall, or per ``by`` columns."""
-    aggs = [pl.len().alias("pairs"), pl.col("delta").mean().alias("score_delta"),
-            (pl.col("delta") > 0).mean().alias("pos_frac"), pl.col("feature_l2").mean().alias("feature_l2"),
-            pl.col("cosine").mean().alias("cosine")]
+    aggs = [
+        pl.len().alias("pairs"),
+        pl.col("delta").mean().alias("score_delta"),
+        (pl.col("delta") > 0).mean().alias("pos_frac"),
+        pl.col("feature_l2").mean().alias("feature_l2"),
+        pl.col("cosine").mean().alias("cosine"),
+    ]
     return scores.group_by(by).agg(aggs).sort(by) if by else scores.select(aggs)
 
 
@@ -102,18 +122,36 @@ def score_goal_swap_shards(probes: dict[tuple, str], shards: list[str], out: str
         meta = pq.read_schema(shard).metadata
         backbone, layer = meta[b"vlaprobe.backbone"].decode(), meta[b"vlaprobe.layer"].decode()
         for (target, split, seed), path in sorted(probes.items()):
-            asked = {"backbone": backbone, "layer": layer, "target": target, "split": split, "seed": int(seed)}
+            asked = {
+                "backbone": backbone,
+                "layer": layer,
+                "target": target,
+                "split": split,
+                "seed": int(seed),
+            }
             if (target, split, seed) not in loaded:
                 loaded[(target, split, seed)] = load_probe(path, asked)
             probe = loaded[(target, split, seed)]
             check_identity(path, probe.identity, asked)
             scores = goal_swap_scores(table, probe)
-            parts.append(scores.with_columns(
-                pl.lit(backbone).alias("backbone"), pl.lit(layer).alias("layer"), pl.lit(target).alias("target"),
-                pl.lit(split).alias("split"), pl.lit(int(seed)).alias("seed"), pl.lit(str(shard)).alias("shard")))
+            parts.append(
+                scores.with_columns(
+                    pl.lit(backbone).alias("backbone"),
+                    pl.lit(layer).alias("layer"),
+                    pl.lit(target).alias("target"),
+                    pl.lit(split).alias("split"),
+                    pl.lit(int(seed)).alias("seed"),
+                    pl.lit(str(shard)).alias("shard"),
+                )
+            )
     result = pl.concat(parts)
-    meta = identity_metadata({"artifact": "goal_swap_scores", "shards_sha": hash_of_identities(list(records.values())),
-                              "probes": {"/".join(map(str, k)): config_sha(p.identity) for k, p in sorted(loaded.items())}})
+    meta = identity_metadata(
+        {
+            "artifact": "goal_swap_scores",
+            "shards_sha": hash_of_identities(list(records.values())),
+            "probes": {"/".join(map(str, k)): config_sha(p.identity) for k, p in sorted(loaded.items())},
+        }
+    )
     with atomic_outputs({"out": out}) as tmp:
         parquet.write_table(result.to_arrow().replace_schema_metadata(meta), tmp["out"])
     return result

@@ -8,9 +8,10 @@ import dataclasses
 import hashlib
 import json
 import logging
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Iterable, Sequence
+from typing import Any, ClassVar
 
 import pyarrow as pa
 
@@ -79,12 +80,22 @@ class EpisodeJob:
         (none: physics only, no render context)."""
         from .sim import make_env
 
-        return make_env(self.suite, self.task, self.cameras if cameras is None else cameras, self.height,
-                        self.width, self.max_steps, self.settle_steps, self.render_quality, self.observation_timing)
+        return make_env(
+            self.suite,
+            self.task,
+            self.cameras if cameras is None else cameras,
+            self.height,
+            self.width,
+            self.max_steps,
+            self.settle_steps,
+            self.render_quality,
+            self.observation_timing,
+        )
 
 
-def start_episode(env, policy: Policy, suite: str, task: str, base_seed: int,
-                  episode_index: int) -> tuple[dict[str, Any], int, int]:
+def start_episode(
+    env, policy: Policy, suite: str, task: str, base_seed: int, episode_index: int
+) -> tuple[dict[str, Any], int, int]:
     """Reset ``env`` to episode ``episode_index`` of (``base_seed``, suite/task): official initial state
     ``episode_index % n_init_states``, env seed from the episode seed; the policy starts the same episode.
     Returns (first observation, episode seed, initial-state index)."""
@@ -109,7 +120,7 @@ class JobJournals:
             self.close()
             raise
 
-    def __enter__(self) -> "JobJournals":
+    def __enter__(self) -> JobJournals:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -26,10 +26,10 @@ log = logging.getLogger(__name__)
 def mattering(replans: pl.DataFrame) -> pl.DataFrame:
     """Per replan how much its choice mattered: ``split`` (candidates disagree on success) first, then
     the range of the probe's scores; most first."""
-    return (replans.with_columns(
+    return replans.with_columns(
         split=(pl.col("n_success") > 0) & (pl.col("n_success") < pl.col("scores").list.len()),
-        spread=pl.col("scores").list.max() - pl.col("scores").list.min())
-        .sort(["split", "spread", "episode_index", "replan"], descending=[True, True, False, False]))
+        spread=pl.col("scores").list.max() - pl.col("scores").list.min(),
+    ).sort(["split", "spread", "episode_index", "replan"], descending=[True, True, False, False])
 
 
 def choose(replans: pl.DataFrame, n: int, seed: int) -> tuple[int, list[int]]:
@@ -66,8 +66,12 @@ class _Replaying:
         return Replan(prefix=cands[self.chosen[r]], chosen=self.chosen[r])
 
 
-def capture_episode(job, episode_index: int, wanted: set[int], chosen: dict[int, int] | None = None,
-                    ) -> tuple[list[dict], dict[int, dict]]:
+def capture_episode(
+    job,
+    episode_index: int,
+    wanted: set[int],
+    chosen: dict[int, int] | None = None,
+) -> tuple[list[dict], dict[int, dict]]:
     """Re-run one episode of an online job up to the last ``wanted`` replan: (its replan rows, {replan: the
     candidates' end frames, scores, rewards, outcomes, the choice and t}) for the ``wanted`` replans.
     ``chosen`` (replan -> the job's choice, from its replans table): the other replans replay that choice
@@ -89,19 +93,32 @@ def capture_episode(job, episode_index: int, wanted: set[int], chosen: dict[int,
 
     def keep(r: int, t: int, plan) -> None:
         if r in wanted:
-            frames[r] = {"t": t, "chosen": plan.chosen, "scores": list(plan.scores), "rewards": list(plan.rewards),
-                         "successes": list(plan.successes), "images": [o["images"][camera] for o in plan.ends]}
+            frames[r] = {
+                "t": t,
+                "chosen": plan.chosen,
+                "scores": list(plan.scores),
+                "rewards": list(plan.rewards),
+                "successes": list(plan.successes),
+                "images": [o["images"][camera] for o in plan.ends],
+            }
 
     try:
-        _, rows = run_online_episode(env, policy, strategy, job, episode_index, job_scorer(job), capture=keep,
-                                     last_replan=max(wanted))
+        _, rows = run_online_episode(
+            env, policy, strategy, job, episode_index, job_scorer(job), capture=keep, last_replan=max(wanted)
+        )
     finally:
         env.close()
     return rows, frames
 
 
-def check_reproduced(rows: list[dict], table: pl.DataFrame, episode_index: int, where: str,
-                     last_replan: int | None = None, shown: set[int] | None = None) -> None:
+def check_reproduced(
+    rows: list[dict],
+    table: pl.DataFrame,
+    episode_index: int,
+    where: str,
+    last_replan: int | None = None,
+    shown: set[int] | None = None,
+) -> None:
     """The re-run's replans equal the job's (choice, successes, scores, rewards), up to ``last_replan`` where
     the re-run stopped there, else refuse. ``shown``: only those replans branched again (``capture_episode``
     with the job's choices); the others must agree on their step and choice, and any state they reached
@@ -113,13 +130,16 @@ def check_reproduced(rows: list[dict], table: pl.DataFrame, episode_index: int, 
     mine = pl.DataFrame([{c: r[c] for c in cols} for r in rows], schema={c: ref.schema[c] for c in cols})
     if shown is not None:
         branched = pl.col("replan").is_in(sorted(shown))
-        same = (mine.select(cols[:3]).equals(ref.select(cols[:3]))
-                and mine.filter(branched).equals(ref.select(cols).filter(branched)))
+        same = mine.select(cols[:3]).equals(ref.select(cols[:3])) and mine.filter(branched).equals(
+            ref.select(cols).filter(branched)
+        )
     else:
         same = mine.equals(ref.select(cols))
     if not same:
-        raise ValueError(f"filmstrip: re-running episode {episode_index} of {where} did not reproduce its replans "
-                         f"(other code or settings than the job's?); refusing to draw candidates it did not choose")
+        raise ValueError(
+            f"filmstrip: re-running episode {episode_index} of {where} did not reproduce its replans "
+            f"(other code or settings than the job's?); refusing to draw candidates it did not choose"
+        )
 
 
 def filmstrip_figure(frames: dict[int, dict], trace: pl.DataFrame, title: str):
@@ -146,8 +166,11 @@ def filmstrip_figure(frames: dict[int, dict], trace: pl.DataFrame, title: str):
                 side.set_color("tab:blue" if picked else "0.8")
                 side.set_linewidth(3 if picked else 0.5)
             mark = "success" if f["successes"][c] else ""
-            ax.set_title(f"{'chosen ' if picked else ''}s={f['scores'][c]:.3f}\nr={f['rewards'][c]:.2f} {mark}",
-                         fontsize=6, color="tab:blue" if picked else "black")
+            ax.set_title(
+                f"{'chosen ' if picked else ''}s={f['scores'][c]:.3f}\nr={f['rewards'][c]:.2f} {mark}",
+                fontsize=6,
+                color="tab:blue" if picked else "black",
+            )
             if c == 0:
                 ax.set_ylabel(f"replan {r}\nt={f['t']}", fontsize=7)
     ax = fig.add_subplot(grid[len(shown), :])
@@ -165,16 +188,42 @@ def filmstrip_figure(frames: dict[int, dict], trace: pl.DataFrame, title: str):
 def episode_trace(table: pl.DataFrame, episode_index: int) -> pl.DataFrame:
     """One row per (replan, candidate) of an episode: t, score, reward, whether it was chosen."""
     ep = table.filter(pl.col("episode_index") == episode_index).sort("replan")
-    rows = [{"episode_index": episode_index, "replan": r["replan"], "t": r["t"], "candidate": c, "score": s,
-             "reward": w, "chosen": c == r["chosen"]}
-            for r in ep.iter_rows(named=True) for c, (s, w) in enumerate(zip(r["scores"], r["rewards"]))]
-    return pl.DataFrame(rows, schema={"episode_index": pl.Int32, "replan": pl.Int32, "t": pl.Int32,
-                                      "candidate": pl.Int32, "score": pl.Float64, "reward": pl.Float64,
-                                      "chosen": pl.Boolean})
+    rows = [
+        {
+            "episode_index": episode_index,
+            "replan": r["replan"],
+            "t": r["t"],
+            "candidate": c,
+            "score": s,
+            "reward": w,
+            "chosen": c == r["chosen"],
+        }
+        for r in ep.iter_rows(named=True)
+        for c, (s, w) in enumerate(zip(r["scores"], r["rewards"]))
+    ]
+    return pl.DataFrame(
+        rows,
+        schema={
+            "episode_index": pl.Int32,
+            "replan": pl.Int32,
+            "t": pl.Int32,
+            "candidate": pl.Int32,
+            "score": pl.Float64,
+            "reward": pl.Float64,
+            "chosen": pl.Boolean,
+        },
+    )
 
 
-def write_filmstrip(job_params: dict[str, Any], probe_path: str | None, replans_path: str, out: str | Path,
-                    n: int = 3, seed: int = 0, embeddings: str | None = None) -> Path:
+def write_filmstrip(
+    job_params: dict[str, Any],
+    probe_path: str | None,
+    replans_path: str,
+    out: str | Path,
+    n: int = 3,
+    seed: int = 0,
+    embeddings: str | None = None,
+) -> Path:
     """The filmstrip SVG of one value-guided online job (its replans table beside it), numbers embedded;
     ``embeddings``: the scorer's stored instruction embeddings (``ProbeScorer``)."""
     from .atomic import atomic_outputs
@@ -191,8 +240,10 @@ def write_filmstrip(job_params: dict[str, Any], probe_path: str | None, replans_
     ep = table.filter(pl.col("episode_index") == episode)
     rows, frames = capture_episode(job, episode, set(shown), dict(zip(ep["replan"], ep["chosen"])))
     check_reproduced(rows, table, episode, replans_path, last_replan=max(shown), shown=set(shown))
-    title = (f"{job.task.replace('_', ' ')}: {job.strategy}, K={job.K}, server {job.server}, episode {episode} "
-             f"(blue: chosen; s: probe score, r: reward)")
+    title = (
+        f"{job.task.replace('_', ' ')}: {job.strategy}, K={job.K}, server {job.server}, episode {episode} "
+        f"(blue: chosen; s: probe score, r: reward)"
+    )
     fig, data = filmstrip_figure(frames, episode_trace(table, episode), title)
     with atomic_outputs({"out": out}) as tmp:
         save_plot(fig, data, tmp["out"])

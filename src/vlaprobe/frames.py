@@ -38,7 +38,10 @@ def decode_images(frames, column: str = "image") -> list[np.ndarray]:
         try:
             out.append(decode_png(data))
         except (OSError, ValueError, SyntaxError, TypeError) as exc:
-            where = (f"episode {frames.column('episode_id')[row].as_py()}, t = {frames.column('t')[row].as_py()}"
-                     if {"episode_id", "t"} <= set(frames.column_names) else f"row {row}")
+            where = (
+                f"episode {frames.column('episode_id')[row].as_py()}, t = {frames.column('t')[row].as_py()}"
+                if {"episode_id", "t"} <= set(frames.column_names)
+                else f"row {row}"
+            )
             raise FrameImageError(f"column {column!r}, {where}: not a valid PNG ({exc})") from None
     return out

@@ -21,12 +21,15 @@ def is_local(model: str) -> bool:
 
 
 def download_hint(model: str) -> str:
-    return (f"on a machine with hub access run `hf download {model} --local-dir /path/to/{Path(model).name}` and "
-            f"set `model:` to that directory")
+    return (
+        f"on a machine with hub access run `hf download {model} --local-dir /path/to/{Path(model).name}` and "
+        f"set `model:` to that directory"
+    )
 
 
-def local_checkpoint(model: str, who: str, revision: str | None = None, extra_hint: str = "",
-                     what: str = "checkpoint") -> str:
+def local_checkpoint(
+    model: str, who: str, revision: str | None = None, extra_hint: str = "", what: str = "checkpoint"
+) -> str:
     """The checkpoint directory of ``model``: the directory itself, or a cached hub id's snapshot at
     ``revision``; it must hold a ``config.json``. Everything downstream reads that directory, so no loader can
     reach the hub or mix revisions."""
@@ -38,11 +41,15 @@ def local_checkpoint(model: str, who: str, revision: str | None = None, extra_hi
         try:
             path = Path(snapshot_download(model, revision=revision, local_files_only=True))
         except (LocalEntryNotFoundError, FileNotFoundError, ValueError) as exc:
-            raise ModelNotFoundError(f"{who}: model {model!r} is not in the local Hugging Face cache and vlaprobe "
-                                     f"never downloads. {download_hint(model).capitalize()}{extra_hint}.") from exc
+            raise ModelNotFoundError(
+                f"{who}: model {model!r} is not in the local Hugging Face cache and vlaprobe "
+                f"never downloads. {download_hint(model).capitalize()}{extra_hint}."
+            ) from exc
     if not (path / "config.json").is_file():
-        raise ModelNotFoundError(f"{who}: no {what} at {str(path)!r} (config.json missing); vlaprobe never "
-                                 f"downloads: {download_hint('<id>')}")
+        raise ModelNotFoundError(
+            f"{who}: no {what} at {str(path)!r} (config.json missing); vlaprobe never "
+            f"downloads: {download_hint('<id>')}"
+        )
     return str(path)
 
 
@@ -62,8 +69,13 @@ def load_pretrained(cls_name, model: str, who: str, revision: str | None = None,
     if looks_local and not path.is_dir():
         raise ModelNotFoundError(f"{who}: model directory {str(path)!r} does not exist")
     try:
-        net, info = cls.from_pretrained(str(path) if looks_local else model, local_files_only=True,
-                                        revision=revision, output_loading_info=True, **kwargs)
+        net, info = cls.from_pretrained(
+            str(path) if looks_local else model,
+            local_files_only=True,
+            revision=revision,
+            output_loading_info=True,
+            **kwargs,
+        )
     except OSError as exc:
         raise ModelNotFoundError(
             f"{who}: model {model!r} is not on this machine and vlaprobe never downloads. Put a copy on disk "
@@ -72,10 +84,14 @@ def load_pretrained(cls_name, model: str, who: str, revision: str | None = None,
             f"directory, or fill the Hugging Face cache (HF_HOME) with it."
         ) from exc
     except RuntimeError as exc:  # e.g. tensor shapes of another architecture
-        raise ModelNotFoundError(f"{who}: checkpoint {model!r} does not fit {cls_name}: refusing a partly "
-                                 f"random model ({str(exc).splitlines()[0]})") from exc
+        raise ModelNotFoundError(
+            f"{who}: checkpoint {model!r} does not fit {cls_name}: refusing a partly "
+            f"random model ({str(exc).splitlines()[0]})"
+        ) from exc
     missing = sorted(info.get("missing_keys") or [])
     if missing:
-        raise ModelNotFoundError(f"{who}: checkpoint {model!r} lacks {len(missing)} weight(s) of "
-                                 f"{cls_name} (e.g. {missing[:3]}); refusing a partly random model")
+        raise ModelNotFoundError(
+            f"{who}: checkpoint {model!r} lacks {len(missing)} weight(s) of "
+            f"{cls_name} (e.g. {missing[:3]}); refusing a partly random model"
+        )
     return net

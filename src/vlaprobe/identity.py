@@ -12,8 +12,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 IDENTITY_KEY = "vlaprobe.identity"
 
@@ -58,8 +59,12 @@ def identity_of(metadata: Mapping[bytes | str, bytes | str] | None) -> dict[str,
     return None
 
 
-def check_identity(where: str | Path, identity: Mapping[str, Any] | None, expect: Mapping[str, Any],
-                   source: str = "was asked for") -> None:
+def check_identity(
+    where: str | Path,
+    identity: Mapping[str, Any] | None,
+    expect: Mapping[str, Any],
+    source: str = "was asked for",
+) -> None:
     """Refuse ``identity`` unless every field of ``expect`` has the expected value (fields the record lacks,
     and expectations of None, are not checked). The error names the file, the field and both values."""
     if identity is None:
@@ -69,7 +74,9 @@ def check_identity(where: str | Path, identity: Mapping[str, Any] | None, expect
             continue
         got = identity[field]
         if _plain(got) != _plain(want):
-            shown = lambda v: f"{len(v)} ids from {v[0]!r}" if isinstance(v, list) and len(v) > 3 and v else repr(v)  # noqa: E731
+            shown = lambda v: (
+                f"{len(v)} ids from {v[0]!r}" if isinstance(v, list) and len(v) > 3 and v else repr(v)
+            )  # noqa: E731
             raise IdentityError(f"{where}: its {field} is {shown(got)}, but {shown(want)} {source}")
 
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pyarrow as pa
 
@@ -50,8 +50,10 @@ class EpisodeJournal:
             old = "unreadable"
         if old != fingerprint and self.done():  # finished episodes of other (or unknown) settings
             self.close()
-            raise JournalError(f"{self.dir} holds finished episodes of other settings (fingerprint {old}, this job "
-                               f"{fingerprint}); remove it to start over: rm -r {self.dir}")
+            raise JournalError(
+                f"{self.dir} holds finished episodes of other settings (fingerprint {old}, this job "
+                f"{fingerprint}); remove it to start over: rm -r {self.dir}"
+            )
         if old != fingerprint:  # new, or empty (a job that failed before its first episode): ours now
             with atomic_outputs({"stamp": stamp}) as tmp:
                 tmp["stamp"].write_text(json.dumps({"fingerprint": fingerprint}))
@@ -64,7 +66,9 @@ class EpisodeJournal:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             fd.close()
-            raise JournalError(f"another run is writing {self.output} (its journal {self.dir} is locked)") from None
+            raise JournalError(
+                f"another run is writing {self.output} (its journal {self.dir} is locked)"
+            ) from None
         except OSError as exc:  # a file system without flock (some network mounts)
             fd.close()
             raise JournalError(f"cannot lock the journal {self.dir}: {exc}") from None

@@ -35,8 +35,13 @@ PATTERNS: dict[str, str] = {
 }
 PROBE_OUTPUTS = {"probe": "npz", "metrics": "json", "predictions": "parquet"}  # a probe run's files by kind
 # What a wildcard may be when a path is parsed (the Snakefile's wildcard constraints where they are stricter).
-_WILDCARD = {"block": r"\d+", "seed": r"\d+", "stage": r"features|goal_swap", "kind": "|".join(PROBE_OUTPUTS),
-             "ext": "|".join(PROBE_OUTPUTS.values())}
+_WILDCARD = {
+    "block": r"\d+",
+    "seed": r"\d+",
+    "stage": r"features|goal_swap",
+    "kind": "|".join(PROBE_OUTPUTS),
+    "ext": "|".join(PROBE_OUTPUTS.values()),
+}
 _INTEGERS = ("block", "seed")
 
 
@@ -46,14 +51,18 @@ def result(name: str, results: str | Path = RESULTS, **wildcards: Any) -> str:
         raise KeyError(f"unknown artifact {name!r}; known: {', '.join(PATTERNS)}")
     if "kind" in wildcards and "ext" not in wildcards and name == "probe_output":
         wildcards["ext"] = PROBE_OUTPUTS[wildcards["kind"]]
-    filled = re.sub(r"\{(\w+)\}", lambda m: str(wildcards[m[1]]) if m[1] in wildcards else m[0], PATTERNS[name])
+    filled = re.sub(
+        r"\{(\w+)\}", lambda m: str(wildcards[m[1]]) if m[1] in wildcards else m[0], PATTERNS[name]
+    )
     return f"{Path(results).as_posix()}/{filled}"
 
 
 def _regex(name: str) -> re.Pattern:
     parts = re.split(r"(\{\w+\})", PATTERNS[name])
-    body = "".join(f"(?P<{p[1:-1]}>{_WILDCARD.get(p[1:-1], '[^/]+')})" if p.startswith("{") else re.escape(p)
-                   for p in parts)
+    body = "".join(
+        f"(?P<{p[1:-1]}>{_WILDCARD.get(p[1:-1], '[^/]+')})" if p.startswith("{") else re.escape(p)
+        for p in parts
+    )
     return re.compile(rf"(?:^|/){body}$")
 
 

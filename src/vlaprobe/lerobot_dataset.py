@@ -24,8 +24,15 @@ import pyarrow as pa
 
 from . import parquet, targets
 from .atomic import atomic_outputs
-from .contracts import (LABEL_COLUMNS, ContractError, canonical_types, check_rollout_table, check_unique_episodes,
-                        rollout_identity, rollout_schema)
+from .contracts import (
+    LABEL_COLUMNS,
+    ContractError,
+    canonical_types,
+    check_rollout_table,
+    check_unique_episodes,
+    rollout_identity,
+    rollout_schema,
+)
 from .frames import IMAGE_CONVENTION, decode_images, decode_png, encode_png
 from .rollouts import episode_id
 
@@ -56,8 +63,12 @@ SCALARS = {
     "step_s": ("vlaprobe.step_s", "float64"),
     "render_s": ("vlaprobe.render_s", "float64"),
 }
-STRINGS = {"episode_id": "vlaprobe.episode_id", "suite": "vlaprobe.suite", "task": "vlaprobe.task",
-           "policy": "vlaprobe.policy"}
+STRINGS = {
+    "episode_id": "vlaprobe.episode_id",
+    "suite": "vlaprobe.suite",
+    "task": "vlaprobe.task",
+    "policy": "vlaprobe.policy",
+}
 SHARD_KEY = ("suite", "task", "block")  # one rollout shard: one (suite, task, seed block)
 
 
@@ -71,7 +82,8 @@ def _require_lerobot():
     except ImportError as exc:
         raise LeRobotFormatError(
             "LeRobot datasets need the `vla` environment (Python >= 3.12, `pip install -e '.[vla]'`: "
-            f"lerobot[dataset] 0.6.1): {exc}") from None
+            f"lerobot[dataset] 0.6.1): {exc}"
+        ) from None
     return LeRobotDataset
 
 
@@ -86,7 +98,7 @@ def _image_columns(table: pa.Table) -> dict[str, str]:
     if b"vlaprobe.cameras" in meta:
         cams = json.loads(meta[b"vlaprobe.cameras"])
     else:
-        cams = ["agentview"] + [c[len("image_"):] for c in table.column_names if c.startswith("image_")]
+        cams = ["agentview"] + [c[len("image_") :] for c in table.column_names if c.startswith("image_")]
     return {c: ("image" if i == 0 else f"image_{c}") for i, c in enumerate(cams)}
 
 
@@ -96,8 +108,11 @@ def _features(table: pa.Table, cams: dict[str, str]) -> dict[str, dict[str, Any]
     feats: dict[str, dict[str, Any]] = {}
     for cam, col in cams.items():
         h, w, ch = decode_png(first[col]).shape
-        feats[IMAGE_FEATURE.format(camera=cam)] = {"dtype": "video", "shape": (h, w, ch),
-                                                   "names": ["height", "width", "channels"]}
+        feats[IMAGE_FEATURE.format(camera=cam)] = {
+            "dtype": "video",
+            "shape": (h, w, ch),
+            "names": ["height", "width", "channels"],
+        }
     for col, (name, dtype) in VECTORS.items():
         feats[name] = {"dtype": dtype, "shape": (len(first[col]),), "names": None}
     for col, (name, dtype) in SCALARS.items():
@@ -111,7 +126,9 @@ def _shard_key(path: str | Path, table: pa.Table) -> tuple[str, str, int]:
     """The (suite, task, block) of a shard, which must be one (import writes one shard per key)."""
     keys = {tuple(v.values()) for v in table.select(list(SHARD_KEY)).to_pylist()}
     if len(keys) != 1:
-        raise LeRobotFormatError(f"{path}: a rollout shard holds one (suite, task, block); found {sorted(keys)}")
+        raise LeRobotFormatError(
+            f"{path}: a rollout shard holds one (suite, task, block); found {sorted(keys)}"
+        )
     suite, task, block = keys.pop()
     return suite, task, int(block)
 
@@ -128,8 +145,13 @@ def _episodes(table: pa.Table) -> list[np.ndarray]:
     return out
 
 
-def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str = "vlaprobe/rollouts",
-                   fps: int = FPS, overwrite: bool = False) -> dict[str, Any]:
+def export_lerobot(
+    shards: Sequence[str | Path],
+    root: str | Path,
+    repo_id: str = "vlaprobe/rollouts",
+    fps: int = FPS,
+    overwrite: bool = False,
+) -> dict[str, Any]:
     """Write the episodes of rollout ``shards`` as one LeRobot dataset at ``root``; returns a summary.
 
     Every shard must have the same cameras, image size and vector lengths (LeRobot features are fixed-shape:
@@ -141,21 +163,28 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
     LeRobotDataset = _require_lerobot()
     root = Path(root)
     if root.exists() and not (overwrite and is_lerobot_dataset(root)):
-        raise LeRobotFormatError(f"{root} exists" + ("" if is_lerobot_dataset(root) else " and is no LeRobot dataset")
-                                 + ": export_lerobot writes a new dataset (overwrite replaces a dataset only)")
+        raise LeRobotFormatError(
+            f"{root} exists"
+            + ("" if is_lerobot_dataset(root) else " and is no LeRobot dataset")
+            + ": export_lerobot writes a new dataset (overwrite replaces a dataset only)"
+        )
     if not shards:
         raise LeRobotFormatError("export_lerobot: no rollout shards given")
     t0 = time.perf_counter()
     keys: dict[tuple[str, str, int], str] = {}
     identities: dict[str, dict[str, Any]] = {}
     for path in shards:  # the contract and the keys first, from the label columns: nothing is written yet
-        checked = check_rollout_table(path, columns=LABEL_COLUMNS + SHARD_KEY)  # and the identity its path names
+        checked = check_rollout_table(
+            path, columns=LABEL_COLUMNS + SHARD_KEY
+        )  # and the identity its path names
         identities[str(path)] = rollout_identity(checked, str(path))
         check_unique_episodes(identities)
         key = _shard_key(path, checked)
         if key in keys:
-            raise LeRobotFormatError(f"{path} and {keys[key]} are both {'/'.join(map(str, key))}: one dataset holds "
-                                     "each (suite, task, block) once")
+            raise LeRobotFormatError(
+                f"{path} and {keys[key]} are both {'/'.join(map(str, key))}: one dataset holds "
+                "each (suite, task, block) once"
+            )
         keys[key] = str(path)
     tmp = root.with_name(f".{root.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -169,12 +198,21 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
             if feats is None:
                 feats = _features(table, cams)
                 sidecar["cameras"] = list(cams)
-                ds = LeRobotDataset.create(repo_id=repo_id, fps=fps, features=feats, root=tmp, robot_type="panda",
-                                           use_videos=True, video_backend="pyav")
+                ds = LeRobotDataset.create(
+                    repo_id=repo_id,
+                    fps=fps,
+                    features=feats,
+                    root=tmp,
+                    robot_type="panda",
+                    use_videos=True,
+                    video_backend="pyav",
+                )
             elif (other := _features(table, cams)) != feats:
                 diff = sorted(k for k in set(feats) | set(other) if feats.get(k) != other.get(k))
-                raise LeRobotFormatError(f"{path}: its cameras, image size or vector lengths differ from "
-                                         f"{shards[0]}'s ({', '.join(diff)}); one dataset holds one shape")
+                raise LeRobotFormatError(
+                    f"{path}: its cameras, image size or vector lengths differ from "
+                    f"{shards[0]}'s ({', '.join(diff)}); one dataset holds one shape"
+                )
             cols = {c: table.column(c).to_pylist() for c in table.column_names if c not in cams.values()}
             images = {cam: decode_images(table, col) for cam, col in cams.items()}  # broken PNGs named by row
             eps = _episodes(table)
@@ -194,10 +232,24 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
                 frames += len(rows)
             episodes += len(eps)
             meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
-            sidecar["shards"].append({"source": str(path), "suite": suite, "task": task, "block": block,
-                                      "episodes": len(eps), "metadata": meta})
-            log.info("exported %s: %d episodes (%d of %d shards, %d episodes so far)", path, len(eps),
-                     len(sidecar["shards"]), len(shards), episodes)
+            sidecar["shards"].append(
+                {
+                    "source": str(path),
+                    "suite": suite,
+                    "task": task,
+                    "block": block,
+                    "episodes": len(eps),
+                    "metadata": meta,
+                }
+            )
+            log.info(
+                "exported %s: %d episodes (%d of %d shards, %d episodes so far)",
+                path,
+                len(eps),
+                len(sidecar["shards"]),
+                len(shards),
+                episodes,
+            )
         ds.finalize()
         (tmp / SIDECAR).write_text(json.dumps(sidecar, indent=1, sort_keys=True))
         if root.exists():
@@ -206,9 +258,21 @@ def export_lerobot(shards: Sequence[str | Path], root: str | Path, repo_id: str 
     finally:
         shutil.rmtree(tmp, ignore_errors=True)  # a failed export leaves nothing behind
     wall_s = time.perf_counter() - t0
-    log.info("wrote LeRobot dataset %s: %d episodes, %d frames from %d shards in %.1f s", root, episodes, frames,
-             len(shards), wall_s)
-    return {"root": str(root), "episodes": episodes, "frames": frames, "shards": len(shards), "wall_s": wall_s}
+    log.info(
+        "wrote LeRobot dataset %s: %d episodes, %d frames from %d shards in %.1f s",
+        root,
+        episodes,
+        frames,
+        len(shards),
+        wall_s,
+    )
+    return {
+        "root": str(root),
+        "episodes": episodes,
+        "frames": frames,
+        "shards": len(shards),
+        "wall_s": wall_s,
+    }
 
 
 def _scalar(value) -> Any:
@@ -228,13 +292,26 @@ def _decode_episode(ds, ep: int, key: str, timestamps: list[float]) -> list[np.n
     from lerobot.datasets.video_utils import decode_video_frames
 
     start = ds.meta.episodes[ep][f"videos/{key}/from_timestamp"]
-    frames = decode_video_frames(ds.root / ds.meta.get_video_file_path(ep, key), [start + t for t in timestamps],
-                                 ds.tolerance_s, "pyav", return_uint8=True)
+    frames = decode_video_frames(
+        ds.root / ds.meta.get_video_file_path(ep, key),
+        [start + t for t in timestamps],
+        ds.tolerance_s,
+        "pyav",
+        return_uint8=True,
+    )
     return [np.ascontiguousarray(f.permute(1, 2, 0).numpy()) for f in frames]
 
 
-def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = None, success_key: str = "success",
-                   gamma: float | None = None, policy: str | None = None, overwrite: bool = False) -> list[Path]:
+def import_lerobot(
+    root: str | Path,
+    shard_path: str,
+    *,
+    suite: str | None = None,
+    success_key: str = "success",
+    gamma: float | None = None,
+    policy: str | None = None,
+    overwrite: bool = False,
+) -> list[Path]:
     """Write the episodes of the LeRobot dataset at ``root`` as rollout shards; returns their paths.
 
     ``shard_path`` is a template with ``{suite}``, ``{task}`` and ``{block}`` (the DAG's rollout layout, so
@@ -261,20 +338,37 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
     required = [success_key] + ([] if ours else ["action"])
     missing = [k for k in required if k not in feats]
     if missing:
-        raise LeRobotFormatError(f"{root}: no feature {missing[0]!r} (features: {', '.join(sorted(feats))})" +
-                                 ("; name the per-frame outcome label with success_key (--success-key)"
-                                  if missing[0] == success_key else ""))
+        raise LeRobotFormatError(
+            f"{root}: no feature {missing[0]!r} (features: {', '.join(sorted(feats))})"
+            + (
+                "; name the per-frame outcome label with success_key (--success-key)"
+                if missing[0] == success_key
+                else ""
+            )
+        )
     if ours and (gamma is not None or policy is not None):
-        raise LeRobotFormatError(f"{root} was exported by vlaprobe: its gamma and policy are its shards' own "
-                                 "(give neither)")
+        raise LeRobotFormatError(
+            f"{root} was exported by vlaprobe: its gamma and policy are its shards' own (give neither)"
+        )
     gamma = 0.99 if gamma is None else float(gamma)  # a foreign dataset's; an exported one keeps its shards'
     if not ours and suite is None:
-        raise LeRobotFormatError(f"{root} was not exported by vlaprobe: name its LIBERO suite (suite=..., --suite)")
+        raise LeRobotFormatError(
+            f"{root} was not exported by vlaprobe: name its LIBERO suite (suite=..., --suite)"
+        )
     if not ours and ds.fps != FPS:
-        log.warning("%s records %d frames per second, LIBERO steps at %d: value_mc discounts per frame", root,
-                    ds.fps, FPS)
-    cams = side["cameras"] if ours else [k[len("observation.images."):] for k in ds.meta.video_keys
-                                         if k.startswith("observation.images.")]
+        log.warning(
+            "%s records %d frames per second, LIBERO steps at %d: value_mc discounts per frame",
+            root,
+            ds.fps,
+            FPS,
+        )
+    cams = (
+        side["cameras"]
+        if ours
+        else [
+            k[len("observation.images.") :] for k in ds.meta.video_keys if k.startswith("observation.images.")
+        ]
+    )
     if not cams:
         raise LeRobotFormatError(f"{root}: no video feature observation.images.<camera>")
     names = {} if ours else _task_names(suite)
@@ -296,18 +390,25 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
             raise LeRobotFormatError(f"{root}: episode {ep}: frame_index is not 0..{len(rows) - 1}")
         instruction = ds.meta.tasks.iloc[int(rec["task_index"][0])].name
         if ours:
-            key = (_scalar(rec[STRINGS["suite"]][0]), _scalar(rec[STRINGS["task"]][0]),
-                   int(_scalar(rec[SCALARS["block"][0]][0])))
+            key = (
+                _scalar(rec[STRINGS["suite"]][0]),
+                _scalar(rec[STRINGS["task"]][0]),
+                int(_scalar(rec[SCALARS["block"][0]][0])),
+            )
         elif instruction in names:
             key = (suite, names[instruction], 0)
         else:
-            raise LeRobotFormatError(f"{root}: episode {ep}: task {instruction!r} is no instruction of suite {suite!r}")
+            raise LeRobotFormatError(
+                f"{root}: episode {ep}: task {instruction!r} is no instruction of suite {suite!r}"
+            )
         plan.append((ep, rec, instruction, key))
     outs = {key: Path(shard_path.format(suite=key[0], task=key[1], block=key[2])) for *_, key in plan}
     existing = [str(p) for p in outs.values() if p.exists()]
     if existing and not overwrite:
-        raise LeRobotFormatError(f"{existing[0]} exists ({len(existing)} rollout shard(s) would be replaced); "
-                                 "replacing them needs overwrite (--force)")
+        raise LeRobotFormatError(
+            f"{existing[0]} exists ({len(existing)} rollout shard(s) would be replaced); "
+            "replacing them needs overwrite (--force)"
+        )
 
     # Pass 2: the rollout columns of each episode, its frames decoded by LeRobot's own video decoder.
     groups: dict[tuple[str, str, int], list[dict[str, list]]] = {}
@@ -329,13 +430,23 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
             per_task[key[:2]] = index + 1
             empty = [[] for _ in range(T)]
             cols |= {
-                "episode_id": [episode_id(key[0], key[1], index)] * T, "suite": [key[0]] * T, "task": [key[1]] * T,
-                "policy": [policy or f"lerobot:{root.name}"] * T, "init_index": [-1] * T, "episode_seed": [-1] * T,
+                "episode_id": [episode_id(key[0], key[1], index)] * T,
+                "suite": [key[0]] * T,
+                "task": [key[1]] * T,
+                "policy": [policy or f"lerobot:{root.name}"] * T,
+                "init_index": [-1] * T,
+                "episode_seed": [-1] * T,
                 "action": rec["action"],
-                "reward": [_scalar(v) for v in rec["next.reward"]] if "next.reward" in feats else [math.nan] * T,
-                "proprio": rec.get("observation.state", empty), "sim_state": empty,
+                "reward": [_scalar(v) for v in rec["next.reward"]]
+                if "next.reward" in feats
+                else [math.nan] * T,
+                "proprio": rec.get("observation.state", empty),
+                "sim_state": empty,
                 "object_state": rec.get(VECTORS["object_state"][0], empty),
-                "episode_index": [index] * T, "block": [0] * T, "step_s": [math.nan] * T, "render_s": [math.nan] * T,
+                "episode_index": [index] * T,
+                "block": [0] * T,
+                "step_s": [math.nan] * T,
+                "render_s": [math.nan] * T,
             }
         stamps = [float(v) for v in rec["timestamp"]]
         for i, cam in enumerate(cams):
@@ -346,12 +457,15 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
     tables = {}
     for key, parts in groups.items():
         meta = shard_meta.get(key) or {
-            "vlaprobe.gamma": repr(gamma), "vlaprobe.cameras": json.dumps(cams),
+            "vlaprobe.gamma": repr(gamma),
+            "vlaprobe.cameras": json.dumps(cams),
             "vlaprobe.image_convention": f"as stored in {root} (assumed: {IMAGE_CONVENTION})",
         }
         schema = rollout_schema(tuple(cams[1:])).with_metadata(meta | {"vlaprobe.imported_from": str(root)})
         merged = {k: [v for p in parts for v in p[k]] for k in schema.names}
-        table = pa.table({k: pa.array(merged[k], type=schema.field(k).type) for k in schema.names}, schema=schema)
+        table = pa.table(
+            {k: pa.array(merged[k], type=schema.field(k).type) for k in schema.names}, schema=schema
+        )
         try:
             check_rollout_table(table)
         except ContractError as exc:
@@ -361,6 +475,11 @@ def import_lerobot(root: str | Path, shard_path: str, *, suite: str | None = Non
         for key, table in tables.items():
             parquet.write_table(table, tmp["/".join(map(str, key))])
     for key, table in tables.items():
-        log.info("imported %s: %d episodes, %d frames -> %s", "/".join(map(str, key)), len(groups[key]),
-                 table.num_rows, outs[key])
+        log.info(
+            "imported %s: %d episodes, %d frames -> %s",
+            "/".join(map(str, key)),
+            len(groups[key]),
+            table.num_rows,
+            outs[key],
+        )
     return [outs[key] for key in tables]

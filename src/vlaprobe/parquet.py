@@ -4,8 +4,8 @@ so a damaged file fails naming its path instead of feeding changed cells to a la
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -18,8 +18,10 @@ class DamagedFileError(OSError):
 
 
 def _damaged(path: str | Path, exc: Exception) -> DamagedFileError:
-    return DamagedFileError(f"{path}: damaged or not a Parquet file ({str(exc).splitlines()[0][:200]}); "
-                            f"delete it and rerun the job that writes it")
+    return DamagedFileError(
+        f"{path}: damaged or not a Parquet file ({str(exc).splitlines()[0][:200]}); "
+        f"delete it and rerun the job that writes it"
+    )
 
 
 def _guarded(path: str | Path, read):

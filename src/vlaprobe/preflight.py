@@ -45,7 +45,9 @@ class PreflightJob(EpisodeJob):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.episodes < 1 or not 0 <= self.min_success <= 1:
-            raise ValueError(f"need episodes >= 1 and 0 <= min_success <= 1, got {self.episodes}, {self.min_success}")
+            raise ValueError(
+                f"need episodes >= 1 and 0 <= min_success <= 1, got {self.episodes}, {self.min_success}"
+            )
 
 
 def run_preflight(job: PreflightJob, out: str | Path) -> dict[str, Any]:
@@ -58,23 +60,51 @@ def run_preflight(job: PreflightJob, out: str | Path) -> dict[str, Any]:
     env = job.make_env()
     outcomes, t0 = [], time.perf_counter()
     for i in range(job.episodes):
-        ep = run_episode(env, policy, suite=job.suite, task=job.task, base_seed=job.seed, episode_index=i,
-                         replan_every=job.replan_every, mode="greedy", record=False)
+        ep = run_episode(
+            env,
+            policy,
+            suite=job.suite,
+            task=job.task,
+            base_seed=job.seed,
+            episode_index=i,
+            replan_every=job.replan_every,
+            mode="greedy",
+            record=False,
+        )
         outcomes.append(bool(ep.success))
-        log.info("preflight episode %d/%d: success=%s T=%d; successes so far %d/%d", i + 1, job.episodes,
-                 ep.success, ep.T, sum(outcomes), len(outcomes))
+        log.info(
+            "preflight episode %d/%d: success=%s T=%d; successes so far %d/%d",
+            i + 1,
+            job.episodes,
+            ep.success,
+            ep.T,
+            sum(outcomes),
+            len(outcomes),
+        )
     env.close()
     rate = sum(outcomes) / len(outcomes)
     model = job.policy_options.get("model")
-    result = {"policy": job.policy, "model": model, "suite": job.suite, "task": job.task, "episodes": job.episodes,
-              "successes": sum(outcomes), "success_rate": rate, "min_success": job.min_success,
-              "outcomes": outcomes, "passed": rate >= job.min_success, "wall_s": round(time.perf_counter() - t0, 1)}
+    result = {
+        "policy": job.policy,
+        "model": model,
+        "suite": job.suite,
+        "task": job.task,
+        "episodes": job.episodes,
+        "successes": sum(outcomes),
+        "success_rate": rate,
+        "min_success": job.min_success,
+        "outcomes": outcomes,
+        "passed": rate >= job.min_success,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
     if not result["passed"]:
         who = f"{job.policy} ({model})" if model else job.policy
         causes = "; ".join(f"({i}) {c}" for i, c in enumerate(KNOWN_CAUSES, 1))
-        raise PreflightError(f"preflight failed: {who} succeeded in {sum(outcomes)}/{job.episodes} greedy episodes of "
-                             f"{job.task} ({100 * rate:.0f}%), below the floor of {100 * job.min_success:.0f}% "
-                             f"(preflight.min_success). Known causes: {causes}")
+        raise PreflightError(
+            f"preflight failed: {who} succeeded in {sum(outcomes)}/{job.episodes} greedy episodes of "
+            f"{job.task} ({100 * rate:.0f}%), below the floor of {100 * job.min_success:.0f}% "
+            f"(preflight.min_success). Known causes: {causes}"
+        )
     with atomic_outputs({"out": out}) as tmp:
         Path(tmp["out"]).write_text(json.dumps(result, indent=1) + "\n")
     return result

@@ -13,18 +13,21 @@ import json
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
 
-from . import __version__, parquet, seeds, targets
+from . import __version__, seeds, targets
 from .contracts import rollout_schema
 from .episodes import EpisodeJob, JobJournals, start_episode
-from .threads import limit_torch_threads
 from .frames import IMAGE_CONVENTION, encode_png
 from .identity import identity_metadata
 from .policies import Policy, chunk_prefix
+from .threads import limit_torch_threads
+
+if TYPE_CHECKING:
+    import polars as pl
 
 log = logging.getLogger(__name__)
 
@@ -45,8 +48,9 @@ class RolloutJob(EpisodeJob):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.block < 0 or self.episodes_per_block < 1:
-            raise ValueError(f"need block >= 0 and episodes_per_block >= 1, got {self.block}, "
-                             f"{self.episodes_per_block}")
+            raise ValueError(
+                f"need block >= 0 and episodes_per_block >= 1, got {self.block}, {self.episodes_per_block}"
+            )
         if self.mode not in ROLLOUT_MODES:
             raise ValueError(f"mode must be 'sample' or 'greedy', got {self.mode!r}")
         if not self.cameras:
@@ -76,14 +80,35 @@ class Episode:
     frames: dict[str, list] = field(repr=False)
 
 
-def run_episode(env, policy: Policy, *, suite: str, task: str, base_seed: int, episode_index: int,
-                replan_every: int, mode: str, record: bool = True) -> Episode:
+def run_episode(
+    env,
+    policy: Policy,
+    *,
+    suite: str,
+    task: str,
+    base_seed: int,
+    episode_index: int,
+    replan_every: int,
+    mode: str,
+    record: bool = True,
+) -> Episode:
     """Run episode ``episode_index`` of (``base_seed``, suite/task) to success or the cap, executing the first
     ``replan_every`` actions of each chunk."""
     obs, ep_seed, init_index = start_episode(env, policy, suite, task, base_seed, episode_index)
     cams = env.cameras
-    frames: dict[str, list] = {k: [] for k in ("action", "reward", "proprio", "object_state", "sim_state",
-                                                "step_s", "render_s", *(f"img:{c}" for c in cams))}
+    frames: dict[str, list] = {
+        k: []
+        for k in (
+            "action",
+            "reward",
+            "proprio",
+            "object_state",
+            "sim_state",
+            "step_s",
+            "render_s",
+            *(f"img:{c}" for c in cams),
+        )
+    }
     queue: list[np.ndarray] = []
     chunk_index = 0
     render_s = env.last_render_s  # the render of the current frame's images
@@ -93,7 +118,9 @@ def run_episode(env, policy: Policy, *, suite: str, task: str, base_seed: int, e
             if mode == "greedy":
                 chunk = policy.greedy_chunk(obs)
             else:
-                chunk = policy.sample_chunk(obs, seeds.generator(ep_seed, seeds.STREAM_ROLLOUT_CHUNK, chunk_index))
+                chunk = policy.sample_chunk(
+                    obs, seeds.generator(ep_seed, seeds.STREAM_ROLLOUT_CHUNK, chunk_index)
+                )
             queue = list(chunk_prefix(chunk, replan_every))
             chunk_index += 1
         action = queue.pop(0)
@@ -147,9 +174,15 @@ def episode_table(ep: Episode, job: RolloutJob, instruction: str, schema: pa.Sch
 def shard_identity(job: RolloutJob) -> dict[str, Any]:
     """What a rollout shard is (its ``vlaprobe.identity`` record): suite, task, block, its episode ids, the
     discount of its value_mc and the hash of the settings that made it."""
-    return {"artifact": "rollout_shard", "suite": job.suite, "task": job.task, "block": job.block,
-            "episode_ids": [episode_id(job.suite, job.task, i) for i in job.episode_indices],
-            "gamma": job.gamma, "config_sha": job.config_sha()}
+    return {
+        "artifact": "rollout_shard",
+        "suite": job.suite,
+        "task": job.task,
+        "block": job.block,
+        "episode_ids": [episode_id(job.suite, job.task, i) for i in job.episode_indices],
+        "gamma": job.gamma,
+        "config_sha": job.config_sha(),
+    }
 
 
 def shard_metadata(job: RolloutJob, env) -> dict[str, str]:
@@ -182,29 +215,58 @@ def run_rollout_shard(job: RolloutJob, output: str, threads: int | None = None) 
         t0 = time.perf_counter()
         env = job.make_env()
         build_s = time.perf_counter() - t0
-        log.info("built env for %s/%s in %.1f s (%d initial states)", job.suite, job.task, build_s,
-                 env.n_init_states)
+        log.info(
+            "built env for %s/%s in %.1f s (%d initial states)",
+            job.suite,
+            job.task,
+            build_s,
+            env.n_init_states,
+        )
         schema = rollout_schema(job.cameras[1:]).with_metadata(shard_metadata(job, env))
         wins = 0
         for n, index in enumerate(todo, 1):
             t1 = time.perf_counter()
-            ep = run_episode(env, policy, suite=job.suite, task=job.task, base_seed=job.seed, episode_index=index,
-                             replan_every=job.replan_every, mode=job.mode)
+            ep = run_episode(
+                env,
+                policy,
+                suite=job.suite,
+                task=job.task,
+                base_seed=job.seed,
+                episode_index=index,
+                replan_every=job.replan_every,
+                mode=job.mode,
+            )
             journals.write(index, {"frames": episode_table(ep, job, spec.instruction, schema)})
             wins += ep.success
             dt = time.perf_counter() - t1
-            log.info("episode %d/%d (index %d, init %d): success=%s T=%d in %.1f s (%.1f frames/s); "
-                     "successes so far %d/%d", n, len(todo), index, ep.init_index, ep.success, ep.T, dt,
-                     ep.T / dt, wins, n)
+            log.info(
+                "episode %d/%d (index %d, init %d): success=%s T=%d in %.1f s (%.1f frames/s); "
+                "successes so far %d/%d",
+                n,
+                len(todo),
+                index,
+                ep.init_index,
+                ep.success,
+                ep.T,
+                dt,
+                ep.T / dt,
+                wins,
+                n,
+            )
         env.close()
         rows = journals.finalize({"frames": schema})["frames"]
     wall_s = time.perf_counter() - t0
     log.info("wrote %s: %d frames, %d episodes in %.1f s", output, rows, job.episodes_per_block, wall_s)
-    return {"output": output, "frames": rows, "episodes": job.episodes_per_block, "build_s": build_s,
-            "wall_s": wall_s}
+    return {
+        "output": output,
+        "frames": rows,
+        "episodes": job.episodes_per_block,
+        "build_s": build_s,
+        "wall_s": wall_s,
+    }
 
 
-def summarize_shards(paths: list[str], output: str) -> "pl.DataFrame":
+def summarize_shards(paths: list[str], output: str) -> pl.DataFrame:
     """Per-task episodes, successes, success rate and mean length over rollout shards, written as CSV."""
     import polars as pl
 

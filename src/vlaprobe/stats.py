@@ -51,5 +51,5 @@ def paired_bootstrap_ci(x, y, n_boot: int = 10000, seed: int = 0, alpha: float =
     means = np.empty(n_boot)
     for lo in range(0, n_boot, 1000):  # bounded memory for many units
         idx = rng.integers(0, len(d), size=(min(1000, n_boot - lo), len(d)))
-        means[lo:lo + len(idx)] = d[idx].mean(axis=1)
+        means[lo : lo + len(idx)] = d[idx].mean(axis=1)
     return float(np.quantile(means, alpha / 2)), float(np.quantile(means, 1 - alpha / 2))

@@ -29,8 +29,14 @@ def time_to_go(T: int) -> np.ndarray:
 def episode_labels(T: int, success: bool, gamma: float = 0.99) -> dict[str, np.ndarray]:
     """The per-frame label columns of one episode, as the rollout contract defines them from its outcome and
     length: ``t``, ``T``, ``success``, ``value_mc``, ``progress``, ``time_to_go``."""
-    return {"t": np.arange(T, dtype=np.int32), "T": np.full(T, T, np.int32), "success": np.full(T, bool(success)),
-            "value_mc": value_mc(T, success, gamma), "progress": progress(T), "time_to_go": time_to_go(T)}
+    return {
+        "t": np.arange(T, dtype=np.int32),
+        "T": np.full(T, T, np.int32),
+        "success": np.full(T, bool(success)),
+        "value_mc": value_mc(T, success, gamma),
+        "progress": progress(T),
+        "time_to_go": time_to_go(T),
+    }
 
 
 # Targets a probe can name: each is a rollout-frame column (``success`` as 0/1). ``value_mc`` is the paper's

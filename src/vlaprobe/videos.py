@@ -30,8 +30,11 @@ def pick_episodes(predictions: pl.DataFrame, task: str, seed: int = 0) -> dict[s
     rows = predictions.filter(pl.col("task") == task)
     test = rows.filter(pl.col("role") == "test")
     test = test if test.height else rows
-    ends = (test.group_by("episode_id").agg(pl.col("label").sort_by("t").last().gt(0).alias("success"))
-            .sort("episode_id"))
+    ends = (
+        test.group_by("episode_id")
+        .agg(pl.col("label").sort_by("t").last().gt(0).alias("success"))
+        .sort("episode_id")
+    )
     rng = np.random.default_rng([seed, sum(task.encode())])
     out = {}
     for name, won in (("success", True), ("failure", False)):
@@ -61,12 +64,15 @@ def episode_frames(rollouts: list[str], episode_ids: list[str]) -> dict[str, pl.
             out[eid] = ep.sort("t")
     missing = want - set(out)
     if missing:
-        raise ValueError(f"episodes {sorted(missing)} are in the predictions but in none of the rollout shards")
+        raise ValueError(
+            f"episodes {sorted(missing)} are in the predictions but in none of the rollout shards"
+        )
     return out
 
 
-def write_task_video(task: str, rollouts: list[str], predictions: str, out: str | Path, fps: int = 20,
-                     seed: int = 0) -> dict:
+def write_task_video(
+    task: str, rollouts: list[str], predictions: str, out: str | Path, fps: int = 20, seed: int = 0
+) -> dict:
     """The MP4 of ``task`` at ``out``: its chosen success and failure side by side (the shorter one holds its
     last frame); returns what it drew (also in the file's ``comment`` tag)."""
     import av
@@ -84,9 +90,14 @@ def write_task_video(task: str, rollouts: list[str], predictions: str, out: str 
         ep = frames[eid]
         if p["t"].to_list() != ep["t"].to_list():
             raise ValueError(f"{predictions}: episode {eid} has predictions for other steps than its frames")
-        drawn[name] = {"episode_id": eid, "role": p["role"][0], "success": bool(ep["success"][0]), "T": int(ep["T"][0]),
-                       "score": [round(float(v), 4) for v in p["score"]],
-                       "label": [round(float(v), 4) for v in p["label"]]}
+        drawn[name] = {
+            "episode_id": eid,
+            "role": p["role"][0],
+            "success": bool(ep["success"][0]),
+            "T": int(ep["T"][0]),
+            "score": [round(float(v), 4) for v in p["score"]],
+            "label": [round(float(v), 4) for v in p["label"]],
+        }
     meta = {"task": task, "fps": fps, "episodes": drawn}
     n = max(d["T"] for d in drawn.values())
     images = {name: [decode_png(b) for b in frames[d["episode_id"]]["image"]] for name, d in drawn.items()}
@@ -98,10 +109,19 @@ def write_task_video(task: str, rollouts: list[str], predictions: str, out: str 
                 panels = []
                 for name, d in drawn.items():
                     t = min(i, d["T"] - 1)
-                    outcome = ("success" if d["success"] else "failure") + (" (train)" if d["role"] == "train" else "")
-                    panels.append(_panel(images[name][t], [f"t {t}/{d['T']}  {outcome}",
-                                                           f"value {d['score'][t]:.2f}  MC {d['label'][t]:.2f}"],
-                                         GREEN if d["success"] else RED))
+                    outcome = ("success" if d["success"] else "failure") + (
+                        " (train)" if d["role"] == "train" else ""
+                    )
+                    panels.append(
+                        _panel(
+                            images[name][t],
+                            [
+                                f"t {t}/{d['T']}  {outcome}",
+                                f"value {d['score'][t]:.2f}  MC {d['label'][t]:.2f}",
+                            ],
+                            GREEN if d["success"] else RED,
+                        )
+                    )
                 # H.264's 4:2:0 frames have even sides: an odd image size is padded white by one pixel
                 size = (sum(p.width for p in panels), panels[0].height)
                 frame = Image.new("RGB", tuple(v + v % 2 for v in size), (255, 255, 255))

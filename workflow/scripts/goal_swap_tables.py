@@ -6,5 +6,8 @@ from vlaprobe.process import start_job
 from vlaprobe.tables import write_goal_swap_tables
 
 start_job(snakemake.log[0])
-write_goal_swap_tables(list(snakemake.input), str(Path(snakemake.output[0]).with_suffix("")),
-                       str(Path(snakemake.output[3]).with_suffix("")))
+write_goal_swap_tables(
+    list(snakemake.input),
+    str(Path(snakemake.output[0]).with_suffix("")),
+    str(Path(snakemake.output[3]).with_suffix("")),
+)

@@ -1,13 +1,19 @@
 """Snakemake glue: one online job's episodes (logic: vlaprobe.online.run_online_job)."""
 
 from vlaprobe.config import online_job_threads
-from vlaprobe.process import start_job
 from vlaprobe.online import OnlineJob, run_online_job
+from vlaprobe.process import start_job
 
 start_job(snakemake.log[0])
 settings = dict(snakemake.params.job)
 if settings["probe"] is not None:
-    settings["probe"] = {**settings["probe"], "path": snakemake.input.probe[0],
-                         "embeddings": next(iter(snakemake.input.embeddings), None)}
-run_online_job(OnlineJob(**settings, **online_job_threads(snakemake.config, snakemake.threads)),
-               snakemake.output.episodes, snakemake.output.replans)
+    settings["probe"] = {
+        **settings["probe"],
+        "path": snakemake.input.probe[0],
+        "embeddings": next(iter(snakemake.input.embeddings), None),
+    }
+run_online_job(
+    OnlineJob(**settings, **online_job_threads(snakemake.config, snakemake.threads)),
+    snakemake.output.episodes,
+    snakemake.output.replans,
+)

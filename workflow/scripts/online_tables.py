@@ -6,8 +6,10 @@ from vlaprobe.tables import write_online_tables
 start_job(snakemake.log[0])
 write_online_tables(
     list(snakemake.input),
-    {name: snakemake.params.stems[stem] for name, stem in (("table3", "online"), ("compute", "online_compute"),
-                                                           ("regime", "online_regime"))},
+    {
+        name: snakemake.params.stems[stem]
+        for name, stem in (("table3", "online"), ("compute", "online_compute"), ("regime", "online_regime"))
+    },
     snakemake.output.strategies,
     snakemake.output.contrasts,
     ceiling=snakemake.params.ceiling,

@@ -7,6 +7,12 @@ from vlaprobe.report import write_summary
 
 start_job(snakemake.log[0])
 tables_dir = Path(snakemake.input.tables[0]).parent if snakemake.input.tables else Path("results/tables")
-write_summary([tuple(f) for f in snakemake.params.facts], tables_dir, list(snakemake.input.plots),
-              snakemake.output.md, snakemake.output.html, videos=list(snakemake.input.videos),
-              preflight=list(snakemake.input.preflight))
+write_summary(
+    [tuple(f) for f in snakemake.params.facts],
+    tables_dir,
+    list(snakemake.input.plots),
+    snakemake.output.md,
+    snakemake.output.html,
+    videos=list(snakemake.input.videos),
+    preflight=list(snakemake.input.preflight),
+)

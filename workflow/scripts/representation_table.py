@@ -6,5 +6,6 @@ from vlaprobe.process import start_job
 from vlaprobe.tables import write_representation_table
 
 start_job(snakemake.log[0])
-write_representation_table(list(snakemake.input), str(Path(snakemake.output[0]).with_suffix("")),
-                           target=snakemake.params.target)
+write_representation_table(
+    list(snakemake.input), str(Path(snakemake.output[0]).with_suffix("")), target=snakemake.params.target
+)

@@ -4,5 +4,6 @@ from vlaprobe.calibration import run_rescue_branches
 from vlaprobe.process import start_job
 
 start_job(snakemake.log[0])
-run_rescue_branches(dict(snakemake.params.job), snakemake.output.table, snakemake.output.ends,
-                    threads=snakemake.threads)
+run_rescue_branches(
+    dict(snakemake.params.job), snakemake.output.table, snakemake.output.ends, threads=snakemake.threads
+)

@@ -6,4 +6,6 @@ from vlaprobe.process import start_job
 from vlaprobe.tables import write_diagnostic_table
 
 start_job(snakemake.log[0])
-write_diagnostic_table(list(snakemake.input), snakemake.params.units, str(Path(snakemake.output[0]).with_suffix("")))
+write_diagnostic_table(
+    list(snakemake.input), snakemake.params.units, str(Path(snakemake.output[0]).with_suffix(""))
+)

@@ -5,5 +5,11 @@ from vlaprobe.process import start_job
 
 start_job(snakemake.log[0])
 features = {la: list(snakemake.input[f"features_{la}"]) for la in snakemake.params.layers}
-run_training(list(snakemake.input.demos), features, snakemake.output.checkpoint, snakemake.output.training,
-             snakemake.params.model, threads=snakemake.params.threads)
+run_training(
+    list(snakemake.input.demos),
+    features,
+    snakemake.output.checkpoint,
+    snakemake.output.training,
+    snakemake.params.model,
+    threads=snakemake.params.threads,
+)

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..hub import ModelNotFoundError
 from .base import Backbone, BackboneSpec
 from .baselines import ObjectState, Progress, Proprio, RandomProjection, TaskOneHot, TimeToGo
 from .efficientnet import EfficientNetLite
-from ..hub import ModelNotFoundError
 from .hf_vision import FAMILIES, HFVisionEncoder
 from .hf_vlm import KINDS as VLM_KINDS
 from .hf_vlm import HFVLMFeatures
@@ -39,8 +39,10 @@ def make_backbone(entry: dict[str, Any] | BackboneSpec) -> Backbone:
     """Build a backbone from a config entry ``{name, kind, ...options}``; unknown kinds list the known."""
     spec = entry if isinstance(entry, BackboneSpec) else BackboneSpec.from_config(entry)
     if spec.kind not in BACKBONE_KINDS:
-        raise KeyError(f"unknown backbone kind {spec.kind!r} (backbone {spec.name!r}); "
-                       f"known kinds: {', '.join(BACKBONE_KINDS)}")
+        raise KeyError(
+            f"unknown backbone kind {spec.kind!r} (backbone {spec.name!r}); "
+            f"known kinds: {', '.join(BACKBONE_KINDS)}"
+        )
     cls = BACKBONE_KINDS[spec.kind]
     return cls(spec, make_backbone) if getattr(cls, "composite", False) else cls(spec)
 
@@ -55,5 +57,12 @@ def backbone_threads(backbone: Backbone) -> int:
     return int(backbone.spec.options.get("threads", getattr(backbone, "default_threads", 1)))
 
 
-__all__ = ["backbone_threads", "BACKBONE_KINDS", "Backbone", "BackboneSpec", "make_backbone", "ModelNotFoundError",
-           "takes_instruction"]
+__all__ = [
+    "backbone_threads",
+    "BACKBONE_KINDS",
+    "Backbone",
+    "BackboneSpec",
+    "make_backbone",
+    "ModelNotFoundError",
+    "takes_instruction",
+]

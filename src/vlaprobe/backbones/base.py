@@ -19,7 +19,7 @@ class BackboneSpec:
     options: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_config(cls, entry: dict[str, Any]) -> "BackboneSpec":
+    def from_config(cls, entry: dict[str, Any]) -> BackboneSpec:
         rest = {k: v for k, v in entry.items() if k not in ("name", "kind")}
         return cls(name=entry["name"], kind=entry["kind"], options=rest)
 
@@ -34,8 +34,10 @@ def check_options(spec: BackboneSpec, allowed: tuple[str, ...] | set[str]) -> No
     known = set(allowed) | set(COMMON_OPTIONS)
     unknown = set(spec.options) - known
     if unknown:
-        raise ValueError(f"backbone {spec.name!r} ({spec.kind}): unknown option(s) {sorted(unknown)}; "
-                         f"allowed: {sorted(known)}")
+        raise ValueError(
+            f"backbone {spec.name!r} ({spec.kind}): unknown option(s) {sorted(unknown)}; "
+            f"allowed: {sorted(known)}"
+        )
 
 
 def required_option(spec: BackboneSpec, key: str, what: str) -> str:

@@ -13,8 +13,8 @@ import numpy as np
 import pyarrow as pa
 
 from .. import arrow, seeds
-from ..sim.libero_env import GOAL_ENTRIES, GOAL_PREFIX
 from ..frames import decode_images
+from ..sim.libero_env import GOAL_ENTRIES, GOAL_PREFIX
 from .base import BackboneSpec, check_options
 
 
@@ -79,51 +79,79 @@ class ObjectState(_Baseline):
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
         meta = frames.schema.metadata or {}
         if OBJECT_STATE_KEY not in meta:
-            raise ValueError("object_state features need the rollout shard's object_state names "
-                             f"(metadata {OBJECT_STATE_KEY.decode()}); this frame table has none")
+            raise ValueError(
+                "object_state features need the rollout shard's object_state names "
+                f"(metadata {OBJECT_STATE_KEY.decode()}); this frame table has none"
+            )
         raw = _list_column(frames, "object_state")
         proprio = _list_column(frames, "proprio")
         objects, joints = object_state_layout(json.loads(meta[OBJECT_STATE_KEY]))
-        pos = np.stack([raw[:, 7 * i:7 * i + 3] for i in range(len(objects))], axis=1)  # (n, objects, 3)
+        pos = np.stack([raw[:, 7 * i : 7 * i + 3] for i in range(len(objects))], axis=1)  # (n, objects, 3)
         to_grip = pos - proprio[:, None, :3]
         pairs = [pos[:, i] - pos[:, j] for i in range(len(objects)) for j in range(i + 1, len(objects))]
-        parts = [to_grip.reshape(len(raw), -1), np.linalg.norm(to_grip, axis=2), *pairs, proprio[:, 6:8],
-                 np.round(raw[:, joints] / JOINT_STEP) * JOINT_STEP]
-        return {"goal": self._goal(raw, proprio, json.loads(meta[OBJECT_STATE_KEY])),
-                "relative": np.concatenate(parts, axis=1).astype(np.float32), "raw": raw}
+        parts = [
+            to_grip.reshape(len(raw), -1),
+            np.linalg.norm(to_grip, axis=2),
+            *pairs,
+            proprio[:, 6:8],
+            np.round(raw[:, joints] / JOINT_STEP) * JOINT_STEP,
+        ]
+        return {
+            "goal": self._goal(raw, proprio, json.loads(meta[OBJECT_STATE_KEY])),
+            "relative": np.concatenate(parts, axis=1).astype(np.float32),
+            "raw": raw,
+        }
 
     @staticmethod
     def _goal(raw: np.ndarray, proprio: np.ndarray, names: list[str]) -> np.ndarray:
         if not set(GOAL_ENTRIES) <= set(names):
-            raise ValueError("object_state layer 'goal' needs the goal-role entries (goal/carried, goal/target, "
-                             "goal/joint); this rollout shard predates them: rerun its rollouts")
+            raise ValueError(
+                "object_state layer 'goal' needs the goal-role entries (goal/carried, goal/target, "
+                "goal/joint); this rollout shard predates them: rerun its rollouts"
+            )
         at = {n: i for i, n in enumerate(names)}
         carried = raw[:, [at[f"{GOAL_PREFIX}carried/{c}"] for c in "xyz"]]
         target = raw[:, [at[f"{GOAL_PREFIX}target/{c}"] for c in "xyz"]]
         to_grip, to_target = carried - proprio[:, :3], target - carried
         joint = np.round(raw[:, at[f"{GOAL_PREFIX}joint"]] / JOINT_STEP) * JOINT_STEP
-        return np.concatenate([to_grip, np.linalg.norm(to_grip, axis=1, keepdims=True), to_target,
-                               np.linalg.norm(to_target, axis=1, keepdims=True), joint[:, None],
-                               proprio[:, 6:8]], axis=1).astype(np.float32)
+        return np.concatenate(
+            [
+                to_grip,
+                np.linalg.norm(to_grip, axis=1, keepdims=True),
+                to_target,
+                np.linalg.norm(to_target, axis=1, keepdims=True),
+                joint[:, None],
+                proprio[:, 6:8],
+            ],
+            axis=1,
+        ).astype(np.float32)
 
     @staticmethod
     def goal_names() -> list[str]:
         """Names of the ``goal`` layer's columns, in order."""
-        return ([f"carried-gripper/{c}" for c in "xyz"] + ["|carried-gripper|"] + [f"target-carried/{c}" for c in "xyz"]
-                + ["|target-carried|", "goal_joint (rounded)", "gripper/finger_left", "gripper/finger_right"])
+        return (
+            [f"carried-gripper/{c}" for c in "xyz"]
+            + ["|carried-gripper|"]
+            + [f"target-carried/{c}" for c in "xyz"]
+            + ["|target-carried|", "goal_joint (rounded)", "gripper/finger_left", "gripper/finger_right"]
+        )
 
     @classmethod
     def layer_names(cls, layer: str, names: list[str]) -> list[str] | None:
         """The documented column names of ``layer`` (None for ``raw``: the rollout's object_state names)."""
-        return {"goal": cls.goal_names, "relative": lambda: cls.relative_names(names)}.get(layer, lambda: None)()
+        return {"goal": cls.goal_names, "relative": lambda: cls.relative_names(names)}.get(
+            layer, lambda: None
+        )()
 
     @staticmethod
     def relative_names(names: list[str]) -> list[str]:
         """Names of the ``relative`` layer's columns, in order."""
         objects, joints = object_state_layout(names)
         out = [f"{o}-gripper/{c}" for o in objects for c in "xyz"] + [f"|{o}-gripper|" for o in objects]
-        out += [f"{a}-{b}/{c}" for i, a in enumerate(objects) for b in objects[i + 1:] for c in "xyz"]
-        return out + ["gripper/finger_left", "gripper/finger_right"] + [f"{names[j]} (rounded)" for j in joints]
+        out += [f"{a}-{b}/{c}" for i, a in enumerate(objects) for b in objects[i + 1 :] for c in "xyz"]
+        return (
+            out + ["gripper/finger_left", "gripper/finger_right"] + [f"{names[j]} (rounded)" for j in joints]
+        )
 
 
 class Progress(_Baseline):
@@ -183,8 +211,9 @@ class RandomProjection(_Baseline):
         """The (n_pixels, dim) projection, drawn once per input size from (seed, n_pixels)."""
         if self._matrix is None or self._matrix.shape[0] != n_pixels:
             rng = seeds.generator(self.seed, seeds.name_key("random_projection"), n_pixels)
-            self._matrix = (rng.standard_normal((n_pixels, self.dim), dtype=np.float32)
-                            / np.float32(np.sqrt(self.dim)))
+            self._matrix = rng.standard_normal((n_pixels, self.dim), dtype=np.float32) / np.float32(
+                np.sqrt(self.dim)
+            )
         return self._matrix
 
     def _features(self, frames):

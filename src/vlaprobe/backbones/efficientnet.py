@@ -5,12 +5,17 @@ vision encoder that runs offline on the CPU. Layers: ``blocks.N`` (output of MBC
 
 from __future__ import annotations
 
-
 import numpy as np
 import pyarrow as pa
 
+from ..encoders import (
+    EFFICIENTNET_BLOCKS,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    efficientnet_features,
+    load_efficientnet,
+)
 from .base import BackboneSpec, LayerNames, TorchEncoder, check_options
-from ..encoders import EFFICIENTNET_BLOCKS, IMAGENET_MEAN, IMAGENET_STD, efficientnet_features, load_efficientnet
 
 _LAYERS = LayerNames(("head",), "blocks")
 BLOCKS = EFFICIENTNET_BLOCKS
@@ -23,7 +28,9 @@ class EfficientNetLite(TorchEncoder):
     def __init__(self, spec: BackboneSpec):
         check_options(spec, ("layers",))
         self.spec = spec
-        self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("blocks.10", "head")))
+        self.layers = _LAYERS.check(
+            f"backbone {spec.name!r}", spec.options.get("layers", ("blocks.10", "head"))
+        )
         _LAYERS.check_depth(f"backbone {spec.name!r}", self.layers, BLOCKS - 1)
         self._model = None
 
@@ -36,4 +43,6 @@ class EfficientNetLite(TorchEncoder):
         return self._model
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
-        return efficientnet_features(self.load(), self.image_batch(frames, IMAGENET_MEAN, IMAGENET_STD), self.layers)
+        return efficientnet_features(
+            self.load(), self.image_batch(frames, IMAGENET_MEAN, IMAGENET_STD), self.layers
+        )

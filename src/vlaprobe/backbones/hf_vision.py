@@ -26,8 +26,12 @@ _LAYERS = LayerNames(("last", "pooled"), "hidden")
 # kind -> (transformers class, image mean, image std, has a CLS token)
 FAMILIES: dict[str, tuple[str, tuple[float, ...], tuple[float, ...], bool]] = {
     "dinov2": ("Dinov2Model", (0.485, 0.456, 0.406), (0.229, 0.224, 0.225), True),
-    "clip_vision": ("CLIPVisionModel", (0.48145466, 0.4578275, 0.40821073),
-                    (0.26862954, 0.26130258, 0.27577711), True),
+    "clip_vision": (
+        "CLIPVisionModel",
+        (0.48145466, 0.4578275, 0.40821073),
+        (0.26862954, 0.26130258, 0.27577711),
+        True,
+    ),
     "siglip_vision": ("SiglipVisionModel", (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), False),
 }
 
@@ -38,7 +42,9 @@ class HFVisionEncoder(TorchEncoder):
     def __init__(self, spec: BackboneSpec):
         check_options(spec, ("model", "layers", "pooling", "image_size", "revision"))
         if spec.kind not in FAMILIES:
-            raise ValueError(f"backbone {spec.name!r}: no HF vision family {spec.kind!r}; known: {sorted(FAMILIES)}")
+            raise ValueError(
+                f"backbone {spec.name!r}: no HF vision family {spec.kind!r}; known: {sorted(FAMILIES)}"
+            )
         self.model_ref = required_option(spec, "model", "a model id or a local directory")
         self.spec = spec
         self.cls_name, mean, std, self.has_cls = FAMILIES[spec.kind]
@@ -54,14 +60,20 @@ class HFVisionEncoder(TorchEncoder):
 
     def check_layers_offline(self) -> None:
         conf = self.checkpoint_config(self.model_ref, self.spec.options.get("revision"))
-        conf = (conf or {}).get("vision_config", conf)  # a full CLIP/SigLIP checkpoint nests its tower's config
+        conf = (conf or {}).get(
+            "vision_config", conf
+        )  # a full CLIP/SigLIP checkpoint nests its tower's config
         if conf and "num_hidden_layers" in conf:
             _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, int(conf["num_hidden_layers"]))
 
     def load(self):
         if self._model is None:
-            net = load_pretrained(self.cls_name, self.model_ref, f"backbone {self.spec.name!r}",
-                                  self.spec.options.get("revision"))
+            net = load_pretrained(
+                self.cls_name,
+                self.model_ref,
+                f"backbone {self.spec.name!r}",
+                self.spec.options.get("revision"),
+            )
             cfg = net.config
             n = int(cfg.num_hidden_layers)
             _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, n)
@@ -83,7 +95,9 @@ class HFVisionEncoder(TorchEncoder):
         net = self.load()
         with torch.inference_mode():
             x = self.image_batch(frames, self.mean, self.std, self._size)
-            out = net(pixel_values=x, output_hidden_states=any(la.startswith("hidden.") for la in self.layers))
+            out = net(
+                pixel_values=x, output_hidden_states=any(la.startswith("hidden.") for la in self.layers)
+            )
             feats = {}
             for layer in self.layers:
                 if layer == "pooled":

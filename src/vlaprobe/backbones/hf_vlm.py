@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from .base import BackboneSpec, LayerNames, TorchEncoder, check_options, required_option
 from ..hub import ModelNotFoundError, load_pretrained, local_checkpoint
+from .base import BackboneSpec, LayerNames, TorchEncoder, check_options, required_option
 
 _LAYERS = LayerNames(("vision", "llm_final"), "llm")
 OPENVLA_PROMPT = "In: What action should the robot take to {instruction}?\nOut:"
@@ -38,21 +38,29 @@ class HFVLMFeatures(TorchEncoder):
     columns = ("image", "instruction")
 
     def __init__(self, spec: BackboneSpec):
-        check_options(spec, ("model", "layers", "pooling", "prompt", "dtype", "revision", "trust_remote_code"))
+        check_options(
+            spec, ("model", "layers", "pooling", "prompt", "dtype", "revision", "trust_remote_code")
+        )
         self.spec = spec
         self.model_ref = required_option(spec, "model", "a local checkpoint directory")
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("llm_final",)))
         self.pooling = spec.options.get("pooling", "mean")
         if self.pooling not in ("mean", "last"):
-            raise ValueError(f"backbone {spec.name!r}: pooling must be 'mean' or 'last', got {self.pooling!r}")
+            raise ValueError(
+                f"backbone {spec.name!r}: pooling must be 'mean' or 'last', got {self.pooling!r}"
+            )
         default_prompt, self.remote_code = KINDS[spec.kind]
         if self.remote_code and spec.options.get("trust_remote_code") is not True:
-            raise ValueError(f"backbone {spec.name!r} ({spec.kind}) runs the checkpoint's own Python code (its "
-                             f"config.json auto_map) with this process's rights: set `trust_remote_code: true` on "
-                             f"it once you trust where {self.model_ref!r} comes from")
+            raise ValueError(
+                f"backbone {spec.name!r} ({spec.kind}) runs the checkpoint's own Python code (its "
+                f"config.json auto_map) with this process's rights: set `trust_remote_code: true` on "
+                f"it once you trust where {self.model_ref!r} comes from"
+            )
         self.prompt = str(spec.options.get("prompt", default_prompt))
         if "{instruction}" not in self.prompt:
-            raise ValueError(f"backbone {spec.name!r}: prompt must contain '{{instruction}}', got {self.prompt!r}")
+            raise ValueError(
+                f"backbone {spec.name!r}: prompt must contain '{{instruction}}', got {self.prompt!r}"
+            )
         self.dtype = str(spec.options.get("dtype", "float32"))
         self._model = self._processor = None
 
@@ -63,18 +71,26 @@ class HFVLMFeatures(TorchEncoder):
         auto_map = json.loads((path / "config.json").read_text()).get("auto_map", {})
         ref = auto_map.get("AutoModelForVision2Seq") or auto_map.get("AutoModelForImageTextToText")
         if not ref:
-            raise ModelNotFoundError(f"backbone {self.spec.name!r}: {str(path)!r} has no OpenVLA modelling code "
-                                     f"(config.json auto_map names no AutoModelForVision2Seq class)")
+            raise ModelNotFoundError(
+                f"backbone {self.spec.name!r}: {str(path)!r} has no OpenVLA modelling code "
+                f"(config.json auto_map names no AutoModelForVision2Seq class)"
+            )
         from transformers.dynamic_module_utils import get_class_from_dynamic_module
 
         return get_class_from_dynamic_module(ref, str(path), local_files_only=True)
 
     def check_layers_offline(self) -> None:
-        conf = self.checkpoint_config(str(Path(self.model_ref).expanduser()), self.spec.options.get("revision"))
+        conf = self.checkpoint_config(
+            str(Path(self.model_ref).expanduser()), self.spec.options.get("revision")
+        )
         depth = ((conf or {}).get("text_config") or {}).get("num_hidden_layers")  # OpenVLA's config has none
         if depth:
-            _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, int(depth) - 1,
-                                f" (llm_final is the normed output after layer {int(depth) - 1})")
+            _LAYERS.check_depth(
+                f"backbone {self.spec.name!r}",
+                self.layers,
+                int(depth) - 1,
+                f" (llm_final is the normed output after layer {int(depth) - 1})",
+            )
 
     def load(self):
         if self._model is None:
@@ -83,14 +99,23 @@ class HFVLMFeatures(TorchEncoder):
 
             who = f"backbone {self.spec.name!r}"
             path = Path(local_checkpoint(str(Path(self.model_ref).expanduser()), who))
-            net = load_pretrained(self._model_class(path), str(path), who, self.spec.options.get("revision"),
-                                  trust_remote_code=self.remote_code, dtype=getattr(torch, self.dtype))
-            self._processor = AutoProcessor.from_pretrained(str(path), local_files_only=True,
-                                                            trust_remote_code=self.remote_code)
+            net = load_pretrained(
+                self._model_class(path),
+                str(path),
+                who,
+                self.spec.options.get("revision"),
+                trust_remote_code=self.remote_code,
+                dtype=getattr(torch, self.dtype),
+            )
+            self._processor = AutoProcessor.from_pretrained(
+                str(path), local_files_only=True, trust_remote_code=self.remote_code
+            )
             # Right padding: Prismatic inserts the patch tokens after column 0 and asserts BOS there.
             self._processor.tokenizer.padding_side = "right"
             depth = len(self._text_layers(net))
-            _LAYERS.check_depth(who, self.layers, depth - 1, f" (llm_final is the normed output after layer {depth - 1})")
+            _LAYERS.check_depth(
+                who, self.layers, depth - 1, f" (llm_final is the normed output after layer {depth - 1})"
+            )
             self._model = net.eval().to(self.device)
         return self._model
 
@@ -140,7 +165,10 @@ class HFVLMFeatures(TorchEncoder):
 
         net = self.load()
         images = [Image.fromarray(im) for im in decode_images(frames)]
-        prompts = [self.prompt.format(instruction=str(t).lower().rstrip(".")) for t in frames.column("instruction").to_pylist()]
+        prompts = [
+            self.prompt.format(instruction=str(t).lower().rstrip("."))
+            for t in frames.column("instruction").to_pylist()
+        ]
         inputs = self._processor(text=prompts, images=images, return_tensors="pt", padding=True)
         if self.spec.kind == "openvla":
             inputs = self._with_action_start(inputs)
@@ -157,7 +185,9 @@ class HFVLMFeatures(TorchEncoder):
                 hs = out.hidden_states
                 extra = hs[0].shape[1] - mask.shape[1]
                 if extra > 0:  # Prismatic inserts the patch tokens after BOS, outside the text mask
-                    mask = np.concatenate([mask[:, :1], np.ones((mask.shape[0], extra), bool), mask[:, 1:]], axis=1)
+                    mask = np.concatenate(
+                        [mask[:, :1], np.ones((mask.shape[0], extra), bool), mask[:, 1:]], axis=1
+                    )
                 for layer in llm:
                     h = hs[-1] if layer == "llm_final" else hs[_LAYERS.index(layer)]
                     feats[layer] = self._pool(h.float().cpu().numpy(), mask)

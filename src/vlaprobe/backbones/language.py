@@ -49,8 +49,10 @@ class GoalConditioned(TorchEncoder):
         check_options(spec, ("image", "text_model", "fusion", "seed"))
         image: dict[str, Any] = dict(spec.options.get("image") or {})
         if "kind" not in image:
-            raise ValueError(f"backbone {spec.name!r} (goal_conditioned): option `image` must be a backbone "
-                             f"entry with a `kind`, e.g. {{kind: efficientnet_lite0, layers: [head]}}")
+            raise ValueError(
+                f"backbone {spec.name!r} (goal_conditioned): option `image` must be a backbone "
+                f"entry with a `kind`, e.g. {{kind: efficientnet_lite0, layers: [head]}}"
+            )
         image.setdefault("name", f"{spec.name}_image")
         for key in ("threads", "device"):
             if key in spec.options:
@@ -61,7 +63,9 @@ class GoalConditioned(TorchEncoder):
             raise ValueError(f"backbone {spec.name!r}: the image encoder must be vision-only")
         self.fusion = spec.options.get("fusion", "bilinear")
         if self.fusion not in ("concat", "bilinear"):
-            raise ValueError(f"backbone {spec.name!r}: fusion must be 'concat' or 'bilinear', got {self.fusion!r}")
+            raise ValueError(
+                f"backbone {spec.name!r}: fusion must be 'concat' or 'bilinear', got {self.fusion!r}"
+            )
         self.seed = int(spec.options.get("seed", 0))
         self.layers = tuple(self.image.layers)
         self.columns = tuple(dict.fromkeys((*self.image.columns, "instruction")))

@@ -25,14 +25,19 @@ class LearnedPolicyFeatures(TorchEncoder):
         check_options(spec, ("checkpoint", "layers"))
         self.spec = spec
         self.checkpoint = required_option(
-            spec, "checkpoint", "the trained policy file, e.g. the DAG's results/policies/learned/policy.pt")
+            spec, "checkpoint", "the trained policy file, e.g. the DAG's results/policies/learned/policy.pt"
+        )
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("final",)))
         self._model = self._encoder = None
 
     def check_depth(self, depth: int) -> None:
         """Refuse ``trunk.N`` beyond a model of ``depth`` trunk layers."""
-        _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, depth - 1,
-                            f" (final is the normed output of trunk.{depth - 1})")
+        _LAYERS.check_depth(
+            f"backbone {self.spec.name!r}",
+            self.layers,
+            depth - 1,
+            f" (final is the normed output of trunk.{depth - 1})",
+        )
 
     def check_layers_offline(self) -> None:
         """Where an external checkpoint exists, its depth bounds ``trunk.N`` (the DAG's own is checked against
@@ -42,7 +47,9 @@ class LearnedPolicyFeatures(TorchEncoder):
         from ..learned import read_checkpoint
 
         if Path(self.checkpoint).expanduser().is_file():
-            self.check_depth(int(read_checkpoint(self.checkpoint, f"backbone {self.spec.name!r}")["config"]["depth"]))
+            self.check_depth(
+                int(read_checkpoint(self.checkpoint, f"backbone {self.spec.name!r}")["config"]["depth"])
+            )
 
     def load(self):
         if self._model is None:
@@ -60,6 +67,7 @@ class LearnedPolicyFeatures(TorchEncoder):
         model = self.load()
         images = np.stack(decode_images(frames))
         proprio = np.asarray(frames.column("proprio").to_pylist(), np.float32)
-        rows = self._encoder.rows(self._encoder.image_features(images), proprio,
-                                  frames.column("instruction").to_pylist())
+        rows = self._encoder.rows(
+            self._encoder.image_features(images), proprio, frames.column("instruction").to_pylist()
+        )
         return model.represent(rows, self.layers)

@@ -15,7 +15,6 @@ entries of ``proprio``.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pyarrow as pa
 
@@ -30,20 +29,31 @@ class VLAFeatures(TorchEncoder):
     def __init__(self, spec: BackboneSpec):
         from ..vla import VLAConfig
 
-        check_options(spec, ("model", "layers", "cameras", "tokenizer", "vlm", "revision", "allow_random_weights"))
+        check_options(
+            spec, ("model", "layers", "cameras", "tokenizer", "vlm", "revision", "allow_random_weights")
+        )
         self.spec = spec
         self.layers = _LAYERS.check(f"backbone {spec.name!r}", spec.options.get("layers", ("vlm_final",)))
-        self.cfg = VLAConfig(kind=spec.kind, model=str(spec.options.get("model") or ""), device=self.device,
-                             cameras=tuple(spec.options.get("cameras", ("agentview",))),
-                             tokenizer=spec.options.get("tokenizer"), vlm=spec.options.get("vlm"),
-                             revision=spec.options.get("revision"),
-                             allow_random_weights=bool(spec.options.get("allow_random_weights", False)))
+        self.cfg = VLAConfig(
+            kind=spec.kind,
+            model=str(spec.options.get("model") or ""),
+            device=self.device,
+            cameras=tuple(spec.options.get("cameras", ("agentview",))),
+            tokenizer=spec.options.get("tokenizer"),
+            vlm=spec.options.get("vlm"),
+            revision=spec.options.get("revision"),
+            allow_random_weights=bool(spec.options.get("allow_random_weights", False)),
+        )
         self.columns = ("image", "proprio", "instruction", *(f"image_{c}" for c in self.cfg.cameras[1:]))
         self._vla = None
 
     def _check_depth(self, depth: int) -> None:
-        _LAYERS.check_depth(f"backbone {self.spec.name!r}", self.layers, depth - 1,
-                            f" (vlm_final is the normed output after layer {depth - 1})")
+        _LAYERS.check_depth(
+            f"backbone {self.spec.name!r}",
+            self.layers,
+            depth - 1,
+            f" (vlm_final is the normed output after layer {depth - 1})",
+        )
 
     def check_layers_offline(self) -> None:
         from ..vla import adapter

@@ -9,7 +9,16 @@ from pathlib import Path
 
 from .jobs import learned_checkpoint, reads_dag_checkpoint, trains_policy
 from .schema import ConfigError, apply_schema, load_schema, load_yaml
-from .selection import FAMILY_POLICY_KEYS, backbone_layers, family_policy, online_probe, policy_options, primary_probe, probe_backbones, tasks_of
+from .selection import (
+    FAMILY_POLICY_KEYS,
+    backbone_layers,
+    family_policy,
+    online_probe,
+    policy_options,
+    primary_probe,
+    probe_backbones,
+    tasks_of,
+)
 
 
 def check_cameras(cfg: dict) -> None:
@@ -21,7 +30,9 @@ def check_cameras(cfg: dict) -> None:
     named += [(f"backbones[{b['name']}].cameras", c) for b in cfg["backbones"] for c in b.get("cameras", [])]
     for where, cam in named:
         if cam not in SCENE_CAMERAS:
-            raise ConfigError(f"{where}: unknown camera {cam!r}; LIBERO scenes have: {', '.join(SCENE_CAMERAS)}")
+            raise ConfigError(
+                f"{where}: unknown camera {cam!r}; LIBERO scenes have: {', '.join(SCENE_CAMERAS)}"
+            )
 
 
 def check_config(cfg: dict) -> None:
@@ -60,7 +71,9 @@ def check_config(cfg: dict) -> None:
             backbone = make_backbone(entry)
             if reads_dag_checkpoint(entry):  # the DAG trains it: its depth is the config's
                 backbone.check_depth(int(cfg["learned"]["model"]["depth"]))
-            elif hasattr(backbone, "check_layers_offline"):  # model backbones: layer N against the checkpoint's depth
+            elif hasattr(
+                backbone, "check_layers_offline"
+            ):  # model backbones: layer N against the checkpoint's depth
                 backbone.check_layers_offline()
         except (KeyError, ValueError) as exc:
             raise ConfigError(f"backbones: {exc.args[0]}") from exc
@@ -68,7 +81,9 @@ def check_config(cfg: dict) -> None:
         sel = cfg[key]["backbones"]
         unknown = [] if sel == "all" else [n for n in sel if n not in names]
         if unknown:
-            raise ConfigError(f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
+            raise ConfigError(
+                f"{key}.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}"
+            )
     if probe_backbones(cfg):
         primary_probe(cfg)
     check_policy(cfg)
@@ -79,33 +94,41 @@ def check_config(cfg: dict) -> None:
     if swap != "all":
         unknown = [n for n in swap if n not in names]
         if unknown:
-            raise ConfigError(f"goal_swap.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}")
+            raise ConfigError(
+                f"goal_swap.backbones: unknown backbone(s) {unknown}; configured: {', '.join(names)}"
+            )
     for task in cfg["policy"]["task_temperature"]:
         if task not in valid:
-            raise ConfigError(f"policy.task_temperature: unknown task {task!r}; valid tasks: {', '.join(valid)}")
+            raise ConfigError(
+                f"policy.task_temperature: unknown task {task!r}; valid tasks: {', '.join(valid)}"
+            )
 
 
 def _check_cameras(where: str, cameras: list[str], rendered: list[str]) -> None:
     """A VLA's cameras must be rendered, its first one first: that one is the rollouts' ``image`` column."""
     missing = [c for c in cameras if c not in rendered]
     if missing or cameras[0] != rendered[0]:
-        raise ConfigError(f"{where}.cameras {cameras}: every camera must be in sim.cameras {rendered} and the first "
-                          f"must be sim.cameras[0] (the frames' `image` column)")
+        raise ConfigError(
+            f"{where}.cameras {cameras}: every camera must be in sim.cameras {rendered} and the first "
+            f"must be sim.cameras[0] (the frames' `image` column)"
+        )
 
 
-def _check_vla_images(where: str, kind: str, model: str, revision: str | None, cameras: list[str],
-                      sim: dict) -> None:
+def _check_vla_images(
+    where: str, kind: str, model: str, revision: str | None, cameras: list[str], sim: dict
+) -> None:
     """A VLA sees what its checkpoint was trained on: LIBERO's own rendering, at the size of its image features,
     from exactly its cameras. The render quality is checked always; size and cameras wherever the checkpoint
     is on this machine (its config.json; no weights load). An absent checkpoint fails later, at loading,
     naming the model."""
-    import json
 
     from ..vla.model import camera_map
 
     if sim["render_quality"] != "libero":
-        raise ConfigError(f"{where}: a {kind} checkpoint was trained on LIBERO's own rendering; sim.render_quality "
-                          f"{sim['render_quality']!r} changes the images it sees (set sim.render_quality: libero)")
+        raise ConfigError(
+            f"{where}: a {kind} checkpoint was trained on LIBERO's own rendering; sim.render_quality "
+            f"{sim['render_quality']!r} changes the images it sees (set sim.render_quality: libero)"
+        )
     checkpoint = _checkpoint_config(model, where, revision)
     if checkpoint is None:
         return
@@ -117,9 +140,11 @@ def _check_vla_images(where: str, kind: str, model: str, revision: str | None, c
         raise ConfigError(f"{where}: {exc}") from exc
     for key, shape in images.items():
         if shape and tuple(shape[-2:]) != (sim["height"], sim["width"]):
-            raise ConfigError(f"{where}: checkpoint {model!r} was trained on {shape[-2]}x{shape[-1]} images (image "
-                              f"feature {key!r}); sim renders {sim['height']}x{sim['width']} (set sim.height and "
-                              f"sim.width to {shape[-2]} and {shape[-1]})")
+            raise ConfigError(
+                f"{where}: checkpoint {model!r} was trained on {shape[-2]}x{shape[-1]} images (image "
+                f"feature {key!r}); sim renders {sim['height']}x{sim['width']} (set sim.height and "
+                f"sim.width to {shape[-2]} and {shape[-1]})"
+            )
 
 
 def _checkpoint_config(model: str, where: str, revision: str | None) -> dict | None:
@@ -169,17 +194,24 @@ def check_chunks(cfg: dict) -> None:
         size, source = chunk
         for where, h in cadences:
             if h > size:
-                raise ConfigError(f"{where}: {h} actions per replan, but the policy's chunks have {size} ({source})")
+                raise ConfigError(
+                    f"{where}: {h} actions per replan, but the policy's chunks have {size} ({source})"
+                )
     demo_chunk = ScriptedExpertConfig().chunk_size
     if trains_policy(cfg) and cfg["rollouts"]["replan_every"] > demo_chunk:
-        raise ConfigError(f"rollouts.replan_every: {cfg['rollouts']['replan_every']} actions per replan, but the "
-                          f"scripted experts that record the learned policy's demonstrations plan {demo_chunk}")
+        raise ConfigError(
+            f"rollouts.replan_every: {cfg['rollouts']['replan_every']} actions per replan, but the "
+            f"scripted experts that record the learned policy's demonstrations plan {demo_chunk}"
+        )
 
 
 # Names that become path components and Snakemake wildcards (the schema's patterns, matched whole: a YAML
 # string's trailing newline passes a JSON Schema pattern ending in $).
-NAME_PATTERNS = {"backbone": re.compile(r"[a-z0-9_]+"), "family": re.compile(r"[a-z0-9_]+"),
-                 "server": re.compile(r"[A-Za-z0-9_]+")}
+NAME_PATTERNS = {
+    "backbone": re.compile(r"[a-z0-9_]+"),
+    "family": re.compile(r"[a-z0-9_]+"),
+    "server": re.compile(r"[A-Za-z0-9_]+"),
+}
 
 
 def _check_names(what: str, where: str, names: list[str]) -> None:
@@ -187,12 +219,16 @@ def _check_names(what: str, where: str, names: list[str]) -> None:
     seen: dict[str, str] = {}
     for name in names:
         if not NAME_PATTERNS[what].fullmatch(name):
-            raise ConfigError(f"{where}: {what} name {name!r} is not path-safe (only {NAME_PATTERNS[what].pattern}, "
-                              f"nothing around it)")
+            raise ConfigError(
+                f"{where}: {what} name {name!r} is not path-safe (only {NAME_PATTERNS[what].pattern}, "
+                f"nothing around it)"
+            )
         folded = name.casefold()
         if folded in seen and seen[folded] != name:
-            raise ConfigError(f"{where}: {what} names {seen[folded]!r} and {name!r} differ only in case: one path on a "
-                              f"case-insensitive file system")
+            raise ConfigError(
+                f"{where}: {what} names {seen[folded]!r} and {name!r} differ only in case: one path on a "
+                f"case-insensitive file system"
+            )
         seen[folded] = name
 
 
@@ -207,7 +243,9 @@ def check_names(cfg: dict) -> None:
         if isinstance(layers, list):
             again = sorted({str(la) for la in layers if layers.count(la) > 1})
             if again:
-                raise ConfigError(f"backbones[{b['name']}].layers: {', '.join(again)} listed twice (one shard per layer)")
+                raise ConfigError(
+                    f"backbones[{b['name']}].layers: {', '.join(again)} listed twice (one shard per layer)"
+                )
 
 
 def check_probe_groups(cfg: dict) -> None:
@@ -234,13 +272,19 @@ def check_probe_groups(cfg: dict) -> None:
                     train += n - n_held_out(n, p["test_fraction"], f"demo split: initial states of {task}")
                 what = f"{train} training initial-state group(s) over {len(tasks)} task(s)"
         except ValueError as exc:
-            fix = "add tasks or drop 'task' from probes.splits" if split == "task" else \
-                "raise rollouts.blocks x rollouts.episodes_per_block or drop 'demo' from probes.splits"
-            raise ConfigError(f"probes.splits: {exc} ({episodes} episodes per task, {len(tasks)} task(s)): {fix}") \
-                from None
+            fix = (
+                "add tasks or drop 'task' from probes.splits"
+                if split == "task"
+                else "raise rollouts.blocks x rollouts.episodes_per_block or drop 'demo' from probes.splits"
+            )
+            raise ConfigError(
+                f"probes.splits: {exc} ({episodes} episodes per task, {len(tasks)} task(s)): {fix}"
+            ) from None
         if p["cv"] > train:
-            raise ConfigError(f"probes.cv: {p['cv']} folds, but the {split} split leaves {what}: lower probes.cv or "
-                              f"add episodes or tasks")
+            raise ConfigError(
+                f"probes.cv: {p['cv']} folds, but the {split} split leaves {what}: lower probes.cv or "
+                f"add episodes or tasks"
+            )
 
 
 def check_preflight(cfg: dict) -> None:
@@ -257,7 +301,9 @@ def check_preflight(cfg: dict) -> None:
     except UnknownTaskError as exc:
         raise ConfigError(f"preflight.task: {exc}") from exc
     if policy == "scripted_expert" and task not in expert_tasks():
-        raise ConfigError(f"preflight.task: no scripted expert for {task!r}; tasks with experts: {', '.join(expert_tasks())}")
+        raise ConfigError(
+            f"preflight.task: no scripted expert for {task!r}; tasks with experts: {', '.join(expert_tasks())}"
+        )
     if policy in VLA_KINDS:
         try:
             VLAConfig(kind=policy, **policy_options(cfg, task))
@@ -275,16 +321,31 @@ def check_policy(cfg: dict) -> None:
     names = policy_option_names(name)
     props = load_schema()["properties"]["policy"]["properties"]
     for key, value in pol.items():
-        if key not in ("name", "task_temperature") and key not in names and value != props[key].get("default"):
-            raise ConfigError(f"policy.{key}: policy {name!r} has no option {key!r}; its options: {sorted(names)}")
+        if (
+            key not in ("name", "task_temperature")
+            and key not in names
+            and value != props[key].get("default")
+        ):
+            raise ConfigError(
+                f"policy.{key}: policy {name!r} has no option {key!r}; its options: {sorted(names)}"
+            )
     if name in VLA_KINDS:
         _check_cameras("policy", list(pol.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
-        _check_vla_images("policy", name, pol.get("model") or "", pol.get("revision"),
-                          list(pol.get("cameras", ["agentview"])), cfg["sim"])
+        _check_vla_images(
+            "policy",
+            name,
+            pol.get("model") or "",
+            pol.get("revision"),
+            list(pol.get("cameras", ["agentview"])),
+            cfg["sim"],
+        )
         fams = cfg["online"]["families"]
         for task in tasks_of(cfg):
-            variants = [{}] + [{k: v for k, v in family_policy(f, task).items() if k in names} for f in fams
-                               if task in f["tasks"]]
+            variants = [{}] + [
+                {k: v for k, v in family_policy(f, task).items() if k in names}
+                for f in fams
+                if task in f["tasks"]
+            ]
             for extra in variants:
                 try:
                     VLAConfig(kind=name, **{**policy_options(cfg, task), **extra})
@@ -292,9 +353,17 @@ def check_policy(cfg: dict) -> None:
                     raise ConfigError(f"policy: {exc}") from exc
     for b in cfg["backbones"]:
         if b["kind"] in VLA_KINDS:
-            _check_cameras(f"backbones[{b['name']}]", list(b.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"]))
-            _check_vla_images(f"backbones[{b['name']}]", b["kind"], b.get("model") or "", b.get("revision"),
-                              list(b.get("cameras", ["agentview"])), cfg["sim"])
+            _check_cameras(
+                f"backbones[{b['name']}]", list(b.get("cameras", ["agentview"])), list(cfg["sim"]["cameras"])
+            )
+            _check_vla_images(
+                f"backbones[{b['name']}]",
+                b["kind"],
+                b.get("model") or "",
+                b.get("revision"),
+                list(b.get("cameras", ["agentview"])),
+                cfg["sim"],
+            )
 
 
 def check_server_seeds(families: list[dict]) -> None:
@@ -310,16 +379,21 @@ def check_server_seeds(families: list[dict]) -> None:
         mine: dict[int, str] = {}
         for server, seed in fam["servers"].items():
             if seed in mine:
-                raise ConfigError(f"{where}.servers: {mine[seed]!r} and {server!r} have the same seed {seed}: they "
-                                  f"would run identical episodes, counted as independent units")
+                raise ConfigError(
+                    f"{where}.servers: {mine[seed]!r} and {server!r} have the same seed {seed}: they "
+                    f"would run identical episodes, counted as independent units"
+                )
             mine[seed] = server
             if seed in owner and owner[seed][0] != fam["name"]:
                 other, other_server = owner[seed]
-                shared = fam["name"] in next(f for f in families if f["name"] == other).get("shares_servers_with", []) \
-                    or other in fam.get("shares_servers_with", [])
+                shared = fam["name"] in next(f for f in families if f["name"] == other).get(
+                    "shares_servers_with", []
+                ) or other in fam.get("shares_servers_with", [])
                 if not shared:
-                    raise ConfigError(f"{where}.servers.{server}: seed {seed} is also family {other!r}'s server "
-                                      f"{other_server!r}; reuse on purpose with shares_servers_with: [{other}]")
+                    raise ConfigError(
+                        f"{where}.servers.{server}: seed {seed} is also family {other!r}'s server "
+                        f"{other_server!r}; reuse on purpose with shares_servers_with: [{other}]"
+                    )
             owner.setdefault(seed, (fam["name"], server))
 
 
@@ -337,7 +411,9 @@ def check_online(cfg: dict) -> None:
         overrides = fam.get("task_overrides", {})
         outside = [t for t in overrides if t not in fam["tasks"]]
         if outside:
-            raise ConfigError(f"{where}.task_overrides: {outside[0]!r} is not one of the family's tasks {fam['tasks']}")
+            raise ConfigError(
+                f"{where}.task_overrides: {outside[0]!r} is not one of the family's tasks {fam['tasks']}"
+            )
         keys = [(f"{where}.{k}", k) for k in FAMILY_POLICY_KEYS if k in fam]
         keys += [(f"{where}.task_overrides[{t}].{k}", k) for t, over in overrides.items() for k in over]
         for path, key in keys:
@@ -345,31 +421,43 @@ def check_online(cfg: dict) -> None:
                 raise ConfigError(f"{path}: policy {cfg['policy']['name']!r} has no option {key!r}")
         for task in fam["tasks"]:
             if task not in valid:
-                raise ConfigError(f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}")
+                raise ConfigError(
+                    f"online.families[{fam['name']}].tasks: unknown task {task!r}; valid: {', '.join(valid)}"
+                )
             if cfg["policy"]["name"] == "scripted_expert":
                 from ..policies import expert_tasks
 
                 if task not in expert_tasks():
-                    raise ConfigError(f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}")
+                    raise ConfigError(
+                        f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}"
+                    )
     check_server_seeds(cfg["online"]["families"])
     unknown = [f for f in cfg["online"]["diagnostic"]["families"] if f not in names]
     if unknown:
         raise ConfigError(f"online.diagnostic.families: unknown family {unknown[0]!r}; configured: {names}")
     from ..online.strategies import needs_probe
 
-    if any(needs_probe(s) for f in cfg["online"]["families"] for s in f["strategies"]) \
-            or cfg["online"]["diagnostic"]["families"]:
+    if (
+        any(needs_probe(s) for f in cfg["online"]["families"] for s in f["strategies"])
+        or cfg["online"]["diagnostic"]["families"]
+    ):
         if not probe_backbones(cfg):
             raise ConfigError("online: value/probe_only strategies need a probe, but no backbone is probed")
         p = online_probe(cfg)
         probes = cfg["probes"]
-        if p["backbone"] not in probe_backbones(cfg) or p["target"] not in probes["targets"] \
-                or p["split"] not in probes["splits"] or p["seed"] not in probes["seeds"]:
+        if (
+            p["backbone"] not in probe_backbones(cfg)
+            or p["target"] not in probes["targets"]
+            or p["split"] not in probes["splits"]
+            or p["seed"] not in probes["seeds"]
+        ):
             raise ConfigError(f"online.probe: {p} is not among the configured probe runs")
         layers = backbone_layers(cfg)[p["backbone"]]
         if p["layer"] not in layers:
-            raise ConfigError(f"online.probe.layer: backbone {p['backbone']!r} writes no layer {p['layer']!r}; its "
-                              f"layers: {', '.join(layers)}")
+            raise ConfigError(
+                f"online.probe.layer: backbone {p['backbone']!r} writes no layer {p['layer']!r}; its "
+                f"layers: {', '.join(layers)}"
+            )
 
 
 def fill_learned_checkpoints(cfg: dict) -> None:
@@ -396,8 +484,13 @@ def check_learned(cfg: dict) -> None:
         raise ConfigError(f"learned.demos: no scripted expert to demonstrate {missing[0]!r}")
     try:
         model = LearnedPolicyConfig(**cfg["learned"]["model"])
-        make_backbone({"name": "learned.model.image_layers", "kind": "efficientnet_lite0",
-                       "layers": list(model.image_layers)})
+        make_backbone(
+            {
+                "name": "learned.model.image_layers",
+                "kind": "efficientnet_lite0",
+                "layers": list(model.image_layers),
+            }
+        )
     except ValueError as exc:
         raise ConfigError(f"learned.model: {exc}") from exc
 
@@ -420,12 +513,17 @@ def _merge(base: dict, over: dict) -> dict:
     """``over``'s keys over ``base``'s, nested mappings merged key by key (Snakemake's own layering rule)."""
     out = dict(base)
     for key, value in over.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        out[key] = (
+            _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        )
     return out
 
 
-def workflow_config(configfiles: list[str | Path], command_line: dict | None = None,
-                    default: str | Path = "config/config.yaml") -> tuple[dict, dict]:
+def workflow_config(
+    configfiles: list[str | Path],
+    command_line: dict | None = None,
+    default: str | Path = "config/config.yaml",
+) -> tuple[dict, dict]:
     """The effective config of a Snakemake run and where it came from: the ``--configfile`` files as given
     (several are layered in their order: asked for), else the workflow's default ``config/config.yaml``, with
     ``--config KEY=VALUE`` values over them; then the schema's defaults, checked. The default is never merged
@@ -441,6 +539,7 @@ def workflow_config(configfiles: list[str | Path], command_line: dict | None = N
         raw = _merge(raw, load_yaml(f))
     overrides = {k: v for k, v in dict(command_line or {}).items()}
     cfg = validate_config(_merge(raw, overrides))
+
     def shown(f: Path) -> str:  # relative to the working directory where the file lies under it
         rel = os.path.relpath(f.absolute())
         return f.as_posix() if rel.startswith("..") else Path(rel).as_posix()
@@ -451,4 +550,5 @@ def workflow_config(configfiles: list[str | Path], command_line: dict | None = N
 def describe_source(source: dict) -> str:
     """One line naming a run's config: its files, any ``--config`` values and the effective config's hash."""
     over = ", ".join(f"{k}={v!r}" for k, v in source.get("overrides", {}).items())
-    return f"{' + '.join(source['files'])}{f' with --config {over}' if over else ''} (effective config sha {source['sha']})"
+    given = f" with --config {over}" if over else ""
+    return f"{' + '.join(source['files'])}{given} (effective config sha {source['sha']})"

@@ -42,13 +42,19 @@ def _rows(props: dict, prefix: str = "") -> list[tuple[str, str, str, str]]:
 def config_reference(schema: dict | None = None) -> str:
     """The Markdown reference of every config key (the content of ``config/README.md``)."""
     schema = schema or load_schema()
-    lines = ["# Configuration keys", "",
-             "Generated from `src/vlaprobe/config/schema.yaml` by `vlaprobe config-docs`; do not edit by hand. "
-             "`config/config.yaml` is the CPU default, `config/paper.yaml` the paper's scale. A config is validated "
-             "against the schema (defaults filled in) and then checked against LIBERO and the registries before any "
-             "job runs: `vlaprobe check-config --config FILE`.", "",
-             " ".join(str(schema.get("description", "")).split()), "",
-             "| key | type | default | description |", "|---|---|---|---|"]
+    lines = [
+        "# Configuration keys",
+        "",
+        "Generated from `src/vlaprobe/config/schema.yaml` by `vlaprobe config-docs`; do not edit by hand. "
+        "`config/config.yaml` is the CPU default, `config/paper.yaml` the paper's scale. A config is validated "
+        "against the schema (defaults filled in) and then checked against LIBERO and the registries before any "
+        "job runs: `vlaprobe check-config --config FILE`.",
+        "",
+        " ".join(str(schema.get("description", "")).split()),
+        "",
+        "| key | type | default | description |",
+        "|---|---|---|---|",
+    ]
     for name, typ, default, desc in _rows(schema["properties"]):
         cell = lambda s: s.replace("|", "\\|") if "\\|" not in s else s  # noqa: E731
         lines.append(f"| `{name}` | {typ} | {cell(f'`{default}`' if default else '')} | {cell(desc)} |")

@@ -6,8 +6,15 @@ from __future__ import annotations
 from typing import Any
 
 from .schema import ConfigError
-from .selection import (backbone_entry, canonical, family_entry, family_task_policy, first_server, online_probe,
-                        rollout_policy_options)
+from .selection import (
+    backbone_entry,
+    canonical,
+    family_entry,
+    family_task_policy,
+    first_server,
+    online_probe,
+    rollout_policy_options,
+)
 
 
 def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
@@ -15,26 +22,28 @@ def rollout_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, An
     r, s = cfg["rollouts"], cfg["sim"]
     if not 0 <= block < r["blocks"]:
         raise ConfigError(f"block {block} out of range: rollouts.blocks = {r['blocks']}")
-    return canonical({
-        "suite": suite,
-        "task": task,
-        "block": int(block),
-        "episodes_per_block": r["episodes_per_block"],
-        "seed": r["seed"],
-        "gamma": r["gamma"],
-        "replan_every": r["replan_every"],
-        "mode": r["mode"],
-        "policy": cfg["policy"]["name"],
-        "policy_options": rollout_policy_options(cfg, task),
-        "cameras": list(s["cameras"]),
-        "height": s["height"],
-        "width": s["width"],
-        "max_steps": s["max_steps"],
-        "settle_steps": s["settle_steps"],
-        "render_backend": s["render_backend"],
-        "render_quality": s["render_quality"],
-        "observation_timing": s["observation_timing"],
-    })
+    return canonical(
+        {
+            "suite": suite,
+            "task": task,
+            "block": int(block),
+            "episodes_per_block": r["episodes_per_block"],
+            "seed": r["seed"],
+            "gamma": r["gamma"],
+            "replan_every": r["replan_every"],
+            "mode": r["mode"],
+            "policy": cfg["policy"]["name"],
+            "policy_options": rollout_policy_options(cfg, task),
+            "cameras": list(s["cameras"]),
+            "height": s["height"],
+            "width": s["width"],
+            "max_steps": s["max_steps"],
+            "settle_steps": s["settle_steps"],
+            "render_backend": s["render_backend"],
+            "render_quality": s["render_quality"],
+            "observation_timing": s["observation_timing"],
+        }
+    )
 
 
 def preflight_enabled(cfg: dict) -> bool:
@@ -51,14 +60,26 @@ def preflight_params(cfg: dict) -> dict[str, Any]:
     from .selection import policy_options
 
     p, s = cfg["preflight"], cfg["sim"]
-    return canonical({
-        "suite": cfg["suite"], "task": p["task"], "episodes": p["episodes"], "min_success": p["min_success"],
-        "seed": p["seed"], "replan_every": cfg["rollouts"]["replan_every"], "policy": cfg["policy"]["name"],
-        "policy_options": policy_options(cfg, p["task"]), "cameras": list(s["cameras"]), "height": s["height"],
-        "width": s["width"], "max_steps": s["max_steps"], "settle_steps": s["settle_steps"],
-        "render_backend": s["render_backend"], "render_quality": s["render_quality"],
-        "observation_timing": s["observation_timing"],
-    })
+    return canonical(
+        {
+            "suite": cfg["suite"],
+            "task": p["task"],
+            "episodes": p["episodes"],
+            "min_success": p["min_success"],
+            "seed": p["seed"],
+            "replan_every": cfg["rollouts"]["replan_every"],
+            "policy": cfg["policy"]["name"],
+            "policy_options": policy_options(cfg, p["task"]),
+            "cameras": list(s["cameras"]),
+            "height": s["height"],
+            "width": s["width"],
+            "max_steps": s["max_steps"],
+            "settle_steps": s["settle_steps"],
+            "render_backend": s["render_backend"],
+            "render_quality": s["render_quality"],
+            "observation_timing": s["observation_timing"],
+        }
+    )
 
 
 def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
@@ -66,20 +87,34 @@ def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
     the family's K, h and policy for ``task``, ``online.diagnostic``'s sizes; no probe (its scoring job has it)."""
     job = online_params(cfg, family, first_server(cfg, family), task, "value")  # any server: same settings
     d = cfg["online"]["diagnostic"]
-    return canonical({
-        "suite": job["suite"], "task": task, "K": job["K"], "h": job["h"], "n_init": d["states"],
-        "points": list(d["points"]), "seed": d["seed"], "max_steps": job["max_steps"], "policy": job["policy"],
-        "policy_options": job["policy_options"], "camera": job["cameras"][0], "height": job["height"],
-        "width": job["width"], "render_quality": job["render_quality"],
-        "observation_timing": job["observation_timing"],
-    })
+    return canonical(
+        {
+            "suite": job["suite"],
+            "task": task,
+            "K": job["K"],
+            "h": job["h"],
+            "n_init": d["states"],
+            "points": list(d["points"]),
+            "seed": d["seed"],
+            "max_steps": job["max_steps"],
+            "policy": job["policy"],
+            "policy_options": job["policy_options"],
+            "camera": job["cameras"][0],
+            "height": job["height"],
+            "width": job["width"],
+            "render_quality": job["render_quality"],
+            "observation_timing": job["observation_timing"],
+        }
+    )
 
 
 def diagnostic_scoring_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
     """Plain-dict settings of one scoring job of the scorer diagnostic (``calibration.run_scorer_diagnostic``
     minus its files): the online probe's backbone and layer, and where the branch ends came from."""
     job = online_params(cfg, family, first_server(cfg, family), task, "value")
-    return canonical({"probe": job["probe"], "suite": job["suite"], "task": task, "camera": job["cameras"][0]})
+    return canonical(
+        {"probe": job["probe"], "suite": job["suite"], "task": task, "camera": job["cameras"][0]}
+    )
 
 
 def online_params(cfg: dict, family: str, server: str, task: str, strategy: str) -> dict[str, Any]:
@@ -87,9 +122,13 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
     file, which is the rule's input)."""
     f, s = family_entry(cfg, family), cfg["sim"]
     if server not in f["servers"]:
-        raise ConfigError(f"no server {server!r} in online family {family!r}; its servers: {', '.join(f['servers'])}")
+        raise ConfigError(
+            f"no server {server!r} in online family {family!r}; its servers: {', '.join(f['servers'])}"
+        )
     if task not in f["tasks"]:
-        raise ConfigError(f"task {task!r} is not one of online family {family!r}'s tasks: {', '.join(f['tasks'])}")
+        raise ConfigError(
+            f"task {task!r} is not one of online family {family!r}'s tasks: {', '.join(f['tasks'])}"
+        )
     opts = family_task_policy(cfg, f, task)
     probe = None
     from ..online.strategies import needs_probe
@@ -97,14 +136,30 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
     if needs_probe(strategy):
         p = online_probe(cfg)
         probe = {"backbone": backbone_entry(cfg, p["backbone"]), "layer": p["layer"]}
-    return canonical({
-        "family": family, "server": server, "server_seed": f["servers"][server], "suite": cfg["suite"],
-        "task": task, "strategy": strategy, "episodes": f["episodes_per_server"], "K": f["K"], "h": f["h"],
-        "policy": cfg["policy"]["name"], "policy_options": opts, "cameras": list(s["cameras"]),
-        "height": s["height"], "width": s["width"], "max_steps": cfg["online"]["max_steps"],
-        "settle_steps": s["settle_steps"], "render_backend": s["render_backend"],
-        "render_quality": s["render_quality"], "observation_timing": s["observation_timing"], "probe": probe,
-    })
+    return canonical(
+        {
+            "family": family,
+            "server": server,
+            "server_seed": f["servers"][server],
+            "suite": cfg["suite"],
+            "task": task,
+            "strategy": strategy,
+            "episodes": f["episodes_per_server"],
+            "K": f["K"],
+            "h": f["h"],
+            "policy": cfg["policy"]["name"],
+            "policy_options": opts,
+            "cameras": list(s["cameras"]),
+            "height": s["height"],
+            "width": s["width"],
+            "max_steps": cfg["online"]["max_steps"],
+            "settle_steps": s["settle_steps"],
+            "render_backend": s["render_backend"],
+            "render_quality": s["render_quality"],
+            "observation_timing": s["observation_timing"],
+            "probe": probe,
+        }
+    )
 
 
 def learned_checkpoint() -> str:
@@ -134,8 +189,16 @@ def demo_params(cfg: dict, suite: str, task: str, block: int) -> dict[str, Any]:
     if not 0 <= block < d["blocks"]:
         raise ConfigError(f"block {block} out of range: learned.demos.blocks = {d['blocks']}")
     job = rollout_params({**cfg, "rollouts": {**cfg["rollouts"], "blocks": d["blocks"]}}, suite, task, block)
-    return canonical({**job, "policy": "scripted_expert", "policy_options": {"temperature": d["temperature"]},
-                      "episodes_per_block": d["episodes_per_block"], "seed": d["seed"], "mode": "sample"})
+    return canonical(
+        {
+            **job,
+            "policy": "scripted_expert",
+            "policy_options": {"temperature": d["temperature"]},
+            "episodes_per_block": d["episodes_per_block"],
+            "seed": d["seed"],
+            "mode": "sample",
+        }
+    )
 
 
 def learned_model_params(cfg: dict) -> dict[str, Any]:

@@ -15,5 +15,8 @@ def shard_paths(cfg: dict, name: str, results: str | Path = RESULTS, **wildcards
     """Every block of every task of ``cfg`` for a per-shard artifact (``rollout_shard``, ``feature_shard``)."""
     from .selection import tasks_of
 
-    return [result(name, results, suite=cfg["suite"], task=task, block=block, **wildcards)
-            for task in tasks_of(cfg) for block in range(cfg["rollouts"]["blocks"])]
+    return [
+        result(name, results, suite=cfg["suite"], task=task, block=block, **wildcards)
+        for task in tasks_of(cfg)
+        for block in range(cfg["rollouts"]["blocks"])
+    ]

@@ -93,7 +93,10 @@ def online_job_threads(cfg: dict, rule_threads: int) -> dict[str, int]:
     not depend on the number of workers), the rest of the rule's threads are branch workers. Neither
     changes an episode, so neither is a rerun trigger."""
     o = cfg["online"]
-    return {"threads": min(o["threads"], rule_threads), "branch_workers": min(o["branch_workers"], rule_threads)}
+    return {
+        "threads": min(o["threads"], rule_threads),
+        "branch_workers": min(o["branch_workers"], rule_threads),
+    }
 
 
 def _workers(cfg: dict) -> int:

@@ -38,7 +38,9 @@ def _with_defaults(validator_class):
 
 
 def _key(path: list) -> str:
-    return ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in path).replace(".[", "[") or "(top level)"
+    return (
+        ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in path).replace(".[", "[") or "(top level)"
+    )
 
 
 def check_finite(config, path: list | None = None) -> None:
@@ -65,7 +67,9 @@ def _unique_mapping(loader: _StrictLoader, node: yaml.MappingNode, deep: bool = 
         key = loader.construct_object(key_node, deep=True)
         line = key_node.start_mark.line + 1
         if key in seen:
-            raise ConfigError(f"line {line}: key {key!r} given twice in one mapping (first on line {seen[key]})")
+            raise ConfigError(
+                f"line {line}: key {key!r} given twice in one mapping (first on line {seen[key]})"
+            )
         seen[key] = line
     return loader.construct_mapping(node, deep=deep)
 

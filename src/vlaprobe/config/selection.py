@@ -44,7 +44,10 @@ def rollout_policy_options(cfg: dict, task: str) -> dict[str, Any]:
     names = policy_option_names(cfg["policy"]["name"])
     for fam in cfg["online"]["families"]:
         if task in fam["tasks"]:
-            return {**policy_options(cfg, task), **{k: v for k, v in family_policy(fam, task).items() if k in names}}
+            return {
+                **policy_options(cfg, task),
+                **{k: v for k, v in family_policy(fam, task).items() if k in names},
+            }
     return policy_options(cfg, task)
 
 
@@ -56,8 +59,11 @@ def probe_data_mismatches(cfg: dict) -> dict[tuple[str, str], str]:
         for task in fam["tasks"]:
             mine = family_task_policy(cfg, fam, task)
             data = rollout_policy_options(cfg, task)
-            diff = [f"{k} {data.get(k)} vs {mine.get(k)}" for k in sorted(set(mine) | set(data))
-                    if mine.get(k) != data.get(k)]
+            diff = [
+                f"{k} {data.get(k)} vs {mine.get(k)}"
+                for k in sorted(set(mine) | set(data))
+                if mine.get(k) != data.get(k)
+            ]
             if diff:
                 out[(fam["name"], task)] = "rollouts (probe data) vs family: " + ", ".join(diff)
     return out
@@ -91,7 +97,9 @@ def backbone_entry(cfg: dict, name: str) -> dict[str, Any]:
     for b in cfg["backbones"]:
         if b["name"] == name:
             return canonical(b)
-    raise ConfigError(f"no backbone named {name!r}; configured: {', '.join(b['name'] for b in cfg['backbones'])}")
+    raise ConfigError(
+        f"no backbone named {name!r}; configured: {', '.join(b['name'] for b in cfg['backbones'])}"
+    )
 
 
 def family_entry(cfg: dict, name: str) -> dict[str, Any]:
@@ -137,18 +145,39 @@ def composite_parts(cfg: dict, name: str, stage: str = "features") -> dict[str, 
     swaps = set(goal_swap_backbones(cfg)) if stage == "goal_swap" else None
 
     def same_job(b: dict, device: str) -> bool:
-        return (b["name"] != name and threads[b["name"]] == threads[name]
-                and backbone_batch_size(cfg, b["name"]) == backbone_batch_size(cfg, name)
-                and str(b.get("device", "cpu")) == device and (swaps is None or b["name"] in swaps))
+        return (
+            b["name"] != name
+            and threads[b["name"]] == threads[name]
+            and backbone_batch_size(cfg, b["name"]) == backbone_batch_size(cfg, name)
+            and str(b.get("device", "cpu")) == device
+            and (swaps is None or b["name"] in swaps)
+        )
 
     def computes(b: dict, want: dict) -> bool:
-        return canonical({k: v for k, v in b.items() if k not in _JOB_KEYS + ("device",)}) == \
-            canonical({k: v for k, v in want.items() if k not in _JOB_KEYS + ("device",)})
+        return canonical({k: v for k, v in b.items() if k not in _JOB_KEYS + ("device",)}) == canonical(
+            {k: v for k, v in want.items() if k not in _JOB_KEYS + ("device",)}
+        )
 
-    img = next((b["name"] for b in cfg["backbones"] if same_job(b, str(image.get("device", "cpu")))
-                and computes(b, image) and set(layers[name]) <= set(layers[b["name"]])), None)
-    text = next((b["name"] for b in cfg["backbones"] if same_job(b, str(entry.get("device", "cpu")))
-                 and b["kind"] == "minilm" and b.get("text_model") == entry.get("text_model")), None)
+    img = next(
+        (
+            b["name"]
+            for b in cfg["backbones"]
+            if same_job(b, str(image.get("device", "cpu")))
+            and computes(b, image)
+            and set(layers[name]) <= set(layers[b["name"]])
+        ),
+        None,
+    )
+    text = next(
+        (
+            b["name"]
+            for b in cfg["backbones"]
+            if same_job(b, str(entry.get("device", "cpu")))
+            and b["kind"] == "minilm"
+            and b.get("text_model") == entry.get("text_model")
+        ),
+        None,
+    )
     return {"image": img, "text": text} if img and text else None
 
 
@@ -175,8 +204,12 @@ def embedding_source(cfg: dict, name: str, threads: int) -> str | None:
     counts = backbone_thread_counts(cfg)
 
     def same(b: dict) -> bool:
-        return (b["kind"] == "minilm" and b.get("text_model") == entry.get("text_model")
-                and str(b.get("device", "cpu")) == str(entry.get("device", "cpu")) and counts[b["name"]] == threads)
+        return (
+            b["kind"] == "minilm"
+            and b.get("text_model") == entry.get("text_model")
+            and str(b.get("device", "cpu")) == str(entry.get("device", "cpu"))
+            and counts[b["name"]] == threads
+        )
 
     return next((b["name"] for b in cfg["backbones"] if same(b)), None)
 
@@ -206,16 +239,24 @@ def primary_probe(cfg: dict) -> dict[str, Any]:
         plain = [n for n in names if not make_backbone(backbone_entry(cfg, n)).oracle]
         p["backbone"] = (plain or names)[0]
     if p["backbone"] not in names:
-        raise ConfigError(f"probes.primary.backbone: {p['backbone']!r} is not probed; probed: {', '.join(names)}")
+        raise ConfigError(
+            f"probes.primary.backbone: {p['backbone']!r} is not probed; probed: {', '.join(names)}"
+        )
     layers = make_backbone(backbone_entry(cfg, p["backbone"])).layers
     p.setdefault("layer", layers[-1])
     p.setdefault("target", probes["targets"][0])
     p.setdefault("split", probes["splits"][0])
     p.setdefault("seed", probes["seeds"][0])
-    for key, valid in (("layer", layers), ("target", probes["targets"]), ("split", probes["splits"]),
-                       ("seed", probes["seeds"])):
+    for key, valid in (
+        ("layer", layers),
+        ("target", probes["targets"]),
+        ("split", probes["splits"]),
+        ("seed", probes["seeds"]),
+    ):
         if p[key] not in valid:
-            raise ConfigError(f"probes.primary.{key}: {p[key]!r} is not configured; choose from {list(valid)}")
+            raise ConfigError(
+                f"probes.primary.{key}: {p[key]!r} is not configured; choose from {list(valid)}"
+            )
     return p
 
 
@@ -230,8 +271,15 @@ def probe_info(cfg: dict, backbone: str, layer: str) -> dict[str, Any]:
 def probe_settings(cfg: dict, target: str, split: str, seed: int | str) -> dict[str, Any]:
     """Keyword arguments of :func:`vlaprobe.probes.run_probe` for one probe job."""
     p = cfg["probes"]
-    return {"target": target, "split": split, "seed": int(seed), "test_fraction": p["test_fraction"],
-            "cv": p["cv"], "alphas": list(p["alphas"]), "gamma": cfg["rollouts"]["gamma"]}
+    return {
+        "target": target,
+        "split": split,
+        "seed": int(seed),
+        "test_fraction": p["test_fraction"],
+        "cv": p["cv"],
+        "alphas": list(p["alphas"]),
+        "gamma": cfg["rollouts"]["gamma"],
+    }
 
 
 def online_probe(cfg: dict) -> dict[str, Any]:

@@ -8,9 +8,30 @@ agent view, the proprioception and the instruction's MiniLM embedding.
 """
 
 from .data import Demonstrations, ObservationEncoder, chunk_targets, load_demonstrations
-from .model import CHECKPOINT_FORMAT, CheckpointError, Dims, LearnedPolicyConfig, LearnedPolicyModel, load_model, read_checkpoint
+from .model import (
+    CHECKPOINT_FORMAT,
+    CheckpointError,
+    Dims,
+    LearnedPolicyConfig,
+    LearnedPolicyModel,
+    load_model,
+    read_checkpoint,
+)
 from .train import describe, run_training, train_policy
 
-__all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "Demonstrations", "Dims", "LearnedPolicyConfig",
-           "LearnedPolicyModel", "ObservationEncoder", "chunk_targets", "describe", "load_demonstrations",
-           "load_model", "read_checkpoint", "run_training", "train_policy"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CheckpointError",
+    "Demonstrations",
+    "Dims",
+    "LearnedPolicyConfig",
+    "LearnedPolicyModel",
+    "ObservationEncoder",
+    "chunk_targets",
+    "describe",
+    "load_demonstrations",
+    "load_model",
+    "read_checkpoint",
+    "run_training",
+    "train_policy",
+]

@@ -3,12 +3,19 @@ the demonstration chunks of successful rollout episodes."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
-from ..encoders import IMAGENET_MEAN, IMAGENET_STD, SentenceEncoder, efficientnet_features, image_tensor, load_efficientnet
+from ..encoders import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    SentenceEncoder,
+    efficientnet_features,
+    image_tensor,
+    load_efficientnet,
+)
 from .model import ACTION_DIM, Dims
 
 
@@ -32,15 +39,23 @@ class ObservationEncoder:
 
     def rows(self, image_features: np.ndarray, proprio: np.ndarray, instructions: list[str]) -> np.ndarray:
         """Input rows from image features, proprioception and instruction texts."""
-        return np.concatenate([np.asarray(image_features, np.float32), np.asarray(proprio, np.float32),
-                               self.text.encode(list(instructions))], axis=1).astype(np.float32)
+        return np.concatenate(
+            [
+                np.asarray(image_features, np.float32),
+                np.asarray(proprio, np.float32),
+                self.text.encode(list(instructions)),
+            ],
+            axis=1,
+        ).astype(np.float32)
 
     def observation(self, obs: dict) -> np.ndarray:
         """The (1, D) input row of one live observation (its first camera is the agent view)."""
         if not obs["images"]:
             raise ValueError("learned policy: the observation has no image; render the agent view")
         image = next(iter(obs["images"].values()))
-        return self.rows(self.image_features(image[None]), np.asarray(obs["proprio"])[None], [obs["instruction"]])
+        return self.rows(
+            self.image_features(image[None]), np.asarray(obs["proprio"])[None], [obs["instruction"]]
+        )
 
 
 @dataclass
@@ -61,8 +76,13 @@ def chunk_targets(actions: np.ndarray, horizon: int) -> np.ndarray:
     return np.asarray(actions, np.float32)[idx]
 
 
-def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[str]], horizon: int,
-                        encoder: ObservationEncoder, only_successful: bool = True) -> Demonstrations:
+def load_demonstrations(
+    rollouts: Sequence[str],
+    features: dict[str, Sequence[str]],
+    horizon: int,
+    encoder: ObservationEncoder,
+    only_successful: bool = True,
+) -> Demonstrations:
     """Successful episodes (all, unless ``only_successful``) of rollout shards as training pairs.
     ``features[layer]`` lists, per rollout shard (same order), its EfficientNet-Lite0 feature shard of that
     layer (the feature stage's contract)."""
@@ -71,12 +91,28 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
     layers = encoder.image_layers
     for layer in layers:
         if len(features.get(layer, ())) != len(rollouts):
-            raise ValueError(f"learned policy: need one {layer!r} feature shard per rollout shard "
-                             f"({len(rollouts)}), got {len(features.get(layer, ()))}")
+            raise ValueError(
+                f"learned policy: need one {layer!r} feature shard per rollout shard "
+                f"({len(rollouts)}), got {len(features.get(layer, ()))}"
+            )
     inputs, chunks, episodes, tasks, seen = [], [], [], {}, set()
     for i, path in enumerate(rollouts):
-        table = check_rollout_table(path, columns=("episode_id", "task", "instruction", "t", "T", "success",
-                                                   "value_mc", "progress", "time_to_go", "action", "proprio"))
+        table = check_rollout_table(
+            path,
+            columns=(
+                "episode_id",
+                "task",
+                "instruction",
+                "t",
+                "T",
+                "success",
+                "value_mc",
+                "progress",
+                "time_to_go",
+                "action",
+                "proprio",
+            ),
+        )
         df = table.to_pydict()
         feats = []
         for layer in layers:
@@ -91,7 +127,9 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
                 continue
             actions = np.asarray([df["action"][r] for r in rows], np.float32)
             if actions.shape[1] != ACTION_DIM:
-                raise ContractError(f"{path}: episode {ep} has {actions.shape[1]}-d actions, expected {ACTION_DIM}")
+                raise ContractError(
+                    f"{path}: episode {ep} has {actions.shape[1]}-d actions, expected {ACTION_DIM}"
+                )
             proprio = np.asarray([df["proprio"][r] for r in rows], np.float32)
             inputs.append(encoder.rows(image[rows], proprio, [df["instruction"][r] for r in rows]))
             chunks.append(chunk_targets(actions, horizon))
@@ -101,10 +139,11 @@ def load_demonstrations(rollouts: Sequence[str], features: dict[str, Sequence[st
         raise ValueError(f"learned policy: no successful episode in {len(rollouts)} demonstration shard(s)")
     bare = sorted(seen - set(tasks))
     if bare:
-        raise ValueError(f"learned policy: no successful demonstration of task(s) {bare}: it would roll out tasks "
-                         f"it never saw solved (more learned.demos episodes, or a lower temperature)")
+        raise ValueError(
+            f"learned policy: no successful demonstration of task(s) {bare}: it would roll out tasks "
+            f"it never saw solved (more learned.demos episodes, or a lower temperature)"
+        )
     x = np.concatenate(inputs)
     d_image = image.shape[1]
     dims = Dims(image=d_image, proprio=proprio.shape[1], text=x.shape[1] - d_image - proprio.shape[1])
     return Demonstrations(x, np.concatenate(chunks), dims, episodes, tasks, [str(p) for p in rollouts])
-

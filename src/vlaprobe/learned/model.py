@@ -48,8 +48,17 @@ class LearnedPolicyConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "image_layers", tuple(self.image_layers))
-        for name in ("chunk_size", "width", "depth", "head_width", "head_depth", "time_dim", "ode_steps", "epochs",
-                     "batch_size"):
+        for name in (
+            "chunk_size",
+            "width",
+            "depth",
+            "head_width",
+            "head_depth",
+            "time_dim",
+            "ode_steps",
+            "epochs",
+            "batch_size",
+        ):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"learned policy: {name} must be >= 1, got {getattr(self, name)}")
         if not self.image_layers:
@@ -69,7 +78,7 @@ class Standardizer:
     std: np.ndarray
 
     @classmethod
-    def fit(cls, x: np.ndarray) -> "Standardizer":
+    def fit(cls, x: np.ndarray) -> Standardizer:
         x = np.asarray(x, np.float64)
         sd = x.std(axis=0)
         return cls(x.mean(axis=0).astype(np.float32), np.where(sd > 1e-6, sd, 1.0).astype(np.float32))
@@ -98,7 +107,8 @@ def _module(cfg: LearnedPolicyConfig, dims: Dims):
             super().__init__()
             self.trunk = nn.ModuleList(
                 nn.Sequential(nn.Linear(dims.total if i == 0 else cfg.width, cfg.width), nn.GELU())
-                for i in range(cfg.depth))
+                for i in range(cfg.depth)
+            )
             self.final_norm = nn.LayerNorm(cfg.width)
             flat = cfg.chunk_size * ACTION_DIM
             layers: list[nn.Module] = []
@@ -185,13 +195,19 @@ class LearnedPolicyModel:
         noise = np.asarray(noise, np.float32)
         k, flat = noise.shape[0], self.cfg.chunk_size * ACTION_DIM
         if noise.shape[1:] != (self.cfg.chunk_size, ACTION_DIM):
-            raise ValueError(f"learned policy: noise must be (K, {self.cfg.chunk_size}, {ACTION_DIM}), got {noise.shape}")
+            raise ValueError(
+                f"learned policy: noise must be (K, {self.cfg.chunk_size}, {ACTION_DIM}), got {noise.shape}"
+            )
         with torch.inference_mode():
             final = self.net.represent(self.standardized(inputs))["final"]
             final = final.expand(k, -1) if final.shape[0] == 1 else final
             solver = ODESolver(velocity_model=lambda x, t: self.net.velocity(x, t, final))
-            x1 = solver.sample(x_init=self._tensor(noise.reshape(k, flat)), step_size=1.0 / self.cfg.ode_steps,
-                               method="euler", time_grid=torch.tensor([0.0, 1.0]))
+            x1 = solver.sample(
+                x_init=self._tensor(noise.reshape(k, flat)),
+                step_size=1.0 / self.cfg.ode_steps,
+                method="euler",
+                time_grid=torch.tensor([0.0, 1.0]),
+            )
         chunks = x1.numpy() * self.actions.std + self.actions.mean
         return chunks.reshape(k, self.cfg.chunk_size, ACTION_DIM).astype(np.float32)
 
@@ -200,13 +216,19 @@ class LearnedPolicyModel:
         """One torch file: format, config, input widths, statistics, weights and the training metadata."""
         import torch
 
-        torch.save({
-            "format": CHECKPOINT_FORMAT, "version": __version__, "config": dataclasses.asdict(self.cfg),
-            "dims": dataclasses.asdict(self.dims),
-            "inputs": {"mean": self.inputs.mean, "std": self.inputs.std},
-            "actions": {"mean": self.actions.mean, "std": self.actions.std},
-            "state_dict": self.net.state_dict(), "metadata": self.metadata,
-        }, str(path))
+        torch.save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "version": __version__,
+                "config": dataclasses.asdict(self.cfg),
+                "dims": dataclasses.asdict(self.dims),
+                "inputs": {"mean": self.inputs.mean, "std": self.inputs.std},
+                "actions": {"mean": self.actions.mean, "std": self.actions.std},
+                "state_dict": self.net.state_dict(),
+                "metadata": self.metadata,
+            },
+            str(path),
+        )
 
 
 def read_checkpoint(path: str | Path, who: str) -> dict[str, Any]:
@@ -215,15 +237,21 @@ def read_checkpoint(path: str | Path, who: str) -> dict[str, Any]:
 
     path = Path(path).expanduser()
     if not path.is_file():
-        raise CheckpointError(f"{who}: no learned-policy checkpoint at {str(path)!r} (the train_policy rule writes "
-                              f"the DAG's: results/policies/learned/policy.pt)")
+        raise CheckpointError(
+            f"{who}: no learned-policy checkpoint at {str(path)!r} (the train_policy rule writes "
+            f"the DAG's: results/policies/learned/policy.pt)"
+        )
     try:
         blob = torch.load(str(path), map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is the same refusal
-        raise CheckpointError(f"{who}: {str(path)!r} is not a readable learned-policy checkpoint ({exc})") from exc
+        raise CheckpointError(
+            f"{who}: {str(path)!r} is not a readable learned-policy checkpoint ({exc})"
+        ) from exc
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise CheckpointError(f"{who}: {str(path)!r} is not a {CHECKPOINT_FORMAT} checkpoint (found {found!r})")
+        raise CheckpointError(
+            f"{who}: {str(path)!r} is not a {CHECKPOINT_FORMAT} checkpoint (found {found!r})"
+        )
     return blob
 
 
@@ -234,8 +262,13 @@ def load_model(path: str | Path, who: str, expect: Dims | None = None) -> Learne
     dims = Dims(**blob["dims"])
     if expect is not None and dims != expect:
         raise CheckpointError(f"{who}: {str(path)!r} was trained on inputs {dims} but is fed {expect}")
-    model = LearnedPolicyModel(cfg, dims, Standardizer(**blob["inputs"]), Standardizer(**blob["actions"]),
-                               metadata=blob.get("metadata", {}))
+    model = LearnedPolicyModel(
+        cfg,
+        dims,
+        Standardizer(**blob["inputs"]),
+        Standardizer(**blob["actions"]),
+        metadata=blob.get("metadata", {}),
+    )
     try:
         model.net.load_state_dict(blob["state_dict"], strict=True)
     except RuntimeError as exc:

@@ -6,6 +6,19 @@ from .merge import MergeError, check_pairing, contrast, load_episodes, strategy_
 from .scorer import ProbeScorer
 from .strategies import STRATEGIES, make_strategy, zscore
 
-__all__ = ["EPISODE_SCHEMA", "MergeError", "OnlineJob", "ProbeScorer", "REPLAN_SCHEMA", "STRATEGIES",
-           "check_pairing", "contrast", "load_episodes", "make_strategy", "run_online_episode",
-           "run_online_job", "strategy_table", "zscore"]
+__all__ = [
+    "EPISODE_SCHEMA",
+    "MergeError",
+    "OnlineJob",
+    "ProbeScorer",
+    "REPLAN_SCHEMA",
+    "STRATEGIES",
+    "check_pairing",
+    "contrast",
+    "load_episodes",
+    "make_strategy",
+    "run_online_episode",
+    "run_online_job",
+    "strategy_table",
+    "zscore",
+]

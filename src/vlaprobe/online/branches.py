@@ -84,7 +84,9 @@ def _worker(conn, settings: dict[str, Any]) -> None:
             elif cmd == "branch":
                 history, prefixes = args
                 if env.observe(render=False)["action_history"] != history:
-                    raise RuntimeError("branch worker out of step with the live episode (action histories differ)")
+                    raise RuntimeError(
+                        "branch worker out of step with the live episode (action histories differ)"
+                    )
                 times = {"sim_s": 0.0, "render_s": 0.0}
                 snap = env.snapshot()
                 branches = _run(env, prefixes, times, snap)
@@ -128,7 +130,9 @@ class BranchPool:
         self._broken = False
         if workers > 1:
             ctx = mp.get_context("spawn")  # no fork: the parent holds GL contexts and torch threads
-            settings = {f.name: getattr(job, f.name) for f in dataclasses.fields(EpisodeJob)}  # the env's settings
+            settings = {
+                f.name: getattr(job, f.name) for f in dataclasses.fields(EpisodeJob)
+            }  # the env's settings
             try:
                 with _main_not_rerun():
                     for _ in range(workers - 1):
@@ -145,7 +149,7 @@ class BranchPool:
                 raise
             log.info("branch pool: %d worker processes beside this one", workers - 1)
 
-    def __enter__(self) -> "BranchPool":
+    def __enter__(self) -> BranchPool:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -189,7 +193,9 @@ class BranchPool:
         except (EOFError, OSError):
             self._broken = True
             proc.join(timeout=5)
-            raise RuntimeError(f"branch worker {i + 1} died (exit code {proc.exitcode}) before it answered") from None
+            raise RuntimeError(
+                f"branch worker {i + 1} died (exit code {proc.exitcode}) before it answered"
+            ) from None
         if status == "error":
             self._broken = True
             raise RuntimeError(f"branch worker {i + 1} failed:\n{value}")
@@ -234,7 +240,9 @@ class BranchPool:
     def commit(self, env, prefixes: list[np.ndarray], branches: list[Branch], k: int) -> tuple[Any, dict]:
         """Move the live env (and every worker) to the end of branch ``k``: (end snapshot, end observation)."""
         b = branches[k]
-        for conn in self._conns:  # the workers execute it while this process does (their replies are read later)
+        for (
+            conn
+        ) in self._conns:  # the workers execute it while this process does (their replies are read later)
             conn.send(("commit", prefixes[k]))
         self._acks += 1 if self._conns else 0
         if b.end is None:  # it ran in a worker: execute its prefix here from the replan state
@@ -243,7 +251,9 @@ class BranchPool:
             for key in ("t", "proprio", "object_state", "success", "action_history"):
                 if not np.array_equal(np.asarray(live[key]), np.asarray(b.obs[key])):
                     self._broken = True
-                    raise RuntimeError(f"branch worker out of step with the live episode: {key!r} differs after "
-                                       f"candidate {k} (t={live['t']})")
+                    raise RuntimeError(
+                        f"branch worker out of step with the live episode: {key!r} differs after "
+                        f"candidate {k} (t={live['t']})"
+                    )
             b.end = env.snapshot()
         return b.end, b.obs

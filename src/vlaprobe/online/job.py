@@ -24,19 +24,46 @@ log = logging.getLogger(__name__)
 
 TIME_KEYS = ("policy_s", "sim_s", "render_s", "features_s", "scoring_s")
 
-EPISODE_SCHEMA = pa.schema([
-    ("family", pa.string()), ("server", pa.string()), ("server_seed", pa.int64()), ("suite", pa.string()),
-    ("task", pa.string()), ("episode_index", pa.int32()), ("episode_seed", pa.int64()),
-    ("init_index", pa.int32()), ("strategy", pa.string()), ("K", pa.int32()), ("h", pa.int32()),
-    ("temperature", pa.float64()), ("success", pa.bool_()), ("steps", pa.int32()), ("replans", pa.int32()),
-    ("wall_s", pa.float64()), *((k, pa.float64()) for k in TIME_KEYS), ("render_quality", pa.string()),
-    ("observation_timing", pa.string()), ("config_sha", pa.string()), ("probe_sha", pa.string()),
-])
-REPLAN_SCHEMA = pa.schema([
-    ("family", pa.string()), ("server", pa.string()), ("task", pa.string()), ("episode_index", pa.int32()),
-    ("strategy", pa.string()), ("replan", pa.int32()), ("t", pa.int32()), ("chosen", pa.int32()),
-    ("n_success", pa.int32()), ("scores", pa.list_(pa.float64())), ("rewards", pa.list_(pa.float64())),
-])
+EPISODE_SCHEMA = pa.schema(
+    [
+        ("family", pa.string()),
+        ("server", pa.string()),
+        ("server_seed", pa.int64()),
+        ("suite", pa.string()),
+        ("task", pa.string()),
+        ("episode_index", pa.int32()),
+        ("episode_seed", pa.int64()),
+        ("init_index", pa.int32()),
+        ("strategy", pa.string()),
+        ("K", pa.int32()),
+        ("h", pa.int32()),
+        ("temperature", pa.float64()),
+        ("success", pa.bool_()),
+        ("steps", pa.int32()),
+        ("replans", pa.int32()),
+        ("wall_s", pa.float64()),
+        *((k, pa.float64()) for k in TIME_KEYS),
+        ("render_quality", pa.string()),
+        ("observation_timing", pa.string()),
+        ("config_sha", pa.string()),
+        ("probe_sha", pa.string()),
+    ]
+)
+REPLAN_SCHEMA = pa.schema(
+    [
+        ("family", pa.string()),
+        ("server", pa.string()),
+        ("task", pa.string()),
+        ("episode_index", pa.int32()),
+        ("strategy", pa.string()),
+        ("replan", pa.int32()),
+        ("t", pa.int32()),
+        ("chosen", pa.int32()),
+        ("n_success", pa.int32()),
+        ("scores", pa.list_(pa.float64())),
+        ("rewards", pa.list_(pa.float64())),
+    ]
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,7 +77,9 @@ class OnlineJob(EpisodeJob):
     episodes: int
     K: int = 16
     h: int = 5
-    probe: dict[str, Any] | None = None  # {backbone: entry, layer, path[, embeddings]} for strategies that score
+    probe: dict[str, Any] | None = (
+        None  # {backbone: entry, layer, path[, embeddings]} for strategies that score
+    )
     threads: int = 1
     branch_workers: int = 1  # processes for a replan's simulator branches (results do not depend on it)
 
@@ -60,8 +89,10 @@ class OnlineJob(EpisodeJob):
         super().__post_init__()
         strategy = make_strategy(self.strategy)
         if self.K < 1 or self.h < 1 or self.episodes < 1 or self.branch_workers < 1:
-            raise ValueError(f"need K, h, episodes, branch_workers >= 1; got {self.K}, {self.h}, {self.episodes}, "
-                             f"{self.branch_workers}")
+            raise ValueError(
+                f"need K, h, episodes, branch_workers >= 1; got {self.K}, {self.h}, {self.episodes}, "
+                f"{self.branch_workers}"
+            )
         if strategy.needs_probe and not self.probe:
             raise ValueError(f"strategy {self.strategy!r} needs a probe (online.probe / probes.primary)")
 
@@ -75,22 +106,45 @@ def job_scorer(job: OnlineJob, env=None):
     if not make_strategy(job.strategy).needs_probe:
         return None
     p = job.probe
-    return ProbeScorer(p["backbone"], p["layer"], p["path"], job.suite, job.task,
-                       get_task(job.suite, job.task).instruction, camera=job.cameras[0], threads=job.threads,
-                       embeddings=p.get("embeddings"))
+    return ProbeScorer(
+        p["backbone"],
+        p["layer"],
+        p["path"],
+        job.suite,
+        job.task,
+        get_task(job.suite, job.task).instruction,
+        camera=job.cameras[0],
+        threads=job.threads,
+        embeddings=p.get("embeddings"),
+    )
 
 
 def job_metadata(job: OnlineJob, scorer=None) -> dict[str, str]:
     """An online episode table's identity record: the job's unit keys, the hash of its settings and, for a
     strategy that scores, the identity of the probe that scored (``ProbeScorer.identity``)."""
-    record = {"artifact": "online_episodes", "family": job.family, "server": job.server, "task": job.task,
-              "strategy": job.strategy, "config_sha": job.config_sha(),
-              "probe": scorer.identity if scorer is not None else None}
+    record = {
+        "artifact": "online_episodes",
+        "family": job.family,
+        "server": job.server,
+        "task": job.task,
+        "strategy": job.strategy,
+        "config_sha": job.config_sha(),
+        "probe": scorer.identity if scorer is not None else None,
+    }
     return identity_metadata(record)
 
 
-def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int, scorer=None, branches=None,
-                       capture=None, last_replan: int | None = None):
+def run_online_episode(
+    env,
+    policy,
+    strategy,
+    job: OnlineJob,
+    episode_index: int,
+    scorer=None,
+    branches=None,
+    capture=None,
+    last_replan: int | None = None,
+):
     """One episode under ``strategy``: returns its record (the online-episode contract) and replan rows.
     ``branches`` (a ``BranchPool``) runs a branching strategy's simulator branches; serial where None.
     ``capture(r, t, plan)`` sees every replan's ``Replan`` (its candidates' end observations included).
@@ -121,23 +175,56 @@ def run_online_episode(env, policy, strategy, job: OnlineJob, episode_index: int
                 t2 = time.perf_counter()
                 obs["images"] = env.render()
                 times["render_s"] += time.perf_counter() - t2
-        replans.append({"family": job.family, "server": job.server, "task": job.task,
-                        "episode_index": episode_index, "strategy": job.strategy, "replan": r, "t": t_before,
-                        "chosen": plan.chosen, "n_success": plan.n_success, "scores": plan.scores,
-                        "rewards": plan.rewards})
+        replans.append(
+            {
+                "family": job.family,
+                "server": job.server,
+                "task": job.task,
+                "episode_index": episode_index,
+                "strategy": job.strategy,
+                "replan": r,
+                "t": t_before,
+                "chosen": plan.chosen,
+                "n_success": plan.n_success,
+                "scores": plan.scores,
+                "rewards": plan.rewards,
+            }
+        )
         r += 1
         if last_replan is not None and r > last_replan:
             break
         if r % 10 == 0:
-            log.info("  episode %d: replan %d, t=%d, last choice %d (%d successful candidates)", episode_index, r,
-                     env.t, plan.chosen, plan.n_success)
-    record = {"family": job.family, "server": job.server, "server_seed": job.server_seed, "suite": job.suite,
-              "task": job.task, "episode_index": episode_index, "episode_seed": ep_seed, "init_index": init_index,
-              "strategy": job.strategy, "K": job.K, "h": job.h,
-              "temperature": float(job.policy_options.get("temperature", float("nan"))), "success": success,
-              "steps": env.t, "replans": r, "wall_s": time.perf_counter() - t0, **times,
-              "render_quality": job.render_quality, "observation_timing": job.observation_timing,
-              "config_sha": job.config_sha(), "probe_sha": scorer.identity["sha"] if scorer is not None else None}
+            log.info(
+                "  episode %d: replan %d, t=%d, last choice %d (%d successful candidates)",
+                episode_index,
+                r,
+                env.t,
+                plan.chosen,
+                plan.n_success,
+            )
+    record = {
+        "family": job.family,
+        "server": job.server,
+        "server_seed": job.server_seed,
+        "suite": job.suite,
+        "task": job.task,
+        "episode_index": episode_index,
+        "episode_seed": ep_seed,
+        "init_index": init_index,
+        "strategy": job.strategy,
+        "K": job.K,
+        "h": job.h,
+        "temperature": float(job.policy_options.get("temperature", float("nan"))),
+        "success": success,
+        "steps": env.t,
+        "replans": r,
+        "wall_s": time.perf_counter() - t0,
+        **times,
+        "render_quality": job.render_quality,
+        "observation_timing": job.observation_timing,
+        "config_sha": job.config_sha(),
+        "probe_sha": scorer.identity["sha"] if scorer is not None else None,
+    }
     return record, replans
 
 
@@ -149,8 +236,10 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
     job.prepare_backend()
     meta = job_metadata(job, scorer)
     schemas = {"replans": REPLAN_SCHEMA.with_metadata(meta), "episodes": EPISODE_SCHEMA.with_metadata(meta)}
-    with JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals, \
-            contextlib.ExitStack() as stack:
+    with (
+        JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals,
+        contextlib.ExitStack() as stack,
+    ):
         todo = journals.todo(range(job.episodes))
         workers = min(job.branch_workers, job.K) if strategy.branches and todo else 1  # no idle workers
         branches = stack.enter_context(BranchPool(job, workers))
@@ -161,12 +250,29 @@ def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[
         wins = 0
         for n, i in enumerate(todo, 1):
             record, replans = run_online_episode(env, policy, strategy, job, i, scorer, branches)
-            journals.write(i, {"replans": pa.Table.from_pylist(replans, schema=schemas["replans"]),
-                               "episodes": pa.Table.from_pylist([record], schema=schemas["episodes"])})
+            journals.write(
+                i,
+                {
+                    "replans": pa.Table.from_pylist(replans, schema=schemas["replans"]),
+                    "episodes": pa.Table.from_pylist([record], schema=schemas["episodes"]),
+                },
+            )
             wins += record["success"]
-            log.info("%s/%s/%s/%s episode %d (%d/%d): success=%s steps=%d in %.1f s; successes so far %d/%d",
-                     job.family, job.server, job.task, job.strategy, i, n, len(todo), record["success"],
-                     record["steps"], record["wall_s"], wins, n)
+            log.info(
+                "%s/%s/%s/%s episode %d (%d/%d): success=%s steps=%d in %.1f s; successes so far %d/%d",
+                job.family,
+                job.server,
+                job.task,
+                job.strategy,
+                i,
+                n,
+                len(todo),
+                record["success"],
+                record["steps"],
+                record["wall_s"],
+                wins,
+                n,
+            )
         env.close()
         rows = journals.finalize(schemas)
     return {"episodes": rows["episodes"]}

@@ -20,6 +20,7 @@ from .. import seeds
 from ..policies import chunk_prefix
 from .branches import BranchPool
 
+
 def zscore(v: np.ndarray) -> np.ndarray:
     """Standardize within the candidate set; a set with no spread maps to zeros (it cannot rank)."""
     v = np.asarray(v, np.float64)
@@ -37,11 +38,11 @@ class Replan:
     """What one replan decided, for the per-replan table and the time breakdown."""
 
     prefix: np.ndarray
-    chosen: int = -1                       # candidate index; -1 for greedy
-    n_success: int = 0                     # candidates whose short rollout succeeded
+    chosen: int = -1  # candidate index; -1 for greedy
+    n_success: int = 0  # candidates whose short rollout succeeded
     scores: list[float] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
-    end_state: Any = None                  # (snapshot, observation) after the chosen branch (value strategies)
+    end_state: Any = None  # (snapshot, observation) after the chosen branch (value strategies)
     times: dict[str, float] = field(default_factory=dict)
     ends: list[dict] = field(default_factory=list, repr=False)  # each candidate's end observation (branching)
     successes: list[bool] = field(default_factory=list)  # each candidate's branch ended in success
@@ -54,7 +55,9 @@ class Greedy:
     needs_probe = False
     branches = False
 
-    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None) -> Replan:
+    def replan(
+        self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None
+    ) -> Replan:
         t0 = time.perf_counter()
         chunk = chunk_prefix(policy.greedy_chunk(obs), h)
         return Replan(prefix=chunk, times={"policy_s": time.perf_counter() - t0})
@@ -76,7 +79,9 @@ class RandomChoice:
     needs_probe = False
     branches = False
 
-    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None) -> Replan:
+    def replan(
+        self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None, branches=None
+    ) -> Replan:
         t0 = time.perf_counter()
         cands = sample_candidates(policy, obs, ep_seed, r, K, h)
         k = int(seeds.generator(ep_seed, seeds.STREAM_RANDOM_CHOICE, r).integers(K))
@@ -96,8 +101,18 @@ class ValueGuided:
             return int(np.flatnonzero(success)[first_argmax(scores[success])])
         return first_argmax(zscore(rewards) + zscore(scores))
 
-    def replan(self, env, policy, obs, ep_seed: int, r: int, K: int, h: int, scorer=None,
-               branches: BranchPool | None = None) -> Replan:
+    def replan(
+        self,
+        env,
+        policy,
+        obs,
+        ep_seed: int,
+        r: int,
+        K: int,
+        h: int,
+        scorer=None,
+        branches: BranchPool | None = None,
+    ) -> Replan:
         """``branches`` runs the K simulator branches (serially in this process where None)."""
         times = {"policy_s": 0.0, "sim_s": 0.0, "render_s": 0.0, "features_s": 0.0, "scoring_s": 0.0}
         t0 = time.perf_counter()
@@ -119,9 +134,17 @@ class ValueGuided:
         t1 = time.perf_counter()
         end_state = pool.commit(env, cands, runs, k)
         times["sim_s"] += time.perf_counter() - t1
-        return Replan(prefix=cands[k], chosen=k, n_success=int(success.sum()), scores=scores.tolist(),
-                      rewards=rewards.tolist(), end_state=end_state, times=times, ends=observations,
-                      successes=success.tolist())
+        return Replan(
+            prefix=cands[k],
+            chosen=k,
+            n_success=int(success.sum()),
+            scores=scores.tolist(),
+            rewards=rewards.tolist(),
+            end_state=end_state,
+            times=times,
+            ends=observations,
+            successes=success.tolist(),
+        )
 
 
 class ProbeOnly(ValueGuided):

@@ -6,11 +6,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from .base import EpisodeContext, Policy, chunk_prefix
 from ..vla import VLA_KINDS, VLAConfig
-from .vla import VLAPolicy
+from .base import EpisodeContext, Policy, chunk_prefix
 from .learned import LearnedOptions, LearnedPolicy
 from .scripted import ScriptedExpert, ScriptedExpertConfig, expert_tasks, has_expert
+from .vla import VLAPolicy
 
 POLICIES = ("scripted_expert", "learned", *VLA_KINDS)
 
@@ -37,6 +37,19 @@ def make_policy(name: str, task: str, **options: Any) -> Policy:
     raise KeyError(f"unknown policy {name!r}; known policies: {', '.join(POLICIES)}")
 
 
-__all__ = ["POLICIES", "EpisodeContext", "chunk_prefix", "LearnedOptions", "LearnedPolicy", "Policy", "ScriptedExpert",
-           "ScriptedExpertConfig", "VLAConfig",
-           "VLAPolicy", "expert_tasks", "has_expert", "make_policy", "policy_option_names"]
+__all__ = [
+    "POLICIES",
+    "EpisodeContext",
+    "chunk_prefix",
+    "LearnedOptions",
+    "LearnedPolicy",
+    "Policy",
+    "ScriptedExpert",
+    "ScriptedExpertConfig",
+    "VLAConfig",
+    "VLAPolicy",
+    "expert_tasks",
+    "has_expert",
+    "make_policy",
+    "policy_option_names",
+]

@@ -59,6 +59,8 @@ def chunk_prefix(chunk, n: int) -> np.ndarray:
     than ``h`` or ``replan_every`` says would make every record of the replan wrong."""
     actions = np.asarray(chunk, np.float32)
     if len(actions) < n:
-        raise ValueError(f"the policy returned a chunk of {len(actions)} action(s), but {n} are executed per replan "
-                         f"(online h / rollouts.replan_every): lower it to at most the policy's chunk")
+        raise ValueError(
+            f"the policy returned a chunk of {len(actions)} action(s), but {n} are executed per replan "
+            f"(online h / rollouts.replan_every): lower it to at most the policy's chunk"
+        )
     return actions[:n]

@@ -69,8 +69,9 @@ class LearnedPolicy:
             self._cached = (key, self._load()[1].observation(obs))
         return self._cached[1]
 
-    def sample_chunks(self, obs: dict[str, Any], rngs: list[np.random.Generator],
-                      temperature: float | None = None) -> np.ndarray:
+    def sample_chunks(
+        self, obs: dict[str, Any], rngs: list[np.random.Generator], temperature: float | None = None
+    ) -> np.ndarray:
         """K chunks (K, H, 7) in one batched ODE solve, candidate k's noise drawn from ``rngs[k]``."""
         temp = self.cfg.temperature if temperature is None else temperature
         shape = (self.chunk_size, ACTION_DIM)

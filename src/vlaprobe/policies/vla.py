@@ -44,13 +44,19 @@ class VLAPolicy:
     def _batch(self, obs: dict[str, Any], n: int) -> dict:
         missing = [c for c in self.cfg.cameras if c not in obs["images"]]
         if missing:
-            raise ValueError(f"{self.name}: the observation has no image from camera(s) {missing}; render them "
-                             f"(rollouts/online `cameras`)")
-        return self.vla.batch([obs["images"]] * n, np.repeat(np.asarray(obs["state"])[None], n, axis=0),
-                              [obs["instruction"]] * n)
+            raise ValueError(
+                f"{self.name}: the observation has no image from camera(s) {missing}; render them "
+                f"(rollouts/online `cameras`)"
+            )
+        return self.vla.batch(
+            [obs["images"]] * n,
+            np.repeat(np.asarray(obs["state"])[None], n, axis=0),
+            [obs["instruction"]] * n,
+        )
 
-    def sample_chunks(self, obs: dict[str, Any], rngs: list[np.random.Generator],
-                      temperature: float | None = None) -> np.ndarray:
+    def sample_chunks(
+        self, obs: dict[str, Any], rngs: list[np.random.Generator], temperature: float | None = None
+    ) -> np.ndarray:
         """K chunks (K, chunk_size, 7) in one batched call, candidate k's noise drawn from ``rngs[k]``."""
         temp = self.cfg.temperature if temperature is None else temperature
         noise = np.stack([self.vla.noise(rng, temp) for rng in rngs])

@@ -15,22 +15,33 @@ import pyarrow as pa
 
 from .. import __version__, arrow, parquet
 from ..atomic import atomic_outputs
-from ..layout import parse_result
 from ..contracts import check_rollout_table, check_unique_episodes, feature_identity, rollout_identity
 from ..identity import check_identity, config_sha, hash_of_identities, identity_metadata, identity_of
+from ..layout import parse_result
 from ..targets import target_values
 from .metrics import probe_metrics
 from .ridge import ProbeInputError, RidgeProbe
-from .splits import split_groups, held_out_mask
+from .splits import held_out_mask, split_groups
 
 log = logging.getLogger(__name__)
 
-FRAME_COLUMNS = ["episode_id", "t", "suite", "task", "init_index", "T", "success", "value_mc", "progress",
-                 "time_to_go"]
+FRAME_COLUMNS = [
+    "episode_id",
+    "t",
+    "suite",
+    "task",
+    "init_index",
+    "T",
+    "success",
+    "value_mc",
+    "progress",
+    "time_to_go",
+]
 
 
-def load_probe_data(features: list[str], rollouts: list[str], gamma: float | None = None,
-                    expect: dict[str, Any] | None = None) -> tuple[np.ndarray, pl.DataFrame]:
+def load_probe_data(
+    features: list[str], rollouts: list[str], gamma: float | None = None, expect: dict[str, Any] | None = None
+) -> tuple[np.ndarray, pl.DataFrame]:
     """Stack feature shards into one float32 matrix beside their frames' labels and groups.
 
     ``features[i]`` must be the feature shard of ``rollouts[i]``: same (episode_id, t) rows in order, computed
@@ -39,7 +50,9 @@ def load_probe_data(features: list[str], rollouts: list[str], gamma: float | Non
     from the shards' metadata, so peak memory is about one copy of it.
     """
     if len(features) != len(rollouts) or not features:
-        raise ProbeInputError(f"need one feature shard per rollout shard, got {len(features)} and {len(rollouts)}")
+        raise ProbeInputError(
+            f"need one feature shard per rollout shard, got {len(features)} and {len(rollouts)}"
+        )
     for f in features:
         feature_identity(f, None, {"stage": "features", **(expect or {})})
     dims = {int(parquet.schema(f).metadata[b"vlaprobe.dim"]) for f in features}
@@ -55,23 +68,37 @@ def load_probe_data(features: list[str], rollouts: list[str], gamma: float | Non
         feature_identity(feat, None, None, identities[roll])
         meta = pl.from_arrow(table.select(FRAME_COLUMNS))
         table = parquet.read_table(feat, columns=["episode_id", "t", "feature"])
-        if (table.num_rows != meta.height
-                or table.column("episode_id").to_pylist() != meta["episode_id"].to_list()
-                or table.column("t").to_pylist() != meta["t"].to_list()):
+        if (
+            table.num_rows != meta.height
+            or table.column("episode_id").to_pylist() != meta["episode_id"].to_list()
+            or table.column("t").to_pylist() != meta["t"].to_list()
+        ):
             raise ProbeInputError(f"{feat}: rows do not match its rollout shard {roll} (episode_id, t)")
         flat = arrow.to_numpy(table.column("feature").combine_chunks().flatten())
         if not np.all(np.isfinite(flat)):
             raise ProbeInputError(f"{feat}: features contain NaN or inf")
-        X[at:at + n] = flat.reshape(n, d)
+        X[at : at + n] = flat.reshape(n, d)
         frames.append(meta)
         at += n
     check_unique_episodes(identities)
     return X, pl.concat(frames)
 
 
-def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str], *, target: str = "value_mc",
-              split: str = "demo", seed: int = 0, test_fraction: float = 0.2, alphas=None, cv: int = 5,
-              threads: int = 1, info: dict[str, Any] | None = None, gamma: float | None = None) -> dict[str, Any]:
+def run_probe(
+    features: list[str],
+    rollouts: list[str],
+    outputs: dict[str, str],
+    *,
+    target: str = "value_mc",
+    split: str = "demo",
+    seed: int = 0,
+    test_fraction: float = 0.2,
+    alphas=None,
+    cv: int = 5,
+    threads: int = 1,
+    info: dict[str, Any] | None = None,
+    gamma: float | None = None,
+) -> dict[str, Any]:
     """Fit one seeded probe and write ``outputs`` = {"probe": .npz, "metrics": .json, "predictions": .parquet}.
 
     Training rows are those outside the seeded held-out groups; the CV folds group them the same way.
@@ -88,8 +115,15 @@ def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str],
     y = target_values(frames, target)
     test = held_out_mask(frames, split, test_fraction, seed)
     groups = split_groups(frames, split)
-    settings = {"target": target, "split": split, "seed": seed, "test_fraction": test_fraction, "cv": cv,
-                "alphas": None if alphas is None else list(alphas), "info": info}
+    settings = {
+        "target": target,
+        "split": split,
+        "seed": seed,
+        "test_fraction": test_fraction,
+        "cv": cv,
+        "alphas": None if alphas is None else list(alphas),
+        "info": info,
+    }
     identity = probe_identity(features, rollouts, settings, X.shape[1], gamma)
     name = "/".join(str(info[k]) for k in ("backbone", "layer") if k in info) or "?"
     where = f"probe {name} ({target}, {split} split, seed {seed})"
@@ -106,22 +140,47 @@ def run_probe(features: list[str], rollouts: list[str], outputs: dict[str, str],
     held = probe_metrics(y[test], score[test], tasks[test])
     train = probe_metrics(y[~test], score[~test], tasks[~test])
     metrics = {
-        "vlaprobe_version": __version__, **info, "target": target, "split": split, "seed": seed,
-        "gamma": identity["gamma"], "config_sha": identity["config_sha"], "identity": identity,
-        "test_fraction": test_fraction, "cv": cv, "alpha": probe.alpha_, "alphas": probe.alphas.tolist(),
-        "cv_r2": probe.cv_scores_.tolist(), "n_train": int((~test).sum()), "n_test": int(test.sum()),
-        "n_features": int(X.shape[1]), "test_groups": sorted(set(groups[test].tolist())),
-        **held, "train_r2": train["r2"], "fit_s": fit_s, "features": list(features),
+        "vlaprobe_version": __version__,
+        **info,
+        "target": target,
+        "split": split,
+        "seed": seed,
+        "gamma": identity["gamma"],
+        "config_sha": identity["config_sha"],
+        "identity": identity,
+        "test_fraction": test_fraction,
+        "cv": cv,
+        "alpha": probe.alpha_,
+        "alphas": probe.alphas.tolist(),
+        "cv_r2": probe.cv_scores_.tolist(),
+        "n_train": int((~test).sum()),
+        "n_test": int(test.sum()),
+        "n_features": int(X.shape[1]),
+        "test_groups": sorted(set(groups[test].tolist())),
+        **held,
+        "train_r2": train["r2"],
+        "fit_s": fit_s,
+        "features": list(features),
     }
-    pred = pa.table({
-        "episode_id": frames["episode_id"].to_arrow(), "t": frames["t"].to_arrow(),
-        "task": frames["task"].to_arrow(),
-        "role": arrow.array(np.where(test, "test", "train")), "label": arrow.array(y),
-        "score": arrow.array(score),
-    })
+    pred = pa.table(
+        {
+            "episode_id": frames["episode_id"].to_arrow(),
+            "t": frames["t"].to_arrow(),
+            "task": frames["task"].to_arrow(),
+            "role": arrow.array(np.where(test, "test", "train")),
+            "label": arrow.array(y),
+            "score": arrow.array(score),
+        }
+    )
     _write_atomically(outputs, probe, metrics, pred, identity)
-    log.info("%s: alpha %.3g, held-out R2 %.4f, Spearman %.4f (%.1f s)", where, probe.alpha_, held["r2"],
-             held["spearman"], fit_s)
+    log.info(
+        "%s: alpha %.3g, held-out R2 %.4f, Spearman %.4f (%.1f s)",
+        where,
+        probe.alpha_,
+        held["r2"],
+        held["spearman"],
+        fit_s,
+    )
     return metrics
 
 
@@ -135,21 +194,33 @@ def _json_safe(obj):
     return obj
 
 
-def probe_identity(features: list[str], rollouts: list[str], settings: dict[str, Any], dim: int,
-                   gamma: float | None) -> dict[str, Any]:
+def probe_identity(
+    features: list[str], rollouts: list[str], settings: dict[str, Any], dim: int, gamma: float | None
+) -> dict[str, Any]:
     """What a probe is: backbone, layer, target, split, seed, input width, the discount of its target, a hash
     of the identity records of the shards it was fitted on and of its settings."""
     info = settings["info"]
-    if gamma is None and rollouts:  # the shards' own, as recorded (check_rollout_table held their value_mc to it)
+    if (
+        gamma is None and rollouts
+    ):  # the shards' own, as recorded (check_rollout_table held their value_mc to it)
         gamma = (identity_of(parquet.schema(rollouts[0]).metadata) or {}).get("gamma")
     shards = [feature_identity(f, None) for f in features]
-    return {"artifact": "probe", **{k: info[k] for k in ("backbone", "layer") if k in info},
-            "target": settings["target"], "split": settings["split"], "seed": int(settings["seed"]), "dim": int(dim),
-            "gamma": gamma, "shards_sha": hash_of_identities(shards), "config_sha": config_sha(settings)}
+    return {
+        "artifact": "probe",
+        **{k: info[k] for k in ("backbone", "layer") if k in info},
+        "target": settings["target"],
+        "split": settings["split"],
+        "seed": int(settings["seed"]),
+        "dim": int(dim),
+        "gamma": gamma,
+        "shards_sha": hash_of_identities(shards),
+        "config_sha": config_sha(settings),
+    }
 
 
-def _write_atomically(outputs: dict[str, str], probe: RidgeProbe, metrics: dict, pred: pa.Table,
-                      identity: dict[str, Any]) -> None:
+def _write_atomically(
+    outputs: dict[str, str], probe: RidgeProbe, metrics: dict, pred: pa.Table, identity: dict[str, Any]
+) -> None:
     missing = {"probe", "metrics", "predictions"} - set(outputs)
     if missing:
         raise ValueError(f"outputs lack {sorted(missing)}")
@@ -179,11 +250,17 @@ def load_probe(path: str, expect: dict[str, Any] | None = None) -> RidgeProbe:
             arrays = dict(state)
         probe = RidgeProbe.from_state(arrays)
     except (OSError, ValueError, KeyError, EOFError) as exc:
-        raise ProbeInputError(f"{path}: not a probe file (the probe.npz a probe job writes): "
-                              f"{str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__}") from None
+        raise ProbeInputError(
+            f"{path}: not a probe file (the probe.npz a probe job writes): "
+            f"{str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__}"
+        ) from None
     probe.identity = json.loads(str(arrays["identity"])) if "identity" in arrays else None
     claimed = parse_result("probe_output", path) or {}
-    check_identity(path, probe.identity, {k: v for k, v in claimed.items() if k not in ("kind", "ext")},
-                   "is what its path names (a probe of another run copied here?)")
+    check_identity(
+        path,
+        probe.identity,
+        {k: v for k, v in claimed.items() if k not in ("kind", "ext")},
+        "is what its path names (a probe of another run copied here?)",
+    )
     check_identity(path, probe.identity, expect or {})
     return probe

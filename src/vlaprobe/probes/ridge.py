@@ -34,8 +34,10 @@ def group_folds(groups: np.ndarray, n_folds: int) -> np.ndarray:
     if n_folds < 2:
         raise ProbeInputError(f"cv must be >= 2 folds, got {n_folds}")
     if len(uniq) < n_folds:
-        raise ProbeInputError(f"fewer groups ({len(uniq)}) than cross-validation folds (cv={n_folds}): lower "
-                              f"probes.cv or add episodes/tasks")
+        raise ProbeInputError(
+            f"fewer groups ({len(uniq)}) than cross-validation folds (cv={n_folds}): lower "
+            f"probes.cv or add episodes/tasks"
+        )
     sizes = np.bincount(inverse)
     order = np.argsort(sizes, kind="stable")[::-1]
     load = np.zeros(n_folds)
@@ -52,23 +54,35 @@ class _Sums:
     """Sufficient statistics of a set of rows (features shifted by ``shift``, targets by ``yshift``)."""
 
     n: float
-    sx: np.ndarray   # (d,)
+    sx: np.ndarray  # (d,)
     sy: float
     syy: float
     sxy: np.ndarray  # (d,)
     gram: np.ndarray  # (d, d)
     value: np.ndarray | None = None  # (d,) a column's value where it is constant on these rows, else NaN
 
-    def __sub__(self, o: "_Sums") -> "_Sums":
-        return _Sums(self.n - o.n, self.sx - o.sx, self.sy - o.sy, self.syy - o.syy, self.sxy - o.sxy,
-                     self.gram - o.gram)
+    def __sub__(self, o: _Sums) -> _Sums:
+        return _Sums(
+            self.n - o.n,
+            self.sx - o.sx,
+            self.sy - o.sy,
+            self.syy - o.syy,
+            self.sxy - o.sxy,
+            self.gram - o.gram,
+        )
 
 
 def _merge(parts: list[_Sums]) -> _Sums:
     """The sums of a union of row sets."""
-    return _Sums(sum(p.n for p in parts), sum(p.sx for p in parts), sum(p.sy for p in parts),
-                 sum(p.syy for p in parts), sum(p.sxy for p in parts), sum(p.gram for p in parts),
-                 _constant_value(parts))
+    return _Sums(
+        sum(p.n for p in parts),
+        sum(p.sx for p in parts),
+        sum(p.sy for p in parts),
+        sum(p.syy for p in parts),
+        sum(p.sxy for p in parts),
+        sum(p.gram for p in parts),
+        _constant_value(parts),
+    )
 
 
 def _constant_value(parts: list[_Sums]) -> np.ndarray:
@@ -78,8 +92,15 @@ def _constant_value(parts: list[_Sums]) -> np.ndarray:
     return np.where(same, vals[0], np.nan)
 
 
-def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, shift: np.ndarray,
-               yshift: float, chunk: int) -> list[_Sums]:
+def _fold_sums(
+    X: np.ndarray,
+    y: np.ndarray,
+    folds: np.ndarray,
+    n_folds: int,
+    shift: np.ndarray,
+    yshift: float,
+    chunk: int,
+) -> list[_Sums]:
     """One pass over the rows: the sufficient statistics of every fold, in coordinates centered at ``shift``.
 
     Per chunk of a fold's rows: one contiguous gather, centering at that fold's own provisional mean (of
@@ -99,7 +120,7 @@ def _fold_sums(X: np.ndarray, y: np.ndarray, folds: np.ndarray, n_folds: int, sh
         own = own_w.astype(np.float64)  # the shift actually subtracted
         s = _Sums(float(len(rows)), np.zeros(d), 0.0, 0.0, np.zeros(d), np.zeros((d, d)))
         for lo in range(0, len(rows), chunk):
-            idx = rows[lo:lo + chunk]
+            idx = rows[lo : lo + chunk]
             xc = X[idx]  # fancy indexing: a fresh contiguous copy (much faster than np.take(out=))
             xc -= own_w
             yc = y[idx] - yshift
@@ -161,9 +182,9 @@ def ridge_path(A: np.ndarray, b: np.ndarray, alphas: np.ndarray) -> np.ndarray:
         raise np.linalg.LinAlgError(f"dsytrd failed (info={info})")
     z = np.array(b, dtype=np.float64)
     for i in range(n - 1):  # Q^T b = H(n-1) ... H(1) b
-        v = c[i + 1:, i].copy()
+        v = c[i + 1 :, i].copy()
         v[0] = 1.0
-        z[i + 1:] -= tau[i] * v * (v @ z[i + 1:])
+        z[i + 1 :] -= tau[i] * v * (v @ z[i + 1 :])
     Y = np.empty((n, len(alphas)))
     for j, a in enumerate(alphas):
         _, _, Y[:, j], info = lapack.dptsv(diag + a, off, z)
@@ -176,18 +197,24 @@ def ridge_path(A: np.ndarray, b: np.ndarray, alphas: np.ndarray) -> np.ndarray:
                 lam, V = np.linalg.eigh(A)
                 return V @ ((V.T @ b)[:, None] / (lam[:, None] + alphas[None, :]))
     for i in range(n - 2, -1, -1):  # Q Y = H(1) ... H(n-1) Y
-        v = c[i + 1:, i].copy()
+        v = c[i + 1 :, i].copy()
         v[0] = 1.0
-        Y[i + 1:] -= tau[i] * np.outer(v, v @ Y[i + 1:])
+        Y[i + 1 :] -= tau[i] * np.outer(v, v @ Y[i + 1 :])
     return Y
 
 
 def _r2_from_sums(val: _Sums, U: np.ndarray, c0: np.ndarray) -> np.ndarray:
     """R² on a fold for predictions ``x @ U[:, j] + c0[j]`` (shifted coordinates), from the fold's sums."""
     GU = val.gram @ U
-    sse = (val.syy - 2 * (U.T @ val.sxy) - 2 * c0 * val.sy + np.einsum("ij,ij->j", U, GU)
-           + 2 * c0 * (U.T @ val.sx) + val.n * c0 ** 2)
-    sst = val.syy - val.sy ** 2 / val.n
+    sse = (
+        val.syy
+        - 2 * (U.T @ val.sxy)
+        - 2 * c0 * val.sy
+        + np.einsum("ij,ij->j", U, GU)
+        + 2 * c0 * (U.T @ val.sx)
+        + val.n * c0**2
+    )
+    sst = val.syy - val.sy**2 / val.n
     if sst <= 1e-10 * val.syy:  # a constant target on this fold (up to the rounding of its sums)
         return np.where(np.isclose(sse, 0.0), 1.0, 0.0)  # scikit-learn's convention for a constant fold
     return 1.0 - sse / sst
@@ -207,12 +234,14 @@ class RidgeProbe:
         self.cv = int(cv)
         self.chunk_rows = int(chunk_rows)
 
-    def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray) -> "RidgeProbe":
+    def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray) -> RidgeProbe:
         X = np.asarray(X)
         y = np.asarray(y, dtype=np.float64)
         if X.ndim != 2 or len(X) != len(y) or len(y) != len(groups):
-            raise ProbeInputError(f"X must be (n, d) with one target and one group per row; got X {X.shape}, "
-                                  f"y {y.shape}, groups {np.shape(groups)}")
+            raise ProbeInputError(
+                f"X must be (n, d) with one target and one group per row; got X {X.shape}, "
+                f"y {y.shape}, groups {np.shape(groups)}"
+            )
         if X.dtype not in (np.float32, np.float64):
             X = X.astype(np.float64)
         if not np.all(np.isfinite(y)):
@@ -265,17 +294,24 @@ class RidgeProbe:
         c0 = self.intercept_ - self.mean_ @ u
         out = np.empty(len(X), dtype=np.float64)
         for lo in range(0, len(X), self.chunk_rows):  # bounded memory: never a float64 copy of all of X
-            out[lo:lo + self.chunk_rows] = X[lo:lo + self.chunk_rows].astype(np.float64) @ u + c0
+            out[lo : lo + self.chunk_rows] = X[lo : lo + self.chunk_rows].astype(np.float64) @ u + c0
         return out
 
     def state(self) -> dict[str, np.ndarray]:
         """Everything needed to score new features (and the CV record), as arrays for ``np.savez``."""
-        return {"mean": self.mean_, "scale": self.scale_, "coef": self.coef_,
-                "intercept": np.float64(self.intercept_), "alpha": np.float64(self.alpha_),
-                "alphas": self.alphas, "cv_scores": self.cv_scores_, "fold_scores": self.fold_scores_}
+        return {
+            "mean": self.mean_,
+            "scale": self.scale_,
+            "coef": self.coef_,
+            "intercept": np.float64(self.intercept_),
+            "alpha": np.float64(self.alpha_),
+            "alphas": self.alphas,
+            "cv_scores": self.cv_scores_,
+            "fold_scores": self.fold_scores_,
+        }
 
     @classmethod
-    def from_state(cls, state) -> "RidgeProbe":
+    def from_state(cls, state) -> RidgeProbe:
         probe = cls(alphas=np.asarray(state["alphas"]), cv=len(state["fold_scores"]))
         probe.mean_, probe.scale_ = np.asarray(state["mean"]), np.asarray(state["scale"])
         probe.coef_, probe.intercept_ = np.asarray(state["coef"]), float(state["intercept"])

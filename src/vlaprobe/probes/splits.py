@@ -42,7 +42,9 @@ def held_out_mask(frames: pl.DataFrame, split: str, test_fraction: float, seed: 
     if split == "task":
         names = np.unique(groups)
         rng = seeds.generator(seed, seeds.name_key("task_split"))
-        held = list(rng.choice(names, n_held_out(len(names), test_fraction, "task split: tasks"), replace=False))
+        held = list(
+            rng.choice(names, n_held_out(len(names), test_fraction, "task split: tasks"), replace=False)
+        )
     else:
         tasks = frames.select(pl.format("{}/{}", "suite", "task").alias("k"))["k"].to_numpy()
         for task in np.unique(tasks):

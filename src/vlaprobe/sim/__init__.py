@@ -1,16 +1,26 @@
 """The LIBERO simulator: envs by suite and task name, exact snapshots, rendering backends."""
 
-import sys
-
-# Snakemake's script preamble puts site-packages on sys.path several times; the namespace package that
-# carries LIBERO's assets then resolves to several identical roots and libero refuses to load. Dropping
-# duplicate entries (keeping the first of each) restores a single root without changing import order.
-sys.path[:] = list(dict.fromkeys(sys.path))
-
-from .libero_env import ACTION_DIM, NOOP_ACTION, OBSERVATION_TIMINGS, EpisodeOverError, LiberoEnv, SceneView, make_env
+from .libero_env import (
+    ACTION_DIM,
+    NOOP_ACTION,
+    OBSERVATION_TIMINGS,
+    EpisodeOverError,
+    LiberoEnv,
+    SceneView,
+    make_env,
+)
 from .render import BACKENDS, RENDER_QUALITIES, RenderBackendError, check_backend, select_backend
 from .snapshot import Snapshot
-from .tasks import MAX_STEPS, SCENE_CAMERAS, TaskSpec, UnknownTaskError, get_task, init_states, list_suites, list_tasks
+from .tasks import (
+    MAX_STEPS,
+    SCENE_CAMERAS,
+    TaskSpec,
+    UnknownTaskError,
+    get_task,
+    init_states,
+    list_suites,
+    list_tasks,
+)
 
 __all__ = [
     "ACTION_DIM",

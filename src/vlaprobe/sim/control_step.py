@@ -74,18 +74,31 @@ def supports(raw: Any) -> bool:
 
     def arm_ok(robot: Any) -> bool:
         c = getattr(robot, "controller", None)
-        return (type(robot) is SingleArm and robot.has_gripper and type(robot.gripper) is PandaGripper
-                and type(c) is OperationalSpaceController and c.name in SUPPORTED_CONTROLLERS and c.uncoupling
-                and c.interpolator_pos is None and c.interpolator_ori is None
-                and _contiguous(c.qvel_index) and bool(np.all(np.asarray(robot.torque_limits) != 0)))
+        return (
+            type(robot) is SingleArm
+            and robot.has_gripper
+            and type(robot.gripper) is PandaGripper
+            and type(c) is OperationalSpaceController
+            and c.name in SUPPORTED_CONTROLLERS
+            and c.uncoupling
+            and c.interpolator_pos is None
+            and c.interpolator_ori is None
+            and _contiguous(c.qvel_index)
+            and bool(np.all(np.asarray(robot.torque_limits) != 0))
+        )
 
     kind = type(raw)
-    return (macros.ENABLE_NUMBA and isinstance(raw, BDDLBaseDomain) and kind.step is BDDLBaseDomain.step
-            and kind._pre_action is BDDLBaseDomain._pre_action
-            and kind._update_observables is MujocoEnv._update_observables
-            and getattr(raw, "viewer", None) is None and mujoco.get_mjcb_control() is None
-            and raw.sim.model._model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
-            and all(arm_ok(r) for r in raw.robots))
+    return (
+        macros.ENABLE_NUMBA
+        and isinstance(raw, BDDLBaseDomain)
+        and kind.step is BDDLBaseDomain.step
+        and kind._pre_action is BDDLBaseDomain._pre_action
+        and kind._update_observables is MujocoEnv._update_observables
+        and getattr(raw, "viewer", None) is None
+        and mujoco.get_mjcb_control() is None
+        and raw.sim.model._model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
+        and all(arm_ok(r) for r in raw.robots)
+    )
 
 
 def _contiguous(index: Any) -> bool:
@@ -105,7 +118,11 @@ class ArmSubstep:
 
         from .osc_law import osc_law, osc_substeps  # imports robosuite's kernels; compiled once, then cached
 
-        self._mujoco, self._law, self._substeps = mujoco, osc_law, osc_substeps  # resolved once, not every step
+        self._mujoco, self._law, self._substeps = (
+            mujoco,
+            osc_law,
+            osc_substeps,
+        )  # resolved once, not every step
         c, model = robot.controller, robot.sim.model
         self.robot, self.controller = robot, c
         self.site = model.site_name2id(c.eef_name)
@@ -117,7 +134,9 @@ class ArmSubstep:
         # (LIBERO randomizes no dynamics); the substeps are built again at every reset
         self.low, self.high = (np.array(x) for x in robot.torque_limits)
         self.arm_actuators = np.asarray(robot._ref_joint_actuator_indexes, dtype=np.intp)
-        self.grip_actuators = np.asarray([model.actuator_name2id(a) for a in robot.gripper.actuators], dtype=np.intp)
+        self.grip_actuators = np.asarray(
+            [model.actuator_name2id(a) for a in robot.gripper.actuators], dtype=np.intp
+        )
         ctrl_range = model.actuator_ctrlrange[self.grip_actuators]
         self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
         self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
@@ -134,16 +153,42 @@ class ArmSubstep:
         # Controller.update (its forward pass is mj_step1's); one Jacobian call serves the velocities too
         mujoco.mj_jacSite(m, d, self.jacp, self.jacr, self.site)
         mujoco.mj_fullM(m, self.mass, d.qM)
-        (c.ee_pos, c.ee_ori_mat, c.ee_pos_vel, c.ee_ori_vel, c.joint_pos, c.joint_vel, c.J_pos, c.J_ori, c.J_full,
-         c.mass_matrix, c.torques) = self._law(d.site_xpos[self.site], d.site_xmat[self.site], self.jacp, self.jacr,
-                                               d.qpos, d.qvel, self.qpos_index, self.qvel_index, self.arm.start,
-                                               self.arm.stop, self.mass, c.goal_pos, c.goal_ori, c.kp, c.kd,
-                                               d.qfrc_bias, c.initial_joint)
+        (
+            c.ee_pos,
+            c.ee_ori_mat,
+            c.ee_pos_vel,
+            c.ee_ori_vel,
+            c.joint_pos,
+            c.joint_vel,
+            c.J_pos,
+            c.J_ori,
+            c.J_full,
+            c.mass_matrix,
+            c.torques,
+        ) = self._law(
+            d.site_xpos[self.site],
+            d.site_xmat[self.site],
+            self.jacp,
+            self.jacr,
+            d.qpos,
+            d.qvel,
+            self.qpos_index,
+            self.qvel_index,
+            self.arm.start,
+            self.arm.stop,
+            self.mass,
+            c.goal_pos,
+            c.goal_ori,
+            c.kp,
+            c.kd,
+            d.qfrc_bias,
+            c.initial_joint,
+        )
         c.new_update = True
         # SingleArm.control: clip (as np.clip, NaN included, for bounds that are not zero: ``supports``), the
         # gripper (its own stateful action format), the actuators
         robot.torques = np.minimum(np.maximum(c.torques, self.low), self.high)
-        grip = self._grip(robot.gripper, action[self.control_dim:])
+        grip = self._grip(robot.gripper, action[self.control_dim :])
         ctrl = d.ctrl
         ctrl[self.grip_actuators] = self.grip_bias + self.grip_weight * grip
         ctrl[self.arm_actuators] = robot.torques
@@ -154,16 +199,54 @@ class ArmSubstep:
         arithmetic as ``__call__`` does it, with the Python of 24 substeps gone. The controller, robot and
         gripper keep the last substep's state, as after ``n`` calls (nothing reads them in between)."""
         c, robot, gripper = self.controller, self.robot, self.robot.gripper
-        grip_action = action[self.control_dim:]
+        grip_action = action[self.control_dim :]
         law, robot.torques, gripper.current_action = self._substeps(
-            n, *c_functions, m._address, d._address, self.site, d.site_xpos, d.site_xmat, self.jacp, self.jacr,
-            self.mass, d.qM, d.qpos, d.qvel, d.qfrc_bias, d.ctrl, self.qpos_index, self.qvel_index, self.arm.start,
-            self.arm.stop, c.goal_pos, c.goal_ori, c.kp, c.kd, c.initial_joint, self.low, self.high,
-            self.arm_actuators, self.grip_actuators, self.grip_bias, self.grip_weight,
+            n,
+            *c_functions,
+            m._address,
+            d._address,
+            self.site,
+            d.site_xpos,
+            d.site_xmat,
+            self.jacp,
+            self.jacr,
+            self.mass,
+            d.qM,
+            d.qpos,
+            d.qvel,
+            d.qfrc_bias,
+            d.ctrl,
+            self.qpos_index,
+            self.qvel_index,
+            self.arm.start,
+            self.arm.stop,
+            c.goal_pos,
+            c.goal_ori,
+            c.kp,
+            c.kd,
+            c.initial_joint,
+            self.low,
+            self.high,
+            self.arm_actuators,
+            self.grip_actuators,
+            self.grip_bias,
+            self.grip_weight,
             self._grip_step(gripper, grip_action) * np.sign(grip_action),
-            np.asarray(gripper.current_action, dtype=np.float64))
-        (c.ee_pos, c.ee_ori_mat, c.ee_pos_vel, c.ee_ori_vel, c.joint_pos, c.joint_vel, c.J_pos, c.J_ori, c.J_full,
-         c.mass_matrix, c.torques) = law
+            np.asarray(gripper.current_action, dtype=np.float64),
+        )
+        (
+            c.ee_pos,
+            c.ee_ori_mat,
+            c.ee_pos_vel,
+            c.ee_ori_vel,
+            c.joint_pos,
+            c.joint_vel,
+            c.J_pos,
+            c.J_ori,
+            c.J_full,
+            c.mass_matrix,
+            c.torques,
+        ) = law
         c.new_update = True
 
     def _grip(self, gripper: Any, action: np.ndarray) -> np.ndarray:
@@ -171,7 +254,9 @@ class ArmSubstep:
         ``clip(current + [-1, 1] * speed * sign(action), -1, 1)``, without np.clip's Python layers (the
         minimum of the maximum is np.clip's result where no bound is a signed zero)."""
         step = self._grip_step(gripper, action)
-        gripper.current_action = np.minimum(np.maximum(gripper.current_action + step * np.sign(action), -1.0), 1.0)
+        gripper.current_action = np.minimum(
+            np.maximum(gripper.current_action + step * np.sign(action), -1.0), 1.0
+        )
         return gripper.current_action
 
     def _grip_step(self, gripper: Any, action: np.ndarray) -> np.ndarray:
@@ -195,7 +280,9 @@ def mujoco_c_functions() -> tuple | None:
 
     import mujoco
 
-    path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")  # Linux wheels
+    path = os.path.join(
+        os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}"
+    )  # Linux wheels
     if not os.path.exists(path):
         return None
     lib = ctypes.CDLL(path)  # already loaded by the bindings: the same handle, the same global state
@@ -207,8 +294,12 @@ def mujoco_c_functions() -> tuple | None:
     def fn(name: str, *args: Any) -> Any:
         return ctypes.CFUNCTYPE(None, *args)(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
 
-    return (fn("mj_step1", ptr, ptr), fn("mj_step2", ptr, ptr), fn("mj_jacSite", ptr, ptr, ptr, ptr, i32),
-            fn("mj_fullM", ptr, ptr, ptr))
+    return (
+        fn("mj_step1", ptr, ptr),
+        fn("mj_step2", ptr, ptr),
+        fn("mj_jacSite", ptr, ptr, ptr, ptr, i32),
+        fn("mj_fullM", ptr, ptr, ptr),
+    )
 
 
 def arm_substeps(raw: Any) -> list[ArmSubstep]:
@@ -217,7 +308,9 @@ def arm_substeps(raw: Any) -> list[ArmSubstep]:
     return [ArmSubstep(robot) for robot in raw.robots]
 
 
-def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded: bool = False) -> tuple[float, bool]:
+def control_step(
+    raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded: bool = False
+) -> tuple[float, bool]:
     """Apply one action as robosuite's ``MujocoEnv.step`` and LIBERO's override would, without building an
     observation (the env's observables are its caller's business); returns (reward, success). ``arms``:
     ``arm_substeps(raw)`` of the current episode. ``forwarded``: the MjData already holds the forward pass of
@@ -228,7 +321,9 @@ def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded
     if raw.done:
         raise ValueError("executing action in terminated episode")
     if len(action) != raw.action_dim:
-        raise ValueError(f"environment got invalid action dimension -- expected {raw.action_dim}, got {len(action)}")
+        raise ValueError(
+            f"environment got invalid action dimension -- expected {raw.action_dim}, got {len(action)}"
+        )
     raw.timestep += 1
     sim = raw.sim
     m, d = sim.model._model, sim.data._data  # read per step: a snapshot restore replaces the MjData
@@ -236,7 +331,7 @@ def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded
     live = [o for o in raw._observables.values() if o.is_enabled()]
     parts, cut = [], 0
     for arm in arms:
-        parts.append(action[cut:cut + arm.robot.action_dim])
+        parts.append(action[cut : cut + arm.robot.action_dim])
         cut += arm.robot.action_dim
     substeps = int(raw.control_timestep / raw.model_timestep)
     c_functions = mujoco_c_functions() if len(arms) == 1 and not live else None
@@ -247,7 +342,9 @@ def control_step(raw: Any, action: np.ndarray, arms: list[ArmSubstep], forwarded
             with _ForwardDone(sim):
                 raw._pre_action(action, True)
             mujoco.mj_step(m, d)
-        elif c_functions is not None:  # the other substeps in one compiled loop: no observable samples between
+        elif (
+            c_functions is not None
+        ):  # the other substeps in one compiled loop: no observable samples between
             arms[0].run(m, d, parts[0], substeps - 1, c_functions)
             break
         else:

@@ -27,15 +27,21 @@ from __future__ import annotations
 
 import copy
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from .. import seeds
 from .control_step import arm_substeps, control_step, supports
-from .render import (apply_render_quality, check_render_quality, guard_render_context_finalizer, make_current,
-                     render_quality_at_build)
 from .model_cache import cached_models
+from .render import (
+    apply_render_quality,
+    check_render_quality,
+    guard_render_context_finalizer,
+    make_current,
+    render_quality_at_build,
+)
 from .snapshot import Snapshot, capture_attrs, restore_attrs
 from .tasks import TaskSpec, get_task, init_states
 
@@ -45,7 +51,9 @@ OBSERVATION_TIMINGS = ("fresh", "stale")  # see LiberoEnv._forward
 
 
 GOAL_PREFIX = "goal/"  # object_state entries that carry the task's goal in roles (LiberoEnv._goal_roles)
-GOAL_ENTRIES = [f"{GOAL_PREFIX}{r}/{c}" for r in ("carried", "target") for c in "xyz"] + [f"{GOAL_PREFIX}joint"]
+GOAL_ENTRIES = [f"{GOAL_PREFIX}{r}/{c}" for r in ("carried", "target") for c in "xyz"] + [
+    f"{GOAL_PREFIX}joint"
+]
 
 
 class EpisodeOverError(RuntimeError):
@@ -65,7 +73,7 @@ def quat_xyzw_to_axisangle(q: np.ndarray) -> np.ndarray:
 class SceneView:
     """Privileged, read-only access to the live scene by MuJoCo name (for scripted experts and oracles)."""
 
-    def __init__(self, env: "LiberoEnv"):
+    def __init__(self, env: LiberoEnv):
         self._env = env
 
     @property
@@ -129,8 +137,10 @@ class LiberoEnv:
         guard_render_context_finalizer()  # a dropped env must not free this one's GL objects
         self.render_quality = render_quality
         if observation_timing not in OBSERVATION_TIMINGS:
-            raise ValueError(f"observation_timing must be one of {', '.join(OBSERVATION_TIMINGS)}, got "
-                             f"{observation_timing!r}")
+            raise ValueError(
+                f"observation_timing must be one of {', '.join(OBSERVATION_TIMINGS)}, got "
+                f"{observation_timing!r}"
+            )
         self.observation_timing = observation_timing
         self.soft_reset = bool(soft_reset)
         self._pristine: tuple[list, np.ndarray, np.ndarray, dict] | None = None  # the built env's _side_state
@@ -452,10 +462,17 @@ class LiberoEnv:
         state = np.concatenate([eef_pos, quat_xyzw_to_axisangle(eef_quat), gripper_qpos]).astype(np.float32)
         quats = d.xquat[self._obj_bodies][:, [1, 2, 3, 0]]
         carried, (kind, target), joint = self._goal
-        goal = [eef_pos if carried is None else d.xpos[carried], (d.xpos if kind == "body" else d.site_xpos)[target],
-                [0.0 if joint is None else d.qpos[joint]]]
+        goal = [
+            eef_pos if carried is None else d.xpos[carried],
+            (d.xpos if kind == "body" else d.site_xpos)[target],
+            [0.0 if joint is None else d.qpos[joint]],
+        ]
         object_state = np.concatenate(
-            [np.concatenate([d.xpos[self._obj_bodies], quats], axis=1).reshape(-1), d.qpos[self._fixture_q], *goal]
+            [
+                np.concatenate([d.xpos[self._obj_bodies], quats], axis=1).reshape(-1),
+                d.qpos[self._fixture_q],
+                *goal,
+            ]
         ).astype(np.float32)
         t0 = time.perf_counter()
         images = self.render() if render else {}
@@ -509,12 +526,21 @@ class LiberoEnv:
         """An episode's state beside the MjData: the plain attributes of the Python objects of
         ``_python_objects``, the model colours and the objects' and fixtures' flags (``object_properties``)."""
         m = self.sim.model._model
-        props = {name: copy.deepcopy(obj.object_properties) for name, obj in self._scene_objects().items()
-                 if hasattr(obj, "object_properties")}
-        return ([(o, capture_attrs(o)) for o in self._python_objects()], m.site_rgba.copy(), m.geom_rgba.copy(),
-                props)
+        props = {
+            name: copy.deepcopy(obj.object_properties)
+            for name, obj in self._scene_objects().items()
+            if hasattr(obj, "object_properties")
+        }
+        return (
+            [(o, capture_attrs(o)) for o in self._python_objects()],
+            m.site_rgba.copy(),
+            m.geom_rgba.copy(),
+            props,
+        )
 
-    def _put_side_state(self, objects: list, site_rgba: np.ndarray, geom_rgba: np.ndarray, props: dict) -> None:
+    def _put_side_state(
+        self, objects: list, site_rgba: np.ndarray, geom_rgba: np.ndarray, props: dict
+    ) -> None:
         m = self.sim.model._model
         for obj, state in objects:
             restore_attrs(obj, state)
@@ -552,9 +578,13 @@ class LiberoEnv:
             site_rgba=site_rgba,
             geom_rgba=geom_rgba,
             python_state=objects,
-            wrapper_state={"success": self._success, "last_action": self._last_action, "history": self._history,
-                           "object_properties": props,
-                           "sampled_data": None if self._sampler is None else copy.copy(self._sampled_data)},
+            wrapper_state={
+                "success": self._success,
+                "last_action": self._last_action,
+                "history": self._history,
+                "object_properties": props,
+                "sampled_data": None if self._sampler is None else copy.copy(self._sampled_data),
+            },
         )
 
     def restore(self, snap: Snapshot, render: bool = True) -> dict[str, Any]:
@@ -566,8 +596,9 @@ class LiberoEnv:
         # so swapping the wrapper's ``_data`` is seen everywhere.
         self.sim.data._data = copy.copy(snap.data)
         self._forwarded = None  # (its own forward pass perhaps, but of another state than the last)
-        self._put_side_state(snap.python_state, snap.site_rgba, snap.geom_rgba,
-                             snap.wrapper_state["object_properties"])
+        self._put_side_state(
+            snap.python_state, snap.site_rgba, snap.geom_rgba, snap.wrapper_state["object_properties"]
+        )
         self._t = snap.t
         self._success = snap.wrapper_state["success"]
         self._last_action = snap.wrapper_state["last_action"]
@@ -594,5 +625,14 @@ def make_env(
     soft_reset: bool = True,
 ) -> LiberoEnv:
     """Build the env of ``task`` in ``suite`` (names as LIBERO spells them, e.g. ``libero_goal``)."""
-    return LiberoEnv(get_task(suite, task), cameras, height, width, max_steps, settle_steps, render_quality,
-                     observation_timing, soft_reset)
+    return LiberoEnv(
+        get_task(suite, task),
+        cameras,
+        height,
+        width,
+        max_steps,
+        settle_steps,
+        render_quality,
+        observation_timing,
+        soft_reset,
+    )

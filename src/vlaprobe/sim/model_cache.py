@@ -35,7 +35,9 @@ def cache_dir() -> Path | None:
     """The directory of the model cache (``CACHE_ENV``, else the XDG cache); None where it is turned off."""
     value = os.environ.get(CACHE_ENV)
     if value is not None:
-        return None if value.strip().lower() in ("", "0", "off", "none", "false") else Path(value).expanduser()
+        return (
+            None if value.strip().lower() in ("", "0", "off", "none", "false") else Path(value).expanduser()
+        )
     base = os.environ.get("XDG_CACHE_HOME")
     if not base:
         try:

@@ -21,8 +21,25 @@ from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, o
 
 
 @numba.njit(cache=True)
-def osc_law(site_xpos, site_xmat, jacp, jacr, qpos, qvel, qpos_index, qvel_index, a0, a1, mass, goal_pos,
-            goal_ori, kp, kd, qfrc_bias, initial_joint):
+def osc_law(
+    site_xpos,
+    site_xmat,
+    jacp,
+    jacr,
+    qpos,
+    qvel,
+    qpos_index,
+    qvel_index,
+    a0,
+    a1,
+    mass,
+    goal_pos,
+    goal_ori,
+    kp,
+    kd,
+    qfrc_bias,
+    initial_joint,
+):
     """The controller's state after ``Controller.update`` and its torques before clipping, from the site's
     pose, ``mj_jacSite``'s Jacobians, ``mj_fullM``'s mass matrix and the arm's dofs ``a0:a1``: (ee_pos,
     ee_ori_mat, ee_pos_vel, ee_ori_vel, joint_pos, joint_vel, J_pos, J_ori, J_full, mass_matrix, torques)."""
@@ -43,21 +60,82 @@ def osc_law(site_xpos, site_xmat, jacp, jacr, qpos, qvel, qpos_index, qvel_index
     wrench = np.concatenate((np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)))
     torques = np.dot(j_full.T, wrench) + qfrc_bias[qvel_index]
     torques = torques + nullspace_torques(mass_matrix, nullspace, initial_joint, joint_pos, joint_vel)
-    return (ee_pos, ee_ori_mat, ee_pos_vel, ee_ori_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass_matrix,
-            torques)
+    return (
+        ee_pos,
+        ee_ori_mat,
+        ee_pos_vel,
+        ee_ori_vel,
+        joint_pos,
+        joint_vel,
+        j_pos,
+        j_ori,
+        j_full,
+        mass_matrix,
+        torques,
+    )
 
 
 @numba.njit(cache=True)
-def _substep(step1, step2, jac_site, full_m, m, d, site, site_xpos, site_xmat, jacp, jacr, mass, qm, qpos, qvel,
-             qfrc_bias, ctrl, qpos_index, qvel_index, a0, a1, goal_pos, goal_ori, kp, kd, initial_joint, low, high,
-             arm_actuators, grip_actuators, grip_bias, grip_weight, grip_delta, grip):
+def _substep(
+    step1,
+    step2,
+    jac_site,
+    full_m,
+    m,
+    d,
+    site,
+    site_xpos,
+    site_xmat,
+    jacp,
+    jacr,
+    mass,
+    qm,
+    qpos,
+    qvel,
+    qfrc_bias,
+    ctrl,
+    qpos_index,
+    qvel_index,
+    a0,
+    a1,
+    goal_pos,
+    goal_ori,
+    kp,
+    kd,
+    initial_joint,
+    low,
+    high,
+    arm_actuators,
+    grip_actuators,
+    grip_bias,
+    grip_weight,
+    grip_delta,
+    grip,
+):
     """One substep that sets no goal: ``mj_step1``, ``ArmSubstep.__call__``'s arithmetic in its order, and
     ``mj_step2``; returns (the law's outputs, the clipped torques, the gripper's new action)."""
     step1(m, d)
     jac_site(m, d, jacp.ctypes.data, jacr.ctypes.data, site)
     full_m(m, mass.ctypes.data, qm.ctypes.data)
-    law = osc_law(site_xpos[site], site_xmat[site], jacp, jacr, qpos, qvel, qpos_index, qvel_index, a0, a1, mass,
-                  goal_pos, goal_ori, kp, kd, qfrc_bias, initial_joint)
+    law = osc_law(
+        site_xpos[site],
+        site_xmat[site],
+        jacp,
+        jacr,
+        qpos,
+        qvel,
+        qpos_index,
+        qvel_index,
+        a0,
+        a1,
+        mass,
+        goal_pos,
+        goal_ori,
+        kp,
+        kd,
+        qfrc_bias,
+        initial_joint,
+    )
     torques = np.minimum(np.maximum(law[10], low), high)
     grip = np.minimum(np.maximum(grip + grip_delta, -1.0), 1.0)
     ctrl[grip_actuators] = grip_bias + grip_weight * grip
@@ -67,18 +145,117 @@ def _substep(step1, step2, jac_site, full_m, m, d, site, site_xpos, site_xmat, j
 
 
 @numba.njit(cache=True)
-def osc_substeps(n, step1, step2, jac_site, full_m, m, d, site, site_xpos, site_xmat, jacp, jacr, mass, qm, qpos,
-                 qvel, qfrc_bias, ctrl, qpos_index, qvel_index, a0, a1, goal_pos, goal_ori, kp, kd, initial_joint,
-                 low, high, arm_actuators, grip_actuators, grip_bias, grip_weight, grip_delta, grip):
+def osc_substeps(
+    n,
+    step1,
+    step2,
+    jac_site,
+    full_m,
+    m,
+    d,
+    site,
+    site_xpos,
+    site_xmat,
+    jacp,
+    jacr,
+    mass,
+    qm,
+    qpos,
+    qvel,
+    qfrc_bias,
+    ctrl,
+    qpos_index,
+    qvel_index,
+    a0,
+    a1,
+    goal_pos,
+    goal_ori,
+    kp,
+    kd,
+    initial_joint,
+    low,
+    high,
+    arm_actuators,
+    grip_actuators,
+    grip_bias,
+    grip_weight,
+    grip_delta,
+    grip,
+):
     """``n`` >= 1 substeps of one arm under a fixed goal and gripper command (``grip_delta``: the gripper
     speed times the command's sign, added to its action at each substep); returns the last substep's
     (law outputs, torques, gripper action), which the controller, robot and gripper keep."""
-    out = _substep(step1, step2, jac_site, full_m, m, d, site, site_xpos, site_xmat, jacp, jacr, mass, qm, qpos,
-                   qvel, qfrc_bias, ctrl, qpos_index, qvel_index, a0, a1, goal_pos, goal_ori, kp, kd, initial_joint,
-                   low, high, arm_actuators, grip_actuators, grip_bias, grip_weight, grip_delta, grip)
+    out = _substep(
+        step1,
+        step2,
+        jac_site,
+        full_m,
+        m,
+        d,
+        site,
+        site_xpos,
+        site_xmat,
+        jacp,
+        jacr,
+        mass,
+        qm,
+        qpos,
+        qvel,
+        qfrc_bias,
+        ctrl,
+        qpos_index,
+        qvel_index,
+        a0,
+        a1,
+        goal_pos,
+        goal_ori,
+        kp,
+        kd,
+        initial_joint,
+        low,
+        high,
+        arm_actuators,
+        grip_actuators,
+        grip_bias,
+        grip_weight,
+        grip_delta,
+        grip,
+    )
     for _ in range(n - 1):
-        out = _substep(step1, step2, jac_site, full_m, m, d, site, site_xpos, site_xmat, jacp, jacr, mass, qm,
-                       qpos, qvel, qfrc_bias, ctrl, qpos_index, qvel_index, a0, a1, goal_pos, goal_ori, kp, kd,
-                       initial_joint, low, high, arm_actuators, grip_actuators, grip_bias, grip_weight, grip_delta,
-                       out[2])
+        out = _substep(
+            step1,
+            step2,
+            jac_site,
+            full_m,
+            m,
+            d,
+            site,
+            site_xpos,
+            site_xmat,
+            jacp,
+            jacr,
+            mass,
+            qm,
+            qpos,
+            qvel,
+            qfrc_bias,
+            ctrl,
+            qpos_index,
+            qvel_index,
+            a0,
+            a1,
+            goal_pos,
+            goal_ori,
+            kp,
+            kd,
+            initial_joint,
+            low,
+            high,
+            arm_actuators,
+            grip_actuators,
+            grip_bias,
+            grip_weight,
+            grip_delta,
+            out[2],
+        )
     return out

@@ -130,15 +130,15 @@ def simplify_visual_meshes(model, cell: float) -> int:
             continue
         va, vn = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
         fa, fn = model.mesh_faceadr[mid], model.mesh_facenum[mid]
-        verts, faces = model.mesh_vert[va:va + vn], model.mesh_face[fa:fa + fn]
+        verts, faces = model.mesh_vert[va : va + vn], model.mesh_face[fa : fa + fn]
         key = hashlib.blake2b(verts.tobytes() + faces.tobytes() + np.float64(cell).tobytes()).digest()
         if key not in _SIMPLIFIED:
             _SIMPLIFIED[key] = _cluster(verts, faces, cell)
         keep, new = _SIMPLIFIED[key]
         k = len(keep)
-        model.mesh_facenormal[fa:fa + k] = model.mesh_facenormal[fa + keep]  # gathers copy before writing
-        model.mesh_facetexcoord[fa:fa + k] = model.mesh_facetexcoord[fa + keep]
-        model.mesh_face[fa:fa + k] = new
+        model.mesh_facenormal[fa : fa + k] = model.mesh_facenormal[fa + keep]  # gathers copy before writing
+        model.mesh_facetexcoord[fa : fa + k] = model.mesh_facetexcoord[fa + keep]
+        model.mesh_face[fa : fa + k] = new
         model.mesh_facenum[mid] = k
         left += k
     return left
@@ -153,8 +153,9 @@ def _cluster(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndar
     size = max(min(cell, float(thick.min()) / 4) if thick.size else cell, cell / 1000)
     q = np.floor((verts - lo) / size).astype(np.int64)
     dims = q.max(axis=0) + 1
-    _, first, inverse = np.unique((q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2], return_index=True,
-                                  return_inverse=True)
+    _, first, inverse = np.unique(
+        (q[:, 0] * dims[1] + q[:, 1]) * dims[2] + q[:, 2], return_index=True, return_inverse=True
+    )
     f = first[inverse.reshape(-1)][faces]
     v = verts.astype(np.float64)
     before = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
@@ -266,7 +267,11 @@ def check_backend(backend: str, timeout: float = 60.0) -> None:
         env["PYOPENGL_PLATFORM"] = backend
     try:
         res = subprocess.run(
-            [sys.executable, "-W", "error", "-c", _PROBE], env=env, capture_output=True, text=True, timeout=timeout
+            [sys.executable, "-W", "error", "-c", _PROBE],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
         )
     except subprocess.TimeoutExpired as exc:
         raise RenderBackendError(f"render backend {backend!r} did not answer within {timeout:.0f} s") from exc

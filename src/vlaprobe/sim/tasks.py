@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +22,16 @@ MAX_STEPS = {
 # Camera names of the LIBERO scenes (every scene of libero_goal/spatial/object/10 has the first seven;
 # paperview only some libero_10 scenes), read from their MuJoCo models: a config is checked against these
 # names without building a scene; a scene-specific absence still fails when the env is built.
-SCENE_CAMERAS = ("agentview", "robot0_eye_in_hand", "robot0_robotview", "frontview", "birdview", "sideview",
-                 "galleryview", "paperview")
+SCENE_CAMERAS = (
+    "agentview",
+    "robot0_eye_in_hand",
+    "robot0_robotview",
+    "frontview",
+    "birdview",
+    "sideview",
+    "galleryview",
+    "paperview",
+)
 
 
 class UnknownTaskError(ValueError):
@@ -45,8 +54,18 @@ class TaskSpec:
         return MAX_STEPS.get(self.suite, 300)
 
 
+def _one_libero_root() -> None:
+    """Snakemake's script preamble puts site-packages on sys.path several times; the namespace package that
+    carries LIBERO's assets then resolves to several identical roots and LIBERO refuses to load. Duplicate
+    entries are dropped (the first of each kept, so import order is unchanged) right before LIBERO is first
+    imported here, where every LIBERO import of the package starts: importing vlaprobe.sim changes nothing."""
+    if len(set(sys.path)) != len(sys.path):
+        sys.path[:] = list(dict.fromkeys(sys.path))
+
+
 @functools.cache
 def _benchmarks() -> dict:
+    _one_libero_root()
     from libero.libero import benchmark
 
     return benchmark.get_benchmark_dict()
@@ -75,13 +94,11 @@ def list_tasks(suite: str) -> list[str]:
 @functools.cache
 def get_task(suite: str, task: str) -> TaskSpec:
     """The spec of ``task`` in ``suite``; raises :class:`UnknownTaskError` naming the valid tasks."""
+    names = list_tasks(suite)  # LIBERO is importable from here on (_benchmarks)
     from libero.libero import get_libero_path
 
-    names = list_tasks(suite)
     if task not in names:
-        raise UnknownTaskError(
-            f"unknown task {task!r} in suite {suite!r}; valid tasks: {', '.join(names)}"
-        )
+        raise UnknownTaskError(f"unknown task {task!r} in suite {suite!r}; valid tasks: {', '.join(names)}")
     s = _suite(suite)
     i = names.index(task)
     t = s.get_task(i)

@@ -13,5 +13,16 @@ from .configuration import STATE_DIM, RandomWeightsError, VLAConfig, VLAUnavaila
 from .loading import load_vla, require_lerobot
 from .model import LoadedVLA
 
-__all__ = ["ADAPTERS", "STATE_DIM", "VLA_KINDS", "LoadedVLA", "RandomWeightsError", "VLAAdapter", "VLAConfig",
-           "VLAUnavailableError", "adapter", "load_vla", "require_lerobot"]
+__all__ = [
+    "ADAPTERS",
+    "STATE_DIM",
+    "VLA_KINDS",
+    "LoadedVLA",
+    "RandomWeightsError",
+    "VLAAdapter",
+    "VLAConfig",
+    "VLAUnavailableError",
+    "adapter",
+    "load_vla",
+    "require_lerobot",
+]

@@ -11,7 +11,7 @@ class VLAAdapter:
     stack (``layers``, ``norm``) and the prefix pass that fills the VLM's cache (features are hooked there)."""
 
     kind: str = ""
-    module: str = ""        # the LeRobot module that defines the policy class
+    module: str = ""  # the LeRobot module that defines the policy class
     policy_class: str = ""
 
     def policy_type(self) -> type:

@@ -25,20 +25,22 @@ class VLAConfig:
     model: str
     device: str = "cpu"
     cameras: tuple[str, ...] = ("agentview",)
-    tokenizer: str | None = None          # a local tokenizer directory replacing the checkpoint's
-    vlm: str | None = None                # SmolVLA: a local SmolVLM directory replacing ``vlm_model_name``
-    temperature: float = 1.0              # scale of the sampled candidates' noise (greedy keeps 1: the standard decode)
+    tokenizer: str | None = None  # a local tokenizer directory replacing the checkpoint's
+    vlm: str | None = None  # SmolVLA: a local SmolVLM directory replacing ``vlm_model_name``
+    temperature: float = 1.0  # scale of the sampled candidates' noise (greedy keeps 1: the standard decode)
     num_inference_steps: int | None = None
     revision: str | None = None
-    allow_random_weights: bool = False    # tests only: accept a checkpoint whose weights did not load
+    allow_random_weights: bool = False  # tests only: accept a checkpoint whose weights did not load
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cameras", tuple(self.cameras))
         if self.kind not in ADAPTERS:
             raise ValueError(f"unknown VLA kind {self.kind!r}; known: {', '.join(ADAPTERS)}")
         if not self.model:
-            raise ValueError(f"{self.kind}: option `model` (a local checkpoint directory or a model id in the "
-                             f"local Hugging Face cache) is required")
+            raise ValueError(
+                f"{self.kind}: option `model` (a local checkpoint directory or a model id in the "
+                f"local Hugging Face cache) is required"
+            )
         if not self.cameras:
             raise ValueError(f"{self.kind}: `cameras` must name at least one env camera")
         if not self.temperature > 0:

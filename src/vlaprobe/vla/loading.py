@@ -23,8 +23,11 @@ from .model import LoadedVLA
 log = logging.getLogger(__name__)
 
 # Lines LeRobot's Pi0.5 loader prints when it keeps (part of) a random initialisation.
-_RANDOM_WEIGHT_MARKERS = ("Returning model without loading pretrained weights", "Could not load state dict",
-                          "Missing keys when loading state dict")
+_RANDOM_WEIGHT_MARKERS = (
+    "Returning model without loading pretrained weights",
+    "Could not load state dict",
+    "Missing keys when loading state dict",
+)
 
 
 def require_lerobot():
@@ -34,7 +37,8 @@ def require_lerobot():
     except ImportError as exc:
         raise VLAUnavailableError(
             "Pi0.5/SmolVLA need LeRobot 0.6.1: install vlaprobe's `vla` extra into a Python >= 3.12 environment "
-            "(`pip install -e '.[vla]'`, about 3 GB with torch; README, 'VLA backbones')") from exc
+            "(`pip install -e '.[vla]'`, about 3 GB with torch; README, 'VLA backbones')"
+        ) from exc
     return lerobot
 
 
@@ -43,8 +47,13 @@ def _resolve(cfg: VLAConfig) -> str:
     ``local_files_only`` for its weights, so everything downstream reads this directory instead."""
     from ..hub import local_checkpoint
 
-    return local_checkpoint(cfg.model, cfg.kind, cfg.revision, " (its tokenizer too: option `tokenizer:`)",
-                            what="LeRobot checkpoint")
+    return local_checkpoint(
+        cfg.model,
+        cfg.kind,
+        cfg.revision,
+        " (its tokenizer too: option `tokenizer:`)",
+        what="LeRobot checkpoint",
+    )
 
 
 def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig, error: Exception | None = None) -> None:
@@ -68,8 +77,10 @@ def _check_loaded(policy, path: str, printed: str, cfg: VLAConfig, error: Except
                 if not bool((f.get_tensor(key).to(state[name].dtype) == state[name].cpu()).all()):
                     problems.append(f"tensor {key} differs from the checkpoint")
     if problems and not cfg.allow_random_weights:
-        raise RandomWeightsError(f"{cfg.kind}: the weights of {cfg.model!r} did not load ({'; '.join(problems)}); "
-                                 f"refusing a randomly initialised model. LeRobot said:\n{printed.strip()}")
+        raise RandomWeightsError(
+            f"{cfg.kind}: the weights of {cfg.model!r} did not load ({'; '.join(problems)}); "
+            f"refusing a randomly initialised model. LeRobot said:\n{printed.strip()}"
+        )
     if problems:
         log.warning("%s: running with random weights (allow_random_weights): %s", cfg.kind, problems)
 
@@ -105,5 +116,7 @@ def load_vla(cfg: VLAConfig) -> LoadedVLA:
     tokenizer = cfg.tokenizer or cfg.vlm
     if tokenizer:
         overrides["tokenizer_processor"] = {"tokenizer_name": str(Path(tokenizer).expanduser())}
-    pre, post = make_pre_post_processors(policy.config, pretrained_path=path, preprocessor_overrides=overrides)
+    pre, post = make_pre_post_processors(
+        policy.config, pretrained_path=path, preprocessor_overrides=overrides
+    )
     return LoadedVLA(cfg, policy.eval(), pre, post)

@@ -38,15 +38,19 @@ def camera_map(kind: str, image_keys, cameras) -> dict[str, str]:
     unknown = [k for k in image_keys if k not in CAMERA_OF_KEY]
     if unknown:
         table = ", ".join(f"{k} -> {c}" for k, c in CAMERA_OF_KEY.items())
-        raise ValueError(f"{kind}: image feature {unknown[0]!r} names no known LIBERO camera (known: {table})")
+        raise ValueError(
+            f"{kind}: image feature {unknown[0]!r} names no known LIBERO camera (known: {table})"
+        )
     need = {k: CAMERA_OF_KEY[k] for k in image_keys}
     missing = sorted(set(need.values()) - set(cameras))
     extra = sorted(set(cameras) - set(need.values()))
     problems = ([f"missing {missing}"] if missing else []) + ([f"not read by it: {extra}"] if extra else [])
     if problems:
-        raise ValueError(f"{kind}: the checkpoint reads cameras {sorted(set(need.values()))} (image features "
-                         f"{list(need)}), the config gives {list(cameras)}: {'; '.join(problems)} (set `cameras` "
-                         f"and render them: sim.cameras)")
+        raise ValueError(
+            f"{kind}: the checkpoint reads cameras {sorted(set(need.values()))} (image features "
+            f"{list(need)}), the config gives {list(cameras)}: {'; '.join(problems)} (set `cameras` "
+            f"and render them: sim.cameras)"
+        )
     return need
 
 
@@ -82,7 +86,9 @@ class LoadedVLA:
         """One chunk's flow-matching noise, every draw from ``rng`` (normal with sd ``temperature``, float32)."""
         return rng.standard_normal(self.noise_shape, dtype=np.float32) * np.float32(temperature)
 
-    def raw_batch(self, images: list[dict[str, np.ndarray]], states: np.ndarray, instructions: list[str]) -> dict:
+    def raw_batch(
+        self, images: list[dict[str, np.ndarray]], states: np.ndarray, instructions: list[str]
+    ) -> dict:
         """B observations keyed as the checkpoint's features, before its processors: each image feature gets
         its camera's HxWx3 uint8 images as (B, 3, H, W) floats in [0, 1], the 8-d state, the texts."""
         import torch
@@ -124,11 +130,15 @@ class LoadedVLA:
         out: dict[str, np.ndarray] = {}
         with torch.inference_mode():
             images, img_masks = kind.images(self.policy, batch)
-            if "vision" in layers:  # the tower's patch tokens before the projector, mean-pooled, cameras concatenated
+            if (
+                "vision" in layers
+            ):  # the tower's patch tokens before the projector, mean-pooled, cameras concatenated
                 tower = kind.vision_tower(model)
                 dtype = next(tower.parameters()).dtype
-                pooled = [tower(pixel_values=img.to(dtype)).last_hidden_state.float().mean(dim=1)
-                          for img in images[: len(self.image_keys)]]
+                pooled = [
+                    tower(pixel_values=img.to(dtype)).last_hidden_state.float().mean(dim=1)
+                    for img in images[: len(self.image_keys)]
+                ]
                 out["vision"] = torch.cat(pooled, dim=1).cpu().numpy()
             vlm = [la for la in layers if la != "vision"]
             if vlm:
@@ -137,18 +147,27 @@ class LoadedVLA:
 
                 def keep(layer: str, use_input: bool):
                     def hook(module, inputs, output):
-                        value = inputs[0] if use_input else (output[0] if isinstance(output, tuple) else output)
+                        value = (
+                            inputs[0] if use_input else (output[0] if isinstance(output, tuple) else output)
+                        )
                         seen.setdefault(layer, value.detach())
+
                     return hook
 
-                hooks = [(text.norm if la == "vlm_final" else text.layers[int(la.split(".")[1])].input_layernorm)
-                         .register_forward_hook(keep(la, la != "vlm_final")) for la in vlm]
+                hooks = [
+                    (
+                        text.norm if la == "vlm_final" else text.layers[int(la.split(".")[1])].input_layernorm
+                    ).register_forward_hook(keep(la, la != "vlm_final"))
+                    for la in vlm
+                ]
                 try:
                     pad = kind.prefix_pass(self.policy, batch, images, img_masks)
                 finally:
                     for h in hooks:
                         h.remove()
-                w = pad.unsqueeze(-1).to(torch.float32)  # mean over valid prefix tokens (no padding, no empty camera)
+                w = pad.unsqueeze(-1).to(
+                    torch.float32
+                )  # mean over valid prefix tokens (no padding, no empty camera)
                 for layer in vlm:
                     out[layer] = ((seen[layer].float() * w).sum(dim=1) / w.sum(dim=1)).cpu().numpy()
         return {k: v.astype(np.float32) for k, v in out.items()}

@@ -6,7 +6,6 @@ from typing import Any
 
 from .base import VLAAdapter
 
-
 # LeRobot's ``get_gemma_config`` variants (0.6.1): the PaliGemma variant names its VLM depth.
 GEMMA_DEPTH = {"gemma_300m": 18, "gemma_2b": 18}
 
@@ -38,6 +37,9 @@ class Pi05Adapter(VLAAdapter):
         self.text_model(model).config._attn_implementation = "eager"  # as LeRobot's prefix pass sets it
         model.paligemma_with_expert.forward(
             attention_mask=m.prepare_attention_masks_4d(m.make_att_2d_masks(pad, att)),
-            position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None, inputs_embeds=[embs, None],
-            use_cache=True)
+            position_ids=torch.cumsum(pad, dim=1) - 1,
+            past_key_values=None,
+            inputs_embeds=[embs, None],
+            use_cache=True,
+        )
         return pad

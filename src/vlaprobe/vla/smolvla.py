@@ -51,8 +51,14 @@ class SmolVLAAdapter(VLAAdapter):
 
         model = policy.model
         tokens, masks = batch["observation.language.tokens"], batch["observation.language.attention_mask"]
-        embs, pad, att = model.embed_prefix(images, img_masks, tokens, masks, state=policy.prepare_state(batch))
-        model.vlm_with_expert.forward(attention_mask=m.make_att_2d_masks(pad, att),
-                                      position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None,
-                                      inputs_embeds=[embs, None], use_cache=True)
+        embs, pad, att = model.embed_prefix(
+            images, img_masks, tokens, masks, state=policy.prepare_state(batch)
+        )
+        model.vlm_with_expert.forward(
+            attention_mask=m.make_att_2d_masks(pad, att),
+            position_ids=torch.cumsum(pad, dim=1) - 1,
+            past_key_values=None,
+            inputs_embeds=[embs, None],
+            use_cache=True,
+        )
         return pad

@@ -46,12 +46,20 @@ class ScriptedExpertConfig:
     action_sigma: float = 0.05
     perception_sigma: float = 0.002
     perception_temperature: float | None = None  # scale of the perception error; None: ``temperature``
-    perception_bias_share: float = 0.5  # share of the perception variance fixed per episode; the rest per replan
+    perception_bias_share: float = (
+        0.5  # share of the perception variance fixed per episode; the rest per replan
+    )
 
     def __post_init__(self) -> None:
         if self.chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
-        for k in ("temperature", "waypoint_sigma", "action_sigma", "perception_sigma", "perception_temperature"):
+        for k in (
+            "temperature",
+            "waypoint_sigma",
+            "action_sigma",
+            "perception_sigma",
+            "perception_temperature",
+        ):
             if (getattr(self, k) or 0) < 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
         if not 0.0 <= self.perception_bias_share <= 1.0:
@@ -78,7 +86,9 @@ class ScriptedExpert:
     name = "scripted_expert"
     reads_images = False  # privileged: it reads object poses from the scene, not the camera
 
-    def __init__(self, task: str, config: ScriptedExpertConfig = ScriptedExpertConfig(), gains: Gains = Gains()):
+    def __init__(
+        self, task: str, config: ScriptedExpertConfig = ScriptedExpertConfig(), gains: Gains = Gains()
+    ):
         if task not in RECIPES:
             raise KeyError(f"no scripted expert for task {task!r}; experts exist for: {', '.join(RECIPES)}")
         self.task = task
@@ -105,7 +115,9 @@ class ScriptedExpert:
             cfg, key = self.config, seeds.name_key(name)
             share = cfg.perception_bias_share
             bias = seeds.generator(self._seed, seeds.STREAM_PERCEPTION, key).normal(0.0, 1.0, 3)
-            fresh = seeds.generator(self._seed, seeds.STREAM_REPERCEPTION, int(self._seen_t or 0), key).normal(0.0, 1.0, 3)
+            fresh = seeds.generator(
+                self._seed, seeds.STREAM_REPERCEPTION, int(self._seen_t or 0), key
+            ).normal(0.0, 1.0, 3)
             self._errors[name] = cfg.perception_scale * (np.sqrt(share) * bias + np.sqrt(1.0 - share) * fresh)
         return self._errors[name]
 
@@ -117,8 +129,15 @@ class ScriptedExpert:
             self._seen_t, self._errors = int(obs["t"]), {}
         if self._R0 is None:
             self._R0 = R.copy()
-        ctx = Ctx(Perceived(self._scene, self._error), np.asarray(obs["eef_pos"], float), R, int(obs["t"]),
-                  self._R0, self._runner.state.anchor, np.asarray(obs["eef_vel"], float) * CONTROL_DT)
+        ctx = Ctx(
+            Perceived(self._scene, self._error),
+            np.asarray(obs["eef_pos"], float),
+            R,
+            int(obs["t"]),
+            self._R0,
+            self._runner.state.anchor,
+            np.asarray(obs["eef_vel"], float) * CONTROL_DT,
+        )
         self._runner.sync(ctx, obs["action_history"])
         ctx.anchor = self._runner.state.anchor
         return ctx
@@ -163,4 +182,6 @@ class ScriptedExpert:
             return self._runner.plan(ctx, history, cfg.chunk_size)
         offset = rng.normal(0.0, cfg.waypoint_sigma * cfg.temperature, 3)
         noise = rng.normal(0.0, cfg.action_sigma * cfg.temperature, (cfg.chunk_size, 6))
-        return self._runner.plan(ctx, history, cfg.chunk_size, offset, noise, EntryNoise(rng, cfg.temperature))
+        return self._runner.plan(
+            ctx, history, cfg.chunk_size, offset, noise, EntryNoise(rng, cfg.temperature)
+        )

@@ -21,8 +21,9 @@ delta axis-angle, ``a[6]`` gripper (-1 open, +1 close).
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -117,9 +118,10 @@ class Phase:
     committed motions (pulling a grasped handle), zero while holding still. ``perturb`` maps anchor names to
     per-axis standard deviations (m, at temperature 1) of a chunk's offset to that anchor (grasp and
     placement offsets): each chunk draws its own for a perceived (``sense``) anchor while it is open, and
-    an anchor set only by ``enter`` gets the offset of the chunk that entered the phase; ``timing`` is the standard deviation of the
-    extra steps a timed phase lasts, drawn by the chunk that enters it. These offsets decide outcomes: the
-    chunk executed when a gripper event fires has fixed the grasp or placement point.
+    an anchor set only by ``enter`` gets the offset of the chunk that entered the phase; ``timing`` is the
+    standard deviation of the extra steps a timed phase lasts, drawn by the chunk that enters it. These
+    offsets decide outcomes: the chunk executed when a gripper event fires has fixed the grasp or placement
+    point.
     A ``confirm`` phase ends only on a real observation, never inside a predicted chunk: for precise
     positioning right before a gripper event (grasp, release).
 
@@ -166,11 +168,20 @@ class PlanState:
     ready: bool = False  # a real observation confirmed the current phase is done; the next chunk moves on
     open: list[int] = field(default_factory=list)  # phases entered since the last gripper event
 
-    def copy(self) -> "PlanState":
+    def copy(self) -> PlanState:
         """A copy that shares nothing mutable with this one: what ``copy.deepcopy`` gives (the arrays and
         containers copied, anchors by value), at a fraction of its cost (a plan copies its state 11 times)."""
-        return PlanState(self.index, self.start_t, self.grip, _copied(self.R_target), _copied(self.hold),
-                         {k: _copied(v) for k, v in self.anchor.items()}, self.steps, self.ready, list(self.open))
+        return PlanState(
+            self.index,
+            self.start_t,
+            self.grip,
+            _copied(self.R_target),
+            _copied(self.hold),
+            {k: _copied(v) for k, v in self.anchor.items()},
+            self.steps,
+            self.ready,
+            list(self.open),
+        )
 
 
 def _copied(v: Any) -> Any:
@@ -239,7 +250,7 @@ class RecipeRunner:
         i = self.state.index
         return self.phases[i].name if 0 <= i < len(self.phases) else ("start" if i < 0 else "done")
 
-    def _enter(self, st: PlanState, ctx: Ctx, noise: "EntryNoise | None" = None) -> None:
+    def _enter(self, st: PlanState, ctx: Ctx, noise: EntryNoise | None = None) -> None:
         st.index += 1
         st.ready = False
         st.start_t = ctx.t
@@ -275,13 +286,13 @@ class RecipeRunner:
         return out
 
     @staticmethod
-    def _sensed(ph: Phase, ctx: Ctx, perturb: dict, noise: "EntryNoise | None") -> dict[str, Any]:
+    def _sensed(ph: Phase, ctx: Ctx, perturb: dict, noise: EntryNoise | None) -> dict[str, Any]:
         vals = ph.sense(ctx)
         if noise is not None:
             vals = {k: v + noise.offset(k, perturb[k]) if k in perturb else v for k, v in vals.items()}
         return vals
 
-    def _reperceive(self, st: PlanState, ctx: Ctx, noise: "EntryNoise | None") -> None:
+    def _reperceive(self, st: PlanState, ctx: Ctx, noise: EntryNoise | None) -> None:
         """Re-derive the open phases' perceived anchors from this observation (closed-loop perception), each
         with this chunk's draw of its perturbation."""
         ctx.anchor = st.anchor
@@ -310,7 +321,7 @@ class RecipeRunner:
             return False
         return ph.rot_tol is None or np.linalg.norm(rot_error(st.R_target, ctx.R)) < ph.rot_tol
 
-    def _settle(self, st: PlanState, ctx: Ctx, noise: "EntryNoise | None" = None) -> None:
+    def _settle(self, st: PlanState, ctx: Ctx, noise: EntryNoise | None = None) -> None:
         """Advance a predicted state inside a plan; entries draw this chunk's perturbations."""
         ctx.anchor = st.anchor  # phase callables read the anchors of the state being advanced
         if st.index < 0 or st.ready:
@@ -341,7 +352,7 @@ class RecipeRunner:
         horizon: int,
         offset: Vec | None = None,
         action_noise: np.ndarray | None = None,
-        noise: "EntryNoise | None" = None,
+        noise: EntryNoise | None = None,
     ) -> np.ndarray:
         """An (horizon, 7) float32 chunk from ``ctx`` and the observation's action-history key (call ``sync``
         with the same observation first).

@@ -8,7 +8,7 @@ from its centre and its top sits 0.042 m above the body origin.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -48,9 +48,14 @@ def up(dz: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- shared pieces
-def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: float = BOWL_RIM,
-                  height: float = 0.042, lift: float = 0.12,
-                  rot: Callable[[Ctx], np.ndarray] | None = None) -> list[Phase]:
+def pick_top_down(
+    body: str,
+    side: tuple[float, float] = (0.0, -1.0),
+    reach: float = BOWL_RIM,
+    height: float = 0.042,
+    lift: float = 0.12,
+    rot: Callable[[Ctx], np.ndarray] | None = None,
+) -> list[Phase]:
     """Pinch a thin wall (bowl rim) from above on ``side`` of ``body``, then lift straight up. ``rot`` sets
     the hand's orientation on the way (the fingers must open across the wall: along y for the default
     side, yawed 90 degrees for a side along x)."""
@@ -60,17 +65,38 @@ def pick_top_down(body: str, side: tuple[float, float] = (0.0, -1.0), reach: flo
         return {"grasp": np.array([b[0] + reach * side[0], b[1] + reach * side[1], b[2] + height])}
 
     return [
-        Phase("above_object", target=lambda c: c.anchor["grasp"] + up(0.10), sense=grasp, grip=-1.0, rot=rot,
-              tol=0.015, rot_tol=None if rot is None else 0.1, max_steps=70, perturb={"grasp": GRASP_SD}),
-        Phase("descend", target=lambda c: c.anchor["grasp"], tol=0.006, vmax=0.6, max_steps=40, jitter=0.5,
-              confirm=True),
+        Phase(
+            "above_object",
+            target=lambda c: c.anchor["grasp"] + up(0.10),
+            sense=grasp,
+            grip=-1.0,
+            rot=rot,
+            tol=0.015,
+            rot_tol=None if rot is None else 0.1,
+            max_steps=70,
+            perturb={"grasp": GRASP_SD},
+        ),
+        Phase(
+            "descend",
+            target=lambda c: c.anchor["grasp"],
+            tol=0.006,
+            vmax=0.6,
+            max_steps=40,
+            jitter=0.5,
+            confirm=True,
+        ),
         Phase("close", grip=1.0, steps=10, jitter=0.0, timing=TIMING_SD),
         Phase("lift", target=lambda c: c.anchor["grasp"] + up(lift), tol=0.02, max_steps=40),
     ]
 
 
-def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], np.ndarray] | None = None,
-             raise_first: bool = False, carry_height: float = 0.08) -> list[Phase]:
+def place_at(
+    body: str,
+    goal: Callable[[Ctx], np.ndarray],
+    rot: Callable[[Ctx], np.ndarray] | None = None,
+    raise_first: bool = False,
+    carry_height: float = 0.08,
+) -> list[Phase]:
     """Carry the held ``body`` ``carry_height`` above ``goal(c)`` (xyz of the body), lower it there, release,
     retreat.
 
@@ -81,25 +107,52 @@ def place_at(body: str, goal: Callable[[Ctx], np.ndarray], rot: Callable[[Ctx], 
     if rot is not None:
         phases.append(Phase("reorient", rot=rot, tol=0.02, rot_tol=0.1, max_steps=40))
     if raise_first:
+
         def height(c: Ctx) -> dict:
             g = goal(c)
             return {"climb": np.array([c.eef[0], c.eef[1], g[2] - (c.body(body) - c.eef)[2] + carry_height])}
 
-        phases.append(Phase("raise", target=lambda c: c.anchor["climb"], enter=height, tol=0.02, max_steps=60))
+        phases.append(
+            Phase("raise", target=lambda c: c.anchor["climb"], enter=height, tol=0.02, max_steps=60)
+        )
 
     def offset(c: Ctx) -> dict:  # where the object sits relative to the hand, re-measured in flight
         return {"goal": goal(c), "offset": c.body(body) - c.eef}
 
     phases += [
-        Phase("carry", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(carry_height), sense=offset,
-              tol=0.015, max_steps=90, confirm=True, perturb={"goal": PLACE_SD}),  # re-measure the in-hand offset on a real observation
-        Phase("approach", target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(min(0.04, carry_height)),
-              sense=offset, tol=0.008, max_steps=40),
-        Phase("lower", target=lambda c: c.anchor["goal"] - c.anchor["offset"], tol=0.006, vmax=0.5,
-              max_steps=30, jitter=0.5, confirm=True),
+        Phase(
+            "carry",
+            target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(carry_height),
+            sense=offset,
+            tol=0.015,
+            max_steps=90,
+            confirm=True,
+            perturb={"goal": PLACE_SD},
+        ),  # re-measure the in-hand offset on a real observation
+        Phase(
+            "approach",
+            target=lambda c: c.anchor["goal"] - c.anchor["offset"] + up(min(0.04, carry_height)),
+            sense=offset,
+            tol=0.008,
+            max_steps=40,
+        ),
+        Phase(
+            "lower",
+            target=lambda c: c.anchor["goal"] - c.anchor["offset"],
+            tol=0.006,
+            vmax=0.5,
+            max_steps=30,
+            jitter=0.5,
+            confirm=True,
+        ),
         Phase("release", grip=-1.0, steps=8, jitter=0.0, timing=TIMING_SD),
-        Phase("retreat", target=lambda c: c.anchor["retreat"], enter=lambda c: {"retreat": c.eef + up(0.10)},
-              tol=0.02, max_steps=30),
+        Phase(
+            "retreat",
+            target=lambda c: c.anchor["retreat"],
+            enter=lambda c: {"retreat": c.eef + up(0.10)},
+            tol=0.02,
+            max_steps=30,
+        ),
         Phase("rest", steps=15, jitter=0.0),
     ]
     return phases
@@ -128,11 +181,27 @@ def pinch_plate_rim(toward: Callable[[Ctx], np.ndarray], lift: float = PLATE_LIF
         return {"pinch": np.array([p[0], p[1], PLATE_PINCH_Z]) + PLATE_PINCH_R * w, "rest_z": p[2]}
 
     return [
-        Phase("above_rim", target=lambda c: c.anchor["pinch"] + up(0.10), enter=corner, sense=pinch,
-              rot=lambda c: rotz(c.anchor["yaw"]) @ c.R0, grip=-1.0, tol=0.015, rot_tol=0.05, max_steps=90,
-              perturb={"pinch": GRASP_SD}),
-        Phase("descend", target=lambda c: c.anchor["pinch"], tol=0.005, vmax=0.5, max_steps=40, jitter=0.5,
-              confirm=True),
+        Phase(
+            "above_rim",
+            target=lambda c: c.anchor["pinch"] + up(0.10),
+            enter=corner,
+            sense=pinch,
+            rot=lambda c: rotz(c.anchor["yaw"]) @ c.R0,
+            grip=-1.0,
+            tol=0.015,
+            rot_tol=0.05,
+            max_steps=90,
+            perturb={"pinch": GRASP_SD},
+        ),
+        Phase(
+            "descend",
+            target=lambda c: c.anchor["pinch"],
+            tol=0.005,
+            vmax=0.5,
+            max_steps=40,
+            jitter=0.5,
+            confirm=True,
+        ),
         Phase("close", grip=1.0, steps=12, jitter=0.0, timing=TIMING_SD),
         Phase("lift", target=lambda c: c.anchor["pinch"] + up(lift), tol=0.006, max_steps=20),
     ]
@@ -154,16 +223,41 @@ def open_drawer(handle_geom: str, joint: str | None = None) -> list[Phase]:
         return bool(np.linalg.norm(c.anchor["handle"] - c.eef) < 0.025 and np.linalg.norm(c.vel[:3]) < 5e-4)
 
     return [
-        Phase("tilt_and_approach", target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03), sense=handle,
-              rot=lambda c: rotx(-th) @ c.R0, grip=-1.0, tol=0.02, rot_tol=0.1, max_steps=80,
-              perturb={"handle": HANDLE_SD}),
-        Phase("line_up", target=lambda c: c.anchor["handle"] - 0.08 * p, tol=0.01, rot_tol=0.06, max_steps=60),
-        Phase("press_on_bar", target=lambda c: c.anchor["handle"] + 0.003 * p, tol=0.006, vmax=0.5,
-              max_steps=30, jitter=0.5, confirm=True, until=None if joint is None else stalled),
+        Phase(
+            "tilt_and_approach",
+            target=lambda c: c.anchor["handle"] - 0.14 * p + up(0.03),
+            sense=handle,
+            rot=lambda c: rotx(-th) @ c.R0,
+            grip=-1.0,
+            tol=0.02,
+            rot_tol=0.1,
+            max_steps=80,
+            perturb={"handle": HANDLE_SD},
+        ),
+        Phase(
+            "line_up", target=lambda c: c.anchor["handle"] - 0.08 * p, tol=0.01, rot_tol=0.06, max_steps=60
+        ),
+        Phase(
+            "press_on_bar",
+            target=lambda c: c.anchor["handle"] + 0.003 * p,
+            tol=0.006,
+            vmax=0.5,
+            max_steps=30,
+            jitter=0.5,
+            confirm=True,
+            until=None if joint is None else stalled,
+        ),
         Phase("close", grip=1.0, steps=10, jitter=0.0, timing=TIMING_SD),
-        Phase("pull", target=lambda c: c.anchor["grasped_at"] + np.array([0.0, 0.20, 0.0]),
-              enter=lambda c: {"grasped_at": c.eef.copy()}, tol=0.01, vmax=0.3, max_steps=100,
-              jitter=0.2, until=None if joint is None else lambda c: c.qpos(joint) < DRAWER_FULLY_OPEN),
+        Phase(
+            "pull",
+            target=lambda c: c.anchor["grasped_at"] + np.array([0.0, 0.20, 0.0]),
+            enter=lambda c: {"grasped_at": c.eef.copy()},
+            tol=0.01,
+            vmax=0.3,
+            max_steps=100,
+            jitter=0.2,
+            until=None if joint is None else lambda c: c.qpos(joint) < DRAWER_FULLY_OPEN,
+        ),
     ]
 
 
@@ -188,15 +282,33 @@ def open_the_top_drawer_and_put_the_bowl_inside() -> list[Phase]:
         r = c.site(TOP_REGION)
         return np.array([r[0], r[1], TOP_DRAWER_FLOOR])
 
-    return open_drawer("wooden_cabinet_1_g18", joint="wooden_cabinet_1_top_level") + [
-        Phase("let_go", grip=-1.0, steps=6, jitter=0.0, timing=TIMING_SD),
-        Phase("back_off", target=lambda c: c.anchor["backed_off"], rot=lambda c: c.R0,
-              enter=lambda c: {"backed_off": c.eef + np.array([0.0, 0.03, 0.07])}, tol=0.03, max_steps=30),
-        Phase("around_drawer", target=lambda c: np.array([c.body(BOWL)[0] - BOWL_RIM, c.eef[1], 1.15]),
-              rot=sideways, tol=0.02, vmax=0.7, max_steps=40),
-    ] + pick_top_down(BOWL, side=(-1.0, 0.0), lift=0.01, rot=sideways) + [
-        Phase("slide_clear", target=lambda c: c.anchor["clear"], enter=clear, tol=0.01, max_steps=30),
-    ] + place_at(BOWL, goal=region, raise_first=True)
+    return (
+        open_drawer("wooden_cabinet_1_g18", joint="wooden_cabinet_1_top_level")
+        + [
+            Phase("let_go", grip=-1.0, steps=6, jitter=0.0, timing=TIMING_SD),
+            Phase(
+                "back_off",
+                target=lambda c: c.anchor["backed_off"],
+                rot=lambda c: c.R0,
+                enter=lambda c: {"backed_off": c.eef + np.array([0.0, 0.03, 0.07])},
+                tol=0.03,
+                max_steps=30,
+            ),
+            Phase(
+                "around_drawer",
+                target=lambda c: np.array([c.body(BOWL)[0] - BOWL_RIM, c.eef[1], 1.15]),
+                rot=sideways,
+                tol=0.02,
+                vmax=0.7,
+                max_steps=40,
+            ),
+        ]
+        + pick_top_down(BOWL, side=(-1.0, 0.0), lift=0.01, rot=sideways)
+        + [
+            Phase("slide_clear", target=lambda c: c.anchor["clear"], enter=clear, tol=0.01, max_steps=30),
+        ]
+        + place_at(BOWL, goal=region, raise_first=True)
+    )
 
 
 def put_the_bowl_on_the_stove() -> list[Phase]:
@@ -240,13 +352,32 @@ def turn_on_the_stove() -> list[Phase]:
         return {"pinch": np.array([k[0], k[1], 0.958])}  # the hand rests on the lever about here
 
     return [
-        Phase("above_knob", target=lambda c: c.anchor["pinch"] + up(0.06), sense=over, grip=-1.0, tol=0.015,
-              max_steps=70, perturb={"pinch": KNOB_SD}),
-        Phase("descend", target=lambda c: c.anchor["pinch"], tol=0.006, vmax=0.5, max_steps=40, jitter=0.5,
-              confirm=True),
+        Phase(
+            "above_knob",
+            target=lambda c: c.anchor["pinch"] + up(0.06),
+            sense=over,
+            grip=-1.0,
+            tol=0.015,
+            max_steps=70,
+            perturb={"pinch": KNOB_SD},
+        ),
+        Phase(
+            "descend",
+            target=lambda c: c.anchor["pinch"],
+            tol=0.006,
+            vmax=0.5,
+            max_steps=40,
+            jitter=0.5,
+            confirm=True,
+        ),
         Phase("close", grip=1.0, steps=10, jitter=0.0, timing=TIMING_SD),
-        Phase("twist", rot=lambda c: rotz(0.9) @ c.R0, until=lambda c: c.qpos(knob) > 0.7, max_steps=40,
-              jitter=0.3),
+        Phase(
+            "twist",
+            rot=lambda c: rotz(0.9) @ c.R0,
+            until=lambda c: c.qpos(knob) > 0.7,
+            max_steps=40,
+            jitter=0.3,
+        ),
         Phase("release", grip=-1.0, steps=6, jitter=0.0),
         Phase("rise", target=lambda c: c.anchor["pinch"] + up(0.08), tol=0.02, max_steps=30),
     ]
