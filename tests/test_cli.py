@@ -358,3 +358,69 @@ def test_the_replans_table_lies_beside_the_episodes_whatever_the_directory_is_ca
 
     assert _replans_path("/runs/x.parquet.d/value.parquet") == "/runs/x.parquet.d/value.replans.parquet"
     assert _replans_path("value") == "value.replans.parquet"
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(config, tmp_path, capsys):
+    """A directory as --out, a file as --out-dir or as a parent, another format, a rollout shard written to
+    another task's DAG path: one line before anything runs."""
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("x")
+    stove = ["rollout", "--config", config, "--task", "turn_on_the_stove", "--block", "0", "--out"]
+    cases = [
+        ([*stove, str(tmp_path / "adir")], "a directory; give the file to write"),
+        ([*stove, str(tmp_path / "afile" / "x.parquet")], "is a file, not a directory"),
+        ([*stove, str(tmp_path / "shard.csv")], "rollout writes .parquet"),
+        (
+            [*stove, str(tmp_path / "results/rollouts/libero_goal/put_the_bowl_on_the_stove/block0.parquet")],
+            "the DAG path of task 'put_the_bowl_on_the_stove', but this shard is task 'turn_on_the_stove'",
+        ),
+        (
+            [
+                "features",
+                "--config",
+                config,
+                "--backbone",
+                "proprio",
+                "--rollout",
+                str(tmp_path / "r.parquet"),
+                "--out-dir",
+                str(tmp_path / "afile"),
+            ],
+            "a file, not a directory",
+        ),
+        (
+            [
+                "probe",
+                "--config",
+                config,
+                "--backbone",
+                "proprio",
+                "--layer",
+                "head",
+                "--out-dir",
+                str(tmp_path / "p"),
+            ],
+            "--layer 'head': backbone 'proprio' writes no such layer; its layers: features",
+        ),
+        (
+            [
+                "rescue",
+                "--config",
+                config,
+                "--task",
+                "turn_on_the_stove",
+                "--h",
+                "11",
+                "--out",
+                str(tmp_path / "r.csv"),
+            ],
+            "--h 11: more actions per replan than the policy's chunk of 10 (policy.chunk_size)",
+        ),
+    ]
+    for argv, culprit in cases:
+        assert culprit in one_error(capsys, argv), argv
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "config.yaml"]
+
+
+def test_check_rollouts_refuses_a_shard_given_twice(rollout, capsys):
+    assert "is given twice" in one_error(capsys, ["check-rollouts", str(rollout), str(rollout)])

@@ -358,7 +358,10 @@ def _fam(c: dict) -> dict:
         (lambda c: c["probes"].update(targets=["value_mc", "value_mc"]), "probes.targets: "),
         (lambda c: c["probes"].update(splits=["demo", "demo"]), "probes.splits: "),
         (lambda c: c["probes"].update(backbones=["proprio", "proprio"]), "probes.backbones: "),
-        (lambda c: c["goal_swap"].update(backbones=["minilm", "minilm"]), "goal_swap.backbones: "),
+        (
+            lambda c: c["goal_swap"].update(backbones=["minilm", "minilm"]),
+            "goal_swap.backbones: ['minilm', 'minilm'] has non-unique elements",
+        ),
         (
             lambda c: _fam(c).update(strategies=["greedy", "random", "greedy"]),
             "online.families[0].strategies: ",
@@ -424,6 +427,34 @@ def _fam(c: dict) -> dict:
             lambda c: c.update(controls={"min_gap": 1.5}),
             "controls.min_gap: 1.5 is greater than the maximum of 1",
         ),
+        # backbone options: integers are integers, devices are devices, a baseline runs no model
+        (
+            lambda c: c["backbones"][2].update(dim=2.5),
+            "option `dim` must be an integer in [1, 65536], got 2.5",
+        ),
+        (lambda c: c["backbones"][2].update(seed=1.7), "option `seed` must be an integer in [0, "),
+        (
+            lambda c: c["backbones"][2].update(seed="abc"),
+            "'random_projection' (random_projection): option `seed`",
+        ),
+        (lambda c: c["backbones"][2].update(seed=-5), "got -5"),
+        (lambda c: c["backbones"][2].update(dim=10**9), "got 1000000000"),
+        (
+            lambda c: c["backbones"][1].update(device="cuda"),
+            "backbones[proprio].device: a proprio backbone runs",
+        ),
+        (lambda c: c["backbones"][0].update(device="banana"), "device: 'banana' is not a torch device"),
+        (lambda c: _fam(c).update(servers={1: 1111}), "server name 1 is not a string (int)"),
+        (lambda c: c.update(policy={"name": "pi05"}), "policy.model: policy 'pi05' needs a checkpoint"),
+        (
+            lambda c: c.update(preflight={"task": "fly_to_the_moon"}),
+            "preflight.task: unknown task 'fly_to_the_moon'",
+        ),
+        (
+            lambda c: c["probes"].update(alphas=[1.0, 1.0]),
+            "probes.alphas: [1.0, 1.0] has non-unique elements",
+        ),
+        (lambda c: c.update(tasks=[]), "tasks: [] should be non-empty"),
     ],
 )
 def test_hostile_values_are_refused_in_one_line_naming_the_key(cfg, mutate, message):
@@ -467,7 +498,7 @@ def test_the_effective_config_is_the_given_file_alone(root, tmp_path):
     assert paper == load_config(root / "config" / "paper.yaml") and source["files"][-1].endswith("paper.yaml")
     plain, src = workflow_config([], {}, default)
     assert plain == load_config(default) and policy_options(plain, "turn_on_the_stove")["temperature"] == 3.0
-    over, osrc = workflow_config([], {"rollouts": {"blocks": 1}}, default)
+    over, osrc = workflow_config([], {"rollouts": {"blocks": "1"}}, default)  # as Snakemake reads --config
     assert over["rollouts"]["blocks"] == 1 and over["rollouts"]["episodes_per_block"] == 5
     assert len({source["sha"], src["sha"], osrc["sha"]}) == 3
     (tmp_path / "suite.yaml").write_text("suite: libero_goal\n")

@@ -306,3 +306,49 @@ def test_an_identity_derived_from_columns_must_agree_with_the_record(rollout, tm
         rf"columns",
     ):
         check_rollout_table(bad)
+
+
+def _rewritten(rollout, tmp_path, column, row, value, meta=None):
+    table = pq.read_table(rollout)
+    values = table.column(column).to_pylist()
+    values[row] = value
+    bad = tmp_path / f"{column}.parquet"
+    changed = table.set_column(
+        table.schema.get_field_index(column), column, pa.array(values, table.schema.field(column).type)
+    )
+    pq.write_table(changed.replace_schema_metadata(meta or table.schema.metadata), bad)
+    return bad
+
+
+def test_cells_that_break_a_frame_are_refused_naming_column_and_row(rollout, tmp_path):
+    """A ragged vector, an episode whose instruction changes mid-way, an image that is no PNG, and two gammas
+    in one file's metadata: check-rollouts refuses each before a stage trips on it."""
+    table = pq.read_table(rollout)
+    first = table.column("proprio")[0].as_py()
+    ragged = _rewritten(rollout, tmp_path, "proprio", 3, first[:2])
+    with pytest.raises(ContractError, match=rf"{ragged}: column 'proprio', row 3: 2 values where row 0 has"):
+        check_rollout_table(ragged)
+    told = _rewritten(rollout, tmp_path, "instruction", 4, "do a backflip")
+    with pytest.raises(
+        ContractError, match=r"column 'instruction' must be constant within an episode \(row 4"
+    ):
+        check_rollout_table(told)
+    image = _rewritten(rollout, tmp_path, "image", 2, b"GIF89a not a png")
+    with pytest.raises(ContractError, match=rf"{image}: column 'image', row 2: not a PNG image"):
+        check_rollout_table(image)
+    meta = {**table.schema.metadata, b"vlaprobe.gamma": b"0.9"}
+    two = _rewritten(rollout, tmp_path, "t", 0, 0, meta)
+    with pytest.raises(IdentityError, match=r"gamma 0.9 \(vlaprobe.gamma\) and 0.99 \(its identity record\)"):
+        check_rollout_table(two)
+
+
+def test_episodes_in_another_row_order_are_the_same_shard(rollout, tmp_path):
+    table = pq.read_table(rollout)
+    ids = table.column("episode_id").to_pylist()
+    order = sorted(range(len(ids)), key=lambda i: (ids[i] != ids[-1], i))  # the last episode first
+    moved = tmp_path / "moved.parquet"
+    pq.write_table(table.take(order), moved)
+    assert (
+        rollout_identity(check_rollout_table(moved))["episode_ids"]
+        == identity_of(table.schema.metadata)["episode_ids"]
+    )

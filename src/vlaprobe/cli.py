@@ -22,15 +22,12 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
-    from .config import probe_data_mismatches
+    from .config import config_warnings
 
     cfg = load_config(args.config)
     print(f"config OK: suite {cfg['suite']}, tasks: {', '.join(tasks_of(cfg))}")
-    for (family, task), what in probe_data_mismatches(cfg).items():
-        print(
-            f"warning: online family {family!r}, task {task!r}: the scoring probe is trained on another policy "
-            f"setting ({what})"
-        )
+    for line in config_warnings(cfg):
+        print(f"warning: {line}")
     return 0
 
 
@@ -72,10 +69,21 @@ def _cmd_features(args: argparse.Namespace) -> int:
 def _cmd_probe(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .config import PROBE_OUTPUTS, probe_info, probe_settings, shard_paths
+    from .config import PROBE_OUTPUTS, backbone_layers, probe_info, probe_settings, shard_paths
     from .probes import run_probe
 
     cfg = load_config(args.config)
+    layers = backbone_layers(cfg)
+    if args.backbone not in layers:
+        raise ConfigError(
+            f"--backbone {args.backbone!r}: no such backbone in the config; its backbones: "
+            f"{', '.join(layers)}"
+        )
+    if args.layer not in layers[args.backbone]:
+        raise ConfigError(
+            f"--layer {args.layer!r}: backbone {args.backbone!r} writes no such layer; its layers: "
+            f"{', '.join(layers[args.backbone])}"
+        )
     start_job(args.log)
     out = Path(args.out_dir)
     outputs = {kind: str(out / f"{kind}.{ext}") for kind, ext in PROBE_OUTPUTS.items()}
@@ -133,6 +141,9 @@ def _cmd_online(args: argparse.Namespace) -> int:
 def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     from .contracts import check_rollout_table, check_unique_episodes, rollout_identity
 
+    again = sorted({p for p in args.paths if args.paths.count(p) > 1})
+    if again:
+        raise ConfigError(f"{again[0]} is given twice: its episodes would be counted twice")
     identities = {}
     for path in args.paths:
         table = check_rollout_table(path)  # its columns, invariants and the identity its path names
@@ -174,10 +185,13 @@ def _cmd_import_lerobot(args: argparse.Namespace) -> int:
 def _write_and_print(table, out: str) -> None:
     """A result table to ``out`` (Parquet if it ends in .parquet, else CSV with list cells as JSON), and all
     of its rows to stdout."""
+    from pathlib import Path
+
     import polars as pl
 
     from . import parquet
 
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     if out.endswith(".parquet"):
         parquet.write_frame(table, out)
     else:
@@ -191,9 +205,14 @@ def _write_and_print(table, out: str) -> None:
 
 def _cmd_rescue(args: argparse.Namespace) -> int:
     from .calibration import rescue_summary, rescue_table
-    from .config import policy_options
+    from .config import policy_chunk_size, policy_options
 
     cfg = load_config(args.config)
+    chunk = policy_chunk_size(cfg)
+    if chunk is not None and args.h > chunk[0]:
+        raise ConfigError(
+            f"--h {args.h}: more actions per replan than the policy's chunk of {chunk[0]} ({chunk[1]})"
+        )
     start_job(args.log)
     opts = policy_options(cfg, args.task)
     for key in ("temperature", "perception_temperature"):
@@ -244,6 +263,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_regime(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from .calibration import regime_lines, regime_summary, regime_table
     from .config import family_entry, family_task_policy
 
@@ -279,6 +300,7 @@ def _cmd_regime(args: argparse.Namespace) -> int:
         policy=cfg["policy"]["name"],
         jobs=args.jobs,
     )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     table.write_csv(args.out)
     summary = regime_summary(table)
     summary.write_csv(_summary_path(args.out))
@@ -344,6 +366,14 @@ def _branch_point(text: str) -> str | float:
     value = _finite()(text)
     if not 0 <= value <= 1:
         raise argparse.ArgumentTypeError(f"{text} is neither 'phases' nor a fraction in [0, 1]")
+    return value
+
+
+def _discount(text: str) -> float:
+    """A discount in (0, 1], as rollouts.gamma."""
+    value = _finite()(text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"{text} is not a discount in (0, 1]")
     return value
 
 
@@ -505,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--gamma",
-        type=_finite(0.0),
+        type=_discount,
         default=None,
         help="discount of value_mc (default 0.99; an exported dataset keeps its shards' own)",
     )
@@ -543,6 +573,52 @@ def _summary_path(out: str) -> str:
     return str(Path(out).with_suffix("")) + "_summary.csv"
 
 
+# Output suffixes of commands whose --out is one file of a known format.
+OUT_SUFFIXES = {
+    "rollout": (".parquet",),
+    "online": (".parquet",),
+    "calibrate": (".csv", ".parquet"),
+    "rescue": (".csv", ".parquet"),
+    "regime": (".csv",),
+}
+
+
+def _check_output_paths(args: argparse.Namespace) -> None:
+    """Output paths that cannot be written are refused before any work: an --out that is a directory or has a
+    file for a parent, an --out-dir that is a file, an --out of another format than the command writes, and a
+    rollout --out at a DAG path naming another shard than the one it writes."""
+    from pathlib import Path
+
+    out, out_dir = getattr(args, "out", None), getattr(args, "out_dir", None)
+    if out_dir is not None and Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise ConfigError(f"--out-dir {out_dir}: a file, not a directory")
+    if out is None or args.command == "export-lerobot":  # the export's --out is the dataset's directory
+        return
+    path = Path(out)
+    if path.is_dir():
+        raise ConfigError(f"--out {out}: a directory; give the file to write")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"--out {out}: {parent} is a file, not a directory")
+            break
+    suffixes = OUT_SUFFIXES.get(args.command)
+    if suffixes and path.suffix not in suffixes:
+        raise ConfigError(f"--out {out}: {args.command} writes {' or '.join(suffixes)}")
+    if args.command == "rollout":
+        from .layout import parse_result
+
+        claimed = parse_result("rollout_shard", out)
+        asked = {"task": args.task, "block": args.block, **({"suite": args.suite} if args.suite else {})}
+        wrong = {k: v for k, v in (claimed or {}).items() if k in asked and asked[k] != v}
+        if wrong:
+            key = next(iter(wrong))
+            raise ConfigError(
+                f"--out {out}: the DAG path of {key} {wrong[key]!r}, but this shard is {key} "
+                f"{asked[key]!r}: readers would refuse it"
+            )
+
+
 def _existing_outputs(args: argparse.Namespace) -> list[str]:
     """The files this command would replace."""
     from pathlib import Path
@@ -570,6 +646,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # a bad argument (its one line is printed) or --help
         return int(exc.code or 0)
     try:
+        _check_output_paths(args)
         existing = _existing_outputs(args)
         if existing:
             raise ConfigError(
@@ -577,7 +654,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"to replace them"
             )
         return args.func(args)
-    except (ConfigError, KeyError, ValueError, RuntimeError, OSError, ImportError) as exc:
+    except (ConfigError, KeyError, ValueError, RuntimeError, OSError, ImportError, MemoryError) as exc:
         if args.debug:
             raise
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

@@ -118,6 +118,56 @@ def _check_finite(where: str, table: pa.Table) -> None:
             )
 
 
+# Columns that describe an episode, not a frame: one value per episode.
+EPISODE_CONSTANTS = ("success", "T", "instruction", "episode_seed", "init_index", "policy")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _check_cells(where: str, table: pa.Table) -> None:
+    """Every list column has one length in the shard (an action, state or sim-state vector per frame) and
+    every image cell starts as a PNG does; the error names the column and first bad row. (Decoding every
+    image is the feature stage's part, which names the episode and step of a broken one.) Arrow's buffers
+    are read directly: pyarrow's scalars would import pandas into every short job."""
+    import pyarrow.compute as pc
+
+    for field in table.schema:
+        col = table.column(field.name).combine_chunks()
+        if not len(col):
+            continue
+        if col.null_count:
+            raise ContractError(
+                f"{where}: column {field.name!r}, row {int(np.flatnonzero(arrow.to_numpy(col.is_null()))[0])}: "
+                f"an empty (null) cell"
+            )
+        if pa.types.is_list(field.type):
+            lengths = arrow.to_numpy(pc.list_value_length(col))
+            bad = np.flatnonzero(lengths != lengths[0])
+            if len(bad):
+                raise ContractError(
+                    f"{where}: column {field.name!r}, row {int(bad[0])}: {int(lengths[bad[0]])} "
+                    f"values where row 0 has {int(lengths[0])} (one vector length per shard)"
+                )
+        elif pa.types.is_binary(field.type) and (field.name == "image" or field.name.startswith("image_")):
+            offsets = np.frombuffer(col.buffers()[1], np.int32)[col.offset : col.offset + len(col) + 1]
+            data = (
+                np.frombuffer(col.buffers()[2], np.uint8)
+                if col.buffers()[2] is not None
+                else np.zeros(0, np.uint8)
+            )
+            k = len(PNG_SIGNATURE)
+            ok = np.diff(offsets) >= k
+            heads = (
+                data[np.minimum(offsets[:-1, None] + np.arange(k), max(len(data) - 1, 0))]
+                if len(data)
+                else None
+            )
+            if heads is not None:
+                ok &= np.all(heads == np.frombuffer(PNG_SIGNATURE, np.uint8), axis=1)
+            bad = np.flatnonzero(~ok)
+            if len(bad):
+                raise ContractError(f"{where}: column {field.name!r}, row {int(bad[0])}: not a PNG image")
+
+
 def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str, Any]:
     """What a rollout table is: its identity record (suite, task, block, episode ids, gamma, config_sha) where
     its metadata has one, checked against its columns; else derived from the columns it has (a table
@@ -133,8 +183,13 @@ def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str,
                     f"one {name}"
                 )
             derived[name] = values[0]
-    if "episode_id" in table.column_names:
+    if (
+        "episode_id" in table.column_names and table.num_rows
+    ):  # an empty shard is refused as such by its reader
         derived["episode_ids"] = table.column("episode_id").unique().to_pylist()
+    if "episode_ids" in record and "episode_ids" in derived:  # the same episodes, in whatever row order
+        if sorted(record["episode_ids"]) == sorted(derived["episode_ids"]):
+            derived["episode_ids"] = list(record["episode_ids"])
     check_identity(where, record, derived, "in its columns (its metadata disagrees with its rows)")
     return {**derived, **record}
 
@@ -187,8 +242,14 @@ def check_rollout_table(
     )
     check_identity(where, identity, expect or {})
     meta_gamma = identity.get("gamma")
-    if meta_gamma is None and b"vlaprobe.gamma" in (table.schema.metadata or {}):
-        meta_gamma = float(table.schema.metadata[b"vlaprobe.gamma"])
+    if b"vlaprobe.gamma" in (table.schema.metadata or {}):
+        plain = float(table.schema.metadata[b"vlaprobe.gamma"])
+        if meta_gamma is not None and float(meta_gamma) != plain:
+            raise IdentityError(
+                f"{where}: its metadata says gamma {plain} (vlaprobe.gamma) and {meta_gamma} (its "
+                f"identity record): rebuild it"
+            )
+        meta_gamma = plain
     if gamma is not None and meta_gamma is not None and float(meta_gamma) != float(gamma):
         raise IdentityError(
             f"{where}: written at gamma {meta_gamma} (its value_mc), but gamma {gamma} was asked "
@@ -196,6 +257,7 @@ def check_rollout_table(
         )
     gamma = float(gamma if gamma is not None else meta_gamma if meta_gamma is not None else 0.99)
     _check_finite(where, table)
+    _check_cells(where, table)
     if not {"episode_id", "t", "T"} <= set(expected):
         return table
     ids = arrow.to_numpy(table.column("episode_id"))
@@ -203,6 +265,7 @@ def check_rollout_table(
     T = arrow.to_numpy(table.column("T"))
     has = set(expected)
     success = arrow.to_numpy(table.column("success")) if "success" in has else None
+    constant = {c: arrow.to_numpy(table.column(c)) for c in EPISODE_CONSTANTS if c in table.column_names}
     value = arrow.to_numpy(table.column("value_mc")) if "value_mc" in has and success is not None else None
     for eid in np.unique(ids):
         rows = np.flatnonzero(ids == eid)
@@ -222,10 +285,13 @@ def check_rollout_table(
                 f"{where}: episode {eid}: frames must be t = 0..T-1 once each ({what}; "
                 f"first row {int(rows[0])})"
             )
-        if success is not None and len(set(success[rows].tolist())) != 1:
-            raise ContractError(
-                f"{where}: episode {eid}: column 'success' must be constant within an episode"
-            )
+        for name, values in constant.items():
+            if len(set(values[rows].tolist())) != 1:
+                other = rows[np.flatnonzero(values[rows] != values[rows[0]])[0]]
+                raise ContractError(
+                    f"{where}: episode {eid}: column {name!r} must be constant within an "
+                    f"episode (row {int(other)} differs from row {int(rows[0])})"
+                )
         if value is not None:
             tt = t[rows].astype(np.float64)
             expect = gamma ** (n - 1 - tt) if success[rows][0] else np.zeros(n)
@@ -266,7 +332,7 @@ def rollout_ref(identity: dict[str, Any]) -> dict[str, Any]:
     suite, task, block, a hash of its episode ids and, where it has one, the hash of its settings."""
     ref = {k: identity[k] for k in ("suite", "task", "block", "config_sha") if k in identity}
     if "episode_ids" in identity:
-        ref["episodes_sha"] = config_sha(list(identity["episode_ids"]))
+        ref["episodes_sha"] = config_sha(sorted(identity["episode_ids"]))
     return ref
 
 

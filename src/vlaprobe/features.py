@@ -27,6 +27,7 @@ from . import __version__, arrow, parquet, seeds
 from .atomic import atomic_outputs
 from .backbones import make_backbone, takes_instruction
 from .contracts import (
+    FINITE_COLUMNS,
     LABEL_COLUMNS,
     ContractError,
     canonical_types,
@@ -84,8 +85,10 @@ def _open(
         raise ValueError(
             f"outputs must name exactly the layers {list(bb.layers)}; mismatch: {sorted(missing)}"
         )
-    # the frames' keys and labels, before any work
-    identity = rollout_identity(check_rollout_table(rollout, columns=LABEL_COLUMNS, expect=expect), rollout)
+    # before any work: the frames' keys and labels, and the numeric columns the backbone reads (a NaN in
+    # them named by column and row)
+    columns = LABEL_COLUMNS + tuple(c for c in bb.columns if c in FINITE_COLUMNS)
+    identity = rollout_identity(check_rollout_table(rollout, columns=columns, expect=expect), rollout)
     src = parquet.open_file(rollout)
     if src.metadata.num_rows == 0:
         raise ContractError(f"{rollout}: empty rollout shard (0 frames)")

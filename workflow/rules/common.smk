@@ -10,6 +10,7 @@ from vlaprobe.config import (
     backbone_resources,
     backbone_thread_counts,
     composite_parts,
+    config_warnings,
     conda_env,
     demo_params,
     describe_source,
@@ -65,6 +66,8 @@ try:
 except ConfigError as exc:
     raise WorkflowError(str(exc))
 logger.info(f"vlaprobe: config {describe_source(CONFIG_SOURCE)}")
+for _line in config_warnings(config):
+    logger.warning(f"vlaprobe: warning: {_line}")
 
 SUITE = config["suite"]
 TASKS = tasks_of(config)

@@ -40,6 +40,18 @@ def check_options(spec: BackboneSpec, allowed: tuple[str, ...] | set[str]) -> No
         )
 
 
+def int_option(spec: BackboneSpec, key: str, default: int, low: int = 0, high: int = 2**63 - 1) -> int:
+    """Option ``key`` as an integer within [low, high], ``default`` where absent; a float, a string or a bool
+    is refused, not coerced (``dim: 2.5`` would silently be 2, ``seed: 1.7`` seed 1)."""
+    value = spec.options.get(key, default)
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise ValueError(
+            f"backbone {spec.name!r} ({spec.kind}): option `{key}` must be an integer in "
+            f"[{low}, {high}], got {value!r}"
+        )
+    return value
+
+
 def required_option(spec: BackboneSpec, key: str, what: str) -> str:
     """The value of option ``key``, which the backbone kind cannot do without (``what``: what it names)."""
     if not spec.options.get(key):

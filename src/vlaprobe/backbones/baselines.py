@@ -15,7 +15,7 @@ import pyarrow as pa
 from .. import arrow, seeds
 from ..frames import decode_images
 from ..sim.libero_env import GOAL_ENTRIES, GOAL_PREFIX
-from .base import BackboneSpec, check_options
+from .base import BackboneSpec, check_options, int_option
 
 
 def _list_column(frames: pa.Table, name: str) -> np.ndarray:
@@ -201,10 +201,9 @@ class RandomProjection(_Baseline):
 
     def __init__(self, spec: BackboneSpec):
         super().__init__(spec)
-        self.dim = int(spec.options.get("dim", 512))
-        self.seed = int(spec.options.get("seed", 0))
-        if self.dim < 1:
-            raise ValueError(f"backbone {spec.name!r}: dim must be >= 1, got {self.dim}")
+        # a projection is (pixels x dim) float32: 65,536 columns of a 128x128 frame are 12 GB already
+        self.dim = int_option(spec, "dim", 512, 1, 65536)
+        self.seed = int_option(spec, "seed", 0)
         self._matrix: np.ndarray | None = None
 
     def matrix(self, n_pixels: int) -> np.ndarray:

@@ -15,7 +15,7 @@ import pyarrow as pa
 
 from .. import seeds
 from ..encoders import SentenceEncoder, default_text_model
-from .base import BackboneSpec, TorchEncoder, check_options
+from .base import BackboneSpec, TorchEncoder, check_options, int_option
 
 __all__ = ["GoalConditioned", "InstructionEmbedding", "SentenceEncoder", "default_text_model"]
 
@@ -66,7 +66,7 @@ class GoalConditioned(TorchEncoder):
             raise ValueError(
                 f"backbone {spec.name!r}: fusion must be 'concat' or 'bilinear', got {self.fusion!r}"
             )
-        self.seed = int(spec.options.get("seed", 0))
+        self.seed = int_option(spec, "seed", 0)
         self.layers = tuple(self.image.layers)
         self.columns = tuple(dict.fromkeys((*self.image.columns, "instruction")))
         self.oracle = self.image.oracle

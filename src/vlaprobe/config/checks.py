@@ -67,8 +67,14 @@ def check_config(cfg: dict) -> None:
     if dupes:
         raise ConfigError(f"backbones: names must be unique; repeated: {', '.join(dupes)}")
     for entry in cfg["backbones"]:
+        check_device(f"backbones[{entry['name']}].device", entry)
         try:
             backbone = make_backbone(entry)
+            if "device" in entry and not hasattr(backbone, "device"):
+                raise ConfigError(
+                    f"backbones[{entry['name']}].device: a {entry['kind']} backbone runs no model; "
+                    f"it takes no device"
+                )
             if reads_dag_checkpoint(entry):  # the DAG trains it: its depth is the config's
                 backbone.check_depth(int(cfg["learned"]["model"]["depth"]))
             elif hasattr(
@@ -147,6 +153,15 @@ def _check_vla_images(
             )
 
 
+DEVICE = re.compile(r"cpu|mps|cuda(:\d+)?")
+
+
+def check_device(where: str, entry: dict) -> None:
+    """A torch device string: cpu, mps, cuda or cuda:N (a typo would fail only when the job moves its model)."""
+    if "device" in entry and not (isinstance(entry["device"], str) and DEVICE.fullmatch(entry["device"])):
+        raise ConfigError(f"{where}: {entry['device']!r} is not a torch device (cpu, cuda, cuda:N or mps)")
+
+
 def _checkpoint_config(model: str, where: str, revision: str | None) -> dict | None:
     """A local VLA checkpoint's ``config.json`` (no weights load); None where the checkpoint is not on this
     machine (it then fails at loading, naming the model)."""
@@ -218,6 +233,10 @@ def _check_names(what: str, where: str, names: list[str]) -> None:
     """Names that are path-safe whole and stay distinct on a case-insensitive file system."""
     seen: dict[str, str] = {}
     for name in names:
+        if not isinstance(name, str):
+            raise ConfigError(
+                f"{where}: {what} name {name!r} is not a string ({type(name).__name__}); quote it in YAML"
+            )
         if not NAME_PATTERNS[what].fullmatch(name):
             raise ConfigError(
                 f"{where}: {what} name {name!r} is not path-safe (only {NAME_PATTERNS[what].pattern}, "
@@ -288,18 +307,25 @@ def check_probe_groups(cfg: dict) -> None:
 
 
 def check_preflight(cfg: dict) -> None:
-    """Where the DAG runs the preflight, its task exists in the suite and the policy can run it."""
+    """The policy's checkpoint and device are given where it needs them, the preflight's task exists in the
+    suite, and where the DAG runs the preflight the policy can run that task."""
     from ..policies import VLA_KINDS, VLAConfig, expert_tasks
     from ..sim import UnknownTaskError, get_task
     from .jobs import preflight_enabled
 
-    if not preflight_enabled(cfg):
-        return
     task, policy = cfg["preflight"]["task"], cfg["policy"]["name"]
-    try:
+    check_device("policy.device", cfg["policy"])
+    if policy in VLA_KINDS and not cfg["policy"].get("model"):
+        raise ConfigError(
+            f"policy.model: policy {policy!r} needs a checkpoint (a local directory or a model id in "
+            f"the local Hugging Face cache)"
+        )
+    try:  # checked even where the preflight is off: a typo would surface only once it is on
         get_task(cfg["suite"], task)
     except UnknownTaskError as exc:
         raise ConfigError(f"preflight.task: {exc}") from exc
+    if not preflight_enabled(cfg):
+        return
     if policy == "scripted_expert" and task not in expert_tasks():
         raise ConfigError(
             f"preflight.task: no scripted expert for {task!r}; tasks with experts: {', '.join(expert_tasks())}"
@@ -307,7 +333,7 @@ def check_preflight(cfg: dict) -> None:
     if policy in VLA_KINDS:
         try:
             VLAConfig(kind=policy, **policy_options(cfg, task))
-        except ValueError as exc:
+        except (TypeError, ValueError) as exc:
             raise ConfigError(f"preflight: {exc}") from exc
 
 
@@ -519,6 +545,18 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def _yaml_leaves(value):
+    """A nested ``--config`` value with its leaves read as YAML scalars: Snakemake reads ``rollouts={blocks: 3}``
+    with YAML's base loader, every leaf a string ('3'), which the schema would refuse as not an integer."""
+    import yaml
+
+    if isinstance(value, dict):
+        return {k: _yaml_leaves(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_yaml_leaves(v) for v in value]
+    return yaml.safe_load(value) if isinstance(value, str) and value.strip() else value
+
+
 def workflow_config(
     configfiles: list[str | Path],
     command_line: dict | None = None,
@@ -537,7 +575,9 @@ def workflow_config(
     raw: dict = {}
     for f in files:
         raw = _merge(raw, load_yaml(f))
-    overrides = {k: v for k, v in dict(command_line or {}).items()}
+    overrides = {
+        k: _yaml_leaves(v) if isinstance(v, (dict, list)) else v for k, v in dict(command_line or {}).items()
+    }
     cfg = validate_config(_merge(raw, overrides))
 
     def shown(f: Path) -> str:  # relative to the working directory where the file lies under it

@@ -43,6 +43,23 @@ def _key(path: list) -> str:
     )
 
 
+def _reason(error: jsonschema.ValidationError) -> str:
+    """A schema error's message; for ``oneOf``/``anyOf`` ("is not valid under any of the given schemas") the
+    reason of the alternative that came closest (a list's non-unique entries, an empty list, ...)."""
+    if error.validator in ("oneOf", "anyOf") and error.context:
+        by_branch: dict = {}
+        for e in error.context:
+            by_branch.setdefault(e.relative_schema_path[0], []).append(e)
+        # the alternative of the instance's own type (its errors include no type error) says what is wrong
+        own = [
+            errs for errs in by_branch.values() if not any(e.validator == "type" and not e.path for e in errs)
+        ]
+        own.sort(key=lambda errs: any(e.validator in ("const", "enum") for e in errs))  # a bound over a name
+        near = own[0] if own else list(error.context)
+        return jsonschema.exceptions.best_match(near).message
+    return error.message
+
+
 def check_finite(config, path: list | None = None) -> None:
     """Every number of a config is finite: NaN and infinity pass JSON Schema's bounds (every comparison with
     NaN is false) and would fail a job later, or silently change a result."""
@@ -110,6 +127,6 @@ def apply_schema(config: dict, schema: dict | None = None) -> dict:
     validator = _with_defaults(jsonschema.Draft202012Validator)(schema)
     errors = sorted(validator.iter_errors(cfg), key=lambda e: list(map(str, e.absolute_path)))
     if errors:
-        problems = "; ".join(f"{_key(list(e.absolute_path))}: {e.message}" for e in errors)
+        problems = "; ".join(f"{_key(list(e.absolute_path))}: {_reason(e)}" for e in errors)
         raise ConfigError(f"{problems} (the schema: vlaprobe/config/schema.yaml; keys in config/README.md)")
     return cfg

@@ -218,6 +218,7 @@ properties:
         type: array
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
+        uniqueItems: true
         default: [0.01, 0.0316, 0.1, 0.316, 1.0, 3.16, 10.0, 31.6, 100.0, 316.0, 1000.0, 3160.0, 10000.0]
       threads: {type: integer, minimum: 1, default: 1, description: "BLAS threads of one probe job."}
       primary:

@@ -69,6 +69,28 @@ def probe_data_mismatches(cfg: dict) -> dict[tuple[str, str], str]:
     return out
 
 
+def config_warnings(cfg: dict) -> list[str]:
+    """What a valid config does that its user may not mean, one line each (``check-config`` prints them, the
+    Snakefile logs them): an online family's task that no rollout covers (its scoring probe never saw the task)
+    or whose rollouts ran under other policy settings than the family's (``probe_data_mismatches``)."""
+    rolled = set(tasks_of(cfg))
+    lines = []
+    for fam in cfg["online"]["families"]:
+        for task in fam["tasks"]:
+            if task not in rolled:
+                lines.append(
+                    f"online family {fam['name']!r}, task {task!r}: not among the rollout tasks, so the "
+                    f"scoring probe is trained without it (add it to tasks)"
+                )
+    for (family, task), what in probe_data_mismatches(cfg).items():
+        if task in rolled:
+            lines.append(
+                f"online family {family!r}, task {task!r}: the scoring probe is trained on another policy "
+                f"setting ({what})"
+            )
+    return lines
+
+
 def backbone_thread_counts(cfg: dict) -> dict[str, int]:
     """Threads of every configured backbone's feature job, by backbone name."""
     from ..backbones import backbone_threads, make_backbone
