@@ -29,7 +29,7 @@ TIMING = {"wall_s", *TIME_KEYS}  # an episode row's timing columns
 
 def child(workload: str, retain: bool, workdir: str, config: str, task: str, out: str) -> None:
     """One workload in this (fresh) process, with or without the retained allocator."""
-    from vlaprobe.process import retain_freed_memory
+    from vlaprobe.runtime import retain_freed_memory
 
     if retain and not retain_freed_memory():
         raise SystemExit("not glibc: nothing to compare")

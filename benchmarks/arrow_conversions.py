@@ -1,5 +1,5 @@
 """What a short job's Arrow conversions cost in a fresh process: pyarrow's own converters (``to_numpy``,
-``pa.array``, which import pandas on first use) against ``vlaprobe.arrow`` (the same arrays through their
+``pa.array``, which import pandas on first use) against ``vlaprobe.storage.arrow`` (the same arrays through their
 buffers), side by side in interleaved rounds, with the results compared.
 
 Each round starts one fresh Python per converter. Both read one rollout shard's label columns (what
@@ -27,7 +27,7 @@ import numpy as np, pyarrow as pa, pyarrow.parquet as pq
 t0 = time.perf_counter()
 mode, rollout, out = sys.argv[1:4]
 if mode == "vlaprobe":
-    from vlaprobe import arrow
+    from vlaprobe.storage import arrow
     to_numpy, array = arrow.to_numpy, arrow.array
 else:
     to_numpy, array = (lambda c: c.to_numpy(zero_copy_only=False)), (lambda v, t=None: pa.array(v, type=t))

@@ -69,8 +69,8 @@ def measure_features_and_probe() -> dict:
     import torch
 
     from vlaprobe.backbones import make_backbone
-    from vlaprobe.frames import encode_png
     from vlaprobe.probes import RidgeProbe
+    from vlaprobe.storage.frames import encode_png
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)

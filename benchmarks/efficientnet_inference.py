@@ -29,8 +29,8 @@ from vlaprobe.encoders import (
     image_tensor,
     packaged_efficientnet,
 )
-from vlaprobe.frames import decode_images
-from vlaprobe.threads import limit_torch_threads
+from vlaprobe.runtime import limit_torch_threads
+from vlaprobe.storage.frames import decode_images
 
 
 def main() -> None:

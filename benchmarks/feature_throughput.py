@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 from vlaprobe.backbones import backbone_threads, make_backbone
 from vlaprobe.config import backbone_batch_size, composite_parts, load_config
 from vlaprobe.features import run_feature_shard
-from vlaprobe.frames import decode_png
+from vlaprobe.storage.frames import decode_png
 
 
 def fused_from_parts(

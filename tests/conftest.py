@@ -14,38 +14,46 @@ TINY = ROOT / "tests" / "data" / "tiny.yaml"
 
 _ENVS: dict[tuple, object] = {}
 
-# Test tiers (markers, registered in pyproject.toml): ``workflow`` runs Snakemake (the tiny DAG and what reads
-# it, dry runs of the paper config, kill-and-resume runs), ``slurm`` submits to a real SLURM, ``vla`` needs the
-# vla extra, ``sim`` steps the real LIBERO simulator, ``unit`` needs neither; ``fast`` is every test outside
-# workflow, slurm and vla: `pytest -m fast` is the developer's tier, and `.ci/run` runs it first.
-SIM_MODULES = {"test_sim", "test_snapshot", "test_experts", "test_rollouts"}
-SIM_FIXTURES = {"env_factory", "rollout"}
+# Test tiers (markers, registered in pyproject.toml). Every test module declares its tier with ``pytestmark``
+# (``unit``: no simulator, no Snakemake run; ``sim``: steps the real LIBERO simulator; ``workflow``: runs
+# Snakemake; ``slurm``: submits to a real SLURM; ``vla``: needs the vla extra), and a test of another tier than
+# its module's says so with its own marker. ``fast`` is every test outside workflow, slurm and vla: `pytest -m
+# fast` is the developer's tier, and `.ci/run` runs it first. Collection refuses a module without a tier and a
+# test whose fixtures belong to a slower tier than it declares, so that no test lands in the wrong tier.
+TIERS = ("unit", "sim", "workflow", "slurm", "vla")
+SLOW = {"workflow", "slurm", "vla"}
+# fixtures that decide a test's tier: the simulator's, and the tiny DAG's run
+SIM_FIXTURES, WORKFLOW_FIXTURES = {"env_factory", "rollout"}, {"tiny_run"}
+
+
+def _tiers(marks) -> set[str]:
+    return {m.name for m in marks} & set(TIERS)
 
 
 def pytest_collection_modifyitems(config, items):
+    problems = []
     for item in items:
-        module = item.module.__name__.rsplit(".", 1)[-1]
-        if "tiny_run" in item.fixturenames:
-            item.add_marker(pytest.mark.workflow)
-        if (
-            "tiny_run" in item.fixturenames or module == "test_slurm"
-        ):  # the SLURM test asks for it at run time
+        module_tiers = _tiers(getattr(item.module, "pytestmark", []) if isinstance(
+            getattr(item.module, "pytestmark", []), list) else [item.module.pytestmark])
+        if not module_tiers:
+            problems.append(f"{item.module.__file__}: no tier marker (pytestmark = pytest.mark.<one of {TIERS}>)")
+            continue
+        tiers = _tiers(item.iter_markers())
+        fixtures = set(item.fixturenames)
+        if fixtures & WORKFLOW_FIXTURES and not tiers & {"workflow", "slurm"}:
+            problems.append(f"{item.nodeid}: reads the tiny DAG's run but is not marked workflow")
+        if fixtures & SIM_FIXTURES and tiers == {"unit"}:
+            problems.append(f"{item.nodeid}: steps the simulator but is marked unit alone (mark it sim)")
+        if "tiny_run" in fixtures or "slurm" in tiers:  # the SLURM test asks for the tiny run at run time
             # one xdist worker runs every reader of the tiny run (`-n 2 --dist loadgroup`), so it is run once
             item.add_marker(pytest.mark.xdist_group("tiny_run"))
-        if module == "test_slurm":
-            item.add_marker(pytest.mark.slurm)
-        if module in {"test_vla", "test_lerobot_dataset"}:
-            item.add_marker(pytest.mark.vla)
-        slow = {m.name for m in item.iter_markers()} & {"workflow", "slurm", "vla"}
-        if module in SIM_MODULES or SIM_FIXTURES & set(item.fixturenames):
-            item.add_marker(pytest.mark.sim)
-        elif not slow:
-            item.add_marker(pytest.mark.unit)
-        if not slow:
+        if not tiers & SLOW:
             item.add_marker(pytest.mark.fast)
+    if problems:
+        raise pytest.UsageError("tests in the wrong tier:\n  " + "\n  ".join(problems))
     # The SLURM test first: it builds the tiny run while its own cluster run goes on (stable: the rest keep
     # their order)
-    items.sort(key=lambda item: item.module.__name__.rsplit(".", 1)[-1] != "test_slurm")
+    items.sort(key=lambda item: "slurm" not in _tiers(item.iter_markers()))
 
 
 @pytest.fixture(scope="session")

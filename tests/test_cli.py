@@ -9,6 +9,8 @@ import yaml
 from vlaprobe.cli import main
 from vlaprobe.hub import ModelNotFoundError
 
+pytestmark = pytest.mark.sim  # the module's tier: steps the real LIBERO simulator
+
 
 @pytest.fixture
 def config(tiny_config, tmp_path):

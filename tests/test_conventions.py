@@ -3,12 +3,16 @@ file, and the environment files mirror pyproject's dependencies and extras."""
 
 from __future__ import annotations
 
+import pytest
+
 import re
 import tomllib
 
 import yaml
 
 from vlaprobe.config import conda_env
+
+pytestmark = pytest.mark.unit  # the module's tier: no simulator, no Snakemake run
 
 RULE = re.compile(r"^(\s*)rule(?: (\w+))?:\s*$")
 
@@ -102,24 +106,7 @@ def test_profiles_leave_machine_settings_to_the_run(root):
 
 # The package's layer order, bottom first: a module may import only its own layer or the ones below it.
 LAYERS = [
-    {
-        "vlaprobe",
-        "seeds",
-        "targets",
-        "contracts",
-        "identity",
-        "layout",
-        "frames",
-        "hub",
-        "atomic",
-        "arrow",
-        "parquet",
-        "journal",
-        "logs",
-        "process",
-        "stats",
-        "encoders",
-    },
+    {"vlaprobe", "storage", "runtime", "seeds", "targets", "hub", "stats", "encoders"},
     {"sim"},
     {"vla"},
     {"learned"},
@@ -133,11 +120,7 @@ LAYERS = [
     {"probes"},
     {"controls"},
     {"online"},
-    {"calibration"},
-    {"tables"},
-    {"plots"},
-    {"videos", "filmstrips"},
-    {"report"},
+    {"reporting"},
     {"config"},
     {"cli"},
 ]
@@ -183,9 +166,10 @@ def _layer(module: str) -> int:
 
 
 def test_imports_only_point_down_the_layer_order(root):
-    """Every import in src/vlaprobe points to its own layer or one below (seeds/frames/hub -> sim -> vla ->
-    policies -> episodes -> rollouts -> lerobot_dataset -> preflight -> backbones -> features -> probes -> controls -> online -> calibration -> tables -> plots ->
-    videos -> report -> config -> cli), function-level imports included; within a subpackage the modules form no cycle."""
+    """Every import in src/vlaprobe points to its own layer or one below (storage, runtime, seeds, targets,
+    hub, stats, encoders -> sim -> vla -> learned -> policies -> episodes -> rollouts -> lerobot_dataset ->
+    preflight -> backbones -> features -> probes -> controls -> online -> reporting -> config -> cli),
+    function-level imports included; within a subpackage the modules form no cycle."""
     known = {m.split(".")[1] for m, _ in _imports(root) if "." in m}
     assert known <= set().union(*LAYERS), known - set().union(*LAYERS)
     up = [(m, t) for m, t in _imports(root) if _layer(t) > _layer(m)]

@@ -14,10 +14,12 @@ import pytest
 from vlaprobe.backbones import BACKBONE_KINDS, make_backbone
 from vlaprobe.backbones.efficientnet import IMAGENET_MEAN, IMAGENET_STD
 from vlaprobe.config import ConfigError, validate_config
-from vlaprobe.contracts import ContractError, check_feature_shard
 from vlaprobe.features import run_feature_shard
-from vlaprobe.frames import decode_png
 from vlaprobe.sim import list_tasks
+from vlaprobe.storage.contracts import ContractError, check_feature_shard
+from vlaprobe.storage.frames import decode_png
+
+pytestmark = pytest.mark.sim  # the module's tier: steps the real LIBERO simulator
 
 
 def features(path) -> np.ndarray:
@@ -92,10 +94,10 @@ def test_baselines_equal_their_definitions(rollout, tmp_path):
 
 def test_a_baseline_shard_job_imports_no_pandas_and_writes_the_same_shard(rollout, tmp_path):
     # pyarrow's converters import pandas (0.3-0.4 s of a job that takes under a second); the shard's own
-    # conversions go through vlaprobe.arrow, and the shard is the in-process one's, byte for byte
+    # conversions go through vlaprobe.storage.arrow, and the shard is the in-process one's, byte for byte
     code = (
         "import sys, json; from vlaprobe.features import run_feature_shard; "
-        "from vlaprobe.contracts import check_feature_shard; kw = json.loads(sys.argv[1]); "
+        "from vlaprobe.storage.contracts import check_feature_shard; kw = json.loads(sys.argv[1]); "
         "run_feature_shard(**kw); [check_feature_shard(o, kw['rollout']) for o in kw['outputs'].values()]; "
         "assert 'pandas' not in sys.modules, 'pandas was imported'"
     )

@@ -11,9 +11,11 @@ import pytest
 
 from vlaprobe import rollouts
 from vlaprobe.config import load_config, rollout_params
-from vlaprobe.contracts import ROLLOUT_COLUMNS, TIMING_COLUMNS, ContractError, check_rollout_table
-from vlaprobe.frames import decode_png
 from vlaprobe.rollouts import RolloutJob, run_rollout_shard
+from vlaprobe.storage.contracts import ROLLOUT_COLUMNS, TIMING_COLUMNS, ContractError, check_rollout_table
+from vlaprobe.storage.frames import decode_png
+
+pytestmark = pytest.mark.sim  # the module's tier: steps the real LIBERO simulator
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +113,7 @@ def test_killed_job_resumes_without_loss_or_duplicates(shard, job, tmp_path, mon
 def test_journal_of_other_settings_is_refused_not_deleted(job, tmp_path):
     """Another configuration's finished episodes are neither resumed nor deleted: the run stops at once,
     saying how to clear them; a second writer of the same output is refused while the first holds it."""
-    from vlaprobe.journal import EpisodeJournal, JournalError
+    from vlaprobe.storage.journal import EpisodeJournal, JournalError
 
     out = tmp_path / "x.parquet"
     journal = tmp_path / "x.parquet.journal"

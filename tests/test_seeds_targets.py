@@ -8,6 +8,8 @@ import pytest
 from vlaprobe import seeds
 from vlaprobe.targets import progress, time_to_go, value_mc
 
+pytestmark = pytest.mark.unit  # the module's tier: no simulator, no Snakemake run
+
 
 def test_episode_seeds_are_stable_distinct_and_int64():
     a = seeds.episode_seed(1111, "libero_goal", "turn_on_the_stove", 0)

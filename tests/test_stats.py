@@ -11,6 +11,8 @@ from statsmodels.stats.proportion import proportion_confint
 
 from vlaprobe.stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
 
+pytestmark = pytest.mark.unit  # the module's tier: no simulator, no Snakemake run
+
 RNG = np.random.default_rng(0)
 
 

@@ -7,7 +7,7 @@ import json
 import sys
 
 from .config import ConfigError, load_config, rollout_params, tasks_of
-from .process import start_job
+from .runtime import start_job
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -139,7 +139,7 @@ def _cmd_online(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_rollouts(args: argparse.Namespace) -> int:
-    from .contracts import check_rollout_table, check_unique_episodes, rollout_identity
+    from .storage.contracts import check_rollout_table, check_unique_episodes, rollout_identity
 
     again = sorted({p for p in args.paths if args.paths.count(p) > 1})
     if again:
@@ -189,7 +189,7 @@ def _write_and_print(table, out: str) -> None:
 
     import polars as pl
 
-    from . import parquet
+    from .storage import parquet
 
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     if out.endswith(".parquet"):
@@ -204,8 +204,8 @@ def _write_and_print(table, out: str) -> None:
 
 
 def _cmd_rescue(args: argparse.Namespace) -> int:
-    from .calibration import rescue_summary, rescue_table
     from .config import policy_chunk_size, policy_options
+    from .online.rescue import rescue_summary, rescue_table
 
     cfg = load_config(args.config)
     chunk = policy_chunk_size(cfg)
@@ -237,8 +237,8 @@ def _cmd_rescue(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibration import calibrate
     from .config import policy_options
+    from .online.regime import calibrate
 
     cfg = load_config(args.config)
     start_job(args.log)
@@ -265,8 +265,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 def _cmd_regime(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .calibration import regime_lines, regime_summary, regime_table
     from .config import family_entry, family_task_policy
+    from .online.regime import regime_lines, regime_summary, regime_table
 
     cfg = load_config(args.config)
     start_job(args.log)
@@ -606,7 +606,7 @@ def _check_output_paths(args: argparse.Namespace) -> None:
     if suffixes and path.suffix not in suffixes:
         raise ConfigError(f"--out {out}: {args.command} writes {' or '.join(suffixes)}")
     if args.command == "rollout":
-        from .layout import parse_result
+        from .storage.layout import parse_result
 
         claimed = parse_result("rollout_shard", out)
         asked = {"task": args.task, "block": args.block, **({"suite": args.suite} if args.suite else {})}

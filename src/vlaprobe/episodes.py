@@ -16,9 +16,9 @@ from typing import Any, ClassVar
 import pyarrow as pa
 
 from . import __version__, seeds
-from .identity import config_sha
-from .journal import EpisodeJournal
 from .policies import EpisodeContext, Policy, make_policy
+from .storage.identity import config_sha
+from .storage.journal import EpisodeJournal
 
 log = logging.getLogger(__name__)
 

@@ -23,10 +23,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__, arrow, parquet, seeds
-from .atomic import atomic_outputs
+from . import __version__, seeds
 from .backbones import make_backbone, takes_instruction
-from .contracts import (
+from .storage import arrow, parquet
+from .storage.atomic import atomic_outputs
+from .storage.contracts import (
     FINITE_COLUMNS,
     LABEL_COLUMNS,
     ContractError,
@@ -36,8 +37,8 @@ from .contracts import (
     rollout_identity,
     rollout_ref,
 )
-from .frames import FrameImageError
-from .identity import config_sha, identity_metadata
+from .storage.frames import FrameImageError
+from .storage.identity import config_sha, identity_metadata
 
 log = logging.getLogger(__name__)
 

@@ -22,9 +22,11 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from . import parquet, targets
-from .atomic import atomic_outputs
-from .contracts import (
+from . import targets
+from .rollouts import episode_id
+from .storage import parquet
+from .storage.atomic import atomic_outputs
+from .storage.contracts import (
     LABEL_COLUMNS,
     ContractError,
     canonical_types,
@@ -33,8 +35,7 @@ from .contracts import (
     rollout_identity,
     rollout_schema,
 )
-from .frames import IMAGE_CONVENTION, decode_images, decode_png, encode_png
-from .rollouts import episode_id
+from .storage.frames import IMAGE_CONVENTION, decode_images, decode_png, encode_png
 
 log = logging.getLogger(__name__)
 

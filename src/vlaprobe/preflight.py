@@ -53,7 +53,7 @@ class PreflightJob(EpisodeJob):
 def run_preflight(job: PreflightJob, out: str | Path) -> dict[str, Any]:
     """Run the preflight's episodes; write its result to ``out`` (JSON) if the policy passes, else raise
     :class:`PreflightError` naming the policy, the success seen, the floor and the known causes."""
-    from .atomic import atomic_outputs
+    from .storage.atomic import atomic_outputs
 
     policy = job.make_policy()
     job.prepare_backend()

@@ -19,12 +19,12 @@ import numpy as np
 import pyarrow as pa
 
 from . import __version__, seeds, targets
-from .contracts import rollout_schema
 from .episodes import EpisodeJob, JobJournals, start_episode
-from .frames import IMAGE_CONVENTION, encode_png
-from .identity import identity_metadata
 from .policies import Policy, chunk_prefix
-from .threads import limit_torch_threads
+from .runtime import limit_torch_threads
+from .storage.contracts import rollout_schema
+from .storage.frames import IMAGE_CONVENTION, encode_png
+from .storage.identity import identity_metadata
 
 if TYPE_CHECKING:
     import polars as pl
@@ -270,7 +270,7 @@ def summarize_shards(paths: list[str], output: str) -> pl.DataFrame:
     """Per-task episodes, successes, success rate and mean length over rollout shards, written as CSV."""
     import polars as pl
 
-    from .contracts import check_rollout_table, check_unique_episodes, rollout_identity
+    from .storage.contracts import check_rollout_table, check_unique_episodes, rollout_identity
 
     frames, identities = [], {}
     for p in paths:

@@ -51,7 +51,7 @@ from vlaprobe.config import (
 from pathlib import Path
 from snakemake.logging import logger
 from vlaprobe.online.strategies import needs_probe
-from vlaprobe.report import config_facts
+from vlaprobe.reporting.summary import config_facts
 
 try:
     # Exactly the --configfile(s) given (else the workflow's config/config.yaml) and --config values, the

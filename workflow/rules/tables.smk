@@ -1,6 +1,6 @@
 # Every results/tables/* file: Table 1 (probes), Table 2 and the goal-swap tables (controls), Table 3 with
 # its compute and regime tables, and the scorer diagnostic (online). CSV, Markdown and LaTeX; builders in
-# vlaprobe.tables.
+# vlaprobe.reporting.tables.
 
 
 rule representation_table:

@@ -1,7 +1,7 @@
 """Snakemake glue: one backbone over one rollout shard, one output per layer (logic: vlaprobe.features)."""
 
 from vlaprobe.features import named_parts, run_feature_shard
-from vlaprobe.process import start_job
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 run_feature_shard(

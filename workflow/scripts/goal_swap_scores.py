@@ -1,7 +1,7 @@
-"""Snakemake glue: every probe of one layer on its goal-swap shards (logic: vlaprobe.controls)."""
+"""Snakemake glue: every probe of one layer on its goal-swap shards (logic: vlaprobe.probes.shortcuts)."""
 
-from vlaprobe.controls import score_goal_swap_shards
-from vlaprobe.process import start_job
+from vlaprobe.probes.shortcuts import score_goal_swap_shards
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 score_goal_swap_shards(

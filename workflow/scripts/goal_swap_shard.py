@@ -1,7 +1,7 @@
 """Snakemake glue: goal-swap features of one rollout shard, one output per layer (logic: vlaprobe.features)."""
 
 from vlaprobe.features import named_parts, run_goal_swap_shard
-from vlaprobe.process import start_job
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 run_goal_swap_shard(

@@ -1,9 +1,9 @@
-"""Snakemake glue: the goal-swap summary and per-task tables (logic: vlaprobe.tables)."""
+"""Snakemake glue: the goal-swap summary and per-task tables (logic: vlaprobe.reporting.tables)."""
 
 from pathlib import Path
 
-from vlaprobe.process import start_job
-from vlaprobe.tables import write_goal_swap_tables
+from vlaprobe.reporting.tables import write_goal_swap_tables
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_goal_swap_tables(

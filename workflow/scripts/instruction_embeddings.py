@@ -1,7 +1,7 @@
 """Snakemake glue: a sentence backbone's embeddings of the suite's instructions (logic: vlaprobe.features)."""
 
 from vlaprobe.features import run_instruction_embeddings
-from vlaprobe.process import start_job
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 run_instruction_embeddings(

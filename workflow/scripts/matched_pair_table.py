@@ -1,9 +1,9 @@
-"""Snakemake glue: Table 2, matched pairs of the primary probe and its seed/layer runs (logic: vlaprobe.tables)."""
+"""Snakemake glue: Table 2, matched pairs of the primary probe and its seed/layer runs (logic: vlaprobe.reporting.tables)."""
 
 from pathlib import Path
 
-from vlaprobe.process import start_job
-from vlaprobe.tables import write_matched_pair_tables
+from vlaprobe.reporting.tables import write_matched_pair_tables
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_matched_pair_tables(

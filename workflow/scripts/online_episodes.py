@@ -2,7 +2,7 @@
 
 from vlaprobe.config import online_job_threads
 from vlaprobe.online import OnlineJob, run_online_job
-from vlaprobe.process import start_job
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 settings = dict(snakemake.params.job)

@@ -1,7 +1,7 @@
-"""Snakemake glue: the candidate filmstrip of one value-guided online job (logic: vlaprobe.filmstrips)."""
+"""Snakemake glue: the candidate filmstrip of one value-guided online job (logic: vlaprobe.reporting.filmstrips)."""
 
-from vlaprobe.filmstrips import write_filmstrip
-from vlaprobe.process import start_job
+from vlaprobe.reporting.filmstrips import write_filmstrip
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 probe = snakemake.input.probe[0] if snakemake.input.probe else None

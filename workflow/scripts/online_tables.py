@@ -1,7 +1,7 @@
-"""Snakemake glue: merge every online job into the paired tables (logic: vlaprobe.tables)."""
+"""Snakemake glue: merge every online job into the paired tables (logic: vlaprobe.reporting.tables)."""
 
-from vlaprobe.process import start_job
-from vlaprobe.tables import write_online_tables
+from vlaprobe.reporting.tables import write_online_tables
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_online_tables(

@@ -1,7 +1,7 @@
-"""Snakemake glue: one report plot from its tables (logic: vlaprobe.plots)."""
+"""Snakemake glue: one report plot from its tables (logic: vlaprobe.reporting.plots)."""
 
-from vlaprobe.plots import write_plot
-from vlaprobe.process import start_job
+from vlaprobe.reporting.plots import write_plot
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 inputs = {role: [paths] if isinstance(paths, str) else list(paths) for role, paths in snakemake.input.items()}

@@ -1,7 +1,7 @@
 """Snakemake glue: one seeded ridge probe of one backbone layer (logic: vlaprobe.probes.run_probe)."""
 
 from vlaprobe.probes import run_probe
-from vlaprobe.process import start_job
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 run_probe(

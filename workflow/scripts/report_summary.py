@@ -1,9 +1,9 @@
-"""Snakemake glue: the run summary in Markdown and HTML (logic: vlaprobe.report)."""
+"""Snakemake glue: the run summary in Markdown and HTML (logic: vlaprobe.reporting.summary)."""
 
 from pathlib import Path
 
-from vlaprobe.process import start_job
-from vlaprobe.report import write_summary
+from vlaprobe.reporting.summary import write_summary
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 tables_dir = Path(snakemake.input.tables[0]).parent if snakemake.input.tables else Path("results/tables")

@@ -1,9 +1,9 @@
-"""Snakemake glue: Table 1 from every probe's metrics (logic: vlaprobe.tables)."""
+"""Snakemake glue: Table 1 from every probe's metrics (logic: vlaprobe.reporting.tables)."""
 
 from pathlib import Path
 
-from vlaprobe.process import start_job
-from vlaprobe.tables import write_representation_table
+from vlaprobe.reporting.tables import write_representation_table
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_representation_table(

@@ -1,7 +1,7 @@
-"""Snakemake glue: one rescue-branch job of the scorer diagnostic (logic: vlaprobe.calibration.run_rescue_branches)."""
+"""Snakemake glue: one rescue-branch job of the scorer diagnostic (logic: vlaprobe.online.rescue.run_rescue_branches)."""
 
-from vlaprobe.calibration import run_rescue_branches
-from vlaprobe.process import start_job
+from vlaprobe.online.rescue import run_rescue_branches
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 run_rescue_branches(

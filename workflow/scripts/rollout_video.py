@@ -1,7 +1,7 @@
-"""Snakemake glue: one task's rollout video (logic: vlaprobe.videos)."""
+"""Snakemake glue: one task's rollout video (logic: vlaprobe.reporting.videos)."""
 
-from vlaprobe.process import start_job
-from vlaprobe.videos import write_task_video
+from vlaprobe.reporting.videos import write_task_video
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_task_video(

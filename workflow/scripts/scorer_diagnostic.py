@@ -1,7 +1,7 @@
-"""Snakemake glue: one scoring job of the scorer diagnostic (logic: vlaprobe.calibration.run_scorer_diagnostic)."""
+"""Snakemake glue: one scoring job of the scorer diagnostic (logic: vlaprobe.online.diagnostic.run_scorer_diagnostic)."""
 
-from vlaprobe.calibration import run_scorer_diagnostic
-from vlaprobe.process import start_job
+from vlaprobe.online.diagnostic import run_scorer_diagnostic
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 run_scorer_diagnostic(

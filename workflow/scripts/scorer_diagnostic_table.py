@@ -1,9 +1,9 @@
-"""Snakemake glue: the rescue and scorer-diagnostic table (logic: vlaprobe.tables.write_diagnostic_table)."""
+"""Snakemake glue: the rescue and scorer-diagnostic table (logic: vlaprobe.reporting.tables.write_diagnostic_table)."""
 
 from pathlib import Path
 
-from vlaprobe.process import start_job
-from vlaprobe.tables import write_diagnostic_table
+from vlaprobe.reporting.tables import write_diagnostic_table
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_diagnostic_table(

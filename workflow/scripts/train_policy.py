@@ -1,7 +1,7 @@
 """Snakemake glue: the learned policy from the demonstration shards (logic: vlaprobe.learned.train)."""
 
 from vlaprobe.learned import run_training
-from vlaprobe.process import start_job
+from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 features = {la: list(snakemake.input[f"features_{la}"]) for la in snakemake.params.layers}

@@ -125,7 +125,7 @@ class TorchEncoder:
     def set_threads(self, n: int) -> None:
         """Bound torch's intra-op threads to the job's share of the machine (the rule's ``threads``), now or
         as torch loads (``limit_torch_threads``: a job that only fuses stored shards imports no torch)."""
-        from ..threads import limit_torch_threads
+        from ..runtime import limit_torch_threads
 
         limit_torch_threads(n)
 
@@ -154,6 +154,6 @@ class TorchEncoder:
         """Policy-camera PNGs of ``frames`` as a normalised (B, 3, H, W) float32 tensor on the device,
         bilinearly resized to ``size`` x ``size`` when given."""
         from ..encoders import image_tensor
-        from ..frames import decode_images
+        from ..storage.frames import decode_images
 
         return image_tensor(np.stack(decode_images(frames)), mean, std, self.device, size)

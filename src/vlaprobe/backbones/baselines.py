@@ -12,9 +12,10 @@ import json
 import numpy as np
 import pyarrow as pa
 
-from .. import arrow, seeds
-from ..frames import decode_images
+from .. import seeds
 from ..sim.libero_env import GOAL_ENTRIES, GOAL_PREFIX
+from ..storage import arrow
+from ..storage.frames import decode_images
 from .base import BackboneSpec, check_options, int_option
 
 

@@ -161,7 +161,7 @@ class HFVLMFeatures(TorchEncoder):
         import torch
         from PIL import Image
 
-        from ..frames import decode_images
+        from ..storage.frames import decode_images
 
         net = self.load()
         images = [Image.fromarray(im) for im in decode_images(frames)]

@@ -62,7 +62,7 @@ class LearnedPolicyFeatures(TorchEncoder):
         return self._model
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
-        from ..frames import decode_images
+        from ..storage.frames import decode_images
 
         model = self.load()
         images = np.stack(decode_images(frames))

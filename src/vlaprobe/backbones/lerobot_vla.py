@@ -73,7 +73,7 @@ class VLAFeatures(TorchEncoder):
         return self._vla
 
     def extract(self, frames: pa.Table) -> dict[str, np.ndarray]:
-        from ..frames import decode_images
+        from ..storage.frames import decode_images
 
         vla = self.load()
         cols = {cam: ("image" if i == 0 else f"image_{cam}") for i, cam in enumerate(self.cfg.cameras)}

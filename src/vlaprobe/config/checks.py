@@ -569,7 +569,7 @@ def workflow_config(
 
     Returns (config, provenance): provenance holds the files, the command-line values and ``sha``, the hash
     of the effective config, which the run's summary prints."""
-    from ..identity import config_sha
+    from ..storage.identity import config_sha
 
     files = [Path(f) for f in configfiles] or [Path(default)]
     raw: dict = {}

@@ -1,4 +1,4 @@
-"""Result paths of a config: the DAG's layout (``vlaprobe.layout``) over its tasks and blocks, for the rules
+"""Result paths of a config: the DAG's layout (``vlaprobe.storage.layout``) over its tasks and blocks, for the rules
 and the CLI alike."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..layout import PATTERNS, PROBE_OUTPUTS, RESULTS, parse_result, result
+from ..storage.layout import PATTERNS, PROBE_OUTPUTS, RESULTS, parse_result, result
 
 __all__ = ["PATTERNS", "PROBE_OUTPUTS", "RESULTS", "parse_result", "result", "shard_paths"]
 

@@ -86,7 +86,7 @@ def load_demonstrations(
     """Successful episodes (all, unless ``only_successful``) of rollout shards as training pairs.
     ``features[layer]`` lists, per rollout shard (same order), its EfficientNet-Lite0 feature shard of that
     layer (the feature stage's contract)."""
-    from ..contracts import ContractError, check_feature_shard, check_rollout_table
+    from ..storage.contracts import ContractError, check_feature_shard, check_rollout_table
 
     layers = encoder.image_layers
     for layer in layers:

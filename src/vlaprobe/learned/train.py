@@ -111,7 +111,7 @@ def run_training(
     import json
     import resource
 
-    from ..atomic import atomic_outputs
+    from ..storage.atomic import atomic_outputs
     from .data import ObservationEncoder, load_demonstrations
 
     cfg = LearnedPolicyConfig(**model)

@@ -60,7 +60,7 @@ def _run(env, prefixes: list[np.ndarray], times: dict[str, float], snap=None) ->
 
 def _worker(conn, settings: dict[str, Any]) -> None:
     """A worker's loop: build the job's env, then answer reset / branch / commit until told to stop."""
-    from ..process import retain_freed_memory
+    from ..runtime import retain_freed_memory
     from ..sim import select_backend
 
     retain_freed_memory()  # as its job's own process does (start_job)

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import pyarrow as pa
 
 from ..episodes import EpisodeJob, JobJournals, start_episode
-from ..identity import identity_metadata
+from ..storage.identity import identity_metadata
 from .branches import BranchPool
 from .strategies import make_strategy
 

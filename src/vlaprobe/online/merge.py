@@ -1,5 +1,5 @@
 """Merge per-server online episodes into paired units: pairing checks, per-strategy rates and the paired
-contrasts (exact McNemar, paired bootstrap, Fisher). The tables built from them live in ``vlaprobe.tables``.
+contrasts (exact McNemar, paired bootstrap, Fisher). The tables built from them live in ``vlaprobe.reporting.tables``.
 
 Paired units are (family, server, task, episode_index). The merge refuses duplicated units, units
 missing from one strategy, two units with one episode seed (identical episodes), and units whose episode
@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import polars as pl
 
-from .. import parquet
-from ..layout import parse_result
 from ..stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
+from ..storage import parquet
+from ..storage.layout import parse_result
 
 UNIT = ["family", "server", "task", "episode_index"]
 

@@ -9,9 +9,9 @@ import numpy as np
 import pyarrow as pa
 
 from ..backbones import make_backbone
-from ..frames import encode_png
-from ..identity import config_sha
 from ..probes import load_probe
+from ..storage.frames import encode_png
+from ..storage.identity import config_sha
 
 # Observation fields a backbone can read online (plus ``image_<camera>`` for further cameras); progress and
 # time-to-go need the episode's length.

@@ -13,11 +13,12 @@ import numpy as np
 import polars as pl
 import pyarrow as pa
 
-from .. import __version__, arrow, parquet
-from ..atomic import atomic_outputs
-from ..contracts import check_rollout_table, check_unique_episodes, feature_identity, rollout_identity
-from ..identity import check_identity, config_sha, hash_of_identities, identity_metadata, identity_of
-from ..layout import parse_result
+from .. import __version__
+from ..storage import arrow, parquet
+from ..storage.atomic import atomic_outputs
+from ..storage.contracts import check_rollout_table, check_unique_episodes, feature_identity, rollout_identity
+from ..storage.identity import check_identity, config_sha, hash_of_identities, identity_metadata, identity_of
+from ..storage.layout import parse_result
 from ..targets import target_values
 from .metrics import probe_metrics
 from .ridge import ProbeInputError, RidgeProbe

@@ -1,0 +1,272 @@
+"""Rescue branches: where greedy fails, how many of the K candidates of a replan lead to success when the
+policy's own greedy decode continues them (``rescue_table``), and the branch job of the scorer diagnostic,
+which keeps every branch's end observation for scoring (``run_rescue_branches``). Physics only, unless the
+branch ends are kept."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterable
+
+import polars as pl
+
+from ..episodes import start_episode
+from ..policies import chunk_prefix, make_policy
+from ..storage import parquet
+from ..storage.identity import config_sha, identity_metadata
+
+log = logging.getLogger(__name__)
+
+
+def _seen(env, pol, obs: dict) -> dict:
+    """``obs`` with its camera images rendered (in place) where the policy reads them and a physics-only
+    prefix left them out."""
+    if getattr(pol, "reads_images", True) and not obs.get("images"):
+        obs["images"] = env.render()
+    return obs
+
+
+def _greedy_step(env, pol, obs, h: int):
+    """Execute the first ``h`` actions of the greedy chunk; returns (obs, ended, success)."""
+    obs, _, ok, done = env.run_prefix(chunk_prefix(pol.greedy_chunk(_seen(env, pol, obs)), h))
+    return obs, done, ok
+
+
+def _finish_greedy(env, pol, obs, h: int) -> bool:
+    done, ok = False, bool(obs["success"])
+    while not (done or ok):
+        obs, done, ok = _greedy_step(env, pol, obs, h)
+    return ok
+
+
+def rescue_table(
+    suite: str,
+    task: str,
+    *,
+    n_init: int = 10,
+    K: int = 16,
+    h: int = 5,
+    points: str | Iterable[str | float] = ("phases", 0.25, 0.5, 0.75),
+    seed: int = 0,
+    max_steps: int | None = None,
+    policy: str = "scripted_expert",
+    scorer=None,
+    camera: str = "agentview",
+    height: int = 128,
+    width: int = 128,
+    render_quality: str = "libero",
+    observation_timing: str = "fresh",
+    env=None,
+    ends: list | None = None,
+    **policy_options,
+) -> pl.DataFrame:
+    """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
+    greedy episode at the online cadence (the first ``h`` actions of each greedy chunk, the policy's own
+    sampled decode); where it fails, at the chosen replans each of the K candidate prefixes the online
+    selector would sample there (same candidate seeds) is executed from an exact snapshot and followed by
+    the policy's greedy decoding to the end, as a ``random`` or ``value`` episode would continue. One row per
+    (state, replan): ``rescued`` = branches that end in success, ``outcomes`` per branch, the recipe
+    ``phase`` its greedy prefix runs in. Replans (``points``): ``"phases"``, those whose greedy prefix enters a new
+    recipe phase, and fractions of the failed episode. With a ``scorer`` (``online.scorer.ProbeScorer``),
+    each branch's end observation after its prefix is rendered and scored as the value strategy scores it
+    (``scores``); else physics only, no rendering (unless ``ends`` keeps them). ``ends``: a list that receives
+    every branch's rendered end observation (with ``episode_seed``, ``replan``, ``candidate``) for scoring
+    later, exactly as a scorer here would see it (``score_rescue_table``). ``env``: an env of ``task`` to
+    reuse instead of building one (building costs seconds); its own cameras, image size and step cap then
+    apply, and the caller closes it."""
+    from ..sim import get_task, make_env
+    from .strategies import sample_candidates
+
+    points = [points] if isinstance(points, str) else list(points)
+    get_task(suite, task)  # an unknown name fails here, naming the valid ones
+    pol = make_policy(policy, task, **policy_options)
+    keeps = scorer is not None or ends is not None
+    sees = keeps or getattr(pol, "reads_images", True)
+    own = env is None
+    if own:
+        env = make_env(
+            suite,
+            task,
+            cameras=(camera,) if sees else (),
+            height=height,
+            width=width,
+            max_steps=max_steps,
+            render_quality=render_quality,
+            observation_timing=observation_timing,
+        )
+    elif env.spec.name != task or (env.observation_timing, env.render_quality) != (
+        observation_timing,
+        render_quality,
+    ):
+        raise ValueError(
+            f"rescue_table: the env given runs {env.spec.name!r} at {env.observation_timing} timing and "
+            f"{env.render_quality} rendering, not {task!r} at {observation_timing} / {render_quality}"
+        )
+    rows = []
+    for i in range(n_init):
+        t0 = time.perf_counter()
+        obs, ep_seed, init = start_episode(env, pol, suite, task, seed, i)
+        saved, done, ok = [(env.snapshot(), pol.save_state(), obs)], False, bool(obs["success"])
+        phases = [getattr(pol, "phase", "")]
+        while not (done or ok):
+            obs, done, ok = _greedy_step(env, pol, obs, h)
+            saved.append((env.snapshot(), pol.save_state(), obs))
+            phases.append(getattr(pol, "phase", ""))
+        base = {
+            "task": task,
+            "init_index": init,
+            "episode_seed": ep_seed,
+            "greedy_success": ok,
+            "greedy_steps": env.t,
+        }
+        empty = {
+            "replan": None,
+            "t": None,
+            "phase": None,
+            "K": K,
+            "rescued": None,
+            "outcomes": None,
+            "scores": None,
+        }
+        if ok:
+            rows.append(base | empty)
+            continue
+        # the expert commits an executed prefix when asked for the next chunk: phases[r + 2] is the phase
+        # after replan r's prefix, phases[r + 1] the one it starts in
+        replans: set[int] = set()
+        for p in points:
+            if p == "phases":
+                replans |= {
+                    r for r in range(len(saved) - 1) if r + 2 < len(phases) and phases[r + 2] != phases[r + 1]
+                }
+            else:
+                replans.add(min(int(float(p) * (len(saved) - 1)), len(saved) - 2))
+        if not replans:
+            rows.append(base | empty)
+        rescued = []
+        for r in sorted(replans):
+            snap, state, obs_r = saved[r]
+            outcomes, scores, end_obs = [], [], []
+            pol.load_state(state)
+            env.restore(snap, render=False)  # the replan's state (its images, where the policy reads them)
+            cands = sample_candidates(
+                pol, _seen(env, pol, obs_r), ep_seed, r, K, h
+            )  # the online selector's K
+            planned = pol.save_state()  # with every candidate's plan, as a value replan has it
+            for k, cand in enumerate(cands):
+                env.restore(snap, render=False)
+                pol.load_state(planned)
+                obs, _, ok, done = env.run_prefix(cand)
+                if keeps:
+                    end_obs.append({**obs, "images": env.render()})
+                    if ends is not None:
+                        ends.append({"episode_seed": ep_seed, "replan": r, "candidate": k, **end_obs[-1]})
+                outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
+            if scorer is not None and end_obs:
+                scores = [float(v) for v in scorer.score(end_obs)[0]]
+            phase = (
+                phases[r + 2] if r + 2 < len(phases) else phases[r + 1]
+            )  # the phase replan r's prefix runs in
+            rows.append(
+                base
+                | {
+                    "replan": r,
+                    "t": r * h,
+                    "phase": phase,
+                    "K": K,
+                    "rescued": sum(outcomes),
+                    "outcomes": outcomes,
+                    "scores": scores or None,
+                }
+            )
+            rescued.append(sum(outcomes))
+        log.info(
+            "%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)",
+            task,
+            init,
+            K,
+            sorted(replans),
+            rescued,
+            time.perf_counter() - t0,
+        )
+    if own:
+        env.close()
+    return pl.DataFrame(rows, infer_schema_length=None)
+
+
+def rescue_summary(table: pl.DataFrame) -> str:
+    """One line over a ``rescue_table``: greedy successes, and where greedy fails, the branches that succeed,
+    the share of replans with at least one rescuing candidate, and those replans beyond the first by phase."""
+    states = table["init_index"].n_unique()
+    failed = table.filter(~pl.col("greedy_success") & pl.col("rescued").is_not_null())
+    branches = int(failed["K"].sum()) if failed.height else 0
+    hit = failed.filter(pl.col("rescued") > 0)
+    later = hit.filter(pl.col("replan") > 0)
+    by_phase = ", ".join(
+        f"{p} {n}" for p, n in later.group_by("phase", maintain_order=True).len().iter_rows()
+    )
+    share = (
+        f"{hit.height}/{failed.height} replans ({100 * hit.height / failed.height:.0f}%)"
+        if failed.height
+        else "0/0 replans"
+    )
+    return (
+        f"greedy {states - table.filter(~pl.col('greedy_success'))['init_index'].n_unique()}/{states} "
+        f"successes; where greedy fails, {int(failed['rescued'].sum() or 0)}/{branches} candidate branches "
+        f"succeed; {share} with at least one; beyond the first replan by phase: {by_phase or 'none'}"
+    )
+
+
+END_KEYS = ("episode_seed", "replan", "candidate")  # a stored branch end: its episode, replan and candidate
+
+
+def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 1) -> pl.DataFrame:
+    """One (family, task) branch job of the scorer diagnostic, which needs no probe: the unscored
+    ``rescue_table`` (``config.diagnostic_params`` settings) at ``out`` and every branch's end observation as
+    rollout-style frame rows at ``ends_out`` (``episode_seed``, ``replan``, ``candidate`` and the columns an
+    online scorer can read), which ``run_scorer_diagnostic`` scores: a new probe reruns the scoring only.
+    ``threads`` bounds torch's threads (a policy that runs torch), as the single scored job's scorer did."""
+    import pyarrow as pa
+
+    from ..runtime import limit_torch_threads
+    from ..sim import get_task
+    from ..storage.atomic import atomic_outputs
+    from .scorer import ONLINE_COLUMNS, observation_frames
+
+    limit_torch_threads(threads)
+    s, kept = dict(settings), []
+    table = rescue_table(
+        s["suite"],
+        s["task"],
+        n_init=s["n_init"],
+        K=s["K"],
+        h=s["h"],
+        points=s["points"],
+        seed=s["seed"],
+        max_steps=s["max_steps"],
+        policy=s["policy"],
+        ends=kept,
+        camera=s["camera"],
+        height=s["height"],
+        width=s["width"],
+        render_quality=s["render_quality"],
+        observation_timing=s["observation_timing"],
+        **s["policy_options"],
+    )
+    log.info("%s", rescue_summary(table))
+    constants = {
+        "instruction": get_task(s["suite"], s["task"]).instruction,
+        "suite": s["suite"],
+        "task": s["task"],
+    }
+    frames = observation_frames(sorted(ONLINE_COLUMNS), kept, s["camera"], constants)
+    keys = {k: pa.array([e[k] for e in kept], pa.int64()) for k in END_KEYS}
+    ends = pa.table({**keys, **{c: frames.column(c) for c in frames.column_names}})
+    meta = identity_metadata(
+        {"artifact": "rescue_branches", "suite": s["suite"], "task": s["task"], "config_sha": config_sha(s)}
+    )
+    with atomic_outputs({"out": out, "ends": ends_out}) as tmp:
+        parquet.write_table(table.to_arrow().replace_schema_metadata(meta), tmp["out"])
+        parquet.write_table(ends.replace_schema_metadata(meta), tmp["ends"])
+    return table
