@@ -1,4 +1,4 @@
-"""What ``process.retain_freed_memory`` (glibc told to keep the memory it frees) saves a job: its CPU time,
+"""What ``runtime.retain_freed_memory`` (glibc told to keep the memory it frees) saves a job: its CPU time,
 system time and minor page faults, with glibc's default allocator beside it, in fresh processes taking
 turns, and whether their outputs are equal (timing columns aside).
 
@@ -12,17 +12,19 @@ episode (a value job's unit: K branches from exact snapshots, their end frames s
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from harness import interleaved, median, report
+
 from vlaprobe.online.job import TIME_KEYS
+
+REFERENCE = "glibc's default allocator, which hands freed blocks back to the kernel"
 
 TIMING = {"wall_s", *TIME_KEYS}  # an episode row's timing columns
 
@@ -125,29 +127,37 @@ def main() -> None:
         child(args.child, bool(args.retain), args.workdir, args.config, args.task, args.out)
         return
     args.task = {"features": "turn_on_the_stove", "value": "put_the_wine_bottle_on_the_rack"}
-    report: dict[str, object] = {}
+    result: dict[str, object] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for workload in args.workloads:
-            runs: dict[str, list[dict[str, float]]] = {"default": [], "retained": []}
             outs: dict[str, dict[str, object]] = {}
-            for r in range(args.rounds):
-                order = ("default", "retained") if r % 2 == 0 else ("retained", "default")
-                for mode in order:
+
+            def job(mode: str, workload: str = workload):
+                def case(r: int) -> dict[str, float]:
                     out = f"{tmp}/{workload}-{mode}-{r}"
                     os.makedirs(out)
-                    runs[mode].append(measure(args, workload, mode == "retained", out))
+                    run = measure(args, workload, mode == "retained", out)
                     outs.setdefault(mode, tables(out))
-            med = {
-                m: {k: round(statistics.median(x[k] for x in v), 2) for k in v[0]} for m, v in runs.items()
-            }
+                    return run
+
+                return case
+
+            runs = interleaved({m: job(m) for m in ("default", "retained")}, args.rounds, alternate=True)
+            med = {m: {k: round(median([x[k] for x in v]), 2) for k in v[0]} for m, v in runs.items()}
             d, n = outs["default"], outs["retained"]
-            report[workload] = {
+            result[workload] = {
                 "median": med,
                 "rounds": runs,
                 "cpu_ratio": round(med["default"]["cpu_s"] / med["retained"]["cpu_s"], 3),
                 "outputs_equal": d.keys() == n.keys() and all(d[k].equals(n[k]) for k in d),
             }
-    print(json.dumps(report, indent=1))
+    headline = "; ".join(
+        f"{w}: CPU {r['median']['retained']['cpu_s']} s retained against {r['median']['default']['cpu_s']} s "
+        f"with glibc's default ({r['cpu_ratio']}x), system time {r['median']['retained']['sys_s']} against "
+        f"{r['median']['default']['sys_s']} s, outputs equal: {r['outputs_equal']}"
+        for w, r in result.items()
+    )
+    report(__file__, result, headline)
 
 
 if __name__ == "__main__":

@@ -14,12 +14,11 @@ be byte-identical.
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from harness import fresh, interleaved, median, report
 
 CHILD = r"""
 import sys, time, json
@@ -47,6 +46,8 @@ pq.write_table(pred, out, compression="zstd")
 print(json.dumps({"s": time.perf_counter() - t0, "pandas": "pandas" in sys.modules}))
 """
 
+REFERENCE = "pyarrow's own converters (`pa.array`, `to_numpy`), which import pandas"
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,36 +56,33 @@ def main() -> None:
     args = ap.parse_args()
     if not Path(args.rollout).exists():
         sys.exit(f"no rollout shard at {args.rollout}: run the default workflow first, or pass --rollout")
-    times: dict[str, list[float]] = {"pyarrow": [], "vlaprobe": []}
-    pandas: dict[str, bool] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(args.rounds):
-            for mode in times:
-                res = subprocess.run(
-                    [sys.executable, "-c", CHILD, mode, args.rollout, f"{tmp}/{mode}.parquet"],
-                    check=True,
-                    capture_output=True,
-                    text=True,
-                )
-                r = json.loads(res.stdout.strip().splitlines()[-1])
-                times[mode].append(r["s"])
-                pandas[mode] = r["pandas"]
-        same = Path(f"{tmp}/pyarrow.parquet").read_bytes() == Path(f"{tmp}/vlaprobe.parquet").read_bytes()
-    med = {m: statistics.median(v) for m, v in times.items()}
-    print(
-        json.dumps(
+        runs = interleaved(
             {
-                "rollout": args.rollout,
-                "rounds": args.rounds,
-                "median_s": {m: round(v, 3) for m, v in med.items()},
-                "range_s": {m: [round(min(v), 3), round(max(v), 3)] for m, v in times.items()},
-                "saved_s_per_job": round(med["pyarrow"] - med["vlaprobe"], 3),
-                "speedup": round(med["pyarrow"] / med["vlaprobe"], 2),
-                "imports_pandas": pandas,
-                "parquet_identical": same,
+                m: (lambda r, m=m: fresh(CHILD, m, args.rollout, f"{tmp}/{m}.parquet"))
+                for m in ("pyarrow", "vlaprobe")
             },
-            indent=1,
+            args.rounds,
         )
+        same = Path(f"{tmp}/pyarrow.parquet").read_bytes() == Path(f"{tmp}/vlaprobe.parquet").read_bytes()
+    times = {m: [r["s"] for r in v] for m, v in runs.items()}
+    pandas = {m: v[-1]["pandas"] for m, v in runs.items()}
+    med = {m: median(v) for m, v in times.items()}
+    result = {
+        "rollout": args.rollout,
+        "rounds": args.rounds,
+        "median_s": {m: round(v, 3) for m, v in med.items()},
+        "range_s": {m: [round(min(v), 3), round(max(v), 3)] for m, v in times.items()},
+        "saved_s_per_job": round(med["pyarrow"] - med["vlaprobe"], 3),
+        "speedup": round(med["pyarrow"] / med["vlaprobe"], 2),
+        "imports_pandas": pandas,
+        "parquet_identical": same,
+    }
+    report(
+        __file__,
+        result,
+        f"vlaprobe.storage.arrow {med['vlaprobe']:.3f} s against pyarrow's converters {med['pyarrow']:.3f} s in a "
+        f"fresh process ({result['speedup']}x); Parquet identical: {same}",
     )
 
 

@@ -16,12 +16,14 @@ of issue 18 measures them.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from harness import report
+
+REFERENCE = "the measured default run's wall time (--wall-min) for the model's own prediction"
 
 
 def measure_sim() -> dict:
@@ -207,7 +209,12 @@ def main() -> None:
         147.0  # appendix compute table: n x (greedy + random + value) mean wall
     )
     out["paper_online_stage"] = paper
-    print(json.dumps(out, indent=1))
+    report(
+        __file__,
+        out,
+        f"the paper config's online stage: {paper['gpu_hours_total']:.1f} GPU-hours under the stated GPU "
+        f"assumptions (sample {args.gpu_sample_s} s, features {args.gpu_features_s} s a replan)",
+    )
 
 
 if __name__ == "__main__":

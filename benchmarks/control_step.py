@@ -14,15 +14,16 @@ final ``MjData`` (every physics-state array) and the controller state are identi
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
 import time
 
 import numpy as np
+from harness import interleaved, median, report
 
 from vlaprobe import seeds
 from vlaprobe.policies import EpisodeContext, ScriptedExpert
 from vlaprobe.sim import control_step, make_env
+
+REFERENCE = "robosuite's own `env.step` (and control_step with one Python call per substep)"
 
 
 def expert_actions(env, task: str, steps: int) -> np.ndarray:
@@ -63,18 +64,22 @@ def main() -> None:
         finally:
             control_step.mujoco_c_functions = compiled_loop
 
-    ms: dict[str, list[float]] = {"robosuite": [], "substep_calls": [], "control_step": []}
-    for _ in range(args.rounds):
-        for name, env, step in (
-            ("robosuite", theirs, robosuite_step),
-            ("substep_calls", calls, substep_calls),
-            ("control_step", ours, lambda a: ours.step(a, render=False)),
-        ):
+    def prefix(env, step):
+        def case(_round: int) -> float:
             env.reset(0, seeds.env_seed(0))
             t0 = time.perf_counter()
             for a in actions:
                 step(a)
-            ms[name].append((time.perf_counter() - t0) / len(actions) * 1e3)
+            return (time.perf_counter() - t0) / len(actions) * 1e3
+
+        return case
+
+    cases = {
+        "robosuite": prefix(theirs, robosuite_step),
+        "substep_calls": prefix(calls, substep_calls),
+        "control_step": prefix(ours, lambda a: ours.step(a, render=False)),
+    }
+    ms = interleaved(cases, args.rounds)
 
     def same(env) -> bool:
         return bool(
@@ -84,22 +89,24 @@ def main() -> None:
             and np.array_equal(env.raw.robots[0].controller.torques, theirs.raw.robots[0].controller.torques)
         )
 
-    med = {k: statistics.median(v) for k, v in ms.items()}
-    print(
-        json.dumps(
-            {
-                "task": args.task,
-                "steps": args.steps,
-                "rounds": args.rounds,
-                "compiled_loop": compiled_loop() is not None,
-                "ms_per_step": {k: round(v, 2) for k, v in med.items()},
-                "ms_per_step_rounds": {k: [round(x, 2) for x in v] for k, v in ms.items()},
-                "speedup": round(med["robosuite"] / med["control_step"], 2),
-                "speedup_over_substep_calls": round(med["substep_calls"] / med["control_step"], 2),
-                "final_state_identical": same(ours) and same(calls),
-            },
-            indent=1,
-        )
+    med = {k: median(v) for k, v in ms.items()}
+    result = {
+        "task": args.task,
+        "steps": args.steps,
+        "rounds": args.rounds,
+        "compiled_loop": compiled_loop() is not None,
+        "ms_per_step": {k: round(v, 2) for k, v in med.items()},
+        "ms_per_step_rounds": {k: [round(x, 2) for x in v] for k, v in ms.items()},
+        "speedup": round(med["robosuite"] / med["control_step"], 2),
+        "speedup_over_substep_calls": round(med["substep_calls"] / med["control_step"], 2),
+        "final_state_identical": same(ours) and same(calls),
+    }
+    report(
+        __file__,
+        result,
+        f"control_step {med['control_step']:.2f} ms a step against robosuite's {med['robosuite']:.2f} "
+        f"({result['speedup']}x) and {med['substep_calls']:.2f} with per-substep calls; final states identical: "
+        f"{result['final_state_identical']}",
     )
     for env in (ours, calls, theirs):
         env.close()

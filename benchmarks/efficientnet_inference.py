@@ -13,12 +13,11 @@ ms/frame of each, the speed-up and the largest difference of each layer relative
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
 import time
 
 import numpy as np
 import pyarrow.parquet as pq
+from harness import interleaved, median, report
 
 from vlaprobe.config import backbone_batch_size, load_config
 from vlaprobe.encoders import (
@@ -31,6 +30,8 @@ from vlaprobe.encoders import (
 )
 from vlaprobe.runtime import limit_torch_threads
 from vlaprobe.storage.frames import decode_images
+
+REFERENCE = "the packaged EfficientNet-Lite0 as shipped (`packaged_efficientnet`)"
 
 
 def main() -> None:
@@ -53,29 +54,28 @@ def main() -> None:
         parts = [efficientnet_features(model, x[i : i + batch], args.layers) for i in range(0, len(x), batch)]
         return time.perf_counter() - t0, {la: np.concatenate([p[la] for p in parts]) for la in args.layers}
 
-    ms: dict[str, list[float]] = {name: [] for name in models}
-    out = {}
-    for _ in range(args.rounds):
-        for name, model in models.items():
-            s, out[name] = run(model)
-            ms[name].append(1000 * s / len(x))
-    med = {name: statistics.median(v) for name, v in ms.items()}
+    runs = interleaved({name: (lambda r, m=model: run(m)) for name, model in models.items()}, args.rounds)
+    ms = {name: [1000 * s / len(x) for s, _ in v] for name, v in runs.items()}
+    out = {name: v[-1][1] for name, v in runs.items()}
+    med = {name: median(v) for name, v in ms.items()}
     ref = out["packaged"]
-    print(
-        json.dumps(
-            {
-                "frames": len(x),
-                "batch_size": batch,
-                "rounds": args.rounds,
-                "ms_per_frame": {name: round(v, 2) for name, v in med.items()},
-                "speedup": round(med["packaged"] / med["for_inference"], 2),
-                "max_rel_diff": {
-                    la: float(np.abs(out["for_inference"][la] - ref[la]).max() / np.abs(ref[la]).max())
-                    for la in args.layers
-                },
-            },
-            indent=2,
-        )
+    result = {
+        "frames": len(x),
+        "batch_size": batch,
+        "rounds": args.rounds,
+        "ms_per_frame": {name: round(v, 2) for name, v in med.items()},
+        "speedup": round(med["packaged"] / med["for_inference"], 2),
+        "max_rel_diff": {
+            la: float(np.abs(out["for_inference"][la] - ref[la]).max() / np.abs(ref[la]).max())
+            for la in args.layers
+        },
+    }
+    report(
+        __file__,
+        result,
+        f"for_inference {med['for_inference']:.2f} ms a frame against {med['packaged']:.2f} packaged at batch "
+        f"{batch} ({result['speedup']}x); largest difference {max(result['max_rel_diff'].values()):.1e} of a "
+        f"layer's largest value",
     )
 
 

@@ -6,23 +6,27 @@ the job. For a composite backbone whose parts are configured backbones (``config
 job run both ways side by side: encoding everything itself (the reference) and fusing the parts' shards
 written just before, with the whole call timed (model loading included) and the two outputs compared.
 
-    python benchmarks/feature_throughput.py --rollout results/rollouts/libero_goal/put_the_bowl_on_the_plate/block0.parquet
+    python benchmarks/feature_throughput.py --rollout <a rollout shard, e.g. results/rollouts/.../block0.parquet>
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
+from harness import report
 
 from vlaprobe.backbones import backbone_threads, make_backbone
 from vlaprobe.config import backbone_batch_size, composite_parts, load_config
 from vlaprobe.features import run_feature_shard
 from vlaprobe.storage.frames import decode_png
+
+REFERENCE = (
+    "the PNG decoding every image backbone does first; a fused family against running its encoders again"
+)
 
 
 def fused_from_parts(
@@ -100,7 +104,13 @@ def main() -> None:
                     cfg, entry, parts, args.rollout, Path(tmp), outs, threads
                 )
             results.append(row)
-    print(json.dumps({"png_decode_frames_per_s": len(images) / decode_s, "backbones": results}, indent=2))
+    result = {"png_decode_frames_per_s": len(images) / decode_s, "backbones": results}
+    report(
+        __file__,
+        result,
+        ", ".join(f"{r['backbone']} {r['frames_per_s']:.0f} frames/s" for r in results)
+        + f"; PNG decoding alone {result['png_decode_frames_per_s']:.0f} frames/s",
+    )
 
 
 if __name__ == "__main__":

@@ -12,15 +12,11 @@ each, the speed-up, the embedding job's own seconds, and whether every round's t
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
+from harness import fresh, interleaved, median, report
 
 JOB = """
 import sys
@@ -37,10 +33,7 @@ run_instruction_embeddings({"name": "minilm", "kind": "minilm"}, suite_instructi
 """
 
 
-def timed(code: str, *args: str) -> float:
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, *args], check=True, capture_output=True)
-    return time.perf_counter() - t0
+REFERENCE = "a minilm feature job that loads the sentence model and embeds its instructions itself"
 
 
 def main() -> None:
@@ -50,29 +43,36 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         table = str(Path(tmp) / "instructions.parquet")
-        embed_s = timed(EMBED, table)
-        secs: dict[str, list[float]] = {"model": [], "stored": []}
-        same = True
-        for r in range(args.rounds):
-            out = {}
-            for how in secs:
-                out[how] = str(Path(tmp) / f"{how}{r}.parquet")
-                secs[how].append(timed(JOB, args.rollout, out[how], table if how == "stored" else ""))
-            same &= pq.read_table(out["model"]).equals(pq.read_table(out["stored"]))
-    med = {k: statistics.median(v) for k, v in secs.items()}
-    print(
-        json.dumps(
+        embed_s = fresh(EMBED, table)["wall_s"]
+        out = lambda how, r: str(Path(tmp) / f"{how}{r}.parquet")  # noqa: E731
+        runs = interleaved(
             {
-                "rollout": args.rollout,
-                "rounds": args.rounds,
-                "embedding_job_s": round(embed_s, 2),
-                "s_per_job": {k: round(v, 2) for k, v in med.items()},
-                "s_per_job_rounds": {k: [round(x, 2) for x in v] for k, v in secs.items()},
-                "speedup": round(med["model"] / med["stored"], 1),
-                "identical_shards": bool(same),
+                how: (
+                    lambda r, how=how: fresh(JOB, args.rollout, out(how, r), table if how == "stored" else "")
+                )
+                for how in ("model", "stored")
             },
-            indent=1,
+            args.rounds,
         )
+        same = all(
+            pq.read_table(out("model", r)).equals(pq.read_table(out("stored", r))) for r in range(args.rounds)
+        )
+    secs = {how: [r["wall_s"] for r in v] for how, v in runs.items()}
+    med = {k: median(v) for k, v in secs.items()}
+    result = {
+        "rollout": args.rollout,
+        "rounds": args.rounds,
+        "embedding_job_s": round(embed_s, 2),
+        "s_per_job": {k: round(v, 2) for k, v in med.items()},
+        "s_per_job_rounds": {k: [round(x, 2) for x in v] for k, v in secs.items()},
+        "speedup": round(med["model"] / med["stored"], 1),
+        "identical_shards": bool(same),
+    }
+    report(
+        __file__,
+        result,
+        f"a minilm feature job {med['stored']:.2f} s reading stored embeddings against {med['model']:.2f} s loading "
+        f"the model ({result['speedup']}x); shards identical: {same}",
     )
 
 

@@ -13,13 +13,10 @@ the whole process for each, the speed-up, and whether every round's two models s
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import statistics
-import subprocess
-import sys
 import tempfile
-import time
+
+from harness import fresh, interleaved, median, report
 
 JOB = """
 import hashlib, json, sys, time
@@ -39,13 +36,12 @@ print(json.dumps({"build_s": t2 - t1, "sha256": hashlib.sha256(buf.tobytes()).he
 """
 
 
+REFERENCE = "compiling the scene's XML in every process (`VLAPROBE_MODEL_CACHE=off`)"
+
+
 def run(task: str, cache: str) -> dict:
-    env = {**os.environ, "VLAPROBE_MODEL_CACHE": cache}
-    t0 = time.perf_counter()
-    out = subprocess.run(
-        [sys.executable, "-c", JOB, task], env=env, check=True, capture_output=True, text=True
-    )
-    return {**json.loads(out.stdout.strip().splitlines()[-1]), "process_s": time.perf_counter() - t0}
+    out = fresh(JOB, task, env={"VLAPROBE_MODEL_CACHE": cache})
+    return {**out, "process_s": out["wall_s"]}
 
 
 def main() -> None:
@@ -55,28 +51,27 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as cache:
         run(args.task, cache)  # fills the cache
-        rows = {"compile": [], "cached": []}
-        for _ in range(args.rounds):
-            rows["compile"].append(run(args.task, "off"))
-            rows["cached"].append(run(args.task, cache))
-        size = sum(os.path.getsize(os.path.join(cache, f)) for f in os.listdir(cache))
-    med = {
-        k: {m: statistics.median(r[m] for r in v) for m in ("build_s", "process_s")} for k, v in rows.items()
-    }
-    same = all(a["sha256"] == b["sha256"] for a, b in zip(rows["compile"], rows["cached"]))
-    print(
-        json.dumps(
-            {
-                "task": args.task,
-                "rounds": args.rounds,
-                "median": med,
-                "build_speedup": med["compile"]["build_s"] / med["cached"]["build_s"],
-                "cache_mb": round(size / 1e6, 1),
-                "models_identical": same,
-                "model_sha256": rows["cached"][0]["sha256"][:12],
-            },
-            indent=1,
+        rows = interleaved(
+            {"compile": lambda r: run(args.task, "off"), "cached": lambda r: run(args.task, cache)},
+            args.rounds,
         )
+        size = sum(os.path.getsize(os.path.join(cache, f)) for f in os.listdir(cache))
+    med = {k: {m: median([r[m] for r in v]) for m in ("build_s", "process_s")} for k, v in rows.items()}
+    same = all(a["sha256"] == b["sha256"] for a, b in zip(rows["compile"], rows["cached"]))
+    result = {
+        "task": args.task,
+        "rounds": args.rounds,
+        "median": med,
+        "build_speedup": round(med["compile"]["build_s"] / med["cached"]["build_s"], 2),
+        "cache_mb": round(size / 1e6, 1),
+        "models_identical": same,
+        "model_sha256": rows["cached"][0]["sha256"][:12],
+    }
+    report(
+        __file__,
+        result,
+        f"an env builds in {med['cached']['build_s']:.2f} s from the cache against {med['compile']['build_s']:.2f} "
+        f"s compiling ({result['build_speedup']}x); models identical: {same}",
     )
 
 

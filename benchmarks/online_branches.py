@@ -11,16 +11,18 @@ probe of a finished run (``--workdir``: where its ``results/`` are).
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import polars as pl
+from harness import report
 
 from vlaprobe.config import load_config, online_params, online_probe, result
 from vlaprobe.online import OnlineJob, run_online_job
 from vlaprobe.online.job import TIME_KEYS
+
+REFERENCE = "the same value job with its K branches in one process"
 
 TIMING = ["wall_s", *TIME_KEYS]
 
@@ -62,17 +64,21 @@ def main() -> None:
         out[w][f"bit_identical_to_{ref}"] = bool(
             tables[w][0].equals(tables[ref][0]) and tables[w][1].equals(tables[ref][1])
         )
-    print(
-        json.dumps(
-            {
-                "task": args.task,
-                "K": settings["K"],
-                "h": settings["h"],
-                "episodes": args.episodes,
-                "workers": out,
-            },
-            indent=1,
-        )
+    measured = {
+        "task": args.task,
+        "K": settings["K"],
+        "h": settings["h"],
+        "episodes": args.episodes,
+        "workers": out,
+    }
+    report(
+        __file__,
+        measured,
+        ", ".join(
+            f"{w} worker(s) {o['wall_s_per_episode']} s an episode ({o[f'speedup_vs_{ref}']}x, identical: "
+            f"{o[f'bit_identical_to_{ref}']})"
+            for w, o in out.items()
+        ),
     )
 
 

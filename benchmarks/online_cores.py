@@ -12,7 +12,6 @@ no probe (greedy, random) so that only online jobs run; each job is single-threa
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -20,6 +19,9 @@ import time
 from pathlib import Path
 
 import yaml
+from harness import report
+
+REFERENCE = "the same online jobs run with `--cores 1`"
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,16 +79,17 @@ def main() -> None:
         config = Path(tmp) / "config.yaml"
         config.write_text(yaml.safe_dump(cfg))
         walls = {cores: run(config, Path(tmp) / f"cores{cores}", cores, targets) for cores in (1, args.cores)}
-    print(
-        json.dumps(
-            {
-                "jobs": len(targets),
-                "episodes_per_job": args.episodes,
-                "wall_s": {str(k): round(v, 1) for k, v in walls.items()},
-                "speedup": round(walls[1] / walls[args.cores], 2),
-            },
-            indent=1,
-        )
+    result = {
+        "jobs": len(targets),
+        "episodes_per_job": args.episodes,
+        "wall_s": {str(k): round(v, 1) for k, v in walls.items()},
+        "speedup": round(walls[1] / walls[args.cores], 2),
+    }
+    report(
+        __file__,
+        result,
+        f"{len(targets)} online jobs in {walls[args.cores]:.0f} s at --cores {args.cores} against {walls[1]:.0f} s at "
+        f"1 ({result['speedup']}x)",
     )
 
 

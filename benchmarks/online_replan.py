@@ -11,10 +11,12 @@ ratios (the paper's episode-level ratios: 2.06x and ~22x).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
+from harness import report
+
+REFERENCE = "the replan's floor: K samples, K x h steps, K renders and one batched feature extraction"
 
 
 def main() -> None:
@@ -109,23 +111,24 @@ def main() -> None:
     env.close()
     mean = {k: float(np.mean(v)) for k, v in t.items()}
     floor = mean["floor_policy"] + mean["floor_sim"] + mean["floor_render"] + mean["floor_features"]
-    print(
-        json.dumps(
-            {
-                "task": args.task,
-                "K": args.K,
-                "h": args.h,
-                "replans": args.replans,
-                "backbone": p["backbone"],
-                "layer": p["layer"],
-                **{f"{k}_s": v for k, v in mean.items()},
-                "floor_s": floor,
-                "value_over_floor": mean["value"] / floor,
-                "value_over_random": mean["value"] / mean["random"],
-                "value_over_greedy": mean["value"] / mean["greedy"],
-            },
-            indent=1,
-        )
+    result = {
+        "task": args.task,
+        "K": args.K,
+        "h": args.h,
+        "replans": args.replans,
+        "backbone": p["backbone"],
+        "layer": p["layer"],
+        **{f"{k}_s": v for k, v in mean.items()},
+        "floor_s": floor,
+        "value_over_floor": mean["value"] / floor,
+        "value_over_random": mean["value"] / mean["random"],
+        "value_over_greedy": mean["value"] / mean["greedy"],
+    }
+    report(
+        __file__,
+        result,
+        f"a value replan (K={args.K}, h={args.h}) {mean['value']:.2f} s against its floor {floor:.2f} s "
+        f"({result['value_over_floor']:.2f}x); {result['value_over_random']:.1f}x a random replan",
     )
 
 

@@ -2,20 +2,22 @@
 without, and writing the shard with checksums against without, each next to one EfficientNet feature job
 on the same shard (the work the verification protects). Best of ``--repeats`` per measurement.
 
-    python benchmarks/parquet_checksums.py --rollout results/rollouts/libero_goal/put_the_bowl_on_the_plate/block0.parquet
+    python benchmarks/parquet_checksums.py --rollout <a rollout shard, e.g. results/rollouts/.../block0.parquet>
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
+from harness import report
 
 from vlaprobe.features import run_feature_shard
+
+REFERENCE = "reading and writing the same shard without page checksums, beside one feature job"
 
 
 def best(fn, repeats: int) -> float:
@@ -50,18 +52,19 @@ def main() -> None:
             entry, args.rollout, {"head": out}, batch_size=32, threads=2
         )  # warm: weights loaded
         job = best(lambda: run_feature_shard(entry, args.rollout, {"head": out}, batch_size=32, threads=2), 2)
-    print(
-        json.dumps(
-            {
-                "frames": table.num_rows,
-                "feature_job_s": round(job, 3),
-                "read_s": {"plain": round(read_plain, 4), "verified": round(read_checked, 4)},
-                "write_s": {"plain": round(write_plain, 4), "checksummed": round(write_checked, 4)},
-                "verification_share_of_feature_job": round((read_checked - read_plain) / job, 5),
-                "checksum_write_share_of_feature_job": round((write_checked - write_plain) / job, 5),
-            },
-            indent=1,
-        )
+    result = {
+        "frames": table.num_rows,
+        "feature_job_s": round(job, 3),
+        "read_s": {"plain": round(read_plain, 4), "verified": round(read_checked, 4)},
+        "write_s": {"plain": round(write_plain, 4), "checksummed": round(write_checked, 4)},
+        "verification_share_of_feature_job": round((read_checked - read_plain) / job, 5),
+        "checksum_write_share_of_feature_job": round((write_checked - write_plain) / job, 5),
+    }
+    report(
+        __file__,
+        result,
+        f"verifying checksums costs {100 * result['verification_share_of_feature_job']:.2f}% of a feature job, "
+        f"writing them {100 * result['checksum_write_share_of_feature_job']:.2f}%",
     )
 
 

@@ -20,6 +20,11 @@ import sys
 import time
 
 import numpy as np
+from harness import report
+
+REFERENCE = (
+    "scikit-learn's `GridSearchCV(make_pipeline(StandardScaler(), Ridge()), cv=GroupKFold)` and one `X.T @ X`"
+)
 
 
 def make_data(rows: int, dim: int, seed: int = 0, chunk: int = 20000):
@@ -152,7 +157,13 @@ def main() -> None:
             "cv_r2_max_abs_diff": float(np.max(np.abs(np.subtract(s["cv_r2"], v["cv_r2"])))),
             "sklearn_peak_over_x": s["peak_rss_bytes"] / s["x_bytes"],
         }
-    print(json.dumps(summary, indent=1))
+    ratio = summary["vlaprobe_over_xtx"]
+    headline = f"RidgeProbe {v['fit_s']:.1f} s against one X^T X {x['fit_s']:.1f} s ({ratio:.2f}x)"
+    if "sklearn" in results:
+        headline += (
+            f" and scikit-learn {summary['sklearn_s']:.0f} s ({summary['speedup_vs_sklearn']:.0f}x faster)"
+        )
+    report(__file__, summary, headline + f"; peak memory {summary['vlaprobe_peak_over_x']:.2f}x X")
 
 
 if __name__ == "__main__":

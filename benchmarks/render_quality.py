@@ -12,13 +12,14 @@ difference of the same physics state against ``libero``.
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
 import time
 
 import numpy as np
+from harness import interleaved, median, report
 
 from vlaprobe.sim import RENDER_QUALITIES, make_env, select_backend
+
+REFERENCE = "LIBERO's own rendering (`libero`) of the same scene and state"
 
 
 def main() -> None:
@@ -34,36 +35,39 @@ def main() -> None:
         for q in RENDER_QUALITIES
     }
     images = {q: env.reset(0, 0)["images"]["agentview"] for q, env in envs.items()}
-    ms: dict[str, list[float]] = {q: [] for q in envs}
-    for _ in range(args.rounds):
-        for q, env in envs.items():
+
+    def frames(env):
+        def case(_round: int) -> float:
             env.render()  # warm
             t0 = time.perf_counter()
             for _ in range(args.frames):
                 env.render()
-            ms[q].append((time.perf_counter() - t0) / args.frames * 1e3)
-    ref = statistics.median(ms["libero"])
+            return (time.perf_counter() - t0) / args.frames * 1e3
+
+        return case
+
+    ms = interleaved({q: frames(env) for q, env in envs.items()}, args.rounds)
+    ref = median(ms["libero"])
     out = {
         q: {
-            "ms_per_frame": round(statistics.median(v), 1),
+            "ms_per_frame": round(median(v), 1),
             "ms_per_frame_rounds": [round(x, 1) for x in v],
-            "ratio_to_libero": round(statistics.median(v) / ref, 3),
+            "ratio_to_libero": round(median(v) / ref, 3),
             "mean_abs_pixel_diff": round(float(np.abs(images[q].astype(int) - images["libero"]).mean()), 2),
         }
         for q, v in ms.items()
     }
-    print(
-        json.dumps(
-            {
-                "task": args.task,
-                "size": args.size,
-                "frames": args.frames,
-                "rounds": args.rounds,
-                "qualities": out,
-            },
-            indent=1,
-        )
+    result = {
+        "task": args.task,
+        "size": args.size,
+        "frames": args.frames,
+        "rounds": args.rounds,
+        "qualities": out,
+    }
+    headline = ", ".join(
+        f"{q} {v['ms_per_frame']} ms a frame ({v['ratio_to_libero']}x)" for q, v in out.items()
     )
+    report(__file__, result, headline)
     for env in envs.values():
         env.close()
 

@@ -23,10 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
+from harness import report
 
 from vlaprobe import seeds
 from vlaprobe.rollouts import RolloutJob, run_rollout_shard
 from vlaprobe.sim import NOOP_ACTION, get_task, init_states
+
+REFERENCE = "raw LIBERO `env.step` and render replaying the same episodes"
 
 
 def floor_seconds(job: RolloutJob, episodes: pl.DataFrame, kind: str) -> tuple[float, int]:
@@ -98,7 +101,12 @@ def main() -> None:
         assert n == frames
         result[f"{kind}_fps"] = n / floor_s
         result[f"job_over_{kind}_time"] = job_s / floor_s
-    print(json.dumps(result, indent=2))
+    report(
+        __file__,
+        result,
+        f"a rollout job {result['job_fps']:.1f} frames/s against raw step + render {result['step_render_fps']:.1f} "
+        f"({result['job_over_step_render_time']:.2f}x the floor's time)",
+    )
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2))
 

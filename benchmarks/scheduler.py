@@ -23,6 +23,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from harness import report
+
+REFERENCE = "Snakemake's job-rate timespan before profiles/default set it (1m), on the same synthetic jobs"
+
 SYNTHETIC = """\
 rule all:
     input: "done.txt"
@@ -58,15 +62,31 @@ def wrapped(args: list[str]) -> None:
     job_scheduler.JobScheduler._proceed = finished
     t0 = time.perf_counter()
 
-    def report() -> None:
+    def at_exit() -> None:
         r, end = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
         after = end - last_job[0] if last_job[0] else float("nan")
         sys.stderr.write(
             f"SCHEDULER main_cpu_s={r.ru_utime + r.ru_stime:.2f} selections={calls[0]} "
             f"wall_s={end - t0:.1f} exit_wait_s={after:.1f}\n"
         )
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        result = {
+            "mode": "wrap",
+            "snakemake_args": args,
+            "wall_s": round(end - t0, 1),
+            "main_cpu_s": round(r.ru_utime + r.ru_stime, 2),
+            "jobs_cpu_s": round(children.ru_utime + children.ru_stime, 1),
+            "selections": calls[0],
+            "exit_wait_s": round(after, 1),
+        }
+        report(
+            __file__,
+            result,
+            f"a whole run (snakemake {' '.join(args)}): {result['wall_s'] / 60:.1f} min of wall, "
+            f"{(result['main_cpu_s'] + result['jobs_cpu_s']) / 60:.1f} CPU-minutes",
+        )
 
-    atexit.register(report)  # atexit runs after the interpreter joined the timer threads
+    atexit.register(at_exit)  # atexit runs after the interpreter joined the timer threads
     sys.argv = ["snakemake", *args]
     from snakemake.cli import main
 
@@ -115,11 +135,20 @@ def main() -> None:
     a = ap.parse_args()
     print(f"{a.jobs} jobs of sleep {a.sleep} s on 2 cores (work: {a.jobs * a.sleep / 2:.0f} s of wall)")
     print(f"{'timespan':>9} {'wall_s':>7} {'exit_wait_s':>12} {'main_cpu_s':>11} {'selections':>11}")
+    rows = {}
     for span in a.timespans:
-        r = synthetic(a.jobs, a.sleep, span)
+        r = rows[span] = synthetic(a.jobs, a.sleep, span)
         print(
             f"{span:>9} {r['wall_s']:>7} {r['exit_wait_s']:>12} {r['main_cpu_s']:>11} {r['selections']:>11}"
         )
+    report(
+        __file__,
+        {"mode": "synthetic", "jobs": a.jobs, "sleep_s": a.sleep, "timespans": rows},
+        ", ".join(
+            f"timespan {s}: {r['wall_s']} s of wall, {r['exit_wait_s']} s waiting at exit"
+            for s, r in rows.items()
+        ),
+    )
 
 
 if __name__ == "__main__":

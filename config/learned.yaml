@@ -69,7 +69,7 @@ online:
     states: 4
   families:
     # The tasks where the policy's greedy success was 20-50% in its screening, declared before any value
-    # episode (`python benchmarks/learned_policy.py --out <dir> --demos 20 --states 20`: these demonstration
+    # episode (`python tools/learned_policy.py --out <dir> --demos 20 --states 20`: these demonstration
     # settings, model and seeds; 20 states per task, Wilson 95%): middle drawer 5/20 [11, 47], top drawer and
     # bowl 6/20 [15, 52], push plate 6/20 [15, 52]. The other seven: 12-19/20 (README, "The learned policy").
     - name: learned

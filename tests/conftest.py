@@ -33,10 +33,15 @@ def _tiers(marks) -> set[str]:
 def pytest_collection_modifyitems(config, items):
     problems = []
     for item in items:
-        module_tiers = _tiers(getattr(item.module, "pytestmark", []) if isinstance(
-            getattr(item.module, "pytestmark", []), list) else [item.module.pytestmark])
+        module_tiers = _tiers(
+            getattr(item.module, "pytestmark", [])
+            if isinstance(getattr(item.module, "pytestmark", []), list)
+            else [item.module.pytestmark]
+        )
         if not module_tiers:
-            problems.append(f"{item.module.__file__}: no tier marker (pytestmark = pytest.mark.<one of {TIERS}>)")
+            problems.append(
+                f"{item.module.__file__}: no tier marker (pytestmark = pytest.mark.<one of {TIERS}>)"
+            )
             continue
         tiers = _tiers(item.iter_markers())
         fixtures = set(item.fixturenames)

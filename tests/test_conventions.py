@@ -3,11 +3,12 @@ file, and the environment files mirror pyproject's dependencies and extras."""
 
 from __future__ import annotations
 
-import pytest
-
 import re
+import subprocess
+import sys
 import tomllib
 
+import pytest
 import yaml
 
 from vlaprobe.config import conda_env
@@ -231,3 +232,30 @@ def test_config_reference_and_schema_enums_match_their_sources(root):
     fam = props["online"]["properties"]["families"]["items"]["properties"]
     assert fam["strategies"]["items"]["enum"] == list(STRATEGIES)
     assert (root / ".snakemake-workflow-catalog.yml").exists()
+
+
+def test_the_code_is_formatted_and_linted(root):
+    """ruff (pyproject.toml: line length 110, isort) over the package, the tests, the scripts and benchmarks."""
+    ruff = [sys.executable, "-m", "ruff"]
+    check = subprocess.run([*ruff, "check", "."], capture_output=True, text=True, cwd=root)
+    assert check.returncode == 0, check.stdout[-3000:]
+    fmt = subprocess.run([*ruff, "format", "--check", "."], capture_output=True, text=True, cwd=root)
+    assert fmt.returncode == 0, fmt.stdout[-3000:]
+
+
+def test_modules_have_substance_and_no_path_tricks(root):
+    """No top-level module of the package under 40 lines (the package's __init__ is the package, not a
+    module); nothing outside tests/ imports from tests/, and nothing edits sys.path to find code."""
+    small = [
+        p.name
+        for p in (root / "src" / "vlaprobe").glob("*.py")
+        if p.name != "__init__.py" and len(p.read_text().splitlines()) < 40
+    ]
+    assert not small, small
+    helpers = {p.stem for p in (root / "tests").rglob("*.py")}
+    for base in ("src", "benchmarks", "tools", "workflow"):
+        for path in (root / base).rglob("*.py"):
+            text = path.read_text()
+            assert "sys.path.insert" not in text and "sys.path.append" not in text, path
+            imported = set(re.findall(r"^\s*(?:from|import) (\w+)", text, re.M))
+            assert not imported & (helpers | {"tests"}), (path, imported & helpers)

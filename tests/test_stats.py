@@ -89,3 +89,39 @@ def test_paired_bootstrap_matches_scipy_within_monte_carlo_error(seed):
             random_state=seed + 100,
         ).confidence_interval
         assert abs(lo - ref.low) < 0.01 and abs(hi - ref.high) < 0.01
+
+
+def test_mcnemar_power_by_hand_and_against_a_simulation():
+    """n = 3 units by hand: the exact test at alpha = 0.25 is significant only when all 3 units are
+    discordant one way (p = 2 * 0.5**3 = 0.25); power = P(b = 3) + P(c = 3) = p10**3 + p01**3."""
+    from vlaprobe.stats import mcnemar_power
+
+    assert mcnemar_power(3, 0.5, 0.2, alpha=0.25) == pytest.approx(0.5**3 + 0.2**3, abs=1e-12)
+    assert mcnemar_power(3, 0.5, 0.2, alpha=0.05) == 0.0  # no split of 3 reaches p <= 0.05
+    rng = np.random.default_rng(0)
+    n, p10, p01, sims = 40, 0.25, 0.05, 20000
+    draws = rng.multinomial(n, [p10, p01, 1 - p10 - p01], size=sims)
+    pvalues = {}
+    hits = 0
+    for b, c, _ in draws:
+        key = (int(b), int(c))
+        if key not in pvalues:
+            pvalues[key] = mcnemar_exact(*key)
+        hits += pvalues[key] <= 0.05
+    assert mcnemar_power(n, p10, p01) == pytest.approx(hits / sims, abs=0.015)
+
+
+def test_minimal_detectable_effects_are_where_the_power_crosses():
+    from vlaprobe.stats import binomial_mde, mcnemar_mde, mcnemar_power
+
+    mde = mcnemar_mde(60, 0.4)
+    assert 0 < mde < 0.4
+    assert mcnemar_power(60, (0.4 + mde) / 2, (0.4 - mde) / 2) >= 0.8
+    below = mde - 0.01
+    assert mcnemar_power(60, (0.4 + below) / 2, (0.4 - below) / 2) < 0.8
+    assert mcnemar_mde(6, 0.4) is None  # 6 paired units: no effect within the discordance reaches 80%
+    acc = binomial_mde(100)
+    from scipy.stats import binom, binomtest
+
+    upper = [k for k in range(101) if k > 50 and binomtest(k, 100, 0.5).pvalue <= 0.05]
+    assert binom.pmf(upper, 100, acc).sum() >= 0.8 > binom.pmf(upper, 100, acc - 0.005).sum()

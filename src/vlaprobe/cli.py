@@ -309,6 +309,13 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_results_page(args: argparse.Namespace) -> int:
+    from .reporting.summary import write_results_page
+
+    print(write_results_page(args.results, args.out, title=args.title))
+    return 0
+
+
 def _cmd_config_docs(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -392,6 +399,15 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("config-docs", help="the Markdown reference of every config key (config/README.md)")
     s.add_argument("--out", default=None, help="write it here instead of stdout")
     s.set_defaults(func=_cmd_config_docs)
+
+    s = sub.add_parser(
+        "results-page",
+        help="the documentation's results page of a finished run (tables, figures, provenance)",
+    )
+    s.add_argument("--results", default="results", help="the finished run's results directory")
+    s.add_argument("--out", required=True, help="the page's directory (index.md and its figures)")
+    s.add_argument("--title", default="Results of the default run")
+    s.set_defaults(func=_cmd_results_page)
 
     s = sub.add_parser("check-config", help="validate a config against the schema and LIBERO")
     s.add_argument("--config", default="config/config.yaml")

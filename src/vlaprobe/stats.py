@@ -53,3 +53,89 @@ def paired_bootstrap_ci(x, y, n_boot: int = 10000, seed: int = 0, alpha: float =
         idx = rng.integers(0, len(d), size=(min(1000, n_boot - lo), len(d)))
         means[lo : lo + len(idx)] = d[idx].mean(axis=1)
     return float(np.quantile(means, alpha / 2)), float(np.quantile(means, 1 - alpha / 2))
+
+
+def _mcnemar_region(d: int, alpha: float) -> int:
+    """The largest b with the exact two-sided McNemar test of (b, d - b) significant at ``alpha`` (-1 where
+    none is): the test rejects exactly where min(b, d - b) <= this (binomial test of b of d at p = 1/2)."""
+    from scipy.stats import binom
+
+    if d == 0:
+        return -1
+    b = np.arange(d // 2 + 1)
+    p = np.minimum(1.0, 2 * binom.cdf(b, d, 0.5))  # the two-sided p of the smaller count
+    ok = np.flatnonzero(p <= alpha * (1 + 1e-12))
+    return int(ok[-1]) if len(ok) else -1
+
+
+def mcnemar_power(n: int, p10: float, p01: float, alpha: float = 0.05) -> float:
+    """The exact power of the two-sided exact McNemar test at ``alpha`` on ``n`` paired units where a unit is
+    discordant one way with probability ``p10`` and the other way ``p01``: the binomial mixture over the number
+    of discordant units D ~ Bin(n, p10 + p01), each split b ~ Bin(D, p10 / (p10 + p01)); no normal
+    approximation."""
+    from scipy.stats import binom
+
+    q = p10 + p01
+    if n < 1 or p10 < 0 or p01 < 0 or q > 1 + 1e-12:
+        raise ValueError(f"need n >= 1 and p10, p01 >= 0 with p10 + p01 <= 1; got {n}, {p10}, {p01}")
+    if q <= 0:
+        return 0.0
+    share = p10 / q
+    power = 0.0
+    pd = binom.pmf(np.arange(n + 1), n, min(q, 1.0))
+    for d in range(1, n + 1):
+        k = _mcnemar_region(d, alpha)
+        if k < 0 or pd[d] == 0:
+            continue
+        # b <= k (the p01 side wins) or b >= d - k (the p10 side wins); the two never overlap when k < d/2
+        reject = binom.cdf(k, d, share) + binom.sf(d - k - 1, d, share)
+        if 2 * k >= d:
+            reject = 1.0
+        power += pd[d] * min(reject, 1.0)
+    return float(power)
+
+
+def mcnemar_mde(n: int, discordance: float, power: float = 0.8, alpha: float = 0.05) -> float | None:
+    """The minimal detectable effect of a paired design: the smallest difference d of success rates (a
+    proportion) that the exact McNemar test detects with ``power`` on ``n`` units whose total discordance
+    (the share of units where the two arms differ) is ``discordance`` = q, the effect splitting it as
+    p10 = (q + d) / 2, p01 = (q - d) / 2. None where even d = q (every discordant unit one way) falls short."""
+    q = float(discordance)
+    if not 0 <= q <= 1:
+        raise ValueError(f"discordance must be in [0, 1], got {discordance}")
+    if q == 0 or mcnemar_power(n, q, 0.0, alpha) < power:
+        return None
+    lo, hi = 0.0, q
+    for _ in range(40):  # power rises with d: bisection to well below a point
+        mid = (lo + hi) / 2
+        if mcnemar_power(n, (q + mid) / 2, (q - mid) / 2, alpha) >= power:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def binomial_mde(n: int, p0: float = 0.5, power: float = 0.8, alpha: float = 0.05) -> float | None:
+    """The smallest success rate above ``p0`` that the exact two-sided binomial test of ``n`` independent
+    trials against ``p0`` detects with ``power`` (a pair accuracy against chance, say); None where even a rate
+    of 1 falls short. Exact: the test's rejection region at ``alpha``, summed under the alternative."""
+    from scipy.stats import binom, binomtest
+
+    if n < 1 or not 0 < p0 < 1:
+        raise ValueError(f"need n >= 1 and 0 < p0 < 1, got {n}, {p0}")
+    ks = np.arange(n + 1)
+    reject = np.array([binomtest(int(k), n, p0).pvalue <= alpha * (1 + 1e-12) for k in ks])
+    upper = ks[(ks > n * p0) & reject]
+    if not len(upper):
+        return None
+
+    def hit(p: float) -> float:
+        return float(binom.pmf(upper, n, p).sum())
+
+    if hit(1.0) < power:
+        return None
+    lo, hi = p0, 1.0
+    for _ in range(40):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if hit(mid) >= power else (mid, hi)
+    return hi

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import pytest
-
 import numpy as np
+import pytest
 
 from vlaprobe import seeds
 from vlaprobe.policies.scripted.planner import Ctx, EntryNoise, Perceived, Phase, RecipeRunner

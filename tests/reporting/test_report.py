@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import re
 import xml.etree.ElementTree as ET
 
@@ -235,20 +236,31 @@ def test_representation_plot_floors_exploding_r2_but_labels_the_real_value(tmp_p
 
 
 @pytest.mark.workflow  # reads the tiny DAG's run
-def test_summary_markdown_and_html(tiny_run):
+def test_summary_markdown_and_html(tiny_run, tiny_config):
+    """Provenance first, then the headline (Tables 1-3 as plots with what their size can detect, the value
+    curves, a filmstrip), then the tables with long detail folded or linked; the settings list the tasks."""
     res = tiny_run / "results"
     md = (res / "report" / "summary.md").read_text()
-    for heading in ("Table 1", "Table 2", "Goal swap", "Table 3", "compute accounting"):
-        assert heading in md
-    rep_md = (res / "tables" / "representation.md").read_text().strip()
-    assert rep_md in md
+    prov = json.loads((res / "report" / "provenance.json").read_text())
+    assert set(prov) >= {"commit", "config", "config_sha", "date", "host", "command", "notes"}
+    assert prov["config"].endswith("tiny.yaml") and f"--configfile {prov['config']}" in prov["command"]
+    head, rest = md.split("## Tables", 1)
+    assert head.startswith("# vlaprobe run summary\n\n> Run of commit ") and prov["config_sha"] in head
+    for note in ("probe seed(s) per family", "pairs, Wilson 95%", "paired units"):
+        assert note in head
+    assert head.index("Table 1") < head.index("Table 2") < head.index("Table 3")
+    for heading in ("Table 1", "Table 2", "Table 3", "compute accounting"):
+        assert heading in rest
+    assert (res / "tables" / "representation.md").read_text().strip() in rest
+    assert "[goal_swap.csv](../tables/goal_swap.csv)" in rest  # per-probe detail: linked, not inlined
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
-    assert len(links) == 9 and all(
-        (res / "report" / link).resolve().exists() for link in links
-    )  # 8 plots, 1 filmstrip
-    assert sum("filmstrips/" in link for link in links) == 1
+    assert len(links) == 9 and all((res / "report" / link).resolve().exists() for link in links)
+    assert sum("filmstrips/" in link for link in links) == 1  # 8 plots, 1 filmstrip
+    assert "| tasks | put_the_bowl_on_the_stove, turn_on_the_stove, put_the_cream_cheese_in_the_bowl |" in md
     html = (res / "report" / "summary.html").read_text()
-    assert html.count("<svg") == 9 and "<table>" in html and "scorer diagnostic" in html
+    assert html.count("<svg") == 9 and "<table>" in html and "<details><summary>Goal swap (per probe)" in html
+    first = html[: html.index("<h2>Tables</h2>")]  # what the first screen holds: provenance and the headline
+    assert "Provenance." in first and prov["commit"] in first and "class='card'" in first
     assert "rollouts" in html and "seed 3" in html
     assert md.count("](../videos/") == 3
 

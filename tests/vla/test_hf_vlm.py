@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 import pytest
-from vlaprobe.vla.tiny import DEPTH, WIDTH, build_tiny_llava
 
 from vlaprobe.backbones import ModelNotFoundError, make_backbone
 from vlaprobe.storage.frames import encode_png
+from vlaprobe.vla.tiny import DEPTH, WIDTH, build_tiny_llava
 
 pytestmark = pytest.mark.unit  # the module's tier: no simulator, no Snakemake run
 

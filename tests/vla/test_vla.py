@@ -18,12 +18,11 @@ import pytest
 if os.environ.get("VLAPROBE_REQUIRE_VLA") != "1":
     pytest.importorskip("lerobot", reason="the `vla` extra (LeRobot 0.6.1, Python >= 3.12) is not installed")
 
-from vlaprobe.vla.tiny import DEPTH, WIDTH, build_tiny_pi05, build_tiny_smolvla, tiny_pi05_arch  # noqa: E402
-
 from vlaprobe import seeds  # noqa: E402
 from vlaprobe.backbones import ModelNotFoundError, make_backbone  # noqa: E402
 from vlaprobe.policies import EpisodeContext, make_policy  # noqa: E402
 from vlaprobe.vla import RandomWeightsError, VLAConfig, load_vla  # noqa: E402
+from vlaprobe.vla.tiny import DEPTH, WIDTH, build_tiny_pi05, build_tiny_smolvla, tiny_pi05_arch  # noqa: E402
 
 pytestmark = pytest.mark.vla  # the module's tier: needs the vla extra (LeRobot, Python 3.12)
 
@@ -98,6 +97,7 @@ def test_the_tokenized_prompt_is_the_checkpoints_prompt(tiny, obs):
     quantile-normalised state in 256 bins ("Task: ..., State: ...;\\nAction: "), SmolVLA the task and a newline.
     Our batch's tokens are that string through the checkpoint's own tokenizer."""
     from transformers import AutoTokenizer
+
     from vlaprobe.vla.tiny import quantile_stats
 
     kind, directory = tiny

@@ -384,5 +384,6 @@ def report_outputs():
         + [
             "results/report/summary.md",
             "results/report/summary.html",
+            "results/report/provenance.json",
         ]
     )

@@ -102,6 +102,7 @@ rule report_summary:
         + filmstrip_outputs(),
         videos=video_outputs(),
         preflight=preflight_input,
+        contrasts=["results/online/contrasts.csv"] if config["online"]["families"] else [],
     output:
         md="results/report/summary.md",
         html=report(
@@ -109,6 +110,7 @@ rule report_summary:
             caption="../report/summary.rst",
             category="Summary",
         ),
+        provenance="results/report/provenance.json",
     log:
         "results/logs/report/report_summary.log",
     benchmark:
@@ -123,5 +125,6 @@ rule report_summary:
         runtime=5,
     params:
         facts=config_facts(config, describe_source(CONFIG_SOURCE)),
+        source=CONFIG_SOURCE,
     script:
         "../scripts/report_summary.py"

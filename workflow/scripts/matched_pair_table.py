@@ -1,4 +1,4 @@
-"""Snakemake glue: Table 2, matched pairs of the primary probe and its seed/layer runs (logic: vlaprobe.reporting.tables)."""
+"""Snakemake glue: Table 2 from the primary probe and its seed/layer runs (logic: vlaprobe.reporting.tables)."""
 
 from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""Snakemake glue: the run summary in Markdown and HTML (logic: vlaprobe.reporting.summary)."""
+"""Snakemake glue: the run summary in Markdown and HTML and its provenance (logic: vlaprobe.reporting.summary)."""
 
 from pathlib import Path
 
@@ -15,4 +15,8 @@ write_summary(
     snakemake.output.html,
     videos=list(snakemake.input.videos),
     preflight=list(snakemake.input.preflight),
+    source=dict(snakemake.params.source),
+    basedir=Path(snakemake.scriptdir).parents[1],  # the workflow's checkout: its commit
+    contrasts=next(iter(snakemake.input.contrasts), None),
+    provenance_out=snakemake.output.provenance,
 )

@@ -1,4 +1,4 @@
-"""Snakemake glue: one rescue-branch job of the scorer diagnostic (logic: vlaprobe.online.rescue.run_rescue_branches)."""
+"""Snakemake glue: one rescue-branch job of the scorer diagnostic (logic: vlaprobe.online.rescue)."""
 
 from vlaprobe.online.rescue import run_rescue_branches
 from vlaprobe.runtime import start_job

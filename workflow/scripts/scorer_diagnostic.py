@@ -1,4 +1,4 @@
-"""Snakemake glue: one scoring job of the scorer diagnostic (logic: vlaprobe.online.diagnostic.run_scorer_diagnostic)."""
+"""Snakemake glue: one scoring job of the scorer diagnostic (logic: vlaprobe.online.diagnostic)."""
 
 from vlaprobe.online.diagnostic import run_scorer_diagnostic
 from vlaprobe.runtime import start_job

@@ -584,7 +584,12 @@ def workflow_config(
         rel = os.path.relpath(f.absolute())
         return f.as_posix() if rel.startswith("..") else Path(rel).as_posix()
 
-    return cfg, {"files": [shown(f) for f in files], "overrides": overrides, "sha": config_sha(cfg)}
+    return cfg, {
+        "files": [shown(f) for f in files],
+        "given": bool(configfiles),
+        "overrides": overrides,
+        "sha": config_sha(cfg),
+    }
 
 
 def describe_source(source: dict) -> str:

@@ -10,14 +10,13 @@
 Prints one JSON object. On a machine without a GPU, ``--device cpu`` runs the same code (the numbers then
 say nothing about the GPU). Run it in the `vla` environment from the repository root:
 
-    MUJOCO_GL=egl python benchmarks/vla_gpu_check.py --device cuda --branch-workers 8
+    MUJOCO_GL=egl python tools/vla_gpu_check.py --device cuda --branch-workers 8
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -41,9 +40,6 @@ def main() -> None:
     ap.add_argument("--K", type=int, default=16)
     ap.add_argument("--branch-workers", type=int, default=8)
     args = ap.parse_args()
-    sys.path.insert(0, str(ROOT / "tests"))
-    from vla_tiny import build_tiny_pi05, tiny_pi05_arch
-
     from vlaprobe import seeds
     from vlaprobe.backbones import make_backbone
     from vlaprobe.online.branches import BranchPool
@@ -53,6 +49,7 @@ def main() -> None:
     from vlaprobe.policies import EpisodeContext, make_policy
     from vlaprobe.probes import RidgeProbe
     from vlaprobe.sim import make_env, select_backend
+    from vlaprobe.vla.tiny import build_tiny_pi05, tiny_pi05_arch
 
     select_backend("egl")
     out: dict = {"device": args.device, "K": args.K}

@@ -2,7 +2,7 @@
 the scripted experts at a low temperature), their EfficientNet-Lite0 features, flow-matching training (time
 and peak memory), and the greedy screening of the trained policy on every task (Wilson intervals).
 
-    MUJOCO_GL=egl python benchmarks/learned_policy.py --out /tmp/learned --demos 20 --states 20
+    MUJOCO_GL=egl python tools/learned_policy.py --out /tmp/learned --demos 20 --states 20
 
 Stages whose outputs exist are reused (delete a stage's folder to redo it). Prints one JSON summary.
 """
@@ -14,13 +14,11 @@ import json
 import logging
 import multiprocessing
 import resource
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
 
 SIM = dict(
     cameras=("agentview",), height=128, width=128, render_quality="fast", max_steps=300, settle_steps=10
