@@ -5,7 +5,7 @@ tasks: all            # every LIBERO-Goal task that has a scripted expert
 
 sim:
   render_backend: egl
-  render_quality: lowpoly   # no reflections, no MSAA, visual meshes simplified: a third of fast's frame cost, for CPU encoders (benchmarks/render_quality.py)
+  render_quality: lowpoly   # no reflections, no MSAA, visual meshes simplified: the cheapest frame for CPU encoders (benchmarks/render_quality.py)
   cameras: [agentview]
   height: 128
   width: 128
@@ -20,10 +20,9 @@ policy:
   action_sigma: 0.05
   perception_sigma: 0.002
   task_temperature:
-    # Rollout temperatures, so that every task's rollout set mixes outcomes (greedy successes out of 10 states,
-    # physics only, at 1 / 2 / 3): bowl on stove 8 / 6 / 4, wine bottle on cabinet 9 / 7 / 4, top drawer + bowl
-    # 6 / 0 / 0, bowl on cabinet 6 / 4 / 3, cream cheese 10 / 8 / 2, stove knob 9 / 9 / 8, bowl on plate
-    # 6 / 4 / 3. The online family's tasks (drawer, push plate, wine rack) roll out under the family's settings.
+    # Rollout temperatures, so that every task's rollout set mixes outcomes: the tasks the expert solves nearly
+    # always at temperature 1 (`vlaprobe calibrate --temperatures 1 2 3`, physics only) roll out hotter. The
+    # online family's tasks (drawer, push plate, wine rack) roll out under the family's settings.
     put_the_bowl_on_the_stove: 2.0
     put_the_cream_cheese_in_the_bowl: 2.0
     turn_on_the_stove: 3.0
@@ -90,12 +89,9 @@ online:
     states: 4
   families:
     # One knob per task, the temperature (perception and chunk noise together), set so that greedy succeeds
-    # 25-45%, screened by greedy alone before any value episode (`vlaprobe regime --family hard3 --units 100
-    # --jobs 2`, physics only, Wilson 95%): drawer 25/100 [18, 34] at 1.25, push plate 25/100 [18, 34] at 1.5,
-    # wine rack 31/100 [23, 41] at 3.0; random on the same units 25, 21, 31/100 (random - greedy pooled -1.3
-    # points, paired bootstrap 95% [-7.7, +5.0], McNemar p = 0.76). The first screen (20 states, before
-    # candidates committed their own plans by executed history) had drawer 1.0: 11/20, 1.5: 2/20; plate 2.5:
-    # 4/20; rack 2.5: 10/20, 3.5: 4/20.
+    # 25-45% (the paper's non-ceiling regime), screened physics-only before any value episode: `vlaprobe
+    # regime --family hard3 --units 100 --jobs 2` gives each task's greedy and random rates with Wilson
+    # intervals, and the online regime table checks the run's own greedy rate.
     - name: hard3
       tasks: [open_the_middle_drawer_of_the_cabinet, push_the_plate_to_the_front_of_the_stove,
               put_the_wine_bottle_on_the_rack]

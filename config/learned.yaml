@@ -70,8 +70,7 @@ online:
   families:
     # The tasks where the policy's greedy success was 20-50% in its screening, declared before any value
     # episode (`python tools/learned_policy.py --out <dir> --demos 20 --states 20`: these demonstration
-    # settings, model and seeds; 20 states per task, Wilson 95%): middle drawer 5/20 [11, 47], top drawer and
-    # bowl 6/20 [15, 52], push plate 6/20 [15, 52]. The other seven: 12-19/20 (README, "The learned policy").
+    # settings, model and seeds; 20 states per task, Wilson 95%); the other seven sat higher.
     - name: learned
       tasks: [open_the_middle_drawer_of_the_cabinet, open_the_top_drawer_and_put_the_bowl_inside,
               push_the_plate_to_the_front_of_the_stove]

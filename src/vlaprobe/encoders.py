@@ -60,9 +60,8 @@ def for_inference(model: Any) -> Any:
     instead of a zero-padded copy of its input (the stride-1 ones; the stride-2 ones pad one side more and
     keep theirs), every ReLU6 in place (each one's input is a convolution's fresh output), and the weights in
     channels-last layout, which oneDNN's CPU kernels run without reordering. The same function at float
-    rounding (the norms' fold: features within 5e-6 of the packaged model's largest value; the padding and
-    the in-place ReLU6 change no bit), 1.2x as fast at the feature jobs' batch of 16 on one CPU thread and
-    about 2x at 32 or more, where the packaged model slows down (``benchmarks/efficientnet_inference.py``)."""
+    rounding (the norms' fold; the padding and the in-place ReLU6 change no bit), and faster on the CPU
+    (``benchmarks/efficientnet_inference.py`` measures both against the packaged model)."""
     import torch
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 

@@ -4,10 +4,9 @@ frees) and its share of the machine for torch (one place that bounds its intra-o
 glibc hands every block of 128 KiB or more (a threshold it raises to at most 32 MiB as such blocks are freed)
 straight back to the kernel when it is freed, and returns the heap's free top above 128 KiB too. A job that
 allocates the same large arrays again and again (EfficientNet-Lite0's activations in every scoring batch,
-the frames of every replan) then faults every page of them in afresh, and the kernel zeroes each one: a
-value job took 1.6-2.3 million minor page faults and 8-14 s of system time in about 100 s. With blocks up to
-32 MiB kept on the heap and its top kept up to 1 GiB, it takes 0.5 million and 4 s; the arithmetic is the
-same (``benchmarks/allocator.py``).
+the frames of every replan) then faults every page of them in afresh, and the kernel zeroes each one. With
+blocks up to 32 MiB kept on the heap and its top kept up to 1 GiB, those faults and their system time mostly
+go; the arithmetic is the same (``benchmarks/allocator.py`` measures both, outputs compared).
 """
 
 from __future__ import annotations

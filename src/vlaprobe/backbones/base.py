@@ -117,9 +117,9 @@ class TorchEncoder:
 
     columns: tuple[str, ...] = ("image",)
     oracle = False
-    # One thread per job: on a 2-core machine two one-thread feature jobs side by side finish two shards in the
-    # time one two-thread job takes for 1.3 (8.6 s vs 6.5 s a shard, EfficientNet-Lite0, 499 frames). Torch's
-    # kernels depend on the thread count, so features differ from 2-thread ones at float rounding.
+    # One thread per job: on a 2-core machine two one-thread feature jobs side by side finish more shards than
+    # one two-thread job (torch's intra-op scaling is well below 2x at these batch sizes). Torch's kernels
+    # depend on the thread count, so features differ from 2-thread ones at float rounding.
     default_threads = 1
 
     def set_threads(self, n: int) -> None:

@@ -33,7 +33,7 @@ properties:
         type: string
         enum: [libero, fast, lowpoly]
         default: libero
-        description: "libero: LIBERO's own rendering (what VLA checkpoints were trained on); fast: no reflections, no MSAA (about half the cost of a frame on a software GL; the images differ slightly); lowpoly: fast with the purely visual meshes simplified to 8 mm cells (about a third of fast's cost; physics unchanged)."
+        description: "libero: LIBERO's own rendering (what VLA checkpoints were trained on); fast: no reflections, no MSAA (the images differ slightly); lowpoly: fast with the purely visual meshes simplified to 8 mm cells (physics unchanged). Their cost per frame: benchmarks/render_quality.py."
       observation_timing:
         type: string
         enum: [fresh, stale]

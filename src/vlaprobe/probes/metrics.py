@@ -29,7 +29,7 @@ def average_ranks(x: np.ndarray) -> np.ndarray:
 def spearman(y: np.ndarray, pred: np.ndarray) -> float:
     """Spearman's rho (``scipy.stats.spearmanr``): the Pearson correlation of average ranks, clipped to
     [-1, 1] as scipy's is; NaN (with a warning) when either input is constant. Here, not imported, because
-    ``scipy.stats`` takes most of a probe job's start-up (0.7 s of its imports)."""
+    importing ``scipy.stats`` would be most of a probe job's start-up."""
     ry, rp = average_ranks(y), average_ranks(pred)
     ry -= ry.mean()
     rp -= rp.mean()

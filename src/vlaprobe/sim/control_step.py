@@ -9,10 +9,11 @@ policy substep (the first of a step) keeps robosuite's full forward and its own 
 is set there, and the robot records its force-torque sensor, an acceleration-stage reading. The other 24
 substeps run the OSC law through :class:`ArmSubstep`, which does robosuite's arithmetic (its own compiled
 kernels, the same products on the same array layouts) without the name lookups, property chains and
-copies around it, which were three quarters of a substep once the repeated forward passes were gone; the
-law itself is one numba function (``sim/osc_law.py``), not forty-odd numpy calls. Where no observable
-samples between substeps (fresh timing), the 24 run as one compiled loop (``ArmSubstep.run``) that calls
-MuJoCo's C functions itself: the Python of a substep was a third of its cost.
+copies around it, which were most of a substep once the repeated forward passes were gone; the law itself
+is one numba function (``sim/osc_law.py``), not forty-odd numpy calls. Where no observable samples between
+substeps (fresh timing), the 24 run as one compiled loop (``ArmSubstep.run``) that calls MuJoCo's C
+functions itself, without the Python around each substep. ``benchmarks/control_step.py`` times all three
+against robosuite's own step.
 
 The result is the same simulator, bit for bit (``tests/test_sim.py`` compares every ``MjData`` array and
 the controller's, gripper's and robot's state with robosuite's own step, under both observation timings).

@@ -1,8 +1,8 @@
 """Compiled MuJoCo models kept on disk, so that a simulator job does not compile its scene again.
 
-A process's first compile of a LIBERO scene costs about 2.7 s on this machine, most of it decoding the
-scene's PNG textures (two of them 4096 x 4096) and parsing its meshes; loading the compiled binary
-(``mj_saveModel``'s format) costs about 0.45 s, and the loaded model is the compiled one byte for byte. Every
+A process's first compile of a LIBERO scene is mostly decoding the scene's PNG textures (two of them 4096 x
+4096) and parsing its meshes; loading the compiled binary (``mj_saveModel``'s format) skips both, and the
+loaded model is the compiled one byte for byte (what each costs: ``benchmarks/model_cache.py``). Every
 LIBERO-Goal task compiles the same XML (one scene, goals apart), so one file serves the suite's 50-odd
 simulator jobs of a default run. A model is keyed by the XML, MuJoCo's version and the size and mtime of
 every file the XML names; an XML that names a file by a relative path (which the key cannot resolve) is

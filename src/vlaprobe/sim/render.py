@@ -17,11 +17,11 @@ import numpy as np
 BACKENDS = ("egl", "osmesa", "glfw")
 
 # Render qualities: ``libero`` is LIBERO's own rendering (what the VLA checkpoints were trained on); ``fast``
-# drops the floor and table reflections (which render the scene a second time) and 4x MSAA, about half the
-# cost of a frame on a software GL (benchmarks/render_quality.py), for encoders that only need the scene.
-# ``lowpoly`` is ``fast`` with the purely visual meshes simplified (``simplify_visual_meshes``, cells of at
-# most ``mesh_cell`` metres): a LIBERO-Goal scene draws about 250k triangles, and a software GL's cost per
-# frame follows its triangle count, so it renders about 3x faster than ``fast``; physics is untouched.
+# drops the floor and table reflections (which render the scene a second time) and 4x MSAA, for encoders
+# that only need the scene. ``lowpoly`` is ``fast`` with the purely visual meshes simplified
+# (``simplify_visual_meshes``, cells of at most ``mesh_cell`` metres): a software GL's cost per frame follows
+# the scene's triangle count, not the image size; physics is untouched. What each costs a frame:
+# ``benchmarks/render_quality.py``.
 RENDER_QUALITIES: dict[str, dict[str, Any]] = {
     "libero": {"reflection": True, "msaa": True, "mesh_cell": None},
     "fast": {"reflection": False, "msaa": False, "mesh_cell": None},

@@ -1,8 +1,8 @@
 """Arrow <-> NumPy conversions that do not import pandas.
 
 pyarrow's own converters (``pa.array``, ``Array.to_numpy``, ``pa.scalar``) import pandas on their first
-call, to check whether their argument is a pandas object: 0.3-0.4 s of every short job (a baseline feature
-shard, a probe, a goal swap: about a second each). These build and read the same arrays through Arrow's
+call, to check whether their argument is a pandas object: a large share of a short job (a baseline feature
+shard, a probe, a goal swap; ``benchmarks/arrow_conversions.py``). These build and read the same arrays through Arrow's
 buffers, which pandas has no part in, and hand anything else (nulls, nested or temporal types, Python
 objects) to pyarrow itself, so the result is always pyarrow's.
 """

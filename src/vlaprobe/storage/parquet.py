@@ -37,7 +37,7 @@ def _guarded(path: str | Path, read):
 def read_table(path: str | Path, columns: Sequence[str] | None = None) -> pa.Table:
     """The table at ``path`` (optionally some columns), every page's checksum verified. Read through
     ``ParquetFile``, not ``pq.read_table``: the same values and schema, one chunk per column, and no import
-    of pyarrow's dataset layer, which imports pandas (0.37 s of every job that reads a shard)."""
+    of pyarrow's dataset layer, which imports pandas into every job that reads a shard."""
     cols = list(columns) if columns is not None else None
     return _guarded(path, lambda: pq.ParquetFile(path, page_checksum_verification=True).read(columns=cols))
 

@@ -37,7 +37,7 @@ def require_lerobot():
     except ImportError as exc:
         raise VLAUnavailableError(
             "Pi0.5/SmolVLA need LeRobot 0.6.1: install vlaprobe's `vla` extra into a Python >= 3.12 environment "
-            "(`pip install -e '.[vla]'`, about 3 GB with torch; README, 'VLA backbones')"
+            "(`pip install -e '.[vla]'` into a Python >= 3.12 environment; docs: VLAs and the paper config)"
         ) from exc
     return lerobot
 
