@@ -4,7 +4,7 @@
 # the rollouts, is probed on its own layers beside EfficientNet and the baselines, and is steered online by
 # the probe on its own final layer over its own sampled chunks.
 #   snakemake --cores 2 --configfile config/learned.yaml
-# What was measured with it so far is in the README, "The learned policy".
+# Its published results are on the docs' results pages (docs/results), each from a run of this file as written.
 suite: libero_goal
 tasks: all
 

@@ -3,7 +3,7 @@
 # vlm_final_output value probe as the online selector, K=16, h=5, and the three run families with their
 # three servers and fixed seeds. The same DAG as config/config.yaml, on GPUs:
 #
-#   pip install -e '.[vla,slurm]'                  # Python >= 3.12 (README, "VLA backbones")
+#   pip install -e '.[vla,slurm]'                  # Python >= 3.12 (docs: VLAs and the paper config)
 #   snakemake -n --configfile config/paper.yaml    # the full plan; builds on any machine
 #   snakemake --profile profiles/slurm --configfile config/paper.yaml
 #

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A throwaway single-node SLURM on localhost (Debian 12 packages, no systemd, run as root) for the SLURM
 # workflow test. Without an accounting database, submit with
-# `--slurm-status-command squeue --slurm-no-account` (README, "Cluster submission").
+# `--slurm-status-command squeue --slurm-no-account` (docs: cluster).
 #
 #   tools/slurm_local.sh install        Debian's slurmctld, slurmd, slurm-client and munge (apt)
 #   tools/slurm_local.sh start DIR      start munged (unless running), slurmctld and slurmd; state in DIR

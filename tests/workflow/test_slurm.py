@@ -112,7 +112,7 @@ def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster
                 "profiles/slurm",
                 "--configfile",
                 str(tiny_config),
-                # the node: 2 CPUs; no accounting database (README, "Cluster submission")
+                # the node: 2 CPUs; no accounting database (docs: cluster)
                 "--cores",
                 "2",
                 "--resources",

@@ -1,5 +1,5 @@
 """One probe job: a backbone layer's feature shards and their rollout shards -> a fitted probe, held-out
-metrics and per-row scores (the probe-output contract in the README, "Opening the artifacts")."""
+metrics and per-row scores (the probe-output contract: docs, artifacts)."""
 
 from __future__ import annotations
 
