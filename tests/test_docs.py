@@ -44,22 +44,9 @@ def test_the_readme_is_a_reference(root):
     assert not headers, f"a timing table in the README: {headers}"
 
 
-def tables_without_provenance(page: str) -> list[str]:
-    """The first line of every Markdown table of ``page`` not followed (after blank lines) by its provenance."""
-    lines, missing, i = page.splitlines(), [], 0
-    while i < len(lines):
-        if lines[i].startswith("|") and (i == 0 or not lines[i - 1].startswith("|")):
-            start = i
-            while i < len(lines) and lines[i].startswith("|"):
-                i += 1
-            rest = [line for line in lines[i:] if line.strip()]
-            if not (rest and rest[0].startswith("*Provenance:* Run of commit ")):
-                missing.append(lines[start])
-        i += 1
-    return missing
-
-
 def test_every_published_table_carries_its_provenance(root):
+    from vlaprobe.reporting.summary import tables_without_provenance
+
     pages = sorted((root / "docs" / "results").glob("*/index.md"))
     assert pages, "no results page"
     for page in pages:

@@ -283,3 +283,19 @@ def test_snakemake_report_is_self_contained_with_the_plots(root, tiny_config, ti
     # Captions name the config the numbers came from.
     assert "rollout seed 3" in html and "probe seeds 0, 1" in html
     assert np.isfinite(rep["demo_r2"][0])
+
+
+@pytest.mark.workflow  # reads the tiny DAG's run
+def test_the_results_page_of_a_run_carries_its_provenance_on_every_table(tiny_run, tmp_path):
+    from vlaprobe.cli import main
+    from vlaprobe.reporting.summary import tables_without_provenance
+
+    assert (
+        main(["results-page", "--results", str(tiny_run / "results"), "--out", str(tmp_path / "page")]) == 0
+    )
+    page = (tmp_path / "page" / "index.md").read_text()
+    prov = json.loads((tiny_run / "results" / "report" / "provenance.json").read_text())
+    assert page.count("|---") >= 3 and not tables_without_provenance(page)
+    assert f"effective config sha {prov['config_sha']}" in page and prov["commit"] in page
+    for figure in re.findall(r"!\[[^]]*\]\(([^)]+)\)", page):
+        assert (tmp_path / "page" / figure).stat().st_size > 0, figure

@@ -465,3 +465,19 @@ def write_results_page(
     page = out_dir / "index.md"
     page.write_text("\n".join(lines).rstrip() + "\n")
     return page
+
+
+def tables_without_provenance(page: str) -> list[str]:
+    """The first line of every Markdown table of a results page not followed (after blank lines) by its
+    provenance line: what a published page must not have (``write_results_page`` writes none)."""
+    lines, missing, i = page.splitlines(), [], 0
+    while i < len(lines):
+        if lines[i].startswith("|") and (i == 0 or not lines[i - 1].startswith("|")):
+            start = i
+            while i < len(lines) and lines[i].startswith("|"):
+                i += 1
+            rest = [line for line in lines[i:] if line.strip()]
+            if not (rest and rest[0].startswith("*Provenance:* Run of commit ")):
+                missing.append(lines[start])
+        i += 1
+    return missing
