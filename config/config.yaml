@@ -98,6 +98,9 @@ online:
       strategies: [greedy, random, value]
       episodes_per_server: 2
       servers: {s1: 1111, s2: 2222, s3: 3333}
+      # Paired greedy/random units per task, physics only, before any value episode: the power table
+      # (results/tables/online_power) says what the family's 6 units per task can detect at their discordance.
+      screening: {units: 20, seed: 4242}
       K: 8
       h: 5
       task_overrides:

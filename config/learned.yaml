@@ -79,5 +79,6 @@ online:
       strategies: [greedy, random, value, reward_only]
       episodes_per_server: 2
       servers: {s1: 1111, s2: 2222, s3: 3333}
+      screening: {units: 10, seed: 4242}   # the power table of these 6 units per task
       K: 8
       h: 5

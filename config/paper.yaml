@@ -123,6 +123,8 @@ online:
       strategies: [greedy, random, value]
       episodes_per_server: 50
       servers: {s1: 1111, s2: 2222, s3: 3333}
+      # Paired greedy/random units per task before any value episode: what 150 units per task can detect.
+      screening: {units: 50, seed: 4242}
       K: 16
       h: 5
     - name: push_plate_followup

@@ -55,17 +55,19 @@ def paired_bootstrap_ci(x, y, n_boot: int = 10000, seed: int = 0, alpha: float =
     return float(np.quantile(means, alpha / 2)), float(np.quantile(means, 1 - alpha / 2))
 
 
-def _mcnemar_region(d: int, alpha: float) -> int:
-    """The largest b with the exact two-sided McNemar test of (b, d - b) significant at ``alpha`` (-1 where
-    none is): the test rejects exactly where min(b, d - b) <= this (binomial test of b of d at p = 1/2)."""
+def _mcnemar_regions(n: int, alpha: float) -> np.ndarray:
+    """For every number of discordant units d = 0..n, the largest smaller count b with the exact two-sided
+    McNemar test of (b, d - b) significant at ``alpha`` (-1 where none is): the test rejects exactly where
+    min(b, d - b) <= it (binomial test at p = 1/2, whose two-sided p of the smaller count is 2 cdf)."""
     from scipy.stats import binom
 
-    if d == 0:
-        return -1
-    b = np.arange(d // 2 + 1)
-    p = np.minimum(1.0, 2 * binom.cdf(b, d, 0.5))  # the two-sided p of the smaller count
-    ok = np.flatnonzero(p <= alpha * (1 + 1e-12))
-    return int(ok[-1]) if len(ok) else -1
+    d = np.arange(n + 1)
+    k = binom.ppf(alpha / 2, d, 0.5)  # the smallest b with cdf(b) >= alpha / 2
+    k = np.where(np.nan_to_num(k, nan=0.0) < 0, 0, np.nan_to_num(k, nan=0.0))
+    ok = 2 * binom.cdf(k, d, 0.5) <= alpha * (1 + 1e-12)
+    k = np.where(ok, k, k - 1)
+    k[0] = -1
+    return np.minimum(k, d // 2).astype(np.int64)
 
 
 def mcnemar_power(n: int, p10: float, p01: float, alpha: float = 0.05) -> float:
@@ -80,19 +82,12 @@ def mcnemar_power(n: int, p10: float, p01: float, alpha: float = 0.05) -> float:
         raise ValueError(f"need n >= 1 and p10, p01 >= 0 with p10 + p01 <= 1; got {n}, {p10}, {p01}")
     if q <= 0:
         return 0.0
+    d = np.arange(n + 1)
+    k = _mcnemar_regions(n, alpha)
     share = p10 / q
-    power = 0.0
-    pd = binom.pmf(np.arange(n + 1), n, min(q, 1.0))
-    for d in range(1, n + 1):
-        k = _mcnemar_region(d, alpha)
-        if k < 0 or pd[d] == 0:
-            continue
-        # b <= k (the p01 side wins) or b >= d - k (the p10 side wins); the two never overlap when k < d/2
-        reject = binom.cdf(k, d, share) + binom.sf(d - k - 1, d, share)
-        if 2 * k >= d:
-            reject = 1.0
-        power += pd[d] * min(reject, 1.0)
-    return float(power)
+    # b <= k (the p01 side wins) or b >= d - k (the p10 side wins); disjoint since k < d / 2 where k >= 0
+    reject = np.where(k >= 0, binom.cdf(k, d, share) + binom.sf(d - k - 1, d, share), 0.0)
+    return float(np.sum(binom.pmf(d, n, min(q, 1.0)) * np.minimum(reject, 1.0)))
 
 
 def mcnemar_mde(n: int, discordance: float, power: float = 0.8, alpha: float = 0.05) -> float | None:

@@ -41,5 +41,6 @@ online:
       tasks: [turn_on_the_stove]
       strategies: [greedy, random, value]
       servers: {s1: 1111, s2: 2222}
+      screening: {units: 2, seed: 4242}
       K: 2
       h: 5

@@ -166,10 +166,18 @@ def check_tables(results: Path, cfg: dict) -> None:
         [
             pl.read_parquet(p)
             for p in (results / "online").rglob("*.parquet")
-            if not p.name.endswith(".replans.parquet") and not {"diagnostic", "rescue"} & set(p.parts)
+            if not p.name.endswith(".replans.parquet")
+            and not {"diagnostic", "rescue", "screening"} & set(p.parts)
         ]
     )
     assert episodes.height == len(fam["servers"]) * len(fam["strategies"])
+    # power before compute: the family's screening (paired greedy/random units) and what its units can detect
+    screen = pl.read_parquet(results / "online" / "screening" / fam["name"] / f"{fam['tasks'][0]}.parquet")
+    assert screen.height == 2 * fam["screening"]["units"] and set(screen["strategy"]) == {"greedy", "random"}
+    power = pl.read_csv(results / "tables" / "online_power.csv")
+    row = power.filter(pl.col("task") == fam["tasks"][0]).row(0, named=True)
+    assert (row["units"], row["screened"]) == (len(fam["servers"]), fam["screening"]["units"])
+    assert "mde_value_random_pts" in pl.read_csv(results / "tables" / "online.csv").columns
     # the scorer diagnostic: one scored rescue table per task of the diagnosed family
     diag = pl.read_parquet(results / "online" / "diagnostic" / fam["name"] / f"{fam['tasks'][0]}.parquet")
     assert diag["init_index"].n_unique() == cfg["online"]["diagnostic"]["states"]

@@ -27,6 +27,8 @@ from vlaprobe.config import (
     online_env,
     online_gpus,
     online_params,
+    planned_units,
+    screening_params,
     online_mem_mb,
     online_threads,
     online_probe,
@@ -319,14 +321,34 @@ def diagnostic_outputs():
     return [f"results/tables/scorer_diagnostic.{ext}" for ext in ("csv", "md", "tex")]
 
 
+def screening_units():
+    """[family, task] of every screening job: the tasks of families with ``screening.units`` above 0."""
+    return [
+        [f["name"], t]
+        for f in config["online"]["families"]
+        if f["screening"]["units"]
+        for t in f["tasks"]
+    ]
+
+
+def screening_input(wildcards):
+    """The family's screenings, for the online jobs that score candidates: power is priced before any value
+    episode (ancient: a rerun screening does not rerun the episodes)."""
+    if not needs_probe(wildcards.strategy):
+        return []
+    return [
+        ancient(result("online_screening", family=f, task=t))
+        for f, t in screening_units()
+        if f == wildcards.family
+    ]
+
+
 def online_outputs():
     if not config["online"]["families"]:
         return []
-    return [
-        f"results/tables/{t}.{ext}"
-        for t in ("online", "online_compute", "online_regime")
-        for ext in ("csv", "md", "tex")
-    ]
+    tables = ["online", "online_compute", "online_regime"]
+    tables += ["online_power"] if screening_units() else []
+    return [f"results/tables/{t}.{ext}" for t in tables for ext in ("csv", "md", "tex")]
 
 
 def plot_inputs():

@@ -6,6 +6,7 @@
 rule online_episodes:
     input:
         probe=online_probe_input,
+        screening=screening_input,
         embeddings=scorer_embedding_input,
         preflight=preflight_input,
         checkpoint=policy_checkpoint_input,
@@ -87,3 +88,29 @@ rule scorer_diagnostic:
         scoring=lambda w: diagnostic_scoring_params(config, w.family, w.task),
     script:
         "../scripts/scorer_diagnostic.py"
+
+
+# Power before compute: paired greedy and random units of a family's tasks, physics only (no probe, no
+# render), which the power table prices the family's design with; value jobs wait for them.
+rule online_screening:
+    input:
+        preflight=preflight_input,
+        checkpoint=policy_checkpoint_input,
+    output:
+        result("online_screening"),
+    log:
+        "results/logs/online/screening/{family}/{task}.log",
+    benchmark:
+        "results/benchmarks/online/screening/{family}/{task}.tsv"
+    priority: EARLY
+    conda:
+        POLICY_ENV
+    threads: 1
+    resources:
+        mem_mb=policy_mem_mb(config),
+        runtime=120,
+        gpu=policy_gpus(config),
+    params:
+        job=lambda w: screening_params(config, w.family, w.task),
+    script:
+        "../scripts/online_screening.py"

@@ -102,7 +102,9 @@ rule report_summary:
         + filmstrip_outputs(),
         videos=video_outputs(),
         preflight=preflight_input,
-        contrasts=["results/online/contrasts.csv"] if config["online"]["families"] else [],
+        contrasts=(
+            ["results/online/contrasts.csv"] if config["online"]["families"] else []
+        ),
     output:
         md="results/report/summary.md",
         html=report(

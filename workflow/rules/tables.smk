@@ -132,3 +132,26 @@ rule scorer_diagnostic_table:
         units=diagnostic_units(),
     script:
         "../scripts/scorer_diagnostic_table.py"
+
+
+rule online_power_table:
+    input:
+        [result("online_screening", family=f, task=t) for f, t in screening_units()],
+    output:
+        multiext("results/tables/online_power", ".csv", ".md", ".tex"),
+    log:
+        "results/logs/online/online_power_table.log",
+    benchmark:
+        "results/benchmarks/online/online_power_table.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    params:
+        planned=planned_units(config),
+    script:
+        "../scripts/online_power_table.py"

@@ -26,10 +26,12 @@ from .jobs import (
     learned_checkpoint,
     learned_model_params,
     online_params,
+    planned_units,
     preflight_enabled,
     preflight_params,
     reads_dag_checkpoint,
     rollout_params,
+    screening_params,
     trains_policy,
 )
 from .paths import PROBE_OUTPUTS, RESULTS, result, shard_paths
@@ -119,6 +121,8 @@ __all__ = [
     "online_env",
     "online_gpus",
     "online_params",
+    "planned_units",
+    "screening_params",
     "online_job_threads",
     "online_mem_mb",
     "online_probe",

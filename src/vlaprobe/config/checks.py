@@ -398,6 +398,13 @@ def check_server_seeds(families: list[dict]) -> None:
     names = {f["name"] for f in families}
     owner: dict[int, tuple[str, str]] = {}
     for fam in families:
+        screen = fam.get("screening", {})
+        if screen.get("units") and screen.get("seed") in fam["servers"].values():
+            raise ConfigError(
+                f"online.families[{fam['name']}].screening.seed: {screen['seed']} is also a server seed "
+                f"of the family: the screening would rerun the episodes it screens for"
+            )
+
         where = f"online.families[{fam['name']}]"
         unknown = [n for n in fam.get("shares_servers_with", []) if n not in names]
         if unknown:

@@ -162,6 +162,32 @@ def online_params(cfg: dict, family: str, server: str, task: str, strategy: str)
     )
 
 
+def screening_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
+    """Plain-dict settings of one screening job (``online.regime.run_screening``): the family's policy for
+    ``task``, K and h, and its ``screening`` units and seed, physics only."""
+    job = online_params(cfg, family, first_server(cfg, family), task, "greedy")  # any server: same settings
+    s = family_entry(cfg, family)["screening"]
+    return canonical(
+        {
+            "suite": job["suite"],
+            "task": task,
+            "units": s["units"],
+            "seed": s["seed"],
+            "K": job["K"],
+            "h": job["h"],
+            "max_steps": job["max_steps"],
+            "policy": job["policy"],
+            "policy_options": job["policy_options"],
+            "family": family,
+        }
+    )
+
+
+def planned_units(cfg: dict) -> dict[str, int]:
+    """Paired units per task each online family plans (servers x episodes per server)."""
+    return {f["name"]: len(f["servers"]) * f["episodes_per_server"] for f in cfg["online"]["families"]}
+
+
 def learned_checkpoint() -> str:
     """The checkpoint the DAG's train_policy rule writes (the default of policy/backbone ``checkpoint``)."""
     from .paths import result

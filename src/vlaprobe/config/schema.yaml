@@ -317,6 +317,14 @@ properties:
               uniqueItems: true
               default: []
               description: "Families whose server seeds this family reuses on purpose (a K or temperature sweep run on the same units)."
+            screening:
+              type: object
+              additionalProperties: false
+              default: {}
+              description: "Paired greedy and random units of each task, physics only, run before any value episode (the regime measurement of `vlaprobe regime`): the power table (results/tables/online_power) prices the family's planned units with their discordance. units 0: no screening."
+              properties:
+                units: {type: integer, minimum: 0, default: 0, description: Paired units per task.}
+                seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 4242, description: "Base seed of its episodes (kept apart from every server seed)."}
             K: {type: integer, minimum: 1, default: 16}
             h: {type: integer, minimum: 1, default: 5}
             temperature: {type: number, minimum: 0, description: "Policy temperature of this family (else the policy temperature)."}

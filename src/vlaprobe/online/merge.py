@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import polars as pl
 
-from ..stats import fisher_exact, mcnemar_exact, paired_bootstrap_ci, wilson_interval
+from ..stats import fisher_exact, mcnemar_exact, mcnemar_mde, paired_bootstrap_ci, wilson_interval
 from ..storage import parquet
 from ..storage.layout import parse_result
 
@@ -123,9 +123,17 @@ def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
     return pl.DataFrame(rows).sort("family", "task", "strategy")
 
 
+def _mde_pts(units: int, discordance: float) -> float | None:
+    """The minimal detectable effect (points) of a paired design at its own size and discordance: None where
+    no effect within the discordance reaches 80% power (``stats.mcnemar_mde``)."""
+    mde = mcnemar_mde(units, discordance) if units and discordance > 0 else None
+    return None if mde is None else 100 * mde
+
+
 def contrast(df: pl.DataFrame, a: str, b: str, n_boot: int = 10000, seed: int = 0) -> pl.DataFrame:
     """Strategy ``a`` against ``b`` on paired units, per (family, task) and pooled per family: difference
-    in points, exact McNemar p on the discordant pairs, paired bootstrap 95% CI, and Fisher exact p."""
+    in points, exact McNemar p on the discordant pairs, paired bootstrap 95% CI, Fisher exact p, and the
+    minimal detectable effect at 80% power of the design at its own size and observed discordance."""
     rows = []
     sub = df.filter(pl.col("strategy").is_in([a, b])).with_columns(pl.col("task").alias("unit_task"))
     pooled = sub.with_columns(pl.lit("all").alias("task"))
@@ -156,6 +164,7 @@ def contrast(df: pl.DataFrame, a: str, b: str, n_boot: int = 10000, seed: int = 
                 "b_only": only_b,
                 "mcnemar_p": mcnemar_exact(only_a, only_b),
                 "fisher_p": fisher_exact(int(xa.sum()), n, int(xb.sum()), n),
+                "mde_80_pts": _mde_pts(n, (only_a + only_b) / n),
             }
         )
     return pl.DataFrame(rows) if rows else pl.DataFrame()

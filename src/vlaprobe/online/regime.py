@@ -249,3 +249,36 @@ def regime_lines(summary: pl.DataFrame, baseline: str = "greedy") -> list[str]:
                 )
         lines.append("; ".join(parts))
     return lines
+
+
+def run_screening(settings: dict, out: str) -> pl.DataFrame:
+    """One (family, task) screening job of the DAG (``config.screening_params``): paired greedy and random
+    units of the task, physics only (``regime_table``), written to ``out`` with its identity record; the
+    power table reads their discordance."""
+    from ..storage import parquet
+    from ..storage.atomic import atomic_outputs
+    from ..storage.identity import config_sha, identity_metadata
+
+    s = dict(settings)
+    table = regime_table(
+        s["suite"],
+        {s["task"]: s["policy_options"]},
+        units=s["units"],
+        seed=s["seed"],
+        K=s["K"],
+        h=s["h"],
+        strategies=("greedy", "random"),
+        max_steps=s["max_steps"],
+        policy=s["policy"],
+    ).with_columns(pl.lit(s["family"]).alias("family"))
+    meta = identity_metadata(
+        {
+            "artifact": "online_screening",
+            "family": s["family"],
+            "task": s["task"],
+            "config_sha": config_sha(s),
+        }
+    )
+    with atomic_outputs({"out": out}) as tmp:
+        parquet.write_table(table.to_arrow().replace_schema_metadata(meta), tmp["out"])
+    return table

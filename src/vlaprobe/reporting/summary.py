@@ -29,6 +29,7 @@ SECTIONS = {
     "representation": "Table 1: value-probe R² per feature family",
     "matched_pairs": "Table 2: matched pairs and the label-shuffle control",
     "online": "Table 3: online best-of-K selection",
+    "online_power": "Power before compute: what each family's planned units can detect",
     "online_compute": "Online compute accounting",
     "online_regime": "Online task regimes",
     "scorer_diagnostic": "Rescue branches and the scorer diagnostic",

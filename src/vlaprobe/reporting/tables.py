@@ -310,7 +310,9 @@ def write_online_tables(
         stems["table3"],
         "Online selection: successes/episodes (rate) per strategy, "
         "value minus random and minus greedy in points, exact McNemar p of value vs random on paired "
-        "units, and the value/random wall-time ratio.",
+        "units, the minimal detectable effect of value vs random at 80% power at the table's own size and "
+        "discordance (points; empty where no effect within the discordance reaches it), and the value/random "
+        "wall-time ratio.",
     )
     write_table(
         tables["compute"],
@@ -411,6 +413,7 @@ def online_tables(
             "d_value_random_pts": con_cell(family, task, "value", "random", "diff_pts"),
             "d_value_greedy_pts": con_cell(family, task, "value", "greedy", "diff_pts"),
             "p_value_random": con_cell(family, task, "value", "random", "mcnemar_p"),
+            "mde_value_random_pts": con_cell(family, task, "value", "random", "mde_80_pts"),
             "wall_value_over_random": wv / wr if wv and wr else None,
         }
         main.append(row)
@@ -458,3 +461,21 @@ def online_tables(
         "compute": pl.DataFrame(compute, infer_schema_length=None),
         "regime": regime,
     }
+
+
+def write_power_table(screenings: list[str], planned: dict[str, int], stem: str | Path) -> pl.DataFrame:
+    """The online power table (``online.power``) of the screenings' paired greedy/random units and each
+    family's planned units per task, as CSV, Markdown and LaTeX at ``stem``."""
+    from ..online.power import MODEL, power_table
+    from ..storage import parquet
+
+    screening = pl.concat([parquet.read_frame(p) for p in screenings], how="diagonal_relaxed")
+    table = power_table(screening, planned)
+    write_table(
+        table,
+        stem,
+        "Power before compute, per online family and task: the planned paired units, the units screened and "
+        "their discordance, the power at effects of 5, 10, 15 and 20 points, the minimal detectable effect at "
+        f"80% power (points) and the paired units per task 80% power at 10 points needs. {MODEL}",
+    )
+    return table
