@@ -101,6 +101,9 @@ online:
       # Paired greedy/random units per task, physics only, before any value episode: the power table
       # (results/tables/online_power) says what the family's 6 units per task can detect at their discordance.
       screening: {units: 20, seed: 4242}
+      # Declared before any value episode: value against random is the question; value against greedy and
+      # the regime come second (Table 3 marks the primary contrast and Holm-corrects the secondary one).
+      design: {primary: value-random, secondary: [value-greedy], chosen_by: "vlaprobe regime --family hard3 --units 100"}
       K: 8
       h: 5
       task_overrides:

@@ -125,3 +125,24 @@ def test_minimal_detectable_effects_are_where_the_power_crosses():
 
     upper = [k for k in range(101) if k > 50 and binomtest(k, 100, 0.5).pvalue <= 0.05]
     assert binom.pmf(upper, 100, acc).sum() >= 0.8 > binom.pmf(upper, 100, acc - 0.005).sum()
+
+
+def test_holm_equals_statsmodels_multipletests():
+    from statsmodels.stats.multitest import multipletests
+
+    from vlaprobe.stats import holm
+
+    rng = np.random.default_rng(3)
+    for m in (1, 2, 5, 12):
+        p = rng.uniform(0, 0.2, m) ** 2
+        p[0] = p[-1] if m > 1 else p[0]  # a tie
+        assert np.allclose(holm(p), multipletests(p, method="holm")[1], rtol=0, atol=1e-15)
+
+
+def test_one_sided_mcnemar_is_the_one_sided_binomial_test():
+    from scipy.stats import binomtest
+
+    from vlaprobe.stats import mcnemar_exact_greater
+
+    assert mcnemar_exact_greater(7, 2) == pytest.approx(binomtest(7, 9, 0.5, alternative="greater").pvalue)
+    assert mcnemar_exact_greater(0, 0) == 1.0 and mcnemar_exact_greater(2, 7) > 0.9

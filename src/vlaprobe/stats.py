@@ -134,3 +134,28 @@ def binomial_mde(n: int, p0: float = 0.5, power: float = 0.8, alpha: float = 0.0
         mid = (lo + hi) / 2
         lo, hi = (lo, mid) if hit(mid) >= power else (mid, hi)
     return hi
+
+
+def holm(pvalues) -> np.ndarray:
+    """Holm's step-down adjusted p-values of a family of tests (the same as statsmodels'
+    ``multipletests(method="holm")``): the i-th smallest times (m - i), made monotone, capped at 1."""
+    p = np.asarray(pvalues, np.float64)
+    if p.ndim != 1:
+        raise ValueError("holm takes a 1-d sequence of p-values")
+    m = len(p)
+    order = np.argsort(p, kind="stable")
+    stepped = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    out = np.empty(m)
+    out[order] = np.minimum(stepped, 1.0)
+    return out
+
+
+def mcnemar_exact_greater(b: int, c: int) -> float:
+    """One-sided exact McNemar p-value that the first arm is better: b (its discordant wins) against c."""
+    from scipy.stats import binomtest
+
+    if b < 0 or c < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {b}, {c}")
+    if b + c == 0:
+        return 1.0
+    return float(binomtest(int(b), int(b + c), 0.5, alternative="greater").pvalue)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import subprocess
 import sys
 
@@ -506,3 +507,30 @@ def test_the_effective_config_is_the_given_file_alone(root, tmp_path):
     (tmp_path / "suite.yaml").write_text("suite: libero_goal\n")
     with pytest.raises(ConfigError, match="'tasks' is a required property"):
         workflow_config([tmp_path / "suite.yaml"], {}, default)
+
+
+@pytest.mark.parametrize(
+    "design, message",
+    [
+        ({"primary": "value-oracle"}, "contrast 'value-oracle' must be of two different strategies"),
+        ({"primary": "value-value"}, "contrast 'value-value' must be of two different strategies"),
+        ({"secondary": ["value-greedy"]}, "secondary contrasts need a primary one"),
+        (
+            {"primary": "value-random", "secondary": ["value-random"]},
+            "'value-random' is the primary contrast",
+        ),
+        ({"primary": "value random"}, "does not match"),
+    ],
+)
+def test_a_declared_design_is_checked_against_its_family(cfg, design, message):
+    bad = copy.deepcopy(cfg)
+    bad["online"]["families"][0]["design"] = design
+    with pytest.raises(ConfigError, match=re.escape(message) if "'" in message else message):
+        validate_config(bad)
+
+
+def test_family_names_that_are_result_directories_are_refused(cfg):
+    bad = copy.deepcopy(cfg)
+    bad["online"]["families"][0]["name"] = "screening"
+    with pytest.raises(ConfigError, match="'screening' names a directory of results/online/"):
+        validate_config(bad)

@@ -42,5 +42,6 @@ online:
       strategies: [greedy, random, value]
       servers: {s1: 1111, s2: 2222}
       screening: {units: 2, seed: 4242}
+      design: {primary: value-random, alternative: greater, secondary: [value-greedy], chosen_by: "the tiny DAG"}
       K: 2
       h: 5

@@ -178,6 +178,23 @@ def check_tables(results: Path, cfg: dict) -> None:
     row = power.filter(pl.col("task") == fam["tasks"][0]).row(0, named=True)
     assert (row["units"], row["screened"]) == (len(fam["servers"]), fam["screening"]["units"])
     assert "mde_value_random_pts" in pl.read_csv(results / "tables" / "online.csv").columns
+    # the declared design: written with its hash, recorded by every episode table, its contrasts marked
+    design = json.loads((results / "online" / fam["name"] / "design.json").read_text())
+    assert design["primary"] == fam["design"]["primary"] and len(design["design_sha"]) == 16
+    import pyarrow.parquet as pq
+
+    from vlaprobe.storage.identity import identity_of
+
+    for path in (results / "online" / fam["name"]).glob("*/*/*.parquet"):
+        if not path.name.endswith(".replans.parquet"):
+            assert identity_of(pq.read_schema(path).metadata)["design_sha"] == design["design_sha"], path
+    roles = pl.read_csv(results / "online" / "contrasts.csv").filter(pl.col("task") == "all")
+    assert dict(zip(roles["a"] + "-" + roles["b"], roles["role"])) == {
+        "value-random": "primary",
+        "value-greedy": "secondary",
+    }
+    table3 = pl.read_csv(results / "tables" / "online.csv")
+    assert table3["primary"][0] == "value-random (greater)" and table3["p_primary"].null_count() == 0
     # the scorer diagnostic: one scored rescue table per task of the diagnosed family
     diag = pl.read_parquet(results / "online" / "diagnostic" / fam["name"] / f"{fam['tasks'][0]}.parquet")
     assert diag["init_index"].n_unique() == cfg["online"]["diagnostic"]["states"]

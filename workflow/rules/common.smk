@@ -28,6 +28,8 @@ from vlaprobe.config import (
     online_gpus,
     online_params,
     planned_units,
+    declares_design,
+    design_params,
     screening_params,
     online_mem_mb,
     online_threads,
@@ -341,6 +343,24 @@ def screening_input(wildcards):
         for f, t in screening_units()
         if f == wildcards.family
     ]
+
+
+def design_input(wildcards):
+    """The family's declared design, for every online job of a family that declares one (ancient: rewriting
+    the same design does not rerun the episodes; a changed design is refused by its own rule).
+    """
+    if not declares_design(config, wildcards.family):
+        return []
+    return [ancient(result("online_design", family=wildcards.family))]
+
+
+def designs():
+    """{family: path} of every declared design."""
+    return {
+        f["name"]: result("online_design", family=f["name"])
+        for f in config["online"]["families"]
+        if declares_design(config, f["name"])
+    }
 
 
 def online_outputs():

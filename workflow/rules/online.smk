@@ -7,6 +7,7 @@ rule online_episodes:
     input:
         probe=online_probe_input,
         screening=screening_input,
+        design=design_input,
         embeddings=scorer_embedding_input,
         preflight=preflight_input,
         checkpoint=policy_checkpoint_input,
@@ -114,3 +115,26 @@ rule online_screening:
         job=lambda w: screening_params(config, w.family, w.task),
     script:
         "../scripts/online_screening.py"
+
+
+# A family's declared design, with its hash, before any of its online jobs: refused once episodes of the
+# family exist under another design.
+rule online_design:
+    output:
+        result("online_design"),
+    log:
+        "results/logs/online/design/{family}.log",
+    benchmark:
+        "results/benchmarks/online/design/{family}.tsv"
+    # Seconds of work: runs where snakemake runs, never submitted to a cluster.
+    localrule: True
+    conda:
+        "../../envs/base.yaml"
+    threads: 1
+    resources:
+        mem_mb=500,
+        runtime=5,
+    params:
+        design=lambda w: design_params(config, w.family),
+    script:
+        "../scripts/online_design.py"

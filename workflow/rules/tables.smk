@@ -78,7 +78,8 @@ rule goal_swap_tables:
 
 rule online_tables:
     input:
-        online_episode_files(),
+        episodes=online_episode_files(),
+        designs=list(designs().values()),
     output:
         multiext("results/tables/online", ".csv", ".md", ".tex"),
         multiext("results/tables/online_compute", ".csv", ".md", ".tex"),

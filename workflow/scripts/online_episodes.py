@@ -16,4 +16,5 @@ run_online_job(
     OnlineJob(**settings, **online_job_threads(snakemake.config, snakemake.threads)),
     snakemake.output.episodes,
     snakemake.output.replans,
+    design=next(iter(snakemake.input.design), None),
 )

@@ -5,7 +5,7 @@ from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_online_tables(
-    list(snakemake.input),
+    list(snakemake.input.episodes),
     {
         name: snakemake.params.stems[stem]
         for name, stem in (("table3", "online"), ("compute", "online_compute"), ("regime", "online_regime"))
@@ -15,4 +15,5 @@ write_online_tables(
     ceiling=snakemake.params.ceiling,
     n_boot=snakemake.params.bootstrap,
     probe_data=snakemake.params.probe_data,
+    designs=list(snakemake.input.designs),
 )

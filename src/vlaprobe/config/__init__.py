@@ -20,7 +20,9 @@ from .checks import (
     workflow_config,
 )
 from .jobs import (
+    declares_design,
     demo_params,
+    design_params,
     diagnostic_params,
     diagnostic_scoring_params,
     learned_checkpoint,
@@ -122,6 +124,8 @@ __all__ = [
     "online_gpus",
     "online_params",
     "planned_units",
+    "design_params",
+    "declares_design",
     "screening_params",
     "online_job_threads",
     "online_mem_mb",

@@ -255,6 +255,12 @@ def check_names(cfg: dict) -> None:
     """Backbone, family and server names (path components of every artifact) and layer lists."""
     _check_names("backbone", "backbones", [b["name"] for b in cfg["backbones"]])
     _check_names("family", "online.families", [f["name"] for f in cfg["online"]["families"]])
+    reserved = {"rescue", "diagnostic", "screening"} & {f["name"] for f in cfg["online"]["families"]}
+    if reserved:
+        raise ConfigError(
+            f"online.families: {sorted(reserved)[0]!r} names a directory of results/online/ of its own; "
+            f"name the family otherwise"
+        )
     for fam in cfg["online"]["families"]:
         _check_names("server", f"online.families[{fam['name']}].servers", list(fam["servers"]))
     for b in cfg["backbones"]:
@@ -465,6 +471,8 @@ def check_online(cfg: dict) -> None:
                         f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}"
                     )
     check_server_seeds(cfg["online"]["families"])
+    for fam in cfg["online"]["families"]:
+        check_design(fam)
     unknown = [f for f in cfg["online"]["diagnostic"]["families"] if f not in names]
     if unknown:
         raise ConfigError(f"online.diagnostic.families: unknown family {unknown[0]!r}; configured: {names}")
@@ -491,6 +499,25 @@ def check_online(cfg: dict) -> None:
                 f"online.probe.layer: backbone {p['backbone']!r} writes no layer {p['layer']!r}; its "
                 f"layers: {', '.join(layers)}"
             )
+
+
+def check_design(fam: dict) -> None:
+    """A declared design's contrasts are of the family's strategies, two different ones each; secondary
+    contrasts need a primary one and differ from it."""
+    where, design = f"online.families[{fam['name']}].design", fam.get("design", {})
+    named = ([design["primary"]] if design.get("primary") else []) + list(design.get("secondary", []))
+    if design.get("secondary") and not design.get("primary"):
+        raise ConfigError(f"{where}.secondary: secondary contrasts need a primary one (design.primary)")
+    for c in named:
+        a, b = c.split("-", 1)
+        bad = [s for s in (a, b) if s not in fam["strategies"]]
+        if bad or a == b:
+            raise ConfigError(
+                f"{where}: contrast {c!r} must be of two different strategies of the family "
+                f"{fam['strategies']}"
+            )
+    if design.get("primary") in design.get("secondary", []):
+        raise ConfigError(f"{where}.secondary: {design['primary']!r} is the primary contrast")
 
 
 def fill_learned_checkpoints(cfg: dict) -> None:

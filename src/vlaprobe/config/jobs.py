@@ -183,6 +183,17 @@ def screening_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
     )
 
 
+def design_params(cfg: dict, family: str) -> dict[str, Any]:
+    """What a family's declared design fixes: its contrasts and the units and arms they are tested on."""
+    f = family_entry(cfg, family)
+    keys = ("tasks", "strategies", "servers", "episodes_per_server", "K", "h")
+    return canonical({"family": family, **dict(f["design"]), **{k: f[k] for k in keys}})
+
+
+def declares_design(cfg: dict, family: str) -> bool:
+    return bool(family_entry(cfg, family)["design"].get("primary"))
+
+
 def planned_units(cfg: dict) -> dict[str, int]:
     """Paired units per task each online family plans (servers x episodes per server)."""
     return {f["name"]: len(f["servers"]) * f["episodes_per_server"] for f in cfg["online"]["families"]}

@@ -317,6 +317,16 @@ properties:
               uniqueItems: true
               default: []
               description: "Families whose server seeds this family reuses on purpose (a K or temperature sweep run on the same units)."
+            design:
+              type: object
+              additionalProperties: false
+              default: {}
+              description: "The family's declared design, written with its hash before its first online episode (online/{family}/design.json): the primary contrast (a-b, e.g. value-random), one-sided (greater: a above b) or two-sided, the secondary contrasts (Holm-corrected together in Table 3) and the screening that chose its tasks. Contrasts not declared are exploratory. Refused once the family's episodes exist under another design: declare a new family to change it."
+              properties:
+                primary: {type: string, pattern: "^[a-z_]+-[a-z_]+$", description: "a-b: strategy a against strategy b."}
+                alternative: {type: string, enum: [two-sided, greater], default: two-sided}
+                secondary: {type: array, items: {type: string, pattern: "^[a-z_]+-[a-z_]+$"}, uniqueItems: true, default: []}
+                chosen_by: {type: string, default: "", description: "The screening that chose the family's tasks (a command, a table)."}
             screening:
               type: object
               additionalProperties: false

@@ -119,9 +119,10 @@ def job_scorer(job: OnlineJob, env=None):
     )
 
 
-def job_metadata(job: OnlineJob, scorer=None) -> dict[str, str]:
-    """An online episode table's identity record: the job's unit keys, the hash of its settings and, for a
-    strategy that scores, the identity of the probe that scored (``ProbeScorer.identity``)."""
+def job_metadata(job: OnlineJob, scorer=None, design_sha: str | None = None) -> dict[str, str]:
+    """An online episode table's identity record: the job's unit keys, the hash of its settings, the hash of
+    the family's declared design it ran under (None: none declared) and, for a strategy that scores, the
+    identity of the probe that scored (``ProbeScorer.identity``)."""
     record = {
         "artifact": "online_episodes",
         "family": job.family,
@@ -130,6 +131,7 @@ def job_metadata(job: OnlineJob, scorer=None) -> dict[str, str]:
         "strategy": job.strategy,
         "config_sha": job.config_sha(),
         "probe": scorer.identity if scorer is not None else None,
+        "design_sha": design_sha,
     }
     return identity_metadata(record)
 
@@ -228,13 +230,26 @@ def run_online_episode(
     return record, replans
 
 
-def run_online_job(job: OnlineJob, episodes_out: str, replans_out: str) -> dict[str, Any]:
-    """Run (or resume) a job's episodes; each finished episode is journaled before the next starts."""
+def run_online_job(
+    job: OnlineJob, episodes_out: str, replans_out: str, design: str | None = None
+) -> dict[str, Any]:
+    """Run (or resume) a job's episodes; each finished episode is journaled before the next starts.
+    ``design``: the family's declared design file (``online.design``), whose hash the episodes record."""
     strategy = make_strategy(job.strategy)
     policy = job.make_policy()
     scorer = job_scorer(job)
     job.prepare_backend()
-    meta = job_metadata(job, scorer)
+    design_sha = None
+    if design:
+        from .design import read_design
+
+        record = read_design(design)
+        if record.get("family") != job.family:
+            raise ValueError(
+                f"{design}: the declared design of family {record.get('family')!r}, not {job.family!r}"
+            )
+        design_sha = record["design_sha"]
+    meta = job_metadata(job, scorer, design_sha)
     schemas = {"replans": REPLAN_SCHEMA.with_metadata(meta), "episodes": EPISODE_SCHEMA.with_metadata(meta)}
     with (
         JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals,

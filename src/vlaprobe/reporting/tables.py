@@ -298,21 +298,29 @@ def write_online_tables(
     ceiling: float = 0.9,
     n_boot: int = 10000,
     probe_data: list[list[str]] | None = None,
+    designs: list[str] = (),
 ) -> dict[str, pl.DataFrame]:
     """Table 3, the compute table and the task-regime table from online episode files (paired, checked).
-    ``probe_data``: [family, task, difference] rows where a family's policy is not the probe's data policy."""
+    ``probe_data``: [family, task, difference] rows where a family's policy is not the probe's data policy;
+    ``designs``: the families' declared design files (``online.design``)."""
+    from ..online.design import read_design
     from ..online.merge import load_episodes
 
     mismatch = {(f, t): what for f, t, what in (probe_data or [])}
-    tables = online_tables(load_episodes(episode_paths), ceiling=ceiling, n_boot=n_boot, probe_data=mismatch)
+    declared = {d["family"]: d for d in map(read_design, designs)}
+    tables = online_tables(
+        load_episodes(episode_paths), ceiling=ceiling, n_boot=n_boot, probe_data=mismatch, designs=declared
+    )
     write_table(
         tables["table3"],
         stems["table3"],
         "Online selection: successes/episodes (rate) per strategy, "
         "value minus random and minus greedy in points, exact McNemar p of value vs random on paired "
         "units, the minimal detectable effect of value vs random at 80% power at the table's own size and "
-        "discordance (points; empty where no effect within the discordance reaches it), and the value/random "
-        "wall-time ratio.",
+        "discordance (points; empty where no effect within the discordance reaches it), the family's declared "
+        "primary contrast and the p of its declared test (empty where the family declares none: its "
+        "contrasts are exploratory; contrasts.csv has every contrast's role and the Holm-adjusted p of the "
+        "secondary ones), and the value/random wall-time ratio.",
     )
     write_table(
         tables["compute"],
@@ -358,33 +366,84 @@ def _online_rate(k: int, n: int) -> str:
     return f"{k}/{n} ({100 * k / n:.1f}%)"
 
 
+def declared_contrasts(design: dict) -> list[tuple[str, str]]:
+    from ..online.design import contrasts
+
+    return list(contrasts(design))
+
+
+def mark_design(con: pl.DataFrame, designs: dict[str, dict]) -> pl.DataFrame:
+    """Contrasts with their role in their family's declared design (primary, secondary, exploratory), the p
+    of the declared test (``p_declared``: one-sided where the primary is declared ``greater``) and the Holm
+    adjusted p of the secondary ones, per (family, task) across the declared secondary set."""
+    from ..online.design import contrasts
+    from ..stats import holm, mcnemar_exact_greater
+
+    if not con.height:
+        return con
+    rows = []
+    for r in con.iter_rows(named=True):
+        design = designs.get(r["family"], {})
+        role = contrasts(design).get((r["a"], r["b"]), "exploratory")
+        one_sided = role == "primary" and design.get("alternative") == "greater"
+        p = mcnemar_exact_greater(r["a_only"], r["b_only"]) if one_sided else r["mcnemar_p"]
+        rows.append(
+            {**r, "role": role, "alternative": "greater" if one_sided else "two-sided", "p_declared": p}
+        )
+    out = pl.DataFrame(rows).with_columns(pl.lit(None, pl.Float64).alias("p_holm"))
+    secondary = out.with_row_index("i").filter(pl.col("role") == "secondary")
+    if secondary.height:
+        adjusted = {}
+        for _, g in secondary.group_by("family", "task"):
+            adjusted |= dict(zip(g["i"].to_list(), holm(g["p_declared"].to_numpy()).tolist(), strict=True))
+        out = (
+            out.with_row_index("i")
+            .with_columns(
+                pl.col("i").replace_strict(adjusted, default=None, return_dtype=pl.Float64).alias("p_holm")
+            )
+            .drop("i")
+        )
+    return out
+
+
+def primary_cells(con: pl.DataFrame, family: str, task: str, design: dict | None) -> dict:
+    """Table 3's columns of a family's declared primary contrast: its name and the p of its declared test."""
+    if not design or not design.get("primary") or not con.height:
+        return {"primary": None, "p_primary": None}
+    a, b = design["primary"].split("-", 1)
+    r = con.filter(
+        (pl.col("family") == family) & (pl.col("task") == task) & (pl.col("a") == a) & (pl.col("b") == b)
+    )
+    name = f"{design['primary']} ({design.get('alternative', 'two-sided')})"
+    return {"primary": name, "p_primary": r["p_declared"][0] if r.height else None}
+
+
 def online_tables(
     df: pl.DataFrame,
     ceiling: float = 0.9,
     n_boot: int = 10000,
     seed: int = 0,
     probe_data: dict[tuple[str, str], str] | None = None,
+    designs: dict[str, dict] | None = None,
 ) -> dict[str, pl.DataFrame]:
     """All merged tables: per strategy, contrasts, Table 3, compute and task regime. ``probe_data`` maps
     (family, task) to how the family's policy differs from the one the scoring probe was trained on
-    (``config.probe_data_mismatches``); the regime table shows it."""
+    (``config.probe_data_mismatches``); the regime table shows it. ``designs`` maps a family to its declared
+    design (``online.design``): its contrasts are marked primary or secondary, the primary tested as declared
+    (one- or two-sided), the secondary ones Holm-corrected together; every other contrast is exploratory."""
     from ..online.merge import contrast, strategy_table
 
     per = strategy_table(df)
     strategies = set(df["strategy"])
-    contrasts = [
-        contrast(df, "value", other, n_boot, seed)
-        for other in ("random", "greedy")
-        if {"value", other} <= strategies
-    ]
-    contrasts += [
-        contrast(df, abl, "random", n_boot, seed)
-        for abl in ("probe_only", "reward_only")
-        if {abl, "random"} <= strategies
-    ]
+    pairs = [("value", other) for other in ("random", "greedy")]
+    pairs += [(abl, "random") for abl in ("probe_only", "reward_only")]
+    for design in (designs or {}).values():
+        pairs += [ab for ab in declared_contrasts(design) if ab not in pairs]
+    contrasts = [contrast(df, a, b, n_boot, seed) for a, b in pairs if {a, b} <= strategies]
     con = (
         pl.concat([c for c in contrasts if c.height]) if any(c.height for c in contrasts) else pl.DataFrame()
     )
+    con = mark_design(con, designs or {})
 
     def cell(family, task, strategy, key):
         r = per.filter(
@@ -414,6 +473,7 @@ def online_tables(
             "d_value_greedy_pts": con_cell(family, task, "value", "greedy", "diff_pts"),
             "p_value_random": con_cell(family, task, "value", "random", "mcnemar_p"),
             "mde_value_random_pts": con_cell(family, task, "value", "random", "mde_80_pts"),
+            **primary_cells(con, family, task, (designs or {}).get(family)),
             "wall_value_over_random": wv / wr if wv and wr else None,
         }
         main.append(row)

@@ -25,6 +25,7 @@ PATTERNS: dict[str, str] = {
     "rescue_ends": "online/rescue/{family}/{task}.ends.parquet",  # each branch's end observation, for scoring
     "scorer_diagnostic": "online/diagnostic/{family}/{task}.parquet",
     "online_screening": "online/screening/{family}/{task}.parquet",  # paired greedy/random units, physics only
+    "online_design": "online/{family}/design.json",  # a family's declared design and its hash
     "rollout_video": "videos/{suite}/{task}.mp4",
     "lerobot_dataset": "lerobot/{suite}",  # a directory: the rollouts as one LeRobot dataset
     "filmstrip": "plots/filmstrips/{family}/{task}.svg",
