@@ -374,7 +374,7 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(config, tmp_
         ([*stove, str(tmp_path / "shard.csv")], "rollout writes .parquet"),
         (
             [*stove, str(tmp_path / "results/rollouts/libero_goal/put_the_bowl_on_the_stove/block0.parquet")],
-            "the DAG path of task 'put_the_bowl_on_the_stove', but this shard is task 'turn_on_the_stove'",
+            "the DAG path of task 'put_the_bowl_on_the_stove', but this job's is task 'turn_on_the_stove'",
         ),
         (
             [
@@ -426,3 +426,70 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(config, tmp_
 
 def test_check_rollouts_refuses_a_shard_given_twice(rollout, capsys):
     assert "is given twice" in one_error(capsys, ["check-rollouts", str(rollout), str(rollout)])
+
+
+def test_an_online_job_is_written_where_its_path_names_it_and_reads_only_the_probe_it_uses(
+    config, tmp_path, capsys
+):
+    online = [
+        "online",
+        "--config",
+        config,
+        "--family",
+        "tiny",
+        "--server",
+        "s1",
+        "--task",
+        "turn_on_the_stove",
+    ]
+    other = tmp_path / "results" / "online" / "tiny" / "s2" / "turn_on_the_stove" / "random.parquet"
+    assert "the DAG path of server 's2', but this job's is server 's1'" in one_error(
+        capsys, [*online, "--strategy", "random", "--out", str(other)]
+    )
+    assert "--probe: strategy 'greedy' scores no candidate" in one_error(
+        capsys,
+        [
+            *online,
+            "--strategy",
+            "greedy",
+            "--probe",
+            str(tmp_path / "p.npz"),
+            "--out",
+            str(tmp_path / "g.parquet"),
+        ],
+    )
+    assert "--temperatures: each once" in one_error(
+        capsys,
+        ["calibrate", "--config", config, "--temperatures", "1", "1", "--out", str(tmp_path / "c.csv")],
+    )
+    assert "--seed 1111: a server seed of the config (s1)" in one_error(
+        capsys,
+        [
+            "regime",
+            "--config",
+            config,
+            "--family",
+            "tiny",
+            "--seed",
+            "1111",
+            "--out",
+            str(tmp_path / "r.csv"),
+        ],
+    )
+    assert not list(tmp_path.rglob("*.parquet")) and not list(tmp_path.rglob("*.csv"))
+
+
+def test_a_results_page_needs_a_runs_provenance_and_tables(tmp_path, capsys):
+    run = tmp_path / "results"
+    (run / "report").mkdir(parents=True)
+    assert "provenance.json: run the workflow" in one_error(
+        capsys, ["results-page", "--results", str(tmp_path), "--out", str(tmp_path / "page")]
+    )
+    (run / "report" / "provenance.json").write_text("not json")
+    assert "provenance.json: not a run's provenance record" in one_error(
+        capsys, ["results-page", "--results", str(run), "--out", str(tmp_path / "page")]
+    )
+    (run / "report" / "provenance.json").write_text("{}")
+    assert "not a run's provenance record" in one_error(
+        capsys, ["results-page", "--results", str(run), "--out", str(tmp_path / "page")]
+    )

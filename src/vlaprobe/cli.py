@@ -126,6 +126,8 @@ def _cmd_online(args: argparse.Namespace) -> int:
         if not args.probe:
             raise ValueError(f"strategy {args.strategy!r} scores candidates: pass --probe <probe.npz>")
         settings["probe"] = {**settings["probe"], "path": args.probe}
+    elif args.probe:
+        raise ConfigError(f"--probe: strategy {args.strategy!r} scores no candidate; it reads no probe")
     print(
         json.dumps(
             run_online_job(
@@ -139,7 +141,7 @@ def _cmd_online(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_rollouts(args: argparse.Namespace) -> int:
-    from .storage.contracts import check_rollout_table, check_unique_episodes, rollout_identity
+    from .storage.contracts import ContractError, check_rollout_table, check_unique_episodes, rollout_identity
 
     again = sorted({p for p in args.paths if args.paths.count(p) > 1})
     if again:
@@ -147,6 +149,8 @@ def _cmd_check_rollouts(args: argparse.Namespace) -> int:
     identities = {}
     for path in args.paths:
         table = check_rollout_table(path)  # its columns, invariants and the identity its path names
+        if not table.num_rows:
+            raise ContractError(f"{path}: empty rollout shard (0 frames)")
         identities[path] = rollout_identity(table, path)
         print(f"{path}: OK ({table.num_rows} frames)")
     check_unique_episodes(identities)
@@ -241,6 +245,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .online.regime import calibrate
 
     cfg = load_config(args.config)
+    for name, values in (("--task", args.task or []), ("--temperatures", args.temperatures)):
+        if len(set(values)) != len(values):
+            raise ConfigError(f"{name}: each once (a repeated one would be a duplicated row)")
     start_job(args.log)
     tasks = args.task or tasks_of(cfg)
     frames = [
@@ -273,6 +280,12 @@ def _cmd_regime(args: argparse.Namespace) -> int:
     from .online.strategies import STRATEGIES, needs_probe
 
     fam = family_entry(cfg, args.family)
+    servers = {seed: name for f in cfg["online"]["families"] for name, seed in f["servers"].items()}
+    if args.seed in servers:
+        raise ConfigError(
+            f"--seed {args.seed}: a server seed of the config ({servers[args.seed]}): the screening "
+            f"would run the units it screens for; keep it apart"
+        )
     free = [name for name in STRATEGIES if not needs_probe(name)]
     bad = [name for name in args.strategies if name not in free]
     if bad or len(set(args.strategies)) != len(args.strategies):
@@ -608,7 +621,9 @@ def _check_output_paths(args: argparse.Namespace) -> None:
     out, out_dir = getattr(args, "out", None), getattr(args, "out_dir", None)
     if out_dir is not None and Path(out_dir).exists() and not Path(out_dir).is_dir():
         raise ConfigError(f"--out-dir {out_dir}: a file, not a directory")
-    if out is None or args.command == "export-lerobot":  # the export's --out is the dataset's directory
+    if out is None or args.command in ("export-lerobot", "results-page"):  # their --out is a directory
+        if out is not None and Path(out).exists() and not Path(out).is_dir():
+            raise ConfigError(f"--out {out}: a file, not a directory")
         return
     path = Path(out)
     if path.is_dir():
@@ -621,16 +636,20 @@ def _check_output_paths(args: argparse.Namespace) -> None:
     suffixes = OUT_SUFFIXES.get(args.command)
     if suffixes and path.suffix not in suffixes:
         raise ConfigError(f"--out {out}: {args.command} writes {' or '.join(suffixes)}")
-    if args.command == "rollout":
+    if args.command in ("rollout", "online"):
         from .storage.layout import parse_result
 
-        claimed = parse_result("rollout_shard", out)
-        asked = {"task": args.task, "block": args.block, **({"suite": args.suite} if args.suite else {})}
+        if args.command == "rollout":
+            claimed = parse_result("rollout_shard", out)
+            asked = {"task": args.task, "block": args.block, **({"suite": args.suite} if args.suite else {})}
+        else:
+            claimed = parse_result("online_episodes", out)
+            asked = {k: getattr(args, k) for k in ("family", "server", "task", "strategy")}
         wrong = {k: v for k, v in (claimed or {}).items() if k in asked and asked[k] != v}
         if wrong:
             key = next(iter(wrong))
             raise ConfigError(
-                f"--out {out}: the DAG path of {key} {wrong[key]!r}, but this shard is {key} "
+                f"--out {out}: the DAG path of {key} {wrong[key]!r}, but this job's is {key} "
                 f"{asked[key]!r}: readers would refuse it"
             )
 

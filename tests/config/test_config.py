@@ -458,6 +458,37 @@ def _fam(c: dict) -> dict:
             "probes.alphas: [1.0, 1.0] has non-unique elements",
         ),
         (lambda c: c.update(tasks=[]), "tasks: [] should be non-empty"),
+        # lists that must name something, seeds that must stay apart, choices among one candidate
+        (lambda c: c["probes"].update(targets=[]), "probes.targets: [] should be non-empty"),
+        (lambda c: c["probes"].update(splits=[]), "probes.splits: [] should be non-empty"),
+        (lambda c: _fam(c).update(strategies=[]), "online.families[0].strategies: [] should be non-empty"),
+        (
+            lambda c: c["online"]["diagnostic"].update(points=[]),
+            "online.diagnostic.points: [] should be non-empty",
+        ),
+        (
+            lambda c: c["rollouts"].update(seed=1111),
+            "rollouts.seed: 1111 is also online.families[tiny].servers.s1",
+        ),
+        (lambda c: c["online"]["diagnostic"].update(seed=2222), "online.diagnostic.seed: 2222 is also"),
+        (
+            lambda c: _fam(c)["screening"].update(seed=1111),
+            "screening.seed: 1111 is also online.families[tiny]",
+        ),
+        (lambda c: _fam(c).update(K=1), "online.families[tiny].K: 1 candidate: random, value would choose"),
+        (lambda c: _fam(c).update(shares_servers_with=["tiny"]), "shares_servers_with: the family itself"),
+        (
+            lambda c: _fam(c)["design"].update(secondary=["random-value"]),
+            "contrast 'random-value' tests the pair",
+        ),
+        (
+            lambda c: _fam(c).update(design={"alternative": "greater"}),
+            "design.alternative: a design without a primary",
+        ),
+        (
+            lambda c: c.update(policy={"name": "learned", "checkpoint": "/nonexistent/policy.pt"}),
+            "policy.checkpoint: no learned-policy checkpoint at '/nonexistent/policy.pt'",
+        ),
     ],
 )
 def test_hostile_values_are_refused_in_one_line_naming_the_key(cfg, mutate, message):
@@ -514,7 +545,10 @@ def test_the_effective_config_is_the_given_file_alone(root, tmp_path):
     [
         ({"primary": "value-oracle"}, "contrast 'value-oracle' must be of two different strategies"),
         ({"primary": "value-value"}, "contrast 'value-value' must be of two different strategies"),
-        ({"secondary": ["value-greedy"]}, "secondary contrasts need a primary one"),
+        (
+            {"secondary": ["value-greedy"]},
+            "design.secondary: a design without a primary contrast declares nothing",
+        ),
         (
             {"primary": "value-random", "secondary": ["value-random"]},
             "'value-random' is the primary contrast",
@@ -534,3 +568,16 @@ def test_family_names_that_are_result_directories_are_refused(cfg):
     bad["online"]["families"][0]["name"] = "screening"
     with pytest.raises(ConfigError, match="'screening' names a directory of results/online/"):
         validate_config(bad)
+
+
+def test_yaml_merge_keys_are_read_as_yaml_reads_them(tmp_path, tiny_config):
+    """`<<: *anchor` merges a mapping (its keys may be overridden); duplicated explicit keys are still refused."""
+    from vlaprobe.config import load_yaml
+
+    path = tmp_path / "merge.yaml"
+    text = tiny_config.read_text().replace(
+        "suite: libero_goal", "suite: libero_goal\n_defaults: &b {temperature: 2.0}"
+    )
+    path.write_text(text + "\npolicy: {<<: *b, chunk_size: 10}\n")
+    data = load_yaml(path)
+    assert data["policy"] == {"temperature": 2.0, "chunk_size": 10}

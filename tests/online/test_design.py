@@ -27,11 +27,11 @@ DESIGN = {
 }
 
 
-def episodes(root, design_sha):
+def episodes(root, design):
     path = root / "online" / "fam" / "s1" / "t" / "value.parquet"
     path.parent.mkdir(parents=True, exist_ok=True)
     table = pl.DataFrame({"family": ["fam"], "episode_index": [0]}).to_arrow()
-    parquet.write_table(table.replace_schema_metadata(identity_metadata({"design_sha": design_sha})), path)
+    parquet.write_table(table.replace_schema_metadata(identity_metadata({"design": design})), path)
     return path
 
 
@@ -39,10 +39,15 @@ def test_a_design_is_written_with_its_hash_and_fixed_once_its_episodes_exist(tmp
     out = tmp_path / "online" / "fam" / "design.json"
     record = write_design(DESIGN, out)
     assert record == design_record(DESIGN) and out.exists() and len(record["design_sha"]) == 16
-    episodes(tmp_path, record["design_sha"])
+    episodes(tmp_path, record)
     assert write_design(DESIGN, out)["design_sha"] == record["design_sha"]  # the same design: rewritten
+    noted = {**DESIGN, "chosen_by": "a screening of 100 units"}  # a note is not what is tested
+    assert write_design(noted, out)["design_sha"] == record["design_sha"]
     changed = {**DESIGN, "primary": "value-greedy", "secondary": []}
-    with pytest.raises(DesignChangedError, match="online family 'fam': its declared design changed after 1"):
+    with pytest.raises(
+        DesignChangedError,
+        match=r"online family 'fam': its declared design changed after 1 .*primary: 'value-random' -> 'value-greedy'",
+    ):
         write_design(changed, out)
     episodes(
         tmp_path, None

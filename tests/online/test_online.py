@@ -620,3 +620,25 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
         drop = [c for c in TIMING if c in got.columns]
         assert got.drop(drop).equals(want.drop(drop)), path
     assert pl.read_parquet(killed / target)["episode_index"].to_list() == [0, 1, 2]
+
+
+def test_contrasts_with_and_without_a_detectable_effect_stack_into_one_table():
+    """The minimal detectable effect is empty where no effect within the discordance reaches 80% power (a
+    task of 6 units) and a number where one does (the pooled 90): both kinds of contrast merge."""
+    from vlaprobe.stats import mcnemar_mde
+
+    rng = np.random.default_rng(11)
+    succ = {
+        t: {s: rng.random(n) < p for s, p in (("greedy", 0.3), ("random", 0.3), ("value", 0.6))}
+        for t, n in (("small", 6), ("large", 84))
+    }
+    df = pl.concat([records(succ[t], task=t) for t in ("small", "large")])
+    con = online_tables(df.drop("file"), n_boot=200)["contrasts"]
+    vr = {r["task"]: r for r in con.filter(pl.col("b") == "random").iter_rows(named=True)}
+    assert vr["small"]["mde_80_pts"] is None and con.schema["mde_80_pts"] == pl.Float64
+    q = (vr["all"]["a_only"] + vr["all"]["b_only"]) / vr["all"]["pairs"]
+    assert vr["all"]["mde_80_pts"] == pytest.approx(100 * mcnemar_mde(90, q))
+    from vlaprobe.online.merge import contrast
+
+    small = contrast(records(succ["small"], task="small").drop("file"), "value", "random", 200)
+    assert small["mde_80_pts"].null_count() == small.height and small.schema["mde_80_pts"] == pl.Float64

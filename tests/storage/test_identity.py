@@ -354,3 +354,35 @@ def test_episodes_in_another_row_order_are_the_same_shard(rollout, tmp_path):
         rollout_identity(check_rollout_table(moved))["episode_ids"]
         == identity_of(table.schema.metadata)["episode_ids"]
     )
+
+
+def test_image_cells_of_another_size_or_mode_are_refused_naming_the_row(rollout, tmp_path):
+    import io
+
+    from PIL import Image
+
+    def png(size, mode="RGB") -> bytes:
+        buf = io.BytesIO()
+        Image.new(mode, size).save(buf, format="PNG")
+        return buf.getvalue()
+
+    first = pq.read_table(rollout).column("image")[0].as_py()
+    width, height = Image.open(io.BytesIO(first)).size
+    small = _rewritten(rollout, tmp_path, "image", 3, png((width // 2, height // 2)))
+    with pytest.raises(
+        ContractError,
+        match=rf"row 3: a {width // 2}x{height // 2} PNG .* where frames are "
+        rf"{width}x{height} 8-bit RGB",
+    ):
+        check_rollout_table(small)
+    grey = _rewritten(rollout, tmp_path, "image", 4, png((width, height), "L"))
+    with pytest.raises(ContractError, match="row 4: .* colour type 0"):
+        check_rollout_table(grey)
+
+
+def test_check_rollouts_names_a_directory_or_an_empty_shard(rollout, tmp_path, capsys):
+    assert "is a directory, not a Parquet file" in one_error(capsys, ["check-rollouts", str(tmp_path)])
+    empty = tmp_path / "empty.parquet"
+    table = pq.read_table(rollout)
+    pq.write_table(table.slice(0, 0), empty)
+    assert "empty rollout shard (0 frames)" in one_error(capsys, ["check-rollouts", str(empty)])

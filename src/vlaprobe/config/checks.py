@@ -70,11 +70,6 @@ def check_config(cfg: dict) -> None:
         check_device(f"backbones[{entry['name']}].device", entry)
         try:
             backbone = make_backbone(entry)
-            if "device" in entry and not hasattr(backbone, "device"):
-                raise ConfigError(
-                    f"backbones[{entry['name']}].device: a {entry['kind']} backbone runs no model; "
-                    f"it takes no device"
-                )
             if reads_dag_checkpoint(entry):  # the DAG trains it: its depth is the config's
                 backbone.check_depth(int(cfg["learned"]["model"]["depth"]))
             elif hasattr(
@@ -83,6 +78,12 @@ def check_config(cfg: dict) -> None:
                 backbone.check_layers_offline()
         except (KeyError, ValueError) as exc:
             raise ConfigError(f"backbones: {exc.args[0]}") from exc
+        if "device" in entry and not hasattr(backbone, "device"):
+            raise ConfigError(
+                f"backbones[{entry['name']}].device: a {entry['kind']} backbone runs no model; "
+                f"it takes no device"
+            )
+        check_learned_checkpoint(f"backbones[{entry['name']}]", entry)
     for key in ("goal_swap", "probes"):
         sel = cfg[key]["backbones"]
         unknown = [] if sel == "all" else [n for n in sel if n not in names]
@@ -154,6 +155,18 @@ def _check_vla_images(
 
 
 DEVICE = re.compile(r"cpu|mps|cuda(:\d+)?")
+
+
+def check_learned_checkpoint(where: str, entry: dict) -> None:
+    """A learned policy or ``learned_policy`` backbone that reads a checkpoint the DAG does not train reads a
+    file that is there (a missing one would fail every job that loads it)."""
+    learned = entry.get("kind") == "learned_policy" or entry.get("name") == "learned"
+    path = entry.get("checkpoint")
+    if learned and path and not reads_dag_checkpoint(entry) and not Path(str(path)).expanduser().is_file():
+        raise ConfigError(
+            f"{where}.checkpoint: no learned-policy checkpoint at {path!r} (the DAG trains its own "
+            f"where checkpoint is left out)"
+        )
 
 
 def check_device(where: str, entry: dict) -> None:
@@ -321,6 +334,7 @@ def check_preflight(cfg: dict) -> None:
 
     task, policy = cfg["preflight"]["task"], cfg["policy"]["name"]
     check_device("policy.device", cfg["policy"])
+    check_learned_checkpoint("policy", cfg["policy"])
     if policy in VLA_KINDS and not cfg["policy"].get("model"):
         raise ConfigError(
             f"policy.model: policy {policy!r} needs a checkpoint (a local directory or a model id in "
@@ -404,13 +418,6 @@ def check_server_seeds(families: list[dict]) -> None:
     names = {f["name"] for f in families}
     owner: dict[int, tuple[str, str]] = {}
     for fam in families:
-        screen = fam.get("screening", {})
-        if screen.get("units") and screen.get("seed") in fam["servers"].values():
-            raise ConfigError(
-                f"online.families[{fam['name']}].screening.seed: {screen['seed']} is also a server seed "
-                f"of the family: the screening would rerun the episodes it screens for"
-            )
-
         where = f"online.families[{fam['name']}]"
         unknown = [n for n in fam.get("shares_servers_with", []) if n not in names]
         if unknown:
@@ -434,6 +441,37 @@ def check_server_seeds(families: list[dict]) -> None:
                         f"{other_server!r}; reuse on purpose with shares_servers_with: [{other}]"
                     )
             owner.setdefault(seed, (fam["name"], server))
+
+
+def check_seed_roles(cfg: dict) -> None:
+    """Base seeds of different roles are apart: equal base seeds give the same episode seeds (and initial
+    states) on a task, so a screening, the rollouts a probe is trained on, or the scorer diagnostic would run
+    the very episodes of the units an online family scores."""
+    servers = {
+        seed: f"online.families[{f['name']}].servers.{s}"
+        for f in cfg["online"]["families"]
+        for s, seed in f["servers"].items()
+    }
+    screens = {
+        f["screening"]["seed"]: f"online.families[{f['name']}].screening.seed"
+        for f in cfg["online"]["families"]
+        if f["screening"]["units"]
+    }
+    for seed, where in screens.items():
+        if seed in servers:
+            raise ConfigError(
+                f"{where}: {seed} is also {servers[seed]}: the screening would run the units it prices"
+            )
+    taken = {**screens, **servers}
+    named = [("rollouts.seed", cfg["rollouts"]["seed"])]
+    if cfg["online"]["diagnostic"]["families"]:
+        named.append(("online.diagnostic.seed", cfg["online"]["diagnostic"]["seed"]))
+    for where, seed in named:
+        if seed in taken:
+            raise ConfigError(
+                f"{where}: {seed} is also {taken[seed]}: its episodes would be the ones that role "
+                f"runs (equal base seeds give equal episode seeds)"
+            )
 
 
 def check_online(cfg: dict) -> None:
@@ -471,8 +509,17 @@ def check_online(cfg: dict) -> None:
                         f"online.families[{fam['name']}].tasks: no scripted expert for {task!r}"
                     )
     check_server_seeds(cfg["online"]["families"])
+    check_seed_roles(cfg)
     for fam in cfg["online"]["families"]:
         check_design(fam)
+        choosers = [s for s in fam["strategies"] if s != "greedy"]
+        if choosers and fam["K"] < 2:
+            raise ConfigError(
+                f"online.families[{fam['name']}].K: {fam['K']} candidate: {', '.join(choosers)} would "
+                f"choose among one, random's own draw (K >= 2)"
+            )
+        if fam["name"] in fam.get("shares_servers_with", []):
+            raise ConfigError(f"online.families[{fam['name']}].shares_servers_with: the family itself")
     unknown = [f for f in cfg["online"]["diagnostic"]["families"] if f not in names]
     if unknown:
         raise ConfigError(f"online.diagnostic.families: unknown family {unknown[0]!r}; configured: {names}")
@@ -502,12 +549,19 @@ def check_online(cfg: dict) -> None:
 
 
 def check_design(fam: dict) -> None:
-    """A declared design's contrasts are of the family's strategies, two different ones each; secondary
-    contrasts need a primary one and differ from it."""
+    """A declared design's contrasts are of the family's strategies, two different ones each, each pair once
+    (``a-b`` and ``b-a`` test the same units); secondary contrasts, an alternative and a screening note need a
+    primary contrast, and the primary is not also secondary."""
     where, design = f"online.families[{fam['name']}].design", fam.get("design", {})
     named = ([design["primary"]] if design.get("primary") else []) + list(design.get("secondary", []))
-    if design.get("secondary") and not design.get("primary"):
-        raise ConfigError(f"{where}.secondary: secondary contrasts need a primary one (design.primary)")
+    if not design.get("primary"):
+        extra = [k for k in ("secondary", "chosen_by") if design.get(k)]
+        extra += ["alternative"] if design.get("alternative", "two-sided") != "two-sided" else []
+        if extra:
+            raise ConfigError(
+                f"{where}.{extra[0]}: a design without a primary contrast declares nothing (set "
+                f"design.primary)"
+            )
     for c in named:
         a, b = c.split("-", 1)
         bad = [s for s in (a, b) if s not in fam["strategies"]]
@@ -518,6 +572,10 @@ def check_design(fam: dict) -> None:
             )
     if design.get("primary") in design.get("secondary", []):
         raise ConfigError(f"{where}.secondary: {design['primary']!r} is the primary contrast")
+    pairs = [frozenset(c.split("-", 1)) for c in named]
+    again = [c for c, pair in zip(named, pairs, strict=True) if pairs.count(pair) > 1]
+    if again:
+        raise ConfigError(f"{where}: contrast {again[-1]!r} tests the pair another declared contrast tests")
 
 
 def fill_learned_checkpoints(cfg: dict) -> None:

@@ -187,7 +187,11 @@ def design_params(cfg: dict, family: str) -> dict[str, Any]:
     """What a family's declared design fixes: its contrasts and the units and arms they are tested on."""
     f = family_entry(cfg, family)
     keys = ("tasks", "strategies", "servers", "episodes_per_server", "K", "h")
-    return canonical({"family": family, **dict(f["design"]), **{k: f[k] for k in keys}})
+    design = {
+        **dict(f["design"]),
+        "secondary": sorted(f["design"].get("secondary", [])),
+    }  # a set of contrasts
+    return canonical({"family": family, **design, **{k: f[k] for k in keys}})
 
 
 def declares_design(cfg: dict, family: str) -> bool:

@@ -204,11 +204,13 @@ properties:
       targets:
         type: array
         items: {type: string, enum: [value_mc, success, progress, time_to_go]}
+        minItems: 1
         uniqueItems: true
         default: [value_mc]
       splits:
         type: array
         items: {type: string, enum: [demo, task]}
+        minItems: 1
         uniqueItems: true
         default: [demo, task]
       seeds: {type: array, items: {type: integer, minimum: 0, maximum: 9223372036854775807}, minItems: 1, uniqueItems: true, default: [0, 1, 2, 3, 4], description: "Probe seeds: each draws its own held-out demo groups."}
@@ -273,6 +275,7 @@ properties:
           states: {type: integer, minimum: 1, default: 4, description: "Official initial states (greedy episodes) per task."}
           points:
             type: array
+            minItems: 1
             uniqueItems: true
             default: [phases, 0.25, 0.5, 0.75]
             items: {anyOf: [{const: phases}, {type: number, minimum: 0, maximum: 1}]}
@@ -302,6 +305,7 @@ properties:
             strategies:
               type: array
               items: {type: string, enum: [greedy, random, value, probe_only, reward_only]}
+              minItems: 1
               uniqueItems: true
               default: [greedy, random, value]
             episodes_per_server: {type: integer, minimum: 1, default: 1}

@@ -31,41 +31,63 @@ def contrasts(design: dict[str, Any]) -> dict[tuple[str, str], str]:
     return out
 
 
+# What a design's hash leaves out: a note about how the tasks were chosen, not what is tested.
+NOT_HASHED = ("chosen_by",)
+
+
 def design_record(settings: dict[str, Any]) -> dict[str, Any]:
-    """The declared design as written: the family's settings it is a design of, and its hash."""
+    """The declared design as written: the family's settings it is a design of, and its hash (of everything
+    but the ``chosen_by`` note)."""
     from ..storage.identity import config_sha
 
-    return {**settings, "design_sha": config_sha(settings)}
+    return {**settings, "design_sha": config_sha({k: v for k, v in settings.items() if k not in NOT_HASHED})}
 
 
-def episode_designs(family_dir: Path) -> dict[str, str | None]:
+def episode_designs(family_dir: Path) -> dict[str, dict[str, Any] | None]:
     """Every existing episode table of a family (``online/{family}/{server}/{task}/{strategy}.parquet``) and the
-    hash of the design it ran under (None: under no declared design, or written before designs were recorded)."""
+    design record it ran under (None: under no declared design, or written before designs were recorded)."""
     from ..storage.identity import identity_of
     from ..storage.parquet import schema
 
-    out: dict[str, str | None] = {}
+    out: dict[str, dict[str, Any] | None] = {}
     for path in sorted(family_dir.glob("*/*/*.parquet")):
         if path.name.endswith(".replans.parquet"):
             continue
-        out[str(path)] = (identity_of(schema(path).metadata) or {}).get("design_sha")
+        out[str(path)] = (identity_of(schema(path).metadata) or {}).get("design")
     return out
 
 
 def write_design(settings: dict[str, Any], out: str | Path) -> dict[str, Any]:
     """Write the family's declared design (``config.design_params``) with its hash to ``out``, refusing a
-    design that differs from the one the family's existing episodes ran under."""
+    design that differs from the one the family's existing episodes ran under, naming what changed."""
     from ..storage.atomic import atomic_outputs
 
     record = design_record(settings)
     out = Path(out)
-    ran = {path: sha for path, sha in episode_designs(out.parent).items() if sha != record["design_sha"]}
+    ran = {
+        path: old
+        for path, old in episode_designs(out.parent).items()
+        if (old or {}).get("design_sha") != record["design_sha"]
+    }
     if ran:
-        path, sha = next(iter(ran.items()))
+        path, old = next(iter(ran.items()))
+        if old is None:
+            what = "no declared design"
+        else:
+            changed = sorted(
+                k
+                for k in set(old) | set(record)
+                if k not in (*NOT_HASHED, "design_sha") and old.get(k) != record.get(k)
+            )
+            what = (
+                "another design ("
+                + "; ".join(f"{k}: {old.get(k)!r} -> {record.get(k)!r}" for k in changed)
+                + ")"
+            )
         raise DesignChangedError(
             f"online family {settings['family']!r}: its declared design changed after {len(ran)} episode table(s) "
-            f"ran under {'design ' + sha if sha else 'no declared design'} (e.g. {path}); a design is fixed once "
-            f"its episodes exist: declare a new family to change it"
+            f"ran under {what} (e.g. {path}); a design is fixed once its episodes exist: declare a new family to "
+            f"change it"
         )
     with atomic_outputs({"out": out}) as tmp:
         tmp["out"].write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")

@@ -119,7 +119,7 @@ def job_scorer(job: OnlineJob, env=None):
     )
 
 
-def job_metadata(job: OnlineJob, scorer=None, design_sha: str | None = None) -> dict[str, str]:
+def job_metadata(job: OnlineJob, scorer=None, design: dict | None = None) -> dict[str, str]:
     """An online episode table's identity record: the job's unit keys, the hash of its settings, the hash of
     the family's declared design it ran under (None: none declared) and, for a strategy that scores, the
     identity of the probe that scored (``ProbeScorer.identity``)."""
@@ -131,7 +131,8 @@ def job_metadata(job: OnlineJob, scorer=None, design_sha: str | None = None) -> 
         "strategy": job.strategy,
         "config_sha": job.config_sha(),
         "probe": scorer.identity if scorer is not None else None,
-        "design_sha": design_sha,
+        "design": design,
+        "design_sha": (design or {}).get("design_sha"),
     }
     return identity_metadata(record)
 
@@ -239,7 +240,7 @@ def run_online_job(
     policy = job.make_policy()
     scorer = job_scorer(job)
     job.prepare_backend()
-    design_sha = None
+    record = None
     if design:
         from .design import read_design
 
@@ -248,8 +249,7 @@ def run_online_job(
             raise ValueError(
                 f"{design}: the declared design of family {record.get('family')!r}, not {job.family!r}"
             )
-        design_sha = record["design_sha"]
-    meta = job_metadata(job, scorer, design_sha)
+    meta = job_metadata(job, scorer, record)
     schemas = {"replans": REPLAN_SCHEMA.with_metadata(meta), "episodes": EPISODE_SCHEMA.with_metadata(meta)}
     with (
         JobJournals(job, {"replans": replans_out, "episodes": episodes_out}) as journals,

@@ -167,4 +167,5 @@ def contrast(df: pl.DataFrame, a: str, b: str, n_boot: int = 10000, seed: int = 
                 "mde_80_pts": _mde_pts(n, (only_a + only_b) / n),
             }
         )
-    return pl.DataFrame(rows) if rows else pl.DataFrame()
+    # the MDE is None where no effect reaches 80%: typed, so that contrasts without one still stack with others
+    return pl.DataFrame(rows, schema_overrides={"mde_80_pts": pl.Float64}) if rows else pl.DataFrame()

@@ -280,9 +280,9 @@ def check_backend(backend: str, timeout: float = 60.0) -> None:
         errors = [ln.strip() for ln in lines if re.match(r"^[\w.]+(Error|Exception|Warning)\b", ln.strip())]
         tail = errors[:1] or lines[-1:]
         hint = {
-            "egl": "install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or choose render.backend: osmesa",
-            "osmesa": "install OSMesa (Debian: libosmesa6) or choose render.backend: egl",
-            "glfw": "glfw needs a display (DISPLAY); on a headless machine choose render.backend: egl",
+            "egl": "install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or choose sim.render_backend: osmesa",
+            "osmesa": "install OSMesa (Debian: libosmesa6) or choose sim.render_backend: egl",
+            "glfw": "glfw needs a display (DISPLAY); on a headless machine choose sim.render_backend: egl",
         }[backend]
         raise RenderBackendError(
             f"render backend {backend!r} is not available: {' | '.join(tail) or 'no output'}; {hint}"

@@ -154,18 +154,32 @@ def _check_cells(where: str, table: pa.Table) -> None:
                 if col.buffers()[2] is not None
                 else np.zeros(0, np.uint8)
             )
-            k = len(PNG_SIGNATURE)
+            k = (
+                len(PNG_SIGNATURE) + 18
+            )  # the signature, then IHDR: length, type, width, height, depth, colour
             ok = np.diff(offsets) >= k
             heads = (
                 data[np.minimum(offsets[:-1, None] + np.arange(k), max(len(data) - 1, 0))]
                 if len(data)
-                else None
+                else np.zeros((len(col), k), np.uint8)
             )
-            if heads is not None:
-                ok &= np.all(heads == np.frombuffer(PNG_SIGNATURE, np.uint8), axis=1)
+            ok &= np.all(heads[:, :8] == np.frombuffer(PNG_SIGNATURE, np.uint8), axis=1)
+            ok &= np.all(heads[:, 12:16] == np.frombuffer(b"IHDR", np.uint8), axis=1)
             bad = np.flatnonzero(~ok)
             if len(bad):
                 raise ContractError(f"{where}: column {field.name!r}, row {int(bad[0])}: not a PNG image")
+            # one frame size per shard, 8-bit RGB as rollouts write them (a PNG's IHDR, read without decoding)
+            shape = heads[:, 16:26]
+            odd = np.flatnonzero(np.any(shape != shape[0], axis=1) | (shape[:, 8] != 8) | (shape[:, 9] != 2))
+            if len(odd):
+                r = int(odd[0])
+                w, h = (int.from_bytes(bytes(shape[r, i : i + 4]), "big") for i in (0, 4))
+                w0, h0 = (int.from_bytes(bytes(shape[0, i : i + 4]), "big") for i in (0, 4))
+                raise ContractError(
+                    f"{where}: column {field.name!r}, row {r}: a {w}x{h} PNG of bit depth "
+                    f"{shape[r, 8]} and colour type {shape[r, 9]}, where frames are {w0}x{h0} 8-bit "
+                    f"RGB (colour type 2)"
+                )
 
 
 def rollout_identity(table: pa.Table, where: str = "rollout table") -> dict[str, Any]:

@@ -28,6 +28,8 @@ def _guarded(path: str | Path, read):
     """``read()``, a missing file or a damaged one failing with the file's path."""
     if not Path(path).exists():
         raise FileNotFoundError(f"no Parquet file at {path}")
+    if Path(path).is_dir():
+        raise IsADirectoryError(f"{path} is a directory, not a Parquet file")
     try:
         return read()
     except (OSError, pa.ArrowException) as exc:
