@@ -469,7 +469,7 @@ def write_results_page(
         fig.savefig(out_dir / "value_curves.png", dpi=72)
         lines += ["## Value along held-out episodes", "", "![value curves](value_curves.png)", ""]
         lines += [f"*Provenance:* {prov.line()}", ""]
-    if not any(line.startswith("|") for line in lines):
+    if not any(row.startswith("|") for row in "\n".join(lines).splitlines()):
         raise ValueError(f"{results}: no tables of the run (results/tables/*.md) to publish")
     page = out_dir / "index.md"
     page.write_text("\n".join(lines).rstrip() + "\n")
