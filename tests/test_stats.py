@@ -146,3 +146,66 @@ def test_one_sided_mcnemar_is_the_one_sided_binomial_test():
 
     assert mcnemar_exact_greater(7, 2) == pytest.approx(binomtest(7, 9, 0.5, alternative="greater").pvalue)
     assert mcnemar_exact_greater(0, 0) == 1.0 and mcnemar_exact_greater(2, 7) > 0.9
+
+
+def test_cluster_bootstrap_moves_a_clusters_values_together():
+    """Clusters of m copies of one value resample exactly as the ordinary bootstrap of the cluster values
+    (same seed, same draws, to rounding); a cluster label per unit is the ordinary bootstrap itself; the interval over
+    correlated units is wider than the one that treats them as independent."""
+    from vlaprobe.stats import cluster_bootstrap_ci
+
+    rng = np.random.default_rng(5)
+    v = rng.random(40)
+    copies = np.repeat(v, 3)
+    assert cluster_bootstrap_ci(copies, np.repeat(np.arange(40), 3), 3000, seed=2) == pytest.approx(
+        cluster_bootstrap_ci(v, None, 3000, seed=2), rel=1e-12
+    )
+    assert cluster_bootstrap_ci(v, [f"u{i:02d}" for i in range(40)], 3000, 2) == cluster_bootstrap_ci(
+        v, None, 3000, 2
+    )
+    lo_c, hi_c = cluster_bootstrap_ci(copies, np.repeat(np.arange(40), 3), 3000, seed=2)
+    lo_u, hi_u = cluster_bootstrap_ci(copies, None, 3000, seed=2)
+    assert hi_c - lo_c > 1.4 * (hi_u - lo_u)  # sqrt(3) wider in expectation
+    with pytest.raises(ValueError, match="3 cluster labels for 4 values"):
+        cluster_bootstrap_ci([1.0, 2, 3, 4], [0, 0, 1])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_auc_permutation_test_is_mann_whitneys_exact_test_on_one_replan(seed):
+    """On one replan without ties, permuting scores is the Mann-Whitney null: the Monte Carlo p-value equals
+    scipy's exact two-sided p within its error at 20,000 permutations; the AUC is scikit-learn's."""
+    from scipy.stats import mannwhitneyu
+    from sklearn.metrics import roc_auc_score
+
+    from vlaprobe.stats import auc, auc_permutation_test
+
+    rng = np.random.default_rng(seed)
+    y = np.zeros(9, bool)
+    y[: rng.integers(2, 7)] = True
+    rng.shuffle(y)
+    s = rng.normal(size=9) + 1.2 * y
+    assert auc(y, s) == pytest.approx(roc_auc_score(y, s))
+    exact = mannwhitneyu(s[y], s[~y], method="exact").pvalue
+    assert abs(auc_permutation_test([(y, s)], 20000, seed) - exact) < 0.015
+
+
+def test_auc_permutation_test_holds_its_level_and_finds_a_real_ranking():
+    """Pooled over replans of mixed outcomes: uninformative scores (ties included) reject at 5% about 5% of
+    the time; scores that lean towards the successes are found."""
+    from vlaprobe.stats import auc_permutation_test
+
+    rng = np.random.default_rng(11)
+
+    def replans(lean: float, n: int = 12):
+        out = []
+        for _ in range(n):
+            y = np.zeros(8, bool)
+            y[: rng.integers(1, 8)] = True
+            out.append((y, np.round(rng.normal(size=8) + lean * y, 1)))
+        return out
+
+    rejections = [auc_permutation_test(replans(0.0), 499, seed=i) <= 0.05 for i in range(400)]
+    assert 0.02 <= np.mean(rejections) <= 0.09
+    assert auc_permutation_test(replans(1.0, 30), 2000, seed=0) < 0.01
+    with pytest.raises(ValueError, match="both outcomes"):
+        auc_permutation_test([(np.ones(4, bool), np.arange(4.0))])

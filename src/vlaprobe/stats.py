@@ -1,6 +1,7 @@
-"""Statistics of online success: Wilson intervals, exact McNemar, Fisher exact, paired bootstrap.
+"""Statistics of online success and of the probe's ranking: Wilson intervals, exact McNemar and its power,
+Fisher exact, Holm, the (cluster) bootstrap and the within-replan permutation test of an AUC.
 
-Wilson comes from statsmodels, the exact tests from scipy; the paired bootstrap resamples paired units
+Wilson comes from statsmodels, the exact tests from scipy; the bootstraps and the permutation test resample
 with a seeded generator. Tests check each against its library reference on random inputs.
 """
 
@@ -47,12 +48,72 @@ def paired_bootstrap_ci(x, y, n_boot: int = 10000, seed: int = 0, alpha: float =
     d = np.asarray(x, np.float64) - np.asarray(y, np.float64)
     if d.ndim != 1 or len(d) == 0:
         raise ValueError("x and y must be equal-length, non-empty 1-d sequences")
+    return cluster_bootstrap_ci(d, None, n_boot, seed, alpha)
+
+
+def cluster_bootstrap_ci(
+    values, clusters=None, n_boot: int = 10000, seed: int = 0, alpha: float = 0.05
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values``, resampling whole clusters (``clusters``: a
+    label per value, e.g. the episode a replan belongs to) with replacement, so that values that share a
+    cluster move together; each unit its own cluster where ``clusters`` is None (the ordinary bootstrap)."""
+    v = np.asarray(values, np.float64)
+    if v.ndim != 1 or len(v) == 0:
+        raise ValueError("values must be a non-empty 1-d sequence")
+    if clusters is None:
+        sums, counts = v, None
+    else:
+        labels = np.asarray(clusters)
+        if labels.shape != v.shape:
+            raise ValueError(f"{len(labels)} cluster labels for {len(v)} values")
+        _, inverse = np.unique(labels, return_inverse=True)
+        sums, counts = np.bincount(inverse, v), np.bincount(inverse).astype(np.float64)
     rng = np.random.default_rng(seed)
     means = np.empty(n_boot)
     for lo in range(0, n_boot, 1000):  # bounded memory for many units
-        idx = rng.integers(0, len(d), size=(min(1000, n_boot - lo), len(d)))
-        means[lo : lo + len(idx)] = d[idx].mean(axis=1)
+        idx = rng.integers(0, len(sums), size=(min(1000, n_boot - lo), len(sums)))
+        means[lo : lo + len(idx)] = (
+            sums[idx].mean(axis=1) if counts is None else sums[idx].sum(axis=1) / counts[idx].sum(axis=1)
+        )
     return float(np.quantile(means, alpha / 2)), float(np.quantile(means, 1 - alpha / 2))
+
+
+def _midranks(s: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of ``s``, ties sharing their mean rank (as Mann-Whitney's U counts a tie half)."""
+    from scipy.stats import rankdata
+
+    return rankdata(s)
+
+
+def auc(outcomes, scores) -> float:
+    """The AUC of ``scores`` against boolean ``outcomes``: the share of (success, failure) pairs the score
+    orders right, ties counting half (Mann-Whitney U / n1 n0); needs both outcomes present."""
+    y, s = np.asarray(outcomes, bool), np.asarray(scores, np.float64)
+    n1, n0 = int(y.sum()), int((~y).sum())
+    if y.shape != s.shape or not (n1 and n0):
+        raise ValueError("auc needs equal-length outcomes and scores with both outcomes present")
+    return float((_midranks(s)[y].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def auc_permutation_test(groups, n_perm: int = 10000, seed: int = 0) -> float:
+    """Two-sided p-value that the mean AUC over ``groups`` (pairs of outcomes and scores, e.g. one per
+    replan, each with both outcomes present) differs from 0.5, by permuting the scores within each group:
+    the null that the score carries nothing about which of a group's candidates succeed. Monte Carlo with
+    ``n_perm`` permutations, counting the observed one ((1 + hits) / (1 + n_perm))."""
+    groups = [(np.asarray(y, bool), np.asarray(s, np.float64)) for y, s in groups]
+    if not groups:
+        raise ValueError("auc_permutation_test needs at least one group")
+    rng = np.random.default_rng(seed)
+    observed = np.mean([auc(y, s) for y, s in groups])
+    null = np.zeros(n_perm)
+    for y, s in groups:
+        ranks, n1, n0 = _midranks(s), int(y.sum()), int((~y).sum())
+        # a random n1-subset of the ranks as the successes, n_perm times: the permuted U of this group
+        picks = rng.permuted(np.tile(ranks, (n_perm, 1)), axis=1)[:, :n1].sum(axis=1)
+        null += (picks - n1 * (n1 + 1) / 2) / (n1 * n0)
+    null /= len(groups)
+    hits = int(np.sum(np.abs(null - 0.5) >= abs(observed - 0.5) - 1e-12))
+    return (1 + hits) / (1 + n_perm)
 
 
 def _mcnemar_regions(n: int, alpha: float) -> np.ndarray:

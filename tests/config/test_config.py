@@ -489,6 +489,11 @@ def _fam(c: dict) -> dict:
             lambda c: c.update(policy={"name": "learned", "checkpoint": "/nonexistent/policy.pt"}),
             "policy.checkpoint: no learned-policy checkpoint at '/nonexistent/policy.pt'",
         ),
+        (lambda c: c["online"]["diagnostic"].update(mixed_replans=0), "online.diagnostic.mixed_replans: 0"),
+        (
+            lambda c: c["online"]["diagnostic"].update(budget_branches=2.5),
+            "online.diagnostic.budget_branches",
+        ),
     ],
 )
 def test_hostile_values_are_refused_in_one_line_naming_the_key(cfg, mutate, message):
@@ -581,3 +586,18 @@ def test_yaml_merge_keys_are_read_as_yaml_reads_them(tmp_path, tiny_config):
     path.write_text(text + "\npolicy: {<<: *b, chunk_size: 10}\n")
     data = load_yaml(path)
     assert data["policy"] == {"temperature": 2.0, "chunk_size": 10}
+
+
+def test_a_grown_diagnostic_asks_its_jobs_to_stop_at_its_target_or_budget(cfg):
+    """Growth settings reach the rescue-branch job only where asked for (the default sample's settings, and
+    so its artifacts' identity, are as before), and a grown sample's jobs declare the runtime it needs."""
+    from vlaprobe.config import diagnostic_params, rescue_runtime
+
+    plain = diagnostic_params(validate_config(cfg), "tiny", "turn_on_the_stove")
+    assert "min_mixed" not in plain and "max_branches" not in plain and plain["n_init"] == 1
+    grown = copy.deepcopy(cfg)
+    grown["online"]["diagnostic"].update(states=120, mixed_replans=40, budget_branches=5000)
+    g = validate_config(grown)
+    job = diagnostic_params(g, "tiny", "turn_on_the_stove")
+    assert (job["n_init"], job["min_mixed"], job["max_branches"]) == (120, 40, 5000)
+    assert rescue_runtime(validate_config(cfg)) == 240 and rescue_runtime(g) == 600

@@ -489,7 +489,8 @@ def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
         rows.append(
             {
                 "task": "t",
-                "init_index": 0,
+                "init_index": r // 2,
+                "episode_seed": 100 + r // 2,
                 "greedy_success": False,
                 "replan": r,
                 "phase": f"p{r % 2}",
@@ -513,6 +514,21 @@ def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
     summary = diagnostic_summary({("f", "t"): table}).row(0, named=True)
     assert summary["replans_branched"] == 6 and summary["mixed_replans"] == len(mixed)
     assert summary["replans_rescuing"] == sum(sum(r["outcomes"]) > 0 for r in rows)
+    assert summary["states"] == 3 and summary["stopped_by"] is None
+    assert np.isclose(summary["mean_auc"], per["auc"].mean())
+    assert summary["auc_lo"] <= summary["mean_auc"] <= summary["auc_hi"] and 0 < summary["p_auc"] <= 1
+    gain = per["top_pick_success"].mean() - per["mean_success"].mean()
+    assert np.isclose(summary["top_minus_mean"], gain)
+    assert summary["top_minus_mean_lo"] <= gain <= summary["top_minus_mean_hi"]
+    # two tasks of a family: a pooled row over both, its evidence over both tasks' mixed replans, and what
+    # stopped each task's sample (3 states of at most 3, and 2 mixed replans asked for: the target)
+    other = table.with_columns(pl.lit("u").alias("task"))
+    both = diagnostic_summary({("f", "t"): table, ("f", "u"): other}, {"states": 3, "mixed_replans": 2})
+    pooled_row = both.filter(pl.col("task") == "all").row(0, named=True)
+    assert pooled_row["mixed_replans"] == 2 * len(mixed) and pooled_row["states"] == 6
+    assert np.isclose(pooled_row["mean_auc"], per["auc"].mean()) and pooled_row["episodes_mixed"] == 6
+    assert both["stopped_by"].to_list() == ["target", "target", "target 2"]
+    assert diagnostic_summary({("f", "t"): table}, {"states": 5})["stopped_by"].to_list() == [None]
 
 
 def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(tmp_path):
@@ -573,6 +589,83 @@ def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(t
         ValueError, match="2 stored branch ends for K = 3"
     ):  # one end of state 0's first replan lost
         score_rescue_table(inline, stored.slice(1), scorer)
+
+
+def _rescue_settings(**over):
+    """A rescue-branch job small enough for a test: greedy misses the drawer's handle from every state."""
+    return (
+        dict(
+            suite="libero_goal",
+            task="open_the_middle_drawer_of_the_cabinet",
+            n_init=2,
+            K=3,
+            h=5,
+            points=[0.0, 0.5],
+            seed=0,
+            max_steps=30,
+            policy="scripted_expert",
+            policy_options={"temperature": 1.0, "perception_temperature": 12.0},
+            camera="agentview",
+            height=64,
+            width=64,
+            render_quality="fast",
+            observation_timing="fresh",
+        )
+        | over
+    )
+
+
+def test_a_rescue_sample_grows_state_by_state_and_a_killed_job_resumes(tmp_path, monkeypatch):
+    """The branch job stops where its budget is spent (its states a prefix of the whole sample's), and a job
+    that dies after its first state resumes from its journal: only the missing state runs again, and its
+    outputs equal an uninterrupted job's; a larger sample resumes a smaller one's journal, another config's
+    journal is refused, and a finished job leaves no journal behind."""
+    from vlaprobe.online import rescue
+    from vlaprobe.online.rescue import run_rescue_branches, stop_reason
+    from vlaprobe.storage import parquet
+    from vlaprobe.storage.journal import JournalError
+
+    assert stop_reason(2, 5, 40, 9, min_mixed=5) == "target"
+    assert stop_reason(2, 4, 40, 9, min_mixed=5, max_branches=40) == "budget"
+    assert stop_reason(9, 0, 1, 9) == "states" and stop_reason(8, 0, 1, 9, 5, 99) is None
+
+    whole = run_rescue_branches(
+        _rescue_settings(), str(tmp_path / "w.parquet"), str(tmp_path / "w.ends.parquet")
+    )
+    assert whole["episode_seed"].n_unique() == 2 and not whole["greedy_success"].any()
+    budget = run_rescue_branches(
+        _rescue_settings(max_branches=1), str(tmp_path / "b.parquet"), str(tmp_path / "b.ends.parquet")
+    )
+    first = whole.filter(pl.col("episode_seed") == whole["episode_seed"][0])
+    assert budget.equals(first)  # one state's branches spend the budget: the sample stops after it
+
+    calls, real = [], rescue._rescue_state
+
+    def dies_at(n):
+        def state(env, pol, suite, task, i, **kw):
+            calls.append(i)
+            if i == n:
+                raise KeyboardInterrupt("killed")
+            return real(env, pol, suite, task, i, **kw)
+
+        return state
+
+    out, ends = str(tmp_path / "k.parquet"), str(tmp_path / "k.ends.parquet")
+    monkeypatch.setattr(rescue, "_rescue_state", dies_at(1))
+    with pytest.raises(KeyboardInterrupt):
+        run_rescue_branches(_rescue_settings(), out, ends)  # finishes state 0, dies in state 1
+    assert calls == [0, 1] and (tmp_path / "k.parquet.journal").is_dir()
+    monkeypatch.setattr(rescue, "_rescue_state", dies_at(2))
+    with pytest.raises(KeyboardInterrupt):
+        run_rescue_branches(_rescue_settings(n_init=3), out, ends)  # a larger sample resumes it
+    assert calls == [0, 1, 1, 2]
+    with pytest.raises(JournalError, match="other settings"):
+        run_rescue_branches(_rescue_settings(seed=1), out, ends)
+    monkeypatch.setattr(rescue, "_rescue_state", dies_at(-1))
+    resumed = run_rescue_branches(_rescue_settings(), out, ends)  # both states journaled: none runs
+    assert calls == [0, 1, 1, 2] and resumed.equals(whole)
+    assert parquet.read_table(ends).equals(parquet.read_table(str(tmp_path / "w.ends.parquet")))
+    assert not list(tmp_path.glob("*.journal"))
 
 
 @pytest.mark.workflow

@@ -42,6 +42,7 @@ from vlaprobe.config import (
     result,
     policy_gpus,
     policy_mem_mb,
+    rescue_runtime,
     preflight_enabled,
     preflight_params,
     rollout_params,

@@ -56,7 +56,7 @@ rule rescue_branches:
     threads: config["online"]["threads"]
     resources:
         mem_mb=policy_mem_mb(config),
-        runtime=240,
+        runtime=rescue_runtime(config),
         gpu=policy_gpus(config),
     params:
         job=lambda w: diagnostic_params(config, w.family, w.task),

@@ -131,6 +131,11 @@ rule scorer_diagnostic_table:
         runtime=5,
     params:
         units=diagnostic_units(),
+        stopping={
+            k: v
+            for k, v in config["online"]["diagnostic"].items()
+            if k in ("states", "mixed_replans", "budget_branches")
+        },
     script:
         "../scripts/scorer_diagnostic_table.py"
 

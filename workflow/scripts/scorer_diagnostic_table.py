@@ -7,5 +7,8 @@ from vlaprobe.runtime import start_job
 
 start_job(snakemake.log[0])
 write_diagnostic_table(
-    list(snakemake.input), snakemake.params.units, str(Path(snakemake.output[0]).with_suffix(""))
+    list(snakemake.input),
+    snakemake.params.units,
+    str(Path(snakemake.output[0]).with_suffix("")),
+    dict(snakemake.params.stopping),
 )

@@ -52,6 +52,7 @@ from .resources import (
     online_threads,
     policy_gpus,
     policy_mem_mb,
+    rescue_runtime,
 )
 from .schema import SCHEMA_PATH, ConfigError, apply_schema, load_schema, load_yaml
 from .selection import (
@@ -133,6 +134,7 @@ __all__ = [
     "online_threads",
     "policy_gpus",
     "policy_mem_mb",
+    "rescue_runtime",
     "policy_options",
     "preflight_enabled",
     "preflight_params",

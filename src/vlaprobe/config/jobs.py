@@ -104,6 +104,9 @@ def diagnostic_params(cfg: dict, family: str, task: str) -> dict[str, Any]:
             "width": job["width"],
             "render_quality": job["render_quality"],
             "observation_timing": job["observation_timing"],
+            # growth, where asked for (absent, a job runs exactly `states` states)
+            **({"min_mixed": d["mixed_replans"]} if "mixed_replans" in d else {}),
+            **({"max_branches": d["budget_branches"]} if "budget_branches" in d else {}),
         }
     )
 

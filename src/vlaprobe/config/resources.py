@@ -55,6 +55,12 @@ def policy_mem_mb(cfg: dict) -> int:
     return HEAVY_JOB["mem_mb"] if is_vla(cfg["policy"]["name"]) else LIGHT_JOB["mem_mb"]
 
 
+def rescue_runtime(cfg: dict) -> int:
+    """``runtime`` (minutes) of a rescue-branch job: its states at a few minutes each on a CPU, at least
+    four hours (the default's four states take minutes; a grown sample, hours)."""
+    return max(240, 5 * cfg["online"]["diagnostic"]["states"])
+
+
 def backbone_gpus(entry: dict) -> int:
     """GPUs a backbone's job asks the scheduler for (the ``gpu`` resource): 1 on a CUDA device, else 0."""
     devices = [entry.get("device", "cpu"), (entry.get("image") or {}).get("device", "cpu")]

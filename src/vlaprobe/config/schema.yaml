@@ -272,7 +272,9 @@ properties:
           observation scored by the online probe (AUC of score vs branch success, top pick vs mean).
         properties:
           families: {type: array, items: {type: string}, uniqueItems: true, default: [], description: Families to diagnose (none by default).}
-          states: {type: integer, minimum: 1, default: 4, description: "Official initial states (greedy episodes) per task."}
+          states: {type: integer, minimum: 1, default: 4, description: "Official initial states (greedy episodes) per task; with mixed_replans or budget_branches, the most tried."}
+          mixed_replans: {type: integer, minimum: 1, description: "Grow each task's sample, state by state, until this many replans with mixed branch outcomes are in (at most `states` states)."}
+          budget_branches: {type: integer, minimum: 1, description: "Stop adding states to a task once this many candidate branches have run (each costs a greedy continuation to the episode's end)."}
           points:
             type: array
             minItems: 1

@@ -1,6 +1,7 @@
 """The scorer diagnostic: the online probe scores the stored end observations of the rescue branches, and
 ``scorer_diagnostic`` says how well it ranks them (AUC of the score against branch success, top pick
-against the candidates' mean success) per (family, task) and pooled."""
+against the candidates' mean success) per (family, task) and pooled, with ``ranking_evidence``'s intervals
+(a bootstrap over episodes) and its permutation test of the AUC against chance."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import logging
 import numpy as np
 import polars as pl
 
+from ..stats import auc, auc_permutation_test, cluster_bootstrap_ci
 from ..storage import parquet
 from ..storage.identity import config_sha, identity_metadata, identity_of
 
@@ -20,14 +22,9 @@ def scorer_diagnostic(table: pl.DataFrame) -> pl.DataFrame:
     outcomes are mixed, the AUC of the probe score against branch success (Mann-Whitney U / n1 n0; ties
     count half) and whether the probe's top pick succeeds, against the candidates' mean success. One row
     per such replan plus a pooled ``all`` row per task (the mean AUC, top-pick and mean success rates)."""
-    from scipy.stats import mannwhitneyu
-
     rows = []
-    for r in table.filter(pl.col("scores").is_not_null()).iter_rows(named=True):
+    for r in _mixed(table):
         y, s = np.asarray(r["outcomes"], bool), np.asarray(r["scores"], float)
-        if y.all() or not y.any():
-            continue
-        auc = float(mannwhitneyu(s[y], s[~y], alternative="two-sided").statistic) / (y.sum() * (~y).sum())
         rows.append(
             {
                 "task": r["task"],
@@ -36,7 +33,7 @@ def scorer_diagnostic(table: pl.DataFrame) -> pl.DataFrame:
                 "phase": r["phase"],
                 "K": len(y),
                 "successes": int(y.sum()),
-                "auc": auc,
+                "auc": auc(y, s),
                 "top_pick_success": bool(y[int(np.argmax(s))]),
                 "mean_success": float(y.mean()),
             }
@@ -81,6 +78,42 @@ def scorer_diagnostic(table: pl.DataFrame) -> pl.DataFrame:
         [per.with_columns(pl.col("K").cast(pl.Int64), pl.col("successes").cast(pl.Int64)), pooled],
         how="vertical_relaxed",
     )
+
+
+def _mixed(table: pl.DataFrame) -> list[dict]:
+    """The scored replans of a rescue table whose branch outcomes are mixed (some succeed, some fail)."""
+    return [
+        r
+        for r in table.filter(pl.col("scores").is_not_null()).iter_rows(named=True)
+        if 0 < sum(r["outcomes"]) < len(r["outcomes"])
+    ]
+
+
+def ranking_evidence(table: pl.DataFrame, n_boot: int = 10000, seed: int = 0) -> dict:
+    """How far the probe's ranking of a replan's candidates is from chance, over the mixed replans of a
+    scored rescue table (one task's, or several tasks' stacked): the mean AUC with a 95% bootstrap interval
+    and the permutation test of it against 0.5 (scores shuffled within each replan), and the top pick's
+    success minus the candidates' mean success with its interval. The bootstrap resamples episodes, not
+    replans: the replans of one failed episode share its states and are not independent."""
+    mixed = _mixed(table)
+    out = {"mixed_replans": len(mixed), "episodes": len({(r["task"], r["episode_seed"]) for r in mixed})}
+    keys = ("mean_auc", "auc_lo", "auc_hi", "p_auc", "top_pick_success", "mean_candidate_success")
+    out |= dict.fromkeys(keys + ("top_minus_mean", "top_minus_mean_lo", "top_minus_mean_hi"))
+    if not mixed:
+        return out
+    groups = [(np.asarray(r["outcomes"], bool), np.asarray(r["scores"], float)) for r in mixed]
+    aucs = np.array([auc(y, s) for y, s in groups])
+    top = np.array([float(y[int(np.argmax(s))]) for y, s in groups])
+    mean = np.array([float(y.mean()) for y, _ in groups])
+    episodes = [f"{r['task']}/{r['episode_seed']}" for r in mixed]
+    out["mean_auc"], out["p_auc"] = float(aucs.mean()), auc_permutation_test(groups, n_boot, seed)
+    out["auc_lo"], out["auc_hi"] = cluster_bootstrap_ci(aucs, episodes, n_boot, seed)
+    out["top_pick_success"], out["mean_candidate_success"] = float(top.mean()), float(mean.mean())
+    out["top_minus_mean"] = float((top - mean).mean())
+    out["top_minus_mean_lo"], out["top_minus_mean_hi"] = cluster_bootstrap_ci(
+        top - mean, episodes, n_boot, seed
+    )
+    return out
 
 
 def score_rescue_table(table: pl.DataFrame, ends, scorer) -> pl.DataFrame:
@@ -163,33 +196,69 @@ def run_scorer_diagnostic(
     return table
 
 
-def diagnostic_summary(tables: dict[tuple[str, str], pl.DataFrame]) -> pl.DataFrame:
-    """One row per (family, task) of scored rescue tables: greedy failures, replans branched, the share with
-    at least one rescuing candidate (and beyond the first replan), and on mixed replans the mean AUC of the
-    probe score against branch success, the probe's top-pick success and the candidates' mean success."""
-    rows = []
+def diagnostic_summary(
+    tables: dict[tuple[str, str], pl.DataFrame], stopping: dict | None = None, n_boot: int = 10000
+) -> pl.DataFrame:
+    """One row per (family, task) of scored rescue tables and a pooled row per family (task ``all``):
+    greedy failures, replans branched, the share with at least one rescuing candidate (and beyond the first
+    replan), and on mixed replans ``ranking_evidence`` (the AUC of the probe score against branch success
+    with its interval and test against chance, the top pick's success against the candidates' mean).
+    ``stopping``: the diagnostic's growth settings (``online.diagnostic``: states, mixed_replans,
+    budget_branches), from which each task's row says what stopped its sample (``stopped_by``)."""
+    from .rescue import stop_reason
+
+    rows: list[dict] = []
+    by_family: dict[str, list[tuple[pl.DataFrame, str | None]]] = {}
     for (family, task), t in tables.items():
         branched = t.filter(pl.col("rescued").is_not_null())
-        rescuing = branched.filter(pl.col("rescued") > 0)
-        later = rescuing.filter(pl.col("replan") > 0)
-        diag = scorer_diagnostic(t)
-        pooled = diag.filter(pl.col("phase") == "all")
-        p = pooled.row(0, named=True) if pooled.height else {}
-        rows.append(
-            {
-                "family": family,
-                "task": task,
-                "states": t["init_index"].n_unique(),
-                "greedy_failures": t.filter(~pl.col("greedy_success"))["init_index"].n_unique(),
-                "replans_branched": branched.height,
-                "K": int(t["K"][0]) if t.height else None,
-                "replans_rescuing": rescuing.height,
-                "later_replans_rescuing": later.height,
-                "later_phases_rescuing": ", ".join(sorted(set(later["phase"].to_list()))),
-                "mixed_replans": int(p.get("replan") or 0),
-                "mean_auc": p.get("auc"),
-                "top_pick_success": p.get("top_pick_success"),
-                "mean_candidate_success": p.get("mean_success"),
-            }
-        )
+        stopped = None
+        if stopping is not None:
+            mixed = branched.filter((pl.col("rescued") > 0) & (pl.col("rescued") < pl.col("K"))).height
+            stopped = stop_reason(
+                t["episode_seed"].n_unique(),
+                mixed,
+                int(branched["K"].sum() or 0),
+                stopping["states"],
+                stopping.get("mixed_replans"),
+                stopping.get("budget_branches"),
+            )
+        by_family.setdefault(family, []).append((t, stopped))
+        rows.append(_diagnostic_row(family, task, t, stopped, n_boot))
+    for family, parts in by_family.items():
+        if len(parts) > 1:
+            reasons = [r for _, r in parts if r]
+            stopped = ", ".join(f"{r} {reasons.count(r)}" for r in sorted(set(reasons))) or None
+            rows.append(_diagnostic_row(family, "all", pl.concat([t for t, _ in parts]), stopped, n_boot))
     return pl.DataFrame(rows, infer_schema_length=None)
+
+
+def _diagnostic_row(family: str, task: str, t: pl.DataFrame, stopped: str | None, n_boot: int) -> dict:
+    branched = t.filter(pl.col("rescued").is_not_null())
+    rescuing = branched.filter(pl.col("rescued") > 0)
+    later = rescuing.filter(pl.col("replan") > 0)
+    ev = ranking_evidence(t, n_boot=n_boot)
+    return {
+        "family": family,
+        "task": task,
+        "states": t.select(pl.struct("task", "episode_seed").n_unique()).item(),
+        "greedy_failures": t.filter(~pl.col("greedy_success"))
+        .select(pl.struct("task", "episode_seed"))
+        .n_unique(),
+        "replans_branched": branched.height,
+        "K": int(t["K"][0]) if t.height else None,
+        "replans_rescuing": rescuing.height,
+        "later_replans_rescuing": later.height,
+        "later_phases_rescuing": ", ".join(sorted(set(later["phase"].to_list()))),
+        "mixed_replans": ev["mixed_replans"],
+        "episodes_mixed": ev["episodes"],
+        "mean_auc": ev["mean_auc"],
+        "auc_lo": ev["auc_lo"],
+        "auc_hi": ev["auc_hi"],
+        "p_auc": ev["p_auc"],
+        "top_pick_success": ev["top_pick_success"],
+        "mean_candidate_success": ev["mean_candidate_success"],
+        "top_minus_mean": ev["top_minus_mean"],
+        "top_minus_mean_lo": ev["top_minus_mean_lo"],
+        "top_minus_mean_hi": ev["top_minus_mean_hi"],
+        "stopped_by": stopped,
+    }

@@ -59,6 +59,9 @@ def rescue_table(
     observation_timing: str = "fresh",
     env=None,
     ends: list | None = None,
+    min_mixed: int | None = None,
+    max_branches: int | None = None,
+    journal: StateJournal | None = None,
     **policy_options,
 ) -> pl.DataFrame:
     """Whether best-of-K can help where greedy fails. For each of the first ``n_init`` official states the
@@ -74,14 +77,18 @@ def rescue_table(
     every branch's rendered end observation (with ``episode_seed``, ``replan``, ``candidate``) for scoring
     later, exactly as a scorer here would see it (``score_rescue_table``). ``env``: an env of ``task`` to
     reuse instead of building one (building costs seconds); its own cameras, image size and step cap then
-    apply, and the caller closes it."""
+    apply, and the caller closes it.
+
+    Growth: with ``min_mixed`` and/or ``max_branches``, ``n_init`` is the most states tried; states are
+    added in order until ``min_mixed`` replans with mixed branch outcomes are in, or ``max_branches``
+    candidate branches have run (``stop_reason`` says which). ``journal`` keeps each finished state's rows
+    (and stored ends) so that a job that dies resumes after its last finished state."""
     from ..sim import get_task, make_env
-    from .strategies import sample_candidates
 
     points = [points] if isinstance(points, str) else list(points)
     get_task(suite, task)  # an unknown name fails here, naming the valid ones
     pol = make_policy(policy, task, **policy_options)
-    keeps = scorer is not None or ends is not None
+    keeps = scorer is not None or ends is not None or journal is not None
     sees = keeps or getattr(pol, "reads_images", True)
     own = env is None
     if own:
@@ -103,96 +110,161 @@ def rescue_table(
             f"rescue_table: the env given runs {env.spec.name!r} at {env.observation_timing} timing and "
             f"{env.render_quality} rendering, not {task!r} at {observation_timing} / {render_quality}"
         )
-    rows = []
+    rows: list[dict] = []
+    mixed = branches = 0
     for i in range(n_init):
-        t0 = time.perf_counter()
-        obs, ep_seed, init = start_episode(env, pol, suite, task, seed, i)
-        saved, done, ok = [(env.snapshot(), pol.save_state(), obs)], False, bool(obs["success"])
-        phases = [getattr(pol, "phase", "")]
-        while not (done or ok):
-            obs, done, ok = _greedy_step(env, pol, obs, h)
-            saved.append((env.snapshot(), pol.save_state(), obs))
-            phases.append(getattr(pol, "phase", ""))
-        base = {
-            "task": task,
-            "init_index": init,
-            "episode_seed": ep_seed,
-            "greedy_success": ok,
-            "greedy_steps": env.t,
-        }
-        empty = {
-            "replan": None,
-            "t": None,
-            "phase": None,
-            "K": K,
-            "rescued": None,
-            "outcomes": None,
-            "scores": None,
-        }
-        if ok:
-            rows.append(base | empty)
-            continue
-        # the expert commits an executed prefix when asked for the next chunk: phases[r + 2] is the phase
-        # after replan r's prefix, phases[r + 1] the one it starts in
-        replans: set[int] = set()
-        for p in points:
-            if p == "phases":
-                replans |= {
-                    r for r in range(len(saved) - 1) if r + 2 < len(phases) and phases[r + 2] != phases[r + 1]
-                }
-            else:
-                replans.add(min(int(float(p) * (len(saved) - 1)), len(saved) - 2))
-        if not replans:
-            rows.append(base | empty)
-        rescued = []
-        for r in sorted(replans):
-            snap, state, obs_r = saved[r]
-            outcomes, scores, end_obs = [], [], []
-            pol.load_state(state)
-            env.restore(snap, render=False)  # the replan's state (its images, where the policy reads them)
-            cands = sample_candidates(
-                pol, _seen(env, pol, obs_r), ep_seed, r, K, h
-            )  # the online selector's K
-            planned = pol.save_state()  # with every candidate's plan, as a value replan has it
-            for k, cand in enumerate(cands):
-                env.restore(snap, render=False)
-                pol.load_state(planned)
-                obs, _, ok, done = env.run_prefix(cand)
-                if keeps:
-                    end_obs.append({**obs, "images": env.render()})
-                    if ends is not None:
-                        ends.append({"episode_seed": ep_seed, "replan": r, "candidate": k, **end_obs[-1]})
-                outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
-            if scorer is not None and end_obs:
-                scores = [float(v) for v in scorer.score(end_obs)[0]]
-            phase = (
-                phases[r + 2] if r + 2 < len(phases) else phases[r + 1]
-            )  # the phase replan r's prefix runs in
-            rows.append(
-                base
-                | {
-                    "replan": r,
-                    "t": r * h,
-                    "phase": phase,
-                    "K": K,
-                    "rescued": sum(outcomes),
-                    "outcomes": outcomes,
-                    "scores": scores or None,
-                }
+        done = journal.state(i) if journal is not None else None
+        if done is None:
+            state_rows, state_ends = _rescue_state(
+                env, pol, suite, task, i, K=K, h=h, points=points, seed=seed, scorer=scorer, keeps=keeps
             )
-            rescued.append(sum(outcomes))
-        log.info(
-            "%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)",
-            task,
-            init,
-            K,
-            sorted(replans),
-            rescued,
-            time.perf_counter() - t0,
-        )
+            if journal is not None:
+                journal.write(i, state_rows, state_ends)
+        else:
+            state_rows, state_ends = done
+        rows += state_rows
+        if ends is not None and journal is None:  # with a journal, the ends are the journal's
+            ends += state_ends
+        mixed += sum(1 for r in state_rows if r["rescued"] is not None and 0 < r["rescued"] < r["K"])
+        branches += sum(r["K"] for r in state_rows if r["rescued"] is not None)
+        stop = stop_reason(i + 1, mixed, branches, n_init, min_mixed, max_branches)
+        if min_mixed is not None or max_branches is not None:
+            log.info(
+                "%s: %d states, %d mixed replans%s, %d branches%s",
+                task,
+                i + 1,
+                mixed,
+                f" of {min_mixed}" if min_mixed is not None else "",
+                branches,
+                f" of {max_branches}" if max_branches is not None else "",
+            )
+        if stop:
+            break
     if own:
         env.close()
-    return pl.DataFrame(rows, infer_schema_length=None)
+    return pl.DataFrame(rows, schema=RESCUE_SCHEMA)
+
+
+RESCUE_SCHEMA = {  # one row per (state, replan) of a rescue table; replan and its branches null where none
+    "task": pl.String,
+    "init_index": pl.Int64,
+    "episode_seed": pl.Int64,
+    "greedy_success": pl.Boolean,
+    "greedy_steps": pl.Int64,
+    "replan": pl.Int64,
+    "t": pl.Int64,
+    "phase": pl.String,
+    "K": pl.Int64,
+    "rescued": pl.Int64,
+    "outcomes": pl.List(pl.Boolean),
+    "scores": pl.List(pl.Float64),
+}
+
+
+def stop_reason(
+    states: int,
+    mixed: int,
+    branches: int,
+    max_states: int,
+    min_mixed: int | None = None,
+    max_branches: int | None = None,
+) -> str | None:
+    """Why a rescue table stops after ``states`` states with ``mixed`` mixed replans and ``branches``
+    candidate branches run: ``"target"`` (``min_mixed`` reached), ``"budget"`` (``max_branches`` spent),
+    ``"states"`` (all ``max_states`` tried); None while it goes on."""
+    if min_mixed is not None and mixed >= min_mixed:
+        return "target"
+    if max_branches is not None and branches >= max_branches:
+        return "budget"
+    return "states" if states >= max_states else None
+
+
+def _rescue_state(env, pol, suite, task, i, *, K, h, points, seed, scorer, keeps):
+    """One state of ``rescue_table``: its rows and (where ``keeps``) its branches' end observations."""
+    from .strategies import sample_candidates
+
+    rows, ends = [], []
+    t0 = time.perf_counter()
+    obs, ep_seed, init = start_episode(env, pol, suite, task, seed, i)
+    saved, done, ok = [(env.snapshot(), pol.save_state(), obs)], False, bool(obs["success"])
+    phases = [getattr(pol, "phase", "")]
+    while not (done or ok):
+        obs, done, ok = _greedy_step(env, pol, obs, h)
+        saved.append((env.snapshot(), pol.save_state(), obs))
+        phases.append(getattr(pol, "phase", ""))
+    base = {
+        "task": task,
+        "init_index": init,
+        "episode_seed": ep_seed,
+        "greedy_success": ok,
+        "greedy_steps": env.t,
+    }
+    empty = {
+        "replan": None,
+        "t": None,
+        "phase": None,
+        "K": K,
+        "rescued": None,
+        "outcomes": None,
+        "scores": None,
+    }
+    if ok:
+        rows.append(base | empty)
+        return rows, ends
+    # the expert commits an executed prefix when asked for the next chunk: phases[r + 2] is the phase
+    # after replan r's prefix, phases[r + 1] the one it starts in
+    replans: set[int] = set()
+    for p in points:
+        if p == "phases":
+            replans |= {
+                r for r in range(len(saved) - 1) if r + 2 < len(phases) and phases[r + 2] != phases[r + 1]
+            }
+        else:
+            replans.add(min(int(float(p) * (len(saved) - 1)), len(saved) - 2))
+    if not replans:
+        rows.append(base | empty)
+    rescued = []
+    for r in sorted(replans):
+        snap, state, obs_r = saved[r]
+        outcomes, scores, end_obs = [], [], []
+        pol.load_state(state)
+        env.restore(snap, render=False)  # the replan's state (its images, where the policy reads them)
+        cands = sample_candidates(pol, _seen(env, pol, obs_r), ep_seed, r, K, h)  # the online selector's K
+        planned = pol.save_state()  # with every candidate's plan, as a value replan has it
+        for k, cand in enumerate(cands):
+            env.restore(snap, render=False)
+            pol.load_state(planned)
+            obs, _, ok, done = env.run_prefix(cand)
+            if keeps:
+                end_obs.append({**obs, "images": env.render()})
+                ends.append({"episode_seed": ep_seed, "replan": r, "candidate": k, **end_obs[-1]})
+            outcomes.append(bool(ok or (not done and _finish_greedy(env, pol, obs, h))))
+        if scorer is not None and end_obs:
+            scores = [float(v) for v in scorer.score(end_obs)[0]]
+        phase = phases[r + 2] if r + 2 < len(phases) else phases[r + 1]  # the phase replan r's prefix runs in
+        rows.append(
+            base
+            | {
+                "replan": r,
+                "t": r * h,
+                "phase": phase,
+                "K": K,
+                "rescued": sum(outcomes),
+                "outcomes": outcomes,
+                "scores": scores or None,
+            }
+        )
+        rescued.append(sum(outcomes))
+    log.info(
+        "%s state %d: greedy failed; rescued by K=%d candidates at replans %s: %s (%.0f s)",
+        task,
+        init,
+        K,
+        sorted(replans),
+        rescued,
+        time.perf_counter() - t0,
+    )
+    return rows, ends
 
 
 def rescue_summary(table: pl.DataFrame) -> str:
@@ -221,6 +293,50 @@ def rescue_summary(table: pl.DataFrame) -> str:
 END_KEYS = ("episode_seed", "replan", "candidate")  # a stored branch end: its episode, replan and candidate
 
 
+class StateJournal:
+    """The finished states of one rescue-branch job, beside its two outputs (``storage.journal``): each
+    state's rows and its branches' stored ends, so that a job that dies resumes after its last finished
+    state; another config's journal is refused, naming the directory to remove."""
+
+    def __init__(self, out: str, ends_out: str, fingerprint: str, frames):
+        from ..storage.journal import EpisodeJournal
+
+        self.frames = frames  # list of end observations -> their frame table
+        self.rows = EpisodeJournal(out, fingerprint)
+        try:
+            self.ends = EpisodeJournal(ends_out, fingerprint)
+        except BaseException:
+            self.rows.close()
+            raise
+
+    def state(self, i: int) -> tuple[list[dict], None] | None:
+        """State ``i``'s rows if it is journaled (its ends stay in the journal), else None."""
+        if i not in self.rows.done():
+            return None
+        return pl.from_arrow(self.rows.read(i)).to_dicts(), None
+
+    def write(self, i: int, rows: list[dict], ends: list[dict]) -> None:
+        self.ends.write(i, self.frames(ends))  # the ends first: a journaled row means its ends are in
+        self.rows.write(i, pl.DataFrame(rows, schema=RESCUE_SCHEMA).to_arrow())
+
+    def ends_table(self, states: int):
+        """The stored ends of the first ``states`` states, in state order."""
+        import pyarrow as pa
+
+        return pa.concat_tables([self.ends.read(i) for i in range(states)])
+
+    def remove(self) -> None:
+        """Delete both journals (once the outputs are written)."""
+        import shutil
+
+        for j in (self.rows, self.ends):
+            shutil.rmtree(j.dir, ignore_errors=True)
+
+    def close(self) -> None:
+        self.rows.close()
+        self.ends.close()
+
+
 def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 1) -> pl.DataFrame:
     """One (family, task) branch job of the scorer diagnostic, which needs no probe: the unscored
     ``rescue_table`` (``config.diagnostic_params`` settings) at ``out`` and every branch's end observation as
@@ -235,38 +351,57 @@ def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 
     from .scorer import ONLINE_COLUMNS, observation_frames
 
     limit_torch_threads(threads)
-    s, kept = dict(settings), []
-    table = rescue_table(
-        s["suite"],
-        s["task"],
-        n_init=s["n_init"],
-        K=s["K"],
-        h=s["h"],
-        points=s["points"],
-        seed=s["seed"],
-        max_steps=s["max_steps"],
-        policy=s["policy"],
-        ends=kept,
-        camera=s["camera"],
-        height=s["height"],
-        width=s["width"],
-        render_quality=s["render_quality"],
-        observation_timing=s["observation_timing"],
-        **s["policy_options"],
-    )
-    log.info("%s", rescue_summary(table))
+    s = dict(settings)
     constants = {
         "instruction": get_task(s["suite"], s["task"]).instruction,
         "suite": s["suite"],
         "task": s["task"],
     }
-    frames = observation_frames(sorted(ONLINE_COLUMNS), kept, s["camera"], constants)
-    keys = {k: pa.array([e[k] for e in kept], pa.int64()) for k in END_KEYS}
-    ends = pa.table({**keys, **{c: frames.column(c) for c in frames.column_names}})
-    meta = identity_metadata(
-        {"artifact": "rescue_branches", "suite": s["suite"], "task": s["task"], "config_sha": config_sha(s)}
-    )
-    with atomic_outputs({"out": out, "ends": ends_out}) as tmp:
-        parquet.write_table(table.to_arrow().replace_schema_metadata(meta), tmp["out"])
-        parquet.write_table(ends.replace_schema_metadata(meta), tmp["ends"])
+
+    def frames(kept: list[dict]) -> pa.Table:
+        obs = observation_frames(sorted(ONLINE_COLUMNS), kept, s["camera"], constants)
+        keys = {k: pa.array([e[k] for e in kept], pa.int64()) for k in END_KEYS}
+        return pa.table({**keys, **{c: obs.column(c) for c in obs.column_names}})
+
+    # the states a job runs depend on its settings but not on where it stops: a job with a larger target
+    # or budget resumes a smaller one's journal
+    growth = ("n_init", "min_mixed", "max_branches")
+    journal = StateJournal(out, ends_out, config_sha({k: v for k, v in s.items() if k not in growth}), frames)
+    try:
+        table = rescue_table(
+            s["suite"],
+            s["task"],
+            n_init=s["n_init"],
+            K=s["K"],
+            h=s["h"],
+            points=s["points"],
+            seed=s["seed"],
+            max_steps=s["max_steps"],
+            policy=s["policy"],
+            journal=journal,
+            min_mixed=s.get("min_mixed"),
+            max_branches=s.get("max_branches"),
+            camera=s["camera"],
+            height=s["height"],
+            width=s["width"],
+            render_quality=s["render_quality"],
+            observation_timing=s["observation_timing"],
+            **s["policy_options"],
+        )
+        log.info("%s", rescue_summary(table))
+        ends = journal.ends_table(table["episode_seed"].n_unique())  # one episode seed per state
+        meta = identity_metadata(
+            {
+                "artifact": "rescue_branches",
+                "suite": s["suite"],
+                "task": s["task"],
+                "config_sha": config_sha(s),
+            }
+        )
+        with atomic_outputs({"out": out, "ends": ends_out}) as tmp:
+            parquet.write_table(table.to_arrow().replace_schema_metadata(meta), tmp["out"])
+            parquet.write_table(ends.replace_schema_metadata(meta), tmp["ends"])
+        journal.remove()
+    finally:
+        journal.close()
     return table

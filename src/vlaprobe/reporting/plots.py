@@ -379,10 +379,10 @@ def online_compute_figure(strategies: pl.DataFrame, compute: pl.DataFrame):
 
 def scorer_diagnostic_figure(table: pl.DataFrame):
     """The scorer diagnostic per (family, task): mean AUC of the probe score against branch success on mixed
-    replans, and the probe's top-pick success beside the candidates' mean success (chance level)."""
-    data = table.select(
-        "family", "task", "mixed_replans", "mean_auc", "top_pick_success", "mean_candidate_success"
-    )
+    replans with its 95% interval, and the probe's top-pick success beside the candidates' mean success
+    (chance level)."""
+    cols = ["family", "task", "mixed_replans", "mean_auc", "top_pick_success", "mean_candidate_success"]
+    data = table.select(cols + [c for c in ("auc_lo", "auc_hi") if c in table.columns])
     fig, ax = _bar_figure(3 * data.height, data, "diagnosed tasks")
     if ax is None:
         return fig, data
@@ -395,6 +395,13 @@ def scorer_diagnostic_figure(table: pl.DataFrame):
     for (col, label), off in zip(series, offsets):
         vals = [np.nan if v is None else v for v in data[col].to_list()]
         _label_bars(ax, ax.bar(x + off, np.nan_to_num(vals), w, label=label), vals, 2)
+        if col == "mean_auc" and "auc_lo" in data.columns:
+            lo, hi = (
+                np.array([np.nan if v is None else v for v in data[c]], float) for c in ("auc_lo", "auc_hi")
+            )
+            ax.errorbar(
+                x + off, np.nan_to_num(vals), yerr=[vals - lo, hi - vals], fmt="none", ecolor="k", lw=0.8
+            )
     ax.axhline(0.5, color="grey", lw=0.6, ls="--")
     ax.set_xticks(
         x,

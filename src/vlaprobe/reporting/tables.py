@@ -343,21 +343,27 @@ def write_online_tables(
     return tables
 
 
-def write_diagnostic_table(paths: list[str], units: list[list[str]], stem: str) -> pl.DataFrame:
-    """The scorer-diagnostic table from scored rescue tables (``paths``, one per [family, task] of ``units``)."""
+def write_diagnostic_table(
+    paths: list[str], units: list[list[str]], stem: str, stopping: dict | None = None
+) -> pl.DataFrame:
+    """The scorer-diagnostic table from scored rescue tables (``paths``, one per [family, task] of ``units``);
+    ``stopping``: the diagnostic's growth settings, which say what stopped each task's sample."""
     from ..online.diagnostic import diagnostic_summary
 
     table = diagnostic_summary(
-        {(f, t): parquet.read_frame(p) for p, (f, t) in zip(paths, units, strict=True)}
+        {(f, t): parquet.read_frame(p) for p, (f, t) in zip(paths, units, strict=True)}, stopping
     )
     write_table(
         table,
         stem,
         "Rescue and scorer diagnostic: where greedy fails, K candidates of each branched "
         "replan continued by the policy's greedy decode; replans with at least one rescuing candidate "
-        "(beyond the first replan, and their recipe phases); on replans with mixed branch outcomes, the "
-        "mean AUC of the probe score against branch success, the probe's top-pick success and the "
-        "candidates' mean success.",
+        "(beyond the first replan, and their recipe phases); on replans with mixed branch outcomes "
+        "(task all: the family's tasks pooled), the mean AUC of the probe score against branch success with "
+        "its 95% bootstrap interval over episodes (auc_lo-auc_hi) and the permutation test of it against "
+        "0.5 (p_auc: scores shuffled within each replan), the probe's top-pick success, the candidates' mean "
+        "success and their difference with its interval; stopped_by: what ended the task's sample (target: "
+        "the mixed replans asked for, budget: the branches allowed, states: all states tried).",
     )
     return table
 

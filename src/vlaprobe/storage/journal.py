@@ -93,6 +93,10 @@ class EpisodeJournal:
     def write(self, index: int, table: pa.Table) -> None:
         _atomic_write(table, self._path(index))
 
+    def read(self, index: int) -> pa.Table:
+        """Episode ``index``'s journaled table."""
+        return parquet.read_table(self._path(index))
+
     def tables(self) -> Iterator[pa.Table]:
         for i in sorted(self.done()):
             yield parquet.read_table(self._path(i))

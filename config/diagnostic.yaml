@@ -1,0 +1,14 @@
+# The scorer diagnostic at a size that can answer: layered over a config, never used alone.
+#
+#   snakemake --cores 2 --configfile config/config.yaml config/diagnostic.yaml
+#
+# Each task of the diagnosed families adds official states one at a time until 50 replans with mixed branch
+# outcomes are in (the family's pooled row then has about a hundred or more), at most 80 states, and stops a
+# task that has run 3000 candidate branches (a task whose failures no candidate rescues would otherwise run
+# all 80). The table's stopped_by column says which ended each task. Everything else is the config's own:
+# only the rescue-branch, scoring and table jobs rerun.
+online:
+  diagnostic:
+    states: 80
+    mixed_replans: 50
+    budget_branches: 3000
