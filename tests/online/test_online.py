@@ -236,10 +236,10 @@ def test_killed_job_resumes_without_losing_or_duplicating_episodes(tmp_path, roo
     marker = tmp_path / "in_episode_1"
     # The child holds at the start of episode 1 (after episode 0 is journaled) until it is killed: the kill
     # lands at a known point however fast the machine is.
-    # test_online is imported from tests/ itself: `tests` may name another package in site-packages
+    # test_online is imported from its own directory: `tests` may name another package in site-packages
     # (flow_matching 1.0.10's wheel installs one)
     script = (
-        f"import pathlib, sys, time; sys.path.insert(0, {str(root / 'tests')!r})\n"
+        f"import pathlib, sys, time; sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})\n"
         f"import vlaprobe.online.job as m; from test_online import job\n"
         f"real = m.run_online_episode\n"
         f"def held(env, policy, strategy, j, i, *args):\n"
@@ -677,6 +677,7 @@ def test_sigkilled_workflow_resumes_the_online_job(root, tiny_config, tmp_path):
 
     cfg = yaml.safe_load(tiny_config.read_text())
     cfg["online"]["families"][0].update(episodes_per_server=3, strategies=["random"])
+    cfg["online"]["families"][0].pop("design")  # its contrasts need the strategies left out here
     config = tmp_path / "three.yaml"
     config.write_text(yaml.safe_dump(cfg))
     target = "results/online/tiny/s1/turn_on_the_stove/random.parquet"

@@ -107,21 +107,35 @@ def test_a_shard_rewritten_by_polars_is_read_as_the_same_frames(rollout, tmp_pat
     assert a.column("feature").equals(b.column("feature"))
 
 
-@pytest.mark.parametrize("column", ["proprio", "action", "reward", "object_state", "sim_state"])
-def test_a_nan_in_frame_values_is_refused_naming_file_column_and_row(rollout, tmp_path, column):
+def _with_value(rollout, out, column: str, value: float):
+    """``rollout`` rewritten to ``out`` with row 5's ``column`` (its first entry, for a list) set to ``value``."""
     table = pq.read_table(rollout)
     values = table.column(column).to_pylist()
     cell = values[5]
-    values[5] = [float("nan"), *cell[1:]] if isinstance(cell, list) else float("nan")
-    bad = tmp_path / "nan.parquet"
+    values[5] = [value, *cell[1:]] if isinstance(cell, list) else value
     pq.write_table(
         table.set_column(
             table.schema.get_field_index(column), column, pa.array(values, table.schema.field(column).type)
         ),
-        bad,
+        out,
     )
-    with pytest.raises(ContractError, match=rf"{bad}: column '{column}', row 5: nan"):
+    return out
+
+
+@pytest.mark.parametrize(
+    "column, value",
+    [("proprio", "nan"), ("action", "nan"), ("object_state", "nan"), ("sim_state", "nan"), ("reward", "inf")],
+)
+def test_a_nan_in_frame_values_is_refused_naming_file_column_and_row(rollout, tmp_path, column, value):
+    bad = _with_value(rollout, tmp_path / "bad.parquet", column, float(value))
+    with pytest.raises(ContractError, match=rf"{bad}: column '{column}', row 5: {value}"):
         check_rollout_table(bad)
+
+
+def test_an_unrecorded_reward_may_be_nan(rollout, tmp_path):
+    """A dataset recorded elsewhere without rewards (LeRobot's next.reward absent) stores NaN there: no stage
+    reads the reward (the value target comes from success), so the shard is accepted."""
+    check_rollout_table(_with_value(rollout, tmp_path / "unrecorded.parquet", "reward", float("nan")))
 
 
 def test_a_shard_of_another_gamma_is_refused_by_the_probe(rollout, tmp_path):

@@ -104,6 +104,9 @@ rule online_screening:
     benchmark:
         "results/benchmarks/online/screening/{family}/{task}.tsv"
     priority: EARLY
+    # one submission per family: its tasks' screenings are short and need nothing but the policy
+    group:
+        "screening_{family}"
     conda:
         POLICY_ENV
     threads: 1

@@ -65,6 +65,9 @@ LABEL_COLUMNS = (
 )  # what the labels need
 # Numeric columns whose every value must be finite (a NaN there fails a later stage without naming its row).
 FINITE_COLUMNS = ("action", "reward", "proprio", "object_state", "sim_state")
+# Of those, columns a dataset may leave unrecorded as NaN (a LeRobot dataset without ``next.reward``, which
+# no stage reads: the value target comes from success); an infinity there is refused all the same.
+UNRECORDED_AS_NAN = ("reward",)
 
 
 def _same_kind(got: pa.DataType, want: pa.DataType) -> bool:
@@ -99,13 +102,15 @@ def canonical_types(table: pa.Table | pa.RecordBatch, contract: dict[str, pa.Dat
 
 
 def _check_finite(where: str, table: pa.Table) -> None:
-    """Every value of the numeric frame columns is finite; the error names the column and first bad row."""
+    """Every value of the numeric frame columns is finite (NaN allowed where ``UNRECORDED_AS_NAN``); the
+    error names the column and first bad row."""
     for name in FINITE_COLUMNS:
         if name not in table.column_names:
             continue
         col = table.column(name).combine_chunks()
-        values = arrow.to_numpy(col.flatten() if pa.types.is_list(col.type) else col)
-        bad = np.flatnonzero(~np.isfinite(values.astype(np.float64, copy=False)))
+        values = arrow.to_numpy(col.flatten() if pa.types.is_list(col.type) else col).astype(np.float64)
+        wrong = np.isinf(values) if name in UNRECORDED_AS_NAN else ~np.isfinite(values)
+        bad = np.flatnonzero(wrong)
         if len(bad):
             offsets = (
                 arrow.to_numpy(col.offsets) - int(col.offsets[0].as_py())
