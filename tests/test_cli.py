@@ -482,6 +482,9 @@ def test_an_online_job_is_written_where_its_path_names_it_and_reads_only_the_pro
 def test_a_results_page_needs_a_runs_provenance_and_tables(tmp_path, capsys):
     run = tmp_path / "results"
     (run / "report").mkdir(parents=True)
+    assert "no section table9 of a results page; its sections: representation," in one_error(
+        capsys, ["results-page", "--results", str(run), "--out", str(tmp_path / "p"), "--sections", "table9"]
+    )
     assert "provenance.json: run the workflow" in one_error(
         capsys, ["results-page", "--results", str(tmp_path), "--out", str(tmp_path / "page")]
     )

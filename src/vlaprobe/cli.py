@@ -325,7 +325,7 @@ def _cmd_regime(args: argparse.Namespace) -> int:
 def _cmd_results_page(args: argparse.Namespace) -> int:
     from .reporting.summary import write_results_page
 
-    print(write_results_page(args.results, args.out, title=args.title))
+    print(write_results_page(args.results, args.out, title=args.title, sections=args.sections))
     return 0
 
 
@@ -420,6 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", default="results", help="the finished run's results directory")
     s.add_argument("--out", required=True, help="the page's directory (index.md and its figures)")
     s.add_argument("--title", default="Results of the default run")
+    s.add_argument(
+        "--sections",
+        nargs="+",
+        metavar="TABLE",
+        help="only these tables (and their figures), e.g. scorer_diagnostic; all by default",
+    )
     s.set_defaults(func=_cmd_results_page)
 
     s = sub.add_parser("check-config", help="validate a config against the schema and LIBERO")

@@ -476,14 +476,15 @@ def test_regime_summary_matches_the_library_statistics():
 
 def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
     """AUC of probe scores against branch success on mixed replans equals scikit-learn's roc_auc_score (ties
-    included); all-success or all-failure replans are left out; the top pick is the highest score's branch."""
+    included); all-success or all-failure replans are left out; the top pick is the highest score's branch.
+    The summary's intervals resample episodes, and are left out where too few episodes have mixed replans."""
     from sklearn.metrics import roc_auc_score
 
     from vlaprobe.online.diagnostic import diagnostic_summary, scorer_diagnostic
 
     rng = np.random.default_rng(0)
     rows = []
-    for r in range(6):
+    for r in range(24):  # 12 episodes of 2 replans
         y = list(rng.random(8) < 0.4) if r != 2 else [True] * 8
         s = list(np.round(rng.normal(size=8), 1))  # rounding makes ties
         rows.append(
@@ -512,23 +513,32 @@ def test_scorer_diagnostic_auc_and_top_pick_against_scikit_learn():
     pooled = diag.filter(pl.col("phase") == "all").row(0, named=True)
     assert np.isclose(pooled["auc"], per["auc"].mean()) and pooled["replan"] == len(mixed)
     summary = diagnostic_summary({("f", "t"): table}).row(0, named=True)
-    assert summary["replans_branched"] == 6 and summary["mixed_replans"] == len(mixed)
+    assert summary["replans_branched"] == 24 and summary["mixed_replans"] == len(mixed)
     assert summary["replans_rescuing"] == sum(sum(r["outcomes"]) > 0 for r in rows)
-    assert summary["states"] == 3 and summary["stopped_by"] is None
+    episodes = len({row["episode_seed"] for row in mixed})
+    assert (
+        summary["states"] == 12
+        and summary["episodes_mixed"] == episodes >= 10
+        and summary["stopped_by"] is None
+    )
     assert np.isclose(summary["mean_auc"], per["auc"].mean())
     assert summary["auc_lo"] <= summary["mean_auc"] <= summary["auc_hi"] and 0 < summary["p_auc"] <= 1
     gain = per["top_pick_success"].mean() - per["mean_success"].mean()
     assert np.isclose(summary["top_minus_mean"], gain)
     assert summary["top_minus_mean_lo"] <= gain <= summary["top_minus_mean_hi"]
     # two tasks of a family: a pooled row over both, its evidence over both tasks' mixed replans, and what
-    # stopped each task's sample (3 states of at most 3, and 2 mixed replans asked for: the target)
+    # stopped each task's sample (12 states of at most 12, and 2 mixed replans asked for: the target)
     other = table.with_columns(pl.lit("u").alias("task"))
-    both = diagnostic_summary({("f", "t"): table, ("f", "u"): other}, {"states": 3, "mixed_replans": 2})
+    both = diagnostic_summary({("f", "t"): table, ("f", "u"): other}, {"states": 12, "mixed_replans": 2})
     pooled_row = both.filter(pl.col("task") == "all").row(0, named=True)
-    assert pooled_row["mixed_replans"] == 2 * len(mixed) and pooled_row["states"] == 6
-    assert np.isclose(pooled_row["mean_auc"], per["auc"].mean()) and pooled_row["episodes_mixed"] == 6
+    assert pooled_row["mixed_replans"] == 2 * len(mixed) and pooled_row["states"] == 24
+    assert (
+        np.isclose(pooled_row["mean_auc"], per["auc"].mean()) and pooled_row["episodes_mixed"] == 2 * episodes
+    )
     assert both["stopped_by"].to_list() == ["target", "target", "target 2"]
-    assert diagnostic_summary({("f", "t"): table}, {"states": 5})["stopped_by"].to_list() == [None]
+    assert diagnostic_summary({("f", "t"): table}, {"states": 13})["stopped_by"].to_list() == [None]
+    few = diagnostic_summary({("f", "t"): table.filter(pl.col("init_index") < 3)}).row(0, named=True)
+    assert few["mean_auc"] is not None and few["auc_lo"] is None and few["top_minus_mean_hi"] is None
 
 
 def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(tmp_path):
@@ -546,25 +556,8 @@ def test_scorer_diagnostic_scores_stored_branch_ends_as_the_inline_scorer_does(t
     path = tmp_path / "probe.npz"
     np.savez(path, **RidgeProbe(cv=2).fit(X, X[:, 0] - X[:, 3], np.arange(200) % 4).state())
     backbone = {"name": "rp", "kind": "random_projection", "dim": 8}
-    task = "open_the_middle_drawer_of_the_cabinet"
-    options = {"temperature": 1.0, "perception_temperature": 12.0}  # greedy misses the handle from state 0
-    settings = dict(
-        suite="libero_goal",
-        task=task,
-        n_init=1,
-        K=3,
-        h=5,
-        points=[0.0, 0.5],
-        seed=0,
-        max_steps=40,
-        policy="scripted_expert",
-        policy_options=options,
-        camera="agentview",
-        height=64,
-        width=64,
-        render_quality="fast",
-        observation_timing="fresh",
-    )
+    settings = _rescue_settings(n_init=1, max_steps=40)
+    task, options = settings["task"], settings["policy_options"]
     scorer = ProbeScorer(
         backbone, "features", str(path), "libero_goal", task, get_task("libero_goal", task).instruction
     )

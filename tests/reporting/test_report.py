@@ -299,3 +299,16 @@ def test_the_results_page_of_a_run_carries_its_provenance_on_every_table(tiny_ru
     assert f"effective config sha {prov['config_sha']}" in page and prov["commit"] in page
     for figure in re.findall(r"!\[[^]]*\]\(([^)]+)\)", page):
         assert (tmp_path / "page" / figure).stat().st_size > 0, figure
+    # a page of one part of the run: that table alone, with its provenance
+    args = [
+        "--results",
+        str(tiny_run / "results"),
+        "--out",
+        str(tmp_path / "one"),
+        "--sections",
+        "scorer_diagnostic",
+    ]
+    assert main(["results-page", *args]) == 0
+    one = (tmp_path / "one" / "index.md").read_text()
+    assert one.count("|---") == 1 and "## Rescue branches and the scorer diagnostic" in one
+    assert not tables_without_provenance(one) and "value_curves" not in one

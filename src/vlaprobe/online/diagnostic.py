@@ -89,12 +89,18 @@ def _mixed(table: pl.DataFrame) -> list[dict]:
     ]
 
 
+# Fewer failed episodes than this leave the bootstrap's intervals out: resampling two or three clusters gives
+# an interval far narrower than the truth (one cluster, none at all).
+MIN_EPISODES_FOR_INTERVAL = 10
+
+
 def ranking_evidence(table: pl.DataFrame, n_boot: int = 10000, seed: int = 0) -> dict:
     """How far the probe's ranking of a replan's candidates is from chance, over the mixed replans of a
     scored rescue table (one task's, or several tasks' stacked): the mean AUC with a 95% bootstrap interval
     and the permutation test of it against 0.5 (scores shuffled within each replan), and the top pick's
     success minus the candidates' mean success with its interval. The bootstrap resamples episodes, not
-    replans: the replans of one failed episode share its states and are not independent."""
+    replans: the replans of one failed episode share its states and are not independent; with fewer than
+    ``MIN_EPISODES_FOR_INTERVAL`` episodes the intervals are left out (None)."""
     mixed = _mixed(table)
     out = {"mixed_replans": len(mixed), "episodes": len({(r["task"], r["episode_seed"]) for r in mixed})}
     keys = ("mean_auc", "auc_lo", "auc_hi", "p_auc", "top_pick_success", "mean_candidate_success")
@@ -107,12 +113,13 @@ def ranking_evidence(table: pl.DataFrame, n_boot: int = 10000, seed: int = 0) ->
     mean = np.array([float(y.mean()) for y, _ in groups])
     episodes = [f"{r['task']}/{r['episode_seed']}" for r in mixed]
     out["mean_auc"], out["p_auc"] = float(aucs.mean()), auc_permutation_test(groups, n_boot, seed)
-    out["auc_lo"], out["auc_hi"] = cluster_bootstrap_ci(aucs, episodes, n_boot, seed)
     out["top_pick_success"], out["mean_candidate_success"] = float(top.mean()), float(mean.mean())
     out["top_minus_mean"] = float((top - mean).mean())
-    out["top_minus_mean_lo"], out["top_minus_mean_hi"] = cluster_bootstrap_ci(
-        top - mean, episodes, n_boot, seed
-    )
+    if out["episodes"] >= MIN_EPISODES_FOR_INTERVAL:
+        out["auc_lo"], out["auc_hi"] = cluster_bootstrap_ci(aucs, episodes, n_boot, seed)
+        out["top_minus_mean_lo"], out["top_minus_mean_hi"] = cluster_bootstrap_ci(
+            top - mean, episodes, n_boot, seed
+        )
     return out
 
 

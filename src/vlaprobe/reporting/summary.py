@@ -221,7 +221,44 @@ def size_notes(tables_dir: str | Path, contrasts: str | Path | None = None) -> d
         notes["matched_pairs"] = _matched_pairs_size(pl.read_csv(tables_dir / "matched_pairs.csv"))
     if contrasts and Path(contrasts).exists():
         notes["online"] = _online_size(pl.read_csv(contrasts))
+    if (tables_dir / "scorer_diagnostic.csv").exists():
+        notes["scorer_diagnostic"] = _diagnostic_size(pl.read_csv(tables_dir / "scorer_diagnostic.csv"))
     return notes
+
+
+def _diagnostic_size(table: pl.DataFrame) -> str:
+    """The scorer diagnostic's widest evidence (the pooled row of each family, else its task): its mixed
+    replans and episodes, the AUC with its interval and test, and the interval's half-width as the smallest
+    departure from chance its size resolves."""
+    if "auc_lo" not in table.columns or not table.height:
+        return "no mixed replans"
+    parts = []
+    for family in table["family"].unique(maintain_order=True).to_list():
+        rows = table.filter(pl.col("family") == family)
+        pooled = rows.filter(pl.col("task") == "all")
+        for r in (pooled if pooled.height else rows).iter_rows(named=True):
+            where = f"{family}" + ("" if r["task"] == "all" else f" {r['task']}")
+            if not r["mixed_replans"] or r["mean_auc"] is None:
+                parts.append(f"{where}: no mixed replans, nothing to rank")
+                continue
+            head = (
+                f"{where}: {r['mixed_replans']} mixed replans in {r['episodes_mixed']} episodes, AUC "
+                f"{r['mean_auc']:.2f}"
+            )
+            gain = f"top pick minus mean {100 * r['top_minus_mean']:+.1f} points"
+            if r["auc_lo"] is None:
+                parts.append(
+                    f"{head} (permutation p = {r['p_auc']:.3g}), {gain}; too few episodes for an interval: "
+                    f"the sample cannot bound the ranking"
+                )
+                continue
+            half = (r["auc_hi"] - r["auc_lo"]) / 2
+            parts.append(
+                f"{head} [{r['auc_lo']:.2f}, {r['auc_hi']:.2f}] (permutation p = {r['p_auc']:.3g}); at this size "
+                f"an AUC within about {half:.2f} of 0.5 is not told from chance; {gain} "
+                f"[{100 * r['top_minus_mean_lo']:+.1f}, {100 * r['top_minus_mean_hi']:+.1f}]"
+            )
+    return "; ".join(parts) + "."
 
 
 # The pages ----------------------------------------------------------------------------------------------
@@ -271,6 +308,8 @@ def summary_markdown(
             lines += [f"- {title}: [{stem}.csv]({rel(tables_dir / f'{stem}.csv')})"]
             continue
         lines += [f"### {title}", "", (tables_dir / f"{stem}.md").read_text().strip(), ""]
+        if stem in notes and stem not in HEADLINE:
+            lines += [f"*What its size can detect:* {notes[stem]}", ""]
     others = [p for name, p in plot.items() if name not in HEADLINE.values() and name != "value_curves"]
     if others or strips[1:]:
         lines += ["", "## More plots", ""] + [f"![{Path(p).stem}]({rel(p)})" for p in [*others, *strips[1:]]]
@@ -359,6 +398,10 @@ def summary_html(
             parts.append(f"<details><summary>{html.escape(title)}</summary>{table}</details>")
         else:
             parts += [f"<h3>{html.escape(title)}</h3>", table]
+            if stem in notes and stem not in HEADLINE:
+                parts.append(
+                    f"<p class='size'><b>What its size can detect:</b> {html.escape(notes[stem])}</p>"
+                )
     others = [p for name, p in plot.items() if name not in HEADLINE.values() and name != "value_curves"]
     if others or strips[1:]:
         parts.append("<details><summary>More plots</summary>")
@@ -422,14 +465,25 @@ RESULT_PLOTS = ("representation", "matched_pairs", "online_success", "online_com
 
 
 def write_results_page(
-    results: str | Path, out_dir: str | Path, title: str = "Results of the default run"
+    results: str | Path,
+    out_dir: str | Path,
+    title: str = "Results of the default run",
+    sections: list[str] | None = None,
 ) -> Path:
     """The documentation's results page of a finished run (its ``results/`` directory): the headline tables'
     Markdown, each followed by the run's provenance line and what its size can detect, the headline plots as
     SVG and the value curves as PNG, into ``out_dir`` (``index.md`` and its figures). Every figure on the page
-    comes from this run's files: the page quotes no other number."""
+    comes from this run's files: the page quotes no other number. ``sections``: only these tables (keys of
+    ``SECTIONS``, and ``value_curves``), for a page of one part of a run."""
     from .plots import plot_data, value_curves_figure
 
+    known = [*SECTIONS, "value_curves"]
+    unknown = sorted(set(sections or ()) - set(known))
+    if unknown:
+        raise ValueError(
+            f"no section {', '.join(unknown)} of a results page; its sections: {', '.join(known)}"
+        )
+    wanted = set(sections) if sections else set(known)
     results, out_dir = Path(results), Path(out_dir)
     prov_file = results / "report" / "provenance.json"
     if not prov_file.exists():
@@ -449,7 +503,7 @@ def write_results_page(
     tables, plots = results / "tables", results / "plots"
     lines = [f"# {title}", "", f"Generated by `vlaprobe results-page` from one run. {prov.line()}", ""]
     for stem, title_ in SECTIONS.items():
-        if stem in FOLDED or not (tables / f"{stem}.md").exists():
+        if stem in FOLDED or stem not in wanted or not (tables / f"{stem}.md").exists():
             continue
         lines += [f"## {title_}", "", (tables / f"{stem}.md").read_text().strip(), ""]
         lines += [f"*Provenance:* {prov.line()}", ""]
@@ -459,11 +513,15 @@ def write_results_page(
         if plot and (plots / f"{plot}.svg").exists():
             shutil.copyfile(plots / f"{plot}.svg", out_dir / f"{plot}.svg")
             lines += [f"![{plot}]({plot}.svg)", ""]
-    extra = [p for p in RESULT_PLOTS if p not in HEADLINE.values() and (plots / f"{p}.svg").exists()]
+    extra = [
+        p
+        for p in RESULT_PLOTS
+        if p not in HEADLINE.values() and p in wanted and (plots / f"{p}.svg").exists()
+    ]
     for name in extra:
         shutil.copyfile(plots / f"{name}.svg", out_dir / f"{name}.svg")
         lines += [f"![{name}]({name}.svg)", ""]
-    if (plots / "value_curves.svg").exists():
+    if "value_curves" in wanted and (plots / "value_curves.svg").exists():
         data = plot_data(plots / "value_curves.svg").with_columns(pl.lit("test").alias("role"))
         fig, _ = value_curves_figure(data)
         fig.savefig(out_dir / "value_curves.png", dpi=72)
