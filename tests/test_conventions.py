@@ -101,6 +101,7 @@ def test_profiles_leave_machine_settings_to_the_run(root):
             "probes_{backbone}_{layer}_{target}_{split}",
             "diagnostic_{family}",
             "rescue_{family}",
+            "screening_{family}",
         }
     )
 
