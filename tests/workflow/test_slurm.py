@@ -143,16 +143,21 @@ def test_tiny_dag_on_slurm_equals_the_local_run(root, tiny_config, slurm_cluster
     assert returncode is not None, "the cluster run took over 900 s:\n" + log[-6000:]
     assert returncode == 0, log[-6000:]
     # Every compute job went to SLURM, grouped: one submission per rollout shard's features, per probe
-    # seed sweep and per online seed block; nothing submitted one by one but the rollouts and each sentence
-    # backbone's one instruction-embedding job of the suite. (The executor deletes the logs of successful
-    # jobs; their names stay in its own log.)
+    # seed sweep, per online seed block and per screened family; nothing submitted one by one but the
+    # rollouts and each sentence backbone's one instruction-embedding job of the suite. (The executor
+    # deletes the logs of successful jobs; their names stay in its own log.)
     submitted = re.findall(r"submitted with SLURM jobid \d+ \(log: \S*/slurm_logs/([^/]+)/", log)
     singles = {n for n in submitted if n.startswith("rule_")}
     texts = [f"rule_instruction_embeddings_{b['name']}" for b in cfg["backbones"] if b["kind"] == "minilm"]
     assert texts and singles == {"rule_rollout_shard", *texts}, submitted
     groups = sorted(n.split("_")[1] for n in submitted if n.startswith("group_"))
     n_servers = len(cfg["online"]["families"][0]["servers"])
-    assert groups == ["features"] * len(cfg["tasks"]) + ["online"] * n_servers + ["probes"], submitted
+    screened = [f for f in cfg["online"]["families"] if f.get("screening", {}).get("units", 0) > 0]
+    assert screened, "the tiny config screens a family"
+    expected = (
+        ["features"] * len(cfg["tasks"]) + ["online"] * n_servers + ["probes"] + ["screening"] * len(screened)
+    )
+    assert groups == expected, submitted
     assert len(submitted) == len(cfg["tasks"]) + len(texts) + len(groups)
 
     local, remote = tiny_run / "results", tmp_path / "results"
