@@ -496,3 +496,31 @@ def test_a_results_page_needs_a_runs_provenance_and_tables(tmp_path, capsys):
     assert "not a run's provenance record" in one_error(
         capsys, ["results-page", "--results", str(run), "--out", str(tmp_path / "page")]
     )
+
+
+def test_check_config_layers_files_as_snakemake_does(capsys):
+    """`check-config --config A B` checks the config `snakemake --configfile A B` runs: the diagnostic overlay
+    over the default changes only the diagnostic's growth keys, and the overlay alone is refused."""
+    from pathlib import Path
+
+    from vlaprobe.config import load_config, workflow_config
+
+    root = Path(__file__).resolve().parents[1]
+    base, overlay = str(root / "config" / "config.yaml"), str(root / "config" / "diagnostic.yaml")
+    assert main(["check-config", "--config", base, overlay]) == 0
+    out = capsys.readouterr().out
+    layered, source = workflow_config([base, overlay])
+    assert f"(effective config sha {source['sha']})" in out and " + " in out
+    default = load_config(base)
+    assert source["sha"] != workflow_config([base])[1]["sha"]
+    grown = {
+        k: v
+        for k, v in layered["online"]["diagnostic"].items()
+        if default["online"]["diagnostic"].get(k) != v
+    }
+    assert set(grown) == {"states", "mixed_replans", "budget_branches"}, grown
+    assert {k: v for k, v in layered.items() if k != "online"} == {
+        k: v for k, v in default.items() if k != "online"
+    }
+    assert layered["online"]["families"] == default["online"]["families"]
+    assert "'suite' is a required property" in one_error(capsys, ["check-config", "--config", overlay])

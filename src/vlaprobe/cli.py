@@ -22,10 +22,11 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
-    from .config import config_warnings
+    from .config import config_warnings, describe_source, workflow_config
 
-    cfg = load_config(args.config)
+    cfg, source = workflow_config(args.config)
     print(f"config OK: suite {cfg['suite']}, tasks: {', '.join(tasks_of(cfg))}")
+    print(f"effective config: {describe_source(source)}")
     for line in config_warnings(cfg):
         print(f"warning: {line}")
     return 0
@@ -429,7 +430,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_results_page)
 
     s = sub.add_parser("check-config", help="validate a config against the schema and LIBERO")
-    s.add_argument("--config", default="config/config.yaml")
+    s.add_argument(
+        "--config",
+        nargs="+",
+        default=["config/config.yaml"],
+        metavar="FILE",
+        help="the config; several files are layered in their order, as `snakemake --configfile A B` does",
+    )
     s.set_defaults(func=_cmd_check_config)
 
     s = sub.add_parser("rollout", help="run one rollout shard (suite, task, seed block) into a Parquet file")
