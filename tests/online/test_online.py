@@ -398,6 +398,20 @@ def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
     assert np.isclose(
         compute["extra_min_per_extra_success"], (90 * 20.0 - 90 * 10.0) / (v.sum() - r.sum()) / 60
     )
+    # where the value strategy's 20 s go: sim 10 s on task a, 6 s on b; pooled, the shares of the summed time
+    timed = df.drop("file").with_columns(
+        sim_s=pl.when(pl.col("task") == "a").then(10.0).otherwise(6.0),
+        render_s=pl.lit(4.0),
+        features_s=pl.lit(2.0),
+        policy_s=pl.lit(1.0),
+        scoring_s=pl.lit(0.1),
+    )
+    split = dict(online_tables(timed, n_boot=10)["compute"].select("task", "value_time_split").iter_rows())
+    assert split == {
+        "all": "sim 40%, render 20%, features 10%, policy 5%, scoring 0%, other 24%",
+        "a": "sim 50%, render 20%, features 10%, policy 5%, scoring 0%, other 14%",
+        "b": "sim 30%, render 20%, features 10%, policy 5%, scoring 0%, other 34%",
+    }
     # two servers with one seed: their units are the same episodes, not independent ones
     twin = df.with_columns(
         pl.when(pl.col("server") == "s1")

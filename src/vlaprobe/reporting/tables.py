@@ -326,7 +326,8 @@ def write_online_tables(
         tables["compute"],
         stems["compute"],
         "Compute of online selection: success rate and mean wall "
-        "time per episode, wall-time ratios, and extra minutes of compute per extra success over random.",
+        "time per episode, wall-time ratios, extra minutes of compute per extra success over random, and "
+        "where the value strategy's wall time goes (simulator, rendering, features, policy, scoring, the rest).",
     )
     write_table(
         tables["regime"],
@@ -366,6 +367,21 @@ def write_diagnostic_table(
         "the mixed replans asked for, budget: the branches allowed, states: all states tried).",
     )
     return table
+
+
+# Where an episode's wall time goes, in the order of its columns (online.job.TIME_KEYS), then the rest.
+TIME_SPLIT = ("sim", "render", "features", "policy", "scoring")
+
+
+def time_split(episodes: pl.DataFrame) -> str | None:
+    """The shares of the episodes' summed wall time spent in the simulator, rendering, feature extraction, the
+    policy and scoring, and the rest (resets, restores, bookkeeping): where a strategy's cost goes."""
+    wall = float(episodes["wall_s"].sum()) if episodes.height else 0.0
+    if wall <= 0 or any(f"{k}_s" not in episodes.columns for k in TIME_SPLIT):
+        return None
+    parts = {k: float(episodes[f"{k}_s"].sum()) for k in TIME_SPLIT}
+    parts["other"] = wall - sum(parts.values())
+    return ", ".join(f"{k} {100 * v / wall:.0f}%" for k, v in parts.items())
 
 
 def _online_rate(k: int, n: int) -> str:
@@ -505,6 +521,13 @@ def online_tables(
                 "wall_value_over_random": wv / wr if wv and wr else None,
                 "wall_value_over_greedy": wv / wg if wv and wg else None,
                 "extra_min_per_extra_success": extra,
+                "value_time_split": time_split(
+                    df.filter(
+                        (pl.col("family") == family)
+                        & (pl.col("strategy") == "value")
+                        & ((pl.col("task") == task) | pl.lit(task == "all"))
+                    )
+                ),
             }
         )
     regime = (
