@@ -312,3 +312,37 @@ def test_the_results_page_of_a_run_carries_its_provenance_on_every_table(tiny_ru
     one = (tmp_path / "one" / "index.md").read_text()
     assert one.count("|---") == 1 and "## Rescue branches and the scorer diagnostic" in one
     assert not tables_without_provenance(one) and "value_curves" not in one
+
+
+@pytest.mark.workflow  # reads the tiny DAG's run
+def test_a_table_the_run_did_not_make_stays_off_its_pages(root, tiny_run, tiny_config, tmp_path):
+    """A table and plot an earlier config left in results/ (here the scorer diagnostic's, which this summary is
+    told its DAG did not make) appear neither on the summary nor on the results page built from it."""
+    import shutil
+
+    from vlaprobe.config import workflow_config
+    from vlaprobe.reporting.summary import write_results_page, write_summary
+
+    res = tmp_path / "results"
+    for part in ("tables", "plots"):
+        shutil.copytree(tiny_run / "results" / part, res / part)
+    assert (res / "tables" / "scorer_diagnostic.csv").exists() and (
+        res / "plots" / "scorer_diagnostic.svg"
+    ).exists()
+    made = [str(p) for p in (res / "tables").glob("*.csv") if p.stem != "scorer_diagnostic"]
+    plots = [str(p) for p in (res / "plots").glob("*.svg") if p.stem != "scorer_diagnostic"]
+    source = workflow_config([tiny_config])[1]
+    out = {"md_out": res / "report" / "summary.md", "html_out": res / "report" / "summary.html"}
+    (res / "report").mkdir()
+    kept = {"source": source, "basedir": root, "provenance_out": res / "report" / "provenance.json"}
+    write_summary([], res / "tables", plots, **out, **kept, tables=made)
+    title = "Rescue branches and the scorer diagnostic"
+    assert title not in out["md_out"].read_text() and title not in out["html_out"].read_text()
+    assert "representation" in json.loads(kept["provenance_out"].read_text())["tables"]
+    page = write_results_page(res, tmp_path / "page").read_text()
+    assert title not in page and not (tmp_path / "page" / "scorer_diagnostic.svg").exists()
+    assert "## Table 1" in page
+    # without the list of what the run made, whatever lies in the directory is shown (what 0.1.0 did)
+    write_summary([], res / "tables", plots, **out, **kept)
+    assert title in out["md_out"].read_text()
+    assert title in write_results_page(res, tmp_path / "all").read_text()

@@ -211,17 +211,21 @@ def _online_size(contrasts: pl.DataFrame) -> str:
     return "; ".join(lines) + "." if lines else "no paired contrast"
 
 
-def size_notes(tables_dir: str | Path, contrasts: str | Path | None = None) -> dict[str, str]:
-    """Per headline table, its intervals and what its size can detect, one sentence each."""
+def size_notes(
+    tables_dir: str | Path, contrasts: str | Path | None = None, stems: set[str] | None = None
+) -> dict[str, str]:
+    """Per headline table, its intervals and what its size can detect, one sentence each (``stems``: only
+    these tables of the directory, as ``_section_tables``)."""
     tables_dir = Path(tables_dir)
+    has = lambda stem: _has_table(tables_dir, stem, stems)  # noqa: E731
     notes = {}
-    if (tables_dir / "representation.csv").exists():
+    if has("representation"):
         notes["representation"] = _representation_size(pl.read_csv(tables_dir / "representation.csv"))
-    if (tables_dir / "matched_pairs.csv").exists():
+    if has("matched_pairs"):
         notes["matched_pairs"] = _matched_pairs_size(pl.read_csv(tables_dir / "matched_pairs.csv"))
     if contrasts and Path(contrasts).exists():
         notes["online"] = _online_size(pl.read_csv(contrasts))
-    if (tables_dir / "scorer_diagnostic.csv").exists():
+    if has("scorer_diagnostic"):
         notes["scorer_diagnostic"] = _diagnostic_size(pl.read_csv(tables_dir / "scorer_diagnostic.csv"))
     return notes
 
@@ -264,8 +268,14 @@ def _diagnostic_size(table: pl.DataFrame) -> str:
 # The pages ----------------------------------------------------------------------------------------------
 
 
-def _section_tables(tables_dir: Path) -> list[tuple[str, str]]:
-    return [(stem, title) for stem, title in SECTIONS.items() if (tables_dir / f"{stem}.csv").exists()]
+def _has_table(tables_dir: Path, stem: str, stems: set[str] | None) -> bool:
+    """Whether a run's page shows table ``stem``: it is in the directory and, where ``stems`` is given (the
+    tables the run's own DAG made), among them; a table an earlier config left in the directory is not."""
+    return (stems is None or stem in stems) and (tables_dir / f"{stem}.csv").exists()
+
+
+def _section_tables(tables_dir: Path, stems: set[str] | None = None) -> list[tuple[str, str]]:
+    return [(stem, title) for stem, title in SECTIONS.items() if _has_table(tables_dir, stem, stems)]
 
 
 def _by_stem(paths: list[str]) -> dict[str, str]:
@@ -280,6 +290,7 @@ def summary_markdown(
     videos: list[str] = (),
     prov: Provenance | None = None,
     notes: dict[str, str] | None = None,
+    stems: set[str] | None = None,
 ) -> str:
     """The Markdown summary: provenance, the headline (plots of Tables 1-3 with what their size can detect,
     the value curves, a filmstrip), each table's Markdown (as vlaprobe.reporting.tables writes it; long
@@ -303,7 +314,7 @@ def summary_markdown(
     if strips:
         lines += [f"![filmstrip]({rel(strips[0])})", ""]
     lines += ["## Tables", ""]
-    for stem, title in _section_tables(tables_dir):
+    for stem, title in _section_tables(tables_dir, stems):
         if stem in FOLDED:
             lines += [f"- {title}: [{stem}.csv]({rel(tables_dir / f'{stem}.csv')})"]
             continue
@@ -356,6 +367,7 @@ def summary_html(
     videos: list[str] = (),
     prov: Provenance | None = None,
     notes: dict[str, str] | None = None,
+    stems: set[str] | None = None,
 ) -> str:
     """The same summary as one self-contained HTML page: provenance and the headline cards on its first
     screen, then the tables (long detail folded), plots inlined as SVG and videos as data URIs."""
@@ -391,7 +403,7 @@ def summary_html(
             f"{html.escape(Path(strips[0]).stem.replace('_', ' '))}</figcaption></figure>"
         )
     parts.append("<h2>Tables</h2>")
-    for stem, title in _section_tables(tables_dir):
+    for stem, title in _section_tables(tables_dir, stems):
         caption = (tables_dir / f"{stem}.md").read_text().splitlines()[0]
         table = _html_table(pl.read_csv(tables_dir / f"{stem}.csv"), caption)
         if stem in FOLDED:
@@ -441,20 +453,28 @@ def write_summary(
     basedir: str | Path = ".",
     contrasts: str | Path | None = None,
     provenance_out: str | Path | None = None,
+    tables: list[str] | None = None,
 ) -> Provenance | None:
     """The summary page in Markdown and HTML (and the run's provenance as JSON at ``provenance_out``), from
-    the run's tables, plots and videos; ``source`` is the config's provenance (``config.workflow_config``)."""
+    the run's tables, plots and videos; ``source`` is the config's provenance (``config.workflow_config``).
+    ``tables``: the table files the run's DAG made (the rule's inputs); only they are shown, and the
+    provenance record lists them and the plots for ``write_results_page``. Without it, every table in
+    ``tables_dir``."""
     from ..storage.atomic import atomic_outputs
 
     facts = list(facts) + preflight_facts(list(preflight))
     prov = provenance(basedir, source) if source else None
-    notes = size_notes(tables_dir, contrasts)
+    stems = None if tables is None else {Path(t).stem for t in tables}
+    notes = size_notes(tables_dir, contrasts, stems)
+    record = {**(asdict(prov) if prov else {}), "notes": notes, "plots": sorted(_by_stem(plots))}
+    if stems is not None:
+        record["tables"] = sorted(stems)
     outs = {"md": md_out, "html": html_out, **({"prov": provenance_out} if provenance_out else {})}
     with atomic_outputs(outs) as tmp:
-        tmp["md"].write_text(summary_markdown(facts, tables_dir, plots, md_out, videos, prov, notes))
-        tmp["html"].write_text(summary_html(facts, tables_dir, plots, videos, prov, notes))
+        tmp["md"].write_text(summary_markdown(facts, tables_dir, plots, md_out, videos, prov, notes, stems))
+        tmp["html"].write_text(summary_html(facts, tables_dir, plots, videos, prov, notes, stems))
         if provenance_out:
-            tmp["prov"].write_text(json.dumps({**(asdict(prov) if prov else {}), "notes": notes}, indent=1))
+            tmp["prov"].write_text(json.dumps(record, indent=1))
     return prov
 
 
@@ -493,6 +513,10 @@ def write_results_page(
     try:
         record = json.loads(prov_file.read_text())
         notes = record.pop("notes", {}) if isinstance(record, dict) else {}
+        made = (
+            record.pop("tables", None),
+            record.pop("plots", None),
+        )  # what the run's DAG made: absent before 0.2.0
         prov = Provenance(**record)
     except (ValueError, TypeError, AttributeError) as exc:
         raise ValueError(
@@ -502,26 +526,24 @@ def write_results_page(
     out_dir.mkdir(parents=True, exist_ok=True)
     tables, plots = results / "tables", results / "plots"
     lines = [f"# {title}", "", f"Generated by `vlaprobe results-page` from one run. {prov.line()}", ""]
+    stems, plot_stems = (None if m is None else set(m) for m in made)
+    made_plot = lambda name: (plot_stems is None or name in plot_stems) and (plots / f"{name}.svg").exists()  # noqa: E731
     for stem, title_ in SECTIONS.items():
-        if stem in FOLDED or stem not in wanted or not (tables / f"{stem}.md").exists():
+        if stem in FOLDED or stem not in wanted or not _has_table(tables, stem, stems):
             continue
         lines += [f"## {title_}", "", (tables / f"{stem}.md").read_text().strip(), ""]
         lines += [f"*Provenance:* {prov.line()}", ""]
         if stem in notes:
             lines += [f"*What its size can detect:* {notes[stem]}", ""]
         plot = HEADLINE.get(stem)
-        if plot and (plots / f"{plot}.svg").exists():
+        if plot and made_plot(plot):
             shutil.copyfile(plots / f"{plot}.svg", out_dir / f"{plot}.svg")
             lines += [f"![{plot}]({plot}.svg)", ""]
-    extra = [
-        p
-        for p in RESULT_PLOTS
-        if p not in HEADLINE.values() and p in wanted and (plots / f"{p}.svg").exists()
-    ]
+    extra = [p for p in RESULT_PLOTS if p not in HEADLINE.values() and p in wanted and made_plot(p)]
     for name in extra:
         shutil.copyfile(plots / f"{name}.svg", out_dir / f"{name}.svg")
         lines += [f"![{name}]({name}.svg)", ""]
-    if "value_curves" in wanted and (plots / "value_curves.svg").exists():
+    if "value_curves" in wanted and made_plot("value_curves"):
         data = plot_data(plots / "value_curves.svg").with_columns(pl.lit("test").alias("role"))
         fig, _ = value_curves_figure(data)
         fig.savefig(out_dir / "value_curves.png", dpi=72)
