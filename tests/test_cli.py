@@ -524,3 +524,27 @@ def test_check_config_layers_files_as_snakemake_does(capsys):
     }
     assert layered["online"]["families"] == default["online"]["families"]
     assert "'suite' is a required property" in one_error(capsys, ["check-config", "--config", overlay])
+
+
+def test_the_powered_overlay_plans_what_the_published_power_table_asks_for():
+    """config/powered.yaml over the default: one family, the four strategies, its design declared, and enough
+    pooled units for 80% power at 15 points at the discordance the published default run's screening saw
+    (docs/results/default, the power table's pooled hard3 row)."""
+    import re
+    from pathlib import Path
+
+    from vlaprobe.config import planned_units, workflow_config
+    from vlaprobe.stats import mcnemar_power
+
+    root = Path(__file__).resolve().parents[1]
+    cfg, _ = workflow_config([root / "config" / "config.yaml", root / "config" / "powered.yaml"])
+    (family,) = cfg["online"]["families"]
+    assert family["strategies"] == ["greedy", "random", "value", "reward_only"]
+    assert family["design"]["primary"] == "value-random" and cfg["online"]["diagnostic"]["families"] == []
+    page = (root / "docs" / "results" / "default" / "index.md").read_text()
+    row = re.search(r"^\| hard3 \| all \| (\d+) \| (\d+) \| ([0-9.]+) \|", page, re.M)
+    assert row, "the published default run has a pooled hard3 row in its power table"
+    q = float(row.group(3))
+    pooled = planned_units(cfg)[family["name"]] * len(family["tasks"])
+    assert mcnemar_power(pooled, (q + 0.15) / 2, (q - 0.15) / 2) >= 0.8
+    assert mcnemar_power(int(row.group(1)), (q + 0.15) / 2, (q - 0.15) / 2) < 0.8  # what the default runs
