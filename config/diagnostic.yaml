@@ -7,9 +7,10 @@
 # candidate branches (a task whose failures no candidate rescues would otherwise run all 80). The table's
 # stopped_by column says which ended each task. Everything else is the config's own: only the rescue-branch,
 # scoring and table jobs rerun. The budget bounds each task's time: its branch job logs its progress after
-# every state, and results/benchmarks/online/rescue holds its cost. Finished states are journaled and the
-# growth keys are not part of the journal's identity: raising states, mixed_replans or budget_branches later
-# resumes where a run stopped.
+# every state, and results/benchmarks/online/rescue holds its cost. Finished states are journaled, and the
+# growth keys are not part of the journal's identity: a killed or interrupted branch job resumes from its
+# journal, even with raised growth keys. A finished job's journal is removed with its outputs written, so
+# growing a finished diagnostic reruns its states.
 online:
   diagnostic:
     states: 80

@@ -1,15 +1,15 @@
-# Online selection at the size the power table asks for: layered over a config, never used alone.
+# Online selection powered for a 15-point effect: layered over a config, never used alone.
 #
 #   snakemake --cores 2 --configfile config/config.yaml config/powered.yaml
 #
-# The default run's power table (docs/results/default: hard3 pooled) gives the discordance of greedy and
-# random, about 0.38; there, the two-sided exact McNemar test needs about 145 paired units for 80% power at
-# 15 points (`vlaprobe.stats.mcnemar_power`), where the default family's 18 reach no effect at 80%. This
-# family runs 150 (50 per task) with greedy, random, value and reward_only on the hard-3 tasks at the
-# default's temperatures, its design declared before its first episode. Layered over a finished default run,
-# only its screening, its online jobs, the tables and the summary run. The family replaces the config's
-# families (YAML lists are not merged), and the scorer diagnostic is off: it diagnoses hard3, which this run
-# does not have.
+# The default run's power table (docs/results/default, the pooled hard3 row) gives the discordance of greedy
+# and random, about 0.38. Taking it for value against random, the two-sided exact McNemar test needs about
+# 140 paired units for 80% power at 15 points (`vlaprobe.stats.mcnemar_power`); the default family's 18 reach
+# no effect at 80%. This family runs 150 (50 per task) with greedy, random, value and reward_only on the
+# hard-3 tasks at the default's temperatures, its two-sided design declared before its first episode.
+# Layered over a finished default run, only its screening, design and online jobs, the online tables and
+# plots, and the summary run. The family replaces the config's families (YAML lists are not merged), and the
+# scorer diagnostic is off: it diagnoses hard3, which this run does not have.
 online:
   diagnostic:
     families: []
@@ -23,9 +23,8 @@ online:
       screening: {units: 20, seed: 54242}
       design:
         primary: value-random
-        alternative: greater
         secondary: [value-greedy, reward_only-random]
-        chosen_by: "the default run's power table: 145 paired units for 15 points at discordance 0.38"
+        chosen_by: "80% power at 15 points at the default run's pooled hard3 discordance (about 140 units)"
       K: 8
       h: 5
       task_overrides:

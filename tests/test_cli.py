@@ -35,6 +35,8 @@ def one_error(capsys, argv) -> str:
 
 def test_each_command_names_its_bad_input(config, tmp_path, capsys):
     out = tmp_path / "out"
+    listed = tmp_path / "listed.yaml"
+    listed.write_text("- suite: libero_goal\n")  # a list at the top: nothing to layer over the config
     cases = [
         (
             [
@@ -118,6 +120,10 @@ def test_each_command_names_its_bad_input(config, tmp_path, capsys):
             "no online family 'nope'",
         ),
         (["check-config", "--config", str(tmp_path / "absent.yaml")], "absent.yaml"),
+        (
+            ["check-config", "--config", config, str(listed)],
+            "listed.yaml: a config must be a mapping, got list",
+        ),
     ]
     for argv, culprit in cases:
         assert culprit in one_error(capsys, argv), argv
@@ -498,9 +504,10 @@ def test_a_results_page_needs_a_runs_provenance_and_tables(tmp_path, capsys):
     )
 
 
-def test_check_config_layers_files_as_snakemake_does(capsys):
-    """`check-config --config A B` checks the config `snakemake --configfile A B` runs: the diagnostic overlay
-    over the default changes only the diagnostic's growth keys, and the overlay alone is refused."""
+def test_check_config_layers_files_with_the_snakefiles_reader(capsys):
+    """`check-config --config A B` checks the config that `snakemake --configfile A B` runs (both read it with
+    ``workflow_config``): the diagnostic overlay over the default changes only the diagnostic's growth keys,
+    and the overlay alone is refused."""
     from pathlib import Path
 
     from vlaprobe.config import load_config, workflow_config
@@ -526,8 +533,8 @@ def test_check_config_layers_files_as_snakemake_does(capsys):
     assert "'suite' is a required property" in one_error(capsys, ["check-config", "--config", overlay])
 
 
-def test_the_powered_overlay_plans_what_the_published_power_table_asks_for():
-    """config/powered.yaml over the default: one family, the four strategies, its design declared, and enough
+def test_the_powered_overlay_has_the_power_it_claims_at_the_published_discordance():
+    """config/powered.yaml over the default: one family, the four strategies, a two-sided design, and enough
     pooled units for 80% power at 15 points at the discordance the published default run's screening saw
     (docs/results/default, the power table's pooled hard3 row)."""
     import re
@@ -540,9 +547,11 @@ def test_the_powered_overlay_plans_what_the_published_power_table_asks_for():
     cfg, _ = workflow_config([root / "config" / "config.yaml", root / "config" / "powered.yaml"])
     (family,) = cfg["online"]["families"]
     assert family["strategies"] == ["greedy", "random", "value", "reward_only"]
-    assert family["design"]["primary"] == "value-random" and cfg["online"]["diagnostic"]["families"] == []
+    assert family["design"]["primary"] == "value-random" and family["design"]["alternative"] == "two-sided"
+    assert cfg["online"]["diagnostic"]["families"] == []
     page = (root / "docs" / "results" / "default" / "index.md").read_text()
-    row = re.search(r"^\| hard3 \| all \| (\d+) \| (\d+) \| ([0-9.]+) \|", page, re.M)
+    power = page[page.index("## Power before compute") :]
+    row = re.search(r"^\| hard3 \| all \| (\d+) \| (\d+) \| ([0-9.]+) \|", power, re.M)
     assert row, "the published default run has a pooled hard3 row in its power table"
     q = float(row.group(3))
     pooled = planned_units(cfg)[family["name"]] * len(family["tasks"])

@@ -404,13 +404,13 @@ def test_two_task_merge_pools_units_against_numpy_scipy_and_statsmodels():
         render_s=pl.lit(4.0),
         features_s=pl.lit(2.0),
         policy_s=pl.lit(1.0),
-        scoring_s=pl.lit(0.1),
+        scoring_s=pl.lit(0.2),
     )
     split = dict(online_tables(timed, n_boot=10)["compute"].select("task", "value_time_split").iter_rows())
     assert split == {
-        "all": "sim 40%, render 20%, features 10%, policy 5%, scoring 0%, other 24%",
-        "a": "sim 50%, render 20%, features 10%, policy 5%, scoring 0%, other 14%",
-        "b": "sim 30%, render 20%, features 10%, policy 5%, scoring 0%, other 34%",
+        "all": "policy 5%, sim 40%, render 20%, features 10%, scoring 1%, other 24%",
+        "a": "policy 5%, sim 50%, render 20%, features 10%, scoring 1%, other 14%",
+        "b": "policy 5%, sim 30%, render 20%, features 10%, scoring 1%, other 34%",
     }
     # two servers with one seed: their units are the same episodes, not independent ones
     twin = df.with_columns(

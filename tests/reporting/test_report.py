@@ -295,7 +295,11 @@ def test_the_results_page_of_a_run_carries_its_provenance_on_every_table(tiny_ru
     )
     page = (tmp_path / "page" / "index.md").read_text()
     prov = json.loads((tiny_run / "results" / "report" / "provenance.json").read_text())
-    assert page.count("|---") >= 3 and not tables_without_provenance(page)
+
+    def n_tables(text: str) -> int:  # a Markdown table's header rule starts its line
+        return sum(line.startswith("|---") for line in text.splitlines())
+
+    assert n_tables(page) >= 3 and not tables_without_provenance(page)
     assert f"effective config sha {prov['config_sha']}" in page and prov["commit"] in page
     for figure in re.findall(r"!\[[^]]*\]\(([^)]+)\)", page):
         assert (tmp_path / "page" / figure).stat().st_size > 0, figure
@@ -310,7 +314,7 @@ def test_the_results_page_of_a_run_carries_its_provenance_on_every_table(tiny_ru
     ]
     assert main(["results-page", *args]) == 0
     one = (tmp_path / "one" / "index.md").read_text()
-    assert one.count("|---") == 1 and "## Rescue branches and the scorer diagnostic" in one
+    assert n_tables(one) == 1 and "## Rescue branches and the scorer diagnostic" in one
     assert not tables_without_provenance(one) and "value_curves" not in one
 
 
@@ -342,7 +346,7 @@ def test_a_table_the_run_did_not_make_stays_off_its_pages(root, tiny_run, tiny_c
     page = write_results_page(res, tmp_path / "page").read_text()
     assert title not in page and not (tmp_path / "page" / "scorer_diagnostic.svg").exists()
     assert "## Table 1" in page
-    # without the list of what the run made, whatever lies in the directory is shown (what 0.1.0 did)
+    # without the list of the tables the run made, every table in the directory is shown
     write_summary([], res / "tables", plots, **out, **kept)
     assert title in out["md_out"].read_text()
     assert title in write_results_page(res, tmp_path / "all").read_text()

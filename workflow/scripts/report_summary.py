@@ -19,5 +19,5 @@ write_summary(
     basedir=Path(snakemake.scriptdir).parents[1],  # the workflow's checkout: its commit
     contrasts=next(iter(snakemake.input.contrasts), None),
     provenance_out=snakemake.output.provenance,
-    tables=[t for t in snakemake.input.tables if t.endswith(".csv")],
+    tables=list(snakemake.input.tables),
 )

@@ -666,7 +666,10 @@ def workflow_config(
     files = [Path(f) for f in configfiles] or [Path(default)]
     raw: dict = {}
     for f in files:
-        raw = _merge(raw, load_yaml(f))
+        data = load_yaml(f)
+        if not isinstance(data, dict):  # a list or a scalar at the top: nothing to layer
+            raise ConfigError(f"{f}: a config must be a mapping, got {type(data).__name__}")
+        raw = _merge(raw, data)
     overrides = {
         k: _yaml_leaves(v) if isinstance(v, (dict, list)) else v for k, v in dict(command_line or {}).items()
     }

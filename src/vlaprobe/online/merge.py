@@ -94,8 +94,10 @@ def check_pairing(df: pl.DataFrame) -> None:
 
 def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
     """Per (family, task, strategy), with a pooled "all" task per family: successes, episodes, rate,
-    Wilson 95% interval, mean steps and mean wall time per episode."""
+    Wilson 95% interval, mean steps, mean and total wall time per episode, and the total of each of the
+    episode table's timers (``total_sim_s`` for ``sim_s``, in the table's order)."""
     pooled = df.with_columns(pl.lit("all").alias("task"))
+    timers = [c for c in df.columns if c.endswith("_s") and c != "wall_s"]
     rows = []
     for (family, task, strategy), g in pl.concat([df, pooled]).group_by(
         "family", "task", "strategy", maintain_order=True
@@ -118,6 +120,7 @@ def strategy_table(df: pl.DataFrame) -> pl.DataFrame:
                 "mean_steps": float(g["steps"].mean()),
                 "mean_wall_s": float(g["wall_s"].mean()),
                 "total_wall_s": float(g["wall_s"].sum()),
+                **{f"total_{c}": float(g[c].sum()) for c in timers},
             }
         )
     return pl.DataFrame(rows).sort("family", "task", "strategy")

@@ -363,8 +363,8 @@ def run_rescue_branches(settings: dict, out: str, ends_out: str, threads: int = 
         keys = {k: pa.array([e[k] for e in kept], pa.int64()) for k in END_KEYS}
         return pa.table({**keys, **{c: obs.column(c) for c in obs.column_names}})
 
-    # the states a job runs depend on its settings but not on where it stops: a job with a larger target
-    # or budget resumes a smaller one's journal
+    # the states a job runs depend on its settings but not on where it stops: a killed job's journal is
+    # resumed by a rerun with a larger target or budget (a finished job's journal is gone with its outputs)
     growth = ("n_init", "min_mixed", "max_branches")
     journal = StateJournal(out, ends_out, config_sha({k: v for k, v in s.items() if k not in growth}), frames)
     try:

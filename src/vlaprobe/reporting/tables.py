@@ -369,17 +369,18 @@ def write_diagnostic_table(
     return table
 
 
-# Where an episode's wall time goes, in the order of its columns (online.job.TIME_KEYS), then the rest.
-TIME_SPLIT = ("sim", "render", "features", "policy", "scoring")
-
-
-def time_split(episodes: pl.DataFrame) -> str | None:
-    """The shares of the episodes' summed wall time spent in the simulator, rendering, feature extraction, the
-    policy and scoring, and the rest (resets, restores, bookkeeping): where a strategy's cost goes."""
-    wall = float(episodes["wall_s"].sum()) if episodes.height else 0.0
-    if wall <= 0 or any(f"{k}_s" not in episodes.columns for k in TIME_SPLIT):
+def time_split(row: dict | None) -> str | None:
+    """Where a strategy's cost goes: the shares of its summed wall time in each of its episodes' timers (the
+    policy, the simulator, rendering, features, scoring) and in the rest (resets, restores, bookkeeping), from
+    one row of ``merge.strategy_table``."""
+    wall = (row or {}).get("total_wall_s") or 0.0
+    if wall <= 0:
         return None
-    parts = {k: float(episodes[f"{k}_s"].sum()) for k in TIME_SPLIT}
+    parts = {
+        k[len("total_") : -len("_s")]: v
+        for k, v in row.items()
+        if k.startswith("total_") and k != "total_wall_s"
+    }
     parts["other"] = wall - sum(parts.values())
     return ", ".join(f"{k} {100 * v / wall:.0f}%" for k, v in parts.items())
 
@@ -467,11 +468,15 @@ def online_tables(
     )
     con = mark_design(con, designs or {})
 
-    def cell(family, task, strategy, key):
+    def row_of(family, task, strategy):
         r = per.filter(
             (pl.col("family") == family) & (pl.col("task") == task) & (pl.col("strategy") == strategy)
         )
-        return r[key][0] if r.height else None
+        return r.row(0, named=True) if r.height else None
+
+    def cell(family, task, strategy, key):
+        r = row_of(family, task, strategy)
+        return r[key] if r else None
 
     def con_cell(family, task, a, b, key):
         if not con.height:
@@ -521,13 +526,7 @@ def online_tables(
                 "wall_value_over_random": wv / wr if wv and wr else None,
                 "wall_value_over_greedy": wv / wg if wv and wg else None,
                 "extra_min_per_extra_success": extra,
-                "value_time_split": time_split(
-                    df.filter(
-                        (pl.col("family") == family)
-                        & (pl.col("strategy") == "value")
-                        & ((pl.col("task") == task) | pl.lit(task == "all"))
-                    )
-                ),
+                "value_time_split": time_split(row_of(family, task, "value")),
             }
         )
     regime = (
