@@ -350,3 +350,27 @@ def test_a_table_the_run_did_not_make_stays_off_its_pages(root, tiny_run, tiny_c
     write_summary([], res / "tables", plots, **out, **kept)
     assert title in out["md_out"].read_text()
     assert title in write_results_page(res, tmp_path / "all").read_text()
+
+
+def test_the_reproduce_command_gives_snakemake_every_layered_file():
+    """Snakemake's own parser keeps only the last of a repeated --configfile: the reproduce command of a
+    layered config names its files after one flag, and Snakemake reads them all, in order, with the values."""
+    import shlex
+    from pathlib import Path
+
+    from snakemake.cli import get_argument_parser
+
+    from vlaprobe.reporting.summary import reproduce_command
+
+    source = {
+        "files": ["config/config.yaml", "config/diagnostic.yaml"],
+        "given": True,
+        "overrides": {"seed": 3},
+    }
+    command = shlex.split(reproduce_command(source))
+    assert command[0] == "snakemake"
+    args = get_argument_parser().parse_args(command[1:])
+    assert [str(f) for f in args.configfile] == source["files"] and args.config == ["seed=3"]
+    repeated = get_argument_parser().parse_args(["--configfile", "a.yaml", "--configfile", "b.yaml"])
+    assert repeated.configfile == [Path("b.yaml")]  # why one flag: a repeated one drops the first file
+    assert "--configfile" not in reproduce_command({"files": ["config/config.yaml"], "given": False})

@@ -71,10 +71,11 @@ def _git(basedir: Path, *args: str) -> str | None:
 
 
 def reproduce_command(source: dict) -> str:
-    """The command that reruns a run of config ``source`` (``config.workflow_config``'s provenance)."""
+    """The command that reruns a run of config ``source`` (``config.workflow_config``'s provenance). Layered
+    files follow one ``--configfile``: Snakemake keeps only the last of a repeated ``--configfile``."""
     parts = ["snakemake --cores 2"]
     if source.get("given", True):
-        parts += [f"--configfile {f}" for f in source["files"]]
+        parts.append(" ".join(["--configfile", *source["files"]]))
     if source.get("overrides"):
         parts.append("--config " + " ".join(f"{k}={json.dumps(v)}" for k, v in source["overrides"].items()))
     return " ".join(parts)
