@@ -57,6 +57,7 @@ nav:
   - Results:
       - results/index.md
       - Default run: results/default/index.md
+      - Scorer diagnostic, grown: results/diagnostic/index.md
   - API reference:
       - reference/index.md
       - Simulator: reference/sim.md
